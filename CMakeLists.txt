@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.16)
+project(nmpcd VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(NMPC_BUILD_TESTS "Build the Catch2 test suite" ON)
+option(NMPC_BUILD_BENCH "Build the benchmarks" ON)
+
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+add_compile_options(-Wall -Wextra)
+
+# solver: model, OCP transcription, Ipopt adapter, receding-horizon controller.
+add_library(nmpc_solver
+  solver/reference.cpp
+  solver/ocp.cpp
+  solver/ipopt_solver.cpp
+  solver/mpc.cpp)
+target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog PRIVATE PkgConfig::IPOPT)
+
+# config: JSON loading and validation (depends on nothing else of ours).
+add_library(nmpc_config config/config.cpp)
+target_include_directories(nmpc_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(nmpc_config PUBLIC nlohmann_json::nlohmann_json)
+
+# sim: plant model and lockstep closed loop (no sockets).
+add_library(nmpc_sim sim/plant.cpp sim/closed_loop.cpp)
+target_link_libraries(nmpc_sim PUBLIC nmpc_solver)
+
+# app: config -> controller and plant settings (shared by nmpcd, the fake robot, tests, bench).
+add_library(nmpc_app daemon/setup.cpp)
+target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_sim)
+
+if(NMPC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(NMPC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

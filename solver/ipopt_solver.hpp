@@ -1,0 +1,83 @@
+// Ipopt on the transcribed OCP: one long-lived IpoptApplication and TNLP,
+// primal-dual warm start, and a wall-clock budget per solve enforced through
+// intermediate_callback (Ipopt 3.11 has no max_wall_time, and max_cpu_time
+// counts process CPU time).
+//
+// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every solve
+// in the process takes one mutex, so two controllers in two threads are safe.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "solver/ocp.hpp"
+
+namespace nmpc {
+
+// Closed set of outcomes; every Ipopt return code maps to one (ipopt_solver.cpp).
+enum class SolveStatus {
+  Converged,      // Solve_Succeeded
+  Acceptable,     // Solved_To_Acceptable_Level
+  BudgetExceeded, // stopped by the wall-clock budget; the iterate may still be usable
+  MaxIterations,  // max_iter reached; the iterate may still be usable
+  Infeasible,     // locally infeasible, restoration failed, ...
+  Error,          // invalid numbers, exceptions, internal errors
+};
+const char* to_string(SolveStatus s);
+
+struct IpoptOption {
+  std::string name;
+  std::variant<std::string, int, double> value;
+};
+
+struct SolverSettings {
+  double tol = 1e-8;
+  int max_iter = 100;
+  // Extra Ipopt options, applied last; an unknown name or a bad value is an
+  // error at construction. hessian_approximation cannot be changed: the
+  // product always uses the exact Hessian.
+  std::vector<IpoptOption> options;
+};
+
+struct SolveReport {
+  SolveStatus status = SolveStatus::Error;
+  int ipopt_code = 0;         // Ipopt::ApplicationReturnStatus
+  int iterations = 0;
+  double time_s = 0.0;        // wall clock of the solve
+  double callback_time_s = 0.0;  // wall clock spent in our NLP callbacks
+  double cost = 0.0;
+  double max_violation = 0.0; // largest constraint violation at the returned point
+};
+
+class IpoptSolver {
+ public:
+  IpoptSolver(Ocp& ocp, const SolverSettings& settings);  // throws std::invalid_argument
+  ~IpoptSolver();
+  IpoptSolver(const IpoptSolver&) = delete;
+  IpoptSolver& operator=(const IpoptSolver&) = delete;
+
+  // Start point in, solution out (z, constraint multipliers, bound multipliers).
+  std::vector<double>& z() { return z_; }
+  std::vector<double>& lambda() { return lambda_; }
+  std::vector<double>& z_lower() { return zl_; }
+  std::vector<double>& z_upper() { return zu_; }
+  const std::vector<double>& z() const { return z_; }
+
+  // Solve from the current start; warm also starts from the stored multipliers.
+  SolveReport solve(double budget_s, bool warm);
+
+  // Run Ipopt's second-order derivative checker at the current start point and
+  // return its printed report (used by tests).
+  std::string derivative_test(double perturbation = 1e-7, double tol = 1e-4);
+
+ private:
+  class Nlp;
+  Ocp& ocp_;
+  std::vector<double> z_, lambda_, zl_, zu_;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace nmpc

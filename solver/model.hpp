@@ -1,0 +1,113 @@
+// Robot models for the optimal control problem.
+//
+// The transcription (ocp.hpp) only sees DiscreteModel: x_{k+1} = F(x_k, u_k)
+// over one interval, with its exact Jacobian and the exact Hessian of every
+// output. A new model (for example one with velocity states for actuator lag)
+// is a new continuous-time Dynamics struct plugged into Rk4Model; nothing in
+// the transcription changes.
+#pragma once
+
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include "solver/jet.hpp"
+
+namespace nmpc {
+
+class DiscreteModel {
+ public:
+  virtual ~DiscreteModel() = default;
+  virtual int nx() const = 0;
+  virtual int nu() const = 0;
+  virtual std::string name() const = 0;
+  // Index of the heading in the state; x and y are always states 0 and 1.
+  virtual int heading_index() const { return 2; }
+
+  // x_next = F(x, u) over one interval.
+  virtual void step(const double* x, const double* u, double* x_next) const = 0;
+
+  // x_next, the Jacobian dF/d(x,u) (nx rows, nx+nu columns, row-major) and, for
+  // every output i, the Hessian d2F_i/d(x,u)^2 stored at hess + i*nz*nz
+  // (row-major, nz = nx+nu).
+  virtual void step_derivatives(const double* x, const double* u, double* x_next, double* jac,
+                                double* hess) const = 0;
+};
+
+// Unicycle kinematics, thesis eq. (3.1). State (x, y, theta), control (v, omega).
+struct UnicycleDynamics {
+  static constexpr int nx = 3;
+  static constexpr int nu = 2;
+  static constexpr const char* name = "unicycle";
+  template <class T>
+  static void f(const T* x, const T* u, T* xdot) {
+    xdot[0] = u[0] * cos(x[2]);
+    xdot[1] = u[0] * sin(x[2]);
+    xdot[2] = u[1];
+  }
+};
+
+// Explicit RK4 with a fixed number of substeps per interval, templated on the
+// scalar so that the same code yields values (double) and exact derivatives (Jet).
+template <class Dynamics>
+class Rk4Model final : public DiscreteModel {
+ public:
+  static constexpr int NX = Dynamics::nx;
+  static constexpr int NU = Dynamics::nu;
+  static constexpr int NZ = NX + NU;
+
+  Rk4Model(double dt_s, int substeps) : dt_(dt_s), substeps_(substeps) {
+    if (!(dt_s > 0.0)) throw std::invalid_argument("Rk4Model: dt_s must be > 0");
+    if (substeps < 1) throw std::invalid_argument("Rk4Model: substeps must be >= 1");
+  }
+
+  int nx() const override { return NX; }
+  int nu() const override { return NU; }
+  std::string name() const override { return Dynamics::name; }
+  double dt() const { return dt_; }
+  int substeps() const { return substeps_; }
+
+  template <class T>
+  void integrate(const T* x, const T* u, T* out) const {
+    const double h = dt_ / substeps_;
+    T s[NX], k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+    for (int i = 0; i < NX; ++i) s[i] = x[i];
+    for (int step = 0; step < substeps_; ++step) {
+      Dynamics::f(s, u, k1);
+      for (int i = 0; i < NX; ++i) tmp[i] = s[i] + (0.5 * h) * k1[i];
+      Dynamics::f(tmp, u, k2);
+      for (int i = 0; i < NX; ++i) tmp[i] = s[i] + (0.5 * h) * k2[i];
+      Dynamics::f(tmp, u, k3);
+      for (int i = 0; i < NX; ++i) tmp[i] = s[i] + h * k3[i];
+      Dynamics::f(tmp, u, k4);
+      for (int i = 0; i < NX; ++i) s[i] = s[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    for (int i = 0; i < NX; ++i) out[i] = s[i];
+  }
+
+  void step(const double* x, const double* u, double* x_next) const override {
+    integrate(x, u, x_next);
+  }
+
+  void step_derivatives(const double* x, const double* u, double* x_next, double* jac,
+                        double* hess) const override {
+    using J = Jet<NZ>;
+    J xj[NX], uj[NU], out[NX];
+    for (int i = 0; i < NX; ++i) xj[i] = J::variable(x[i], i);
+    for (int i = 0; i < NU; ++i) uj[i] = J::variable(u[i], NX + i);
+    integrate(xj, uj, out);
+    for (int i = 0; i < NX; ++i) {
+      x_next[i] = out[i].v;
+      for (int k = 0; k < NZ; ++k) jac[i * NZ + k] = out[i].g[k];
+      for (int k = 0; k < NZ * NZ; ++k) hess[i * NZ * NZ + k] = out[i].h[k];
+    }
+  }
+
+ private:
+  double dt_;
+  int substeps_;
+};
+
+using UnicycleModel = Rk4Model<UnicycleDynamics>;
+
+}  // namespace nmpc

@@ -1,0 +1,199 @@
+#include "solver/mpc.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace nmpc {
+
+const char* to_string(TickStatus s) {
+  switch (s) {
+    case TickStatus::Solved: return "solved";
+    case TickStatus::Truncated: return "truncated";
+    case TickStatus::Fallback: return "fallback";
+    case TickStatus::Failed: return "failed";
+  }
+  return "?";
+}
+
+MpcController::MpcController(const MpcSettings& settings,
+                             std::shared_ptr<const Reference> reference,
+                             std::vector<Obstacle> obstacles)
+    : s_(settings), reference_(std::move(reference)) {
+  if (!reference_) throw std::invalid_argument("MpcController: no reference");
+  if (!(s_.budget_s > 0.0) || !(s_.first_budget_s > 0.0))
+    throw std::invalid_argument("MpcController: budgets must be > 0");
+  for (int i = 0; i < 2; ++i)
+    if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
+      throw std::invalid_argument("MpcController: control lower bound above upper bound");
+  model_ = std::make_shared<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
+  build(std::move(obstacles));
+}
+
+// Builds the problem for this obstacle count. A plan survives: the primal
+// layout does not depend on the obstacles, so its controls stay a valid
+// fallback; the multipliers of the obstacle rows start at zero.
+void MpcController::build(std::vector<Obstacle> obstacles) {
+  solver_.reset();
+  ocp_ = std::make_unique<Ocp>(model_, s_.ocp, std::move(obstacles));
+  solver_ = std::make_unique<IpoptSolver>(*ocp_, s_.solver);
+  const OcpLayout& L = ocp_->layout();
+  if (!have_plan_) plan_z_.assign(L.n_vars(), 0.0);
+  if (!have_guess_) {
+    guess_z_.assign(L.n_vars(), 0.0);
+    guess_zl_.assign(L.n_vars(), 0.0);
+    guess_zu_.assign(L.n_vars(), 0.0);
+  }
+  guess_lambda_.resize(L.n_cons());
+  std::fill(guess_lambda_.begin() + L.n_dyn(), guess_lambda_.end(), 0.0);
+}
+
+void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
+  if (!reference) throw std::invalid_argument("MpcController: no reference");
+  reference_ = std::move(reference);
+  task_started_ = false;
+  have_plan_ = false;
+  have_guess_ = false;
+}
+
+void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
+  if (static_cast<int>(obstacles.size()) == ocp_->layout().n_obstacles)
+    ocp_->set_obstacles(obstacles);  // same structure: keep the plan as a warm start
+  else
+    build(std::move(obstacles));
+}
+
+Command MpcController::clip(Command c) const {
+  const auto& lo = s_.ocp.u_min;
+  const auto& hi = s_.ocp.u_max;
+  if (!std::isfinite(c.v)) c.v = 0.0;
+  if (!std::isfinite(c.omega)) c.omega = 0.0;
+  c.v = std::clamp(c.v, lo[0], hi[0]);
+  c.omega = std::clamp(c.omega, lo[1], hi[1]);
+  return c;
+}
+
+void MpcController::fill_references(double tau, double theta) {
+  auto& refs = ocp_->refs();
+  const double dt = s_.ocp.dt_s;
+  for (int k = 0; k <= ocp_->layout().N; ++k) refs[k] = reference_->at(tau + k * dt);
+  // Unwrap the reference heading against the measured one: a goal at -3.0 seen
+  // from 3.0 is a 0.28 rad turn, not 6 rad.
+  const double off = unwrap_offset(refs[0].theta, theta);
+  for (RefPoint& r : refs) r.theta += off;
+}
+
+void MpcController::cold_start(const double* x0) {
+  const OcpLayout& L = ocp_->layout();
+  std::vector<double>& z = solver_->z();
+  for (int k = 0; k <= L.N; ++k) std::copy(x0, x0 + L.nx, &z[L.x(k)]);
+  for (int k = 0; k < L.N; ++k)
+    for (int i = 0; i < L.nu; ++i) z[L.u(k) + i] = std::clamp(0.0, s_.ocp.u_min[i], s_.ocp.u_max[i]);
+}
+
+// Shift the latest iterate by `shift` intervals; past its end, hold the last
+// control and propagate the model. Multipliers shift with their rows.
+void MpcController::warm_start(int shift, const double* x0) {
+  const OcpLayout& L = ocp_->layout();
+  std::vector<double>& z = solver_->z();
+  std::vector<double>& lam = solver_->lambda();
+  std::vector<double>& zl = solver_->z_lower();
+  std::vector<double>& zu = solver_->z_upper();
+  const int nx = L.nx, nu = L.nu;
+  // Bring the plan's continuous heading next to the measured one.
+  const double off = unwrap_offset(guess_z_[L.x(std::min(shift, L.N)) + 2], x0[2]);
+  for (int k = 0; k <= L.N; ++k) {
+    const int src = std::min(k + shift, L.N);
+    if (k + shift <= L.N) {
+      std::copy(&guess_z_[L.x(src)], &guess_z_[L.x(src)] + nx, &z[L.x(k)]);
+      z[L.x(k) + 2] += off;
+    } else {
+      model_->step(&z[L.x(k - 1)], &z[L.u(k - 1)], &z[L.x(k)]);
+    }
+    std::copy(&guess_zl_[L.x(src)], &guess_zl_[L.x(src)] + nx, &zl[L.x(k)]);
+    std::copy(&guess_zu_[L.x(src)], &guess_zu_[L.x(src)] + nx, &zu[L.x(k)]);
+    if (k < L.N) {
+      const int usrc = std::min(k + shift, L.N - 1);
+      std::copy(&guess_z_[L.u(usrc)], &guess_z_[L.u(usrc)] + nu, &z[L.u(k)]);
+      std::copy(&guess_zl_[L.u(usrc)], &guess_zl_[L.u(usrc)] + nu, &zl[L.u(k)]);
+      std::copy(&guess_zu_[L.u(usrc)], &guess_zu_[L.u(usrc)] + nu, &zu[L.u(k)]);
+      std::copy(&guess_lambda_[L.g_dyn(usrc)], &guess_lambda_[L.g_dyn(usrc)] + nx, &lam[L.g_dyn(k)]);
+    }
+    if (k >= 1)
+      for (int j = 0; j < L.n_obstacles; ++j) lam[L.g_obs(k, j)] = guess_lambda_[L.g_obs(src, j)];
+  }
+  std::copy(x0, x0 + nx, &z[L.x(0)]);
+}
+
+void MpcController::keep_iterate(double t_s) {
+  guess_z_ = solver_->z();  // same sizes: copies, no allocation
+  guess_lambda_ = solver_->lambda();
+  guess_zl_ = solver_->z_lower();
+  guess_zu_ = solver_->z_upper();
+  guess_t_ = t_s;
+  have_guess_ = true;
+}
+
+TickResult MpcController::tick(double t_s, const double pose[3]) {
+  TickResult r;
+  const OcpLayout& L = ocp_->layout();
+  if (!task_started_) {
+    task_started_ = true;
+    task_t0_ = t_s;
+    have_plan_ = false;
+    have_guess_ = false;
+  }
+  r.task_time_s = t_s - task_t0_;
+  const double x0[3] = {pose[0], pose[1], pose[2]};
+
+  fill_references(r.task_time_s, x0[2]);
+  r.reference = ocp_->refs()[0];
+  {
+    const double dx = r.reference.x - x0[0], dy = r.reference.y - x0[1];
+    const double c = std::cos(x0[2]), s = std::sin(x0[2]);
+    r.error[0] = c * dx + s * dy;
+    r.error[1] = -s * dx + c * dy;
+    r.error[2] = r.reference.theta - x0[2];
+  }
+  r.min_clearance_m = std::numeric_limits<double>::infinity();
+  for (const Obstacle& o : ocp_->obstacles())
+    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(x0[0] - o.x, x0[1] - o.y) - o.r);
+
+  // Intervals elapsed since the latest iterate and since the accepted plan.
+  auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
+  const int shift = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
+  const bool warm = have_guess_ && shift >= 0 && shift < L.N;
+  if (warm)
+    warm_start(shift, x0);
+  else
+    cold_start(x0);
+  ocp_->set_initial_state(x0);
+
+  r.solve = solver_->solve(warm ? s_.budget_s : s_.first_budget_s, warm);
+  const SolveStatus st = r.solve.status;
+  const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations) &&
+                              r.solve.max_violation <= s_.accept_violation;
+  const std::vector<double>& z = solver_->z();
+  const bool finite = std::all_of(z.begin(), z.end(), [](double v) { return std::isfinite(v); });
+  if (finite) keep_iterate(t_s);
+  const int plan_shift = have_plan_ ? intervals_since(plan_t_) : L.N;
+  if (finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate)) {
+    r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
+    r.command = clip({z[L.u(0)], z[L.u(0) + 1]});
+    plan_z_ = z;  // same size: a copy, no allocation
+    plan_t_ = t_s;
+    have_plan_ = true;
+  } else if (plan_shift >= 0 && plan_shift < L.N) {
+    // Never apply a failed solve: the accepted plan still has controls ahead.
+    r.status = TickStatus::Fallback;
+    const double* u = plan_control(plan_shift);
+    r.command = clip({u[0], u[1]});
+  } else {
+    r.status = TickStatus::Failed;
+    r.command = brake();
+  }
+  return r;
+}
+
+}  // namespace nmpc

@@ -1,0 +1,250 @@
+#include "solver/ocp.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace nmpc {
+namespace {
+
+constexpr double kInf = 2e19;  // Ipopt treats |bound| >= 1e19 as infinite
+
+// Stage cost of eq. (3.11): x_e' Q x_e + u_e' R u_e with the robot-frame error
+// x_e of eq. (3.3) and u_e = (v_r cos(theta_e) - v, omega_r - omega) of eq. (3.5).
+template <class T>
+T stage_cost_t(const T& px, const T& py, const T& th, const T& v, const T& w, const RefPoint& r,
+               const std::array<double, 3>& Q, const std::array<double, 2>& R) {
+  const T dx = r.x - px, dy = r.y - py;
+  const T c = cos(th), s = sin(th);
+  const T xe = c * dx + s * dy;
+  const T ye = c * dy - s * dx;
+  const T the = r.theta - th;
+  const T ue1 = r.v * cos(the) - v;
+  const T ue2 = r.omega - w;
+  return Q[0] * (xe * xe) + Q[1] * (ye * ye) + Q[2] * (the * the) + R[0] * (ue1 * ue1) +
+         R[1] * (ue2 * ue2);
+}
+
+template <class T>
+T terminal_cost_t(const T& px, const T& py, const T& th, const RefPoint& r,
+                  const std::array<double, 3>& P) {
+  const T dx = r.x - px, dy = r.y - py;
+  const T c = cos(th), s = sin(th);
+  const T xe = c * dx + s * dy;
+  const T ye = c * dy - s * dx;
+  const T the = r.theta - th;
+  return P[0] * (xe * xe) + P[1] * (ye * ye) + P[2] * (the * the);
+}
+
+using Jet5 = Jet<5>;
+using Jet3 = Jet<3>;
+
+Jet5 stage_jet(const double* x, const double* u, const RefPoint& r, const OcpSettings& s) {
+  return stage_cost_t(Jet5::variable(x[0], 0), Jet5::variable(x[1], 1), Jet5::variable(x[2], 2),
+                      Jet5::variable(u[0], 3), Jet5::variable(u[1], 4), r, s.Q, s.R);
+}
+
+Jet3 terminal_jet(const double* x, const RefPoint& r, const std::array<double, 3>& P) {
+  return terminal_cost_t(Jet3::variable(x[0], 0), Jet3::variable(x[1], 1),
+                         Jet3::variable(x[2], 2), r, P);
+}
+
+}  // namespace
+
+double obstacle_node_radius(double r, const OcpSettings& s) {
+  if (!s.continuous_clearance) return r;
+  const double L = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0])) * s.dt_s;
+  const double phi = std::max(std::fabs(s.u_min[1]), std::fabs(s.u_max[1])) * s.dt_s;
+  const double rho = r + L * phi / 8.0;
+  return std::sqrt(rho * rho + 0.25 * L * L);
+}
+
+Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
+         std::vector<Obstacle> obstacles)
+    : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
+  if (!model_) throw std::invalid_argument("Ocp: no model");
+  if (model_->nx() < 3 || model_->nu() != 2)
+    throw std::invalid_argument("Ocp: model must have pose states (x, y, theta) first and 2 controls");
+  if (model_->nx() + model_->nu() > 16)
+    throw std::invalid_argument("Ocp: at most 16 states + controls (fixed-size workspace)");
+  if (s_.steps < 1) throw std::invalid_argument("Ocp: steps must be >= 1");
+  L_.nx = model_->nx();
+  L_.nu = model_->nu();
+  L_.N = s_.steps;
+  L_.n_obstacles = static_cast<int>(obstacles_.size());
+  for (const Obstacle& o : obstacles_) {
+    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
+      throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
+    node_radius_.push_back(obstacle_node_radius(o.r, s_));
+  }
+  if (s_.stabilizer == Stabilizer::TerminalCost)
+    for (int i = 0; i < 3; ++i) P_[i] = s_.terminal_factor * s_.Q[i];
+
+  x0_.assign(L_.nx, 0.0);
+  refs_.assign(L_.N + 1, RefPoint{});
+  dyn_next_.assign(L_.N * L_.nx, 0.0);
+  dyn_jac_.assign(L_.N * L_.nx * L_.nz(), 0.0);
+  dyn_hess_.assign(L_.N * L_.nx * L_.nz() * L_.nz(), 0.0);
+}
+
+void Ocp::set_obstacles(const std::vector<Obstacle>& obstacles) {
+  if (obstacles.size() != obstacles_.size())
+    throw std::invalid_argument("Ocp::set_obstacles: count differs; build a new Ocp");
+  std::copy(obstacles.begin(), obstacles.end(), obstacles_.begin());
+  for (std::size_t j = 0; j < obstacles_.size(); ++j)
+    node_radius_[j] = obstacle_node_radius(obstacles_[j].r, s_);
+}
+
+void Ocp::set_initial_state(const double* x0) { std::copy(x0, x0 + L_.nx, x0_.begin()); }
+
+void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
+  std::fill(z_l, z_l + L_.n_vars(), -kInf);
+  std::fill(z_u, z_u + L_.n_vars(), kInf);
+  for (int i = 0; i < L_.nx; ++i) z_l[L_.x(0) + i] = z_u[L_.x(0) + i] = x0_[i];
+  for (int k = 0; k < L_.N; ++k)
+    for (int i = 0; i < L_.nu; ++i) {
+      z_l[L_.u(k) + i] = s_.u_min[i];
+      z_u[L_.u(k) + i] = s_.u_max[i];
+    }
+  std::fill(g_l, g_l + L_.n_dyn(), 0.0);
+  std::fill(g_u, g_u + L_.n_dyn(), 0.0);
+  std::fill(g_l + L_.n_dyn(), g_l + L_.n_cons(), 0.0);
+  std::fill(g_u + L_.n_dyn(), g_u + L_.n_cons(), kInf);
+}
+
+double Ocp::stage_cost(const double* x, const double* u, const RefPoint& r) const {
+  return stage_cost_t(x[0], x[1], x[2], u[0], u[1], r, s_.Q, s_.R);
+}
+
+double Ocp::terminal_cost(const double* x, const RefPoint& r) const {
+  return terminal_cost_t(x[0], x[1], x[2], r, P_);
+}
+
+double Ocp::objective(const double* z) const {
+  double J = 0.0;
+  for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
+  return J + terminal_cost(z + L_.x(L_.N), refs_[L_.N]);
+}
+
+void Ocp::gradient(const double* z, double* grad) const {
+  std::fill(grad, grad + L_.n_vars(), 0.0);
+  for (int k = 0; k < L_.N; ++k) {
+    const Jet5 l = stage_jet(z + L_.x(k), z + L_.u(k), refs_[k], s_);
+    for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
+    for (int i = 0; i < 2; ++i) grad[L_.u(k) + i] += l.g[3 + i];
+  }
+  const Jet3 vf = terminal_jet(z + L_.x(L_.N), refs_[L_.N], P_);
+  for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
+}
+
+void Ocp::constraints(const double* z, double* g) const {
+  const int nx = L_.nx;
+  double next[16];
+  for (int k = 0; k < L_.N; ++k) {
+    model_->step(z + L_.x(k), z + L_.u(k), next);
+    for (int i = 0; i < nx; ++i) g[L_.g_dyn(k) + i] = next[i] - z[L_.x(k + 1) + i];
+  }
+  for (int k = 1; k <= L_.N; ++k)
+    for (int j = 0; j < L_.n_obstacles; ++j) {
+      const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
+      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j];
+    }
+}
+
+void Ocp::jacobian_structure(int* rows, int* cols) const {
+  int n = 0;
+  for (int k = 0; k < L_.N; ++k)
+    for (int i = 0; i < L_.nx; ++i) {
+      for (int c = 0; c < L_.nz(); ++c) {  // dF_i/d(x_k, u_k)
+        rows[n] = L_.g_dyn(k) + i;
+        cols[n++] = L_.x(k) + c;
+      }
+      rows[n] = L_.g_dyn(k) + i;  // -x_{k+1,i}
+      cols[n++] = L_.x(k + 1) + i;
+    }
+  for (int k = 1; k <= L_.N; ++k)
+    for (int j = 0; j < L_.n_obstacles; ++j)
+      for (int c = 0; c < 2; ++c) {  // d/dx_k, d/dy_k
+        rows[n] = L_.g_obs(k, j);
+        cols[n++] = L_.x(k) + c;
+      }
+  if (n != L_.nnz_jac()) throw std::logic_error("Ocp: Jacobian structure count mismatch");
+}
+
+void Ocp::ensure_derivatives(const double* z) {
+  if (derivs_valid_) return;
+  const int nx = L_.nx, nz = L_.nz();
+  for (int k = 0; k < L_.N; ++k)
+    model_->step_derivatives(z + L_.x(k), z + L_.u(k), &dyn_next_[k * nx],
+                             &dyn_jac_[k * nx * nz], &dyn_hess_[k * nx * nz * nz]);
+  derivs_valid_ = true;
+}
+
+void Ocp::jacobian_values(const double* z, double* vals) {
+  ensure_derivatives(z);
+  const int nx = L_.nx, nz = L_.nz();
+  int n = 0;
+  for (int k = 0; k < L_.N; ++k)
+    for (int i = 0; i < nx; ++i) {
+      for (int c = 0; c < nz; ++c) vals[n++] = dyn_jac_[(k * nx + i) * nz + c];
+      vals[n++] = -1.0;
+    }
+  for (int k = 1; k <= L_.N; ++k)
+    for (int j = 0; j < L_.n_obstacles; ++j) {
+      vals[n++] = 2.0 * (z[L_.x(k)] - obstacles_[j].x);
+      vals[n++] = 2.0 * (z[L_.x(k) + 1] - obstacles_[j].y);
+    }
+}
+
+// The Hessian of the Lagrangian is block diagonal: one dense (nx+nu) block per
+// interval (stage cost, gap multipliers times model Hessians, obstacle rows of
+// node k) and an nx block for x_N. Only the lower triangles are filled, row by row.
+void Ocp::hessian_structure(int* rows, int* cols) const {
+  int n = 0;
+  for (int k = 0; k <= L_.N; ++k) {
+    const int size = k < L_.N ? L_.nz() : L_.nx;
+    for (int i = 0; i < size; ++i)
+      for (int c = 0; c <= i; ++c) {
+        rows[n] = L_.x(k) + i;
+        cols[n++] = L_.x(k) + c;
+      }
+  }
+  if (n != L_.nnz_hess()) throw std::logic_error("Ocp: Hessian structure count mismatch");
+}
+
+void Ocp::hessian_values(const double* z, double obj_factor, const double* lambda, double* vals) {
+  ensure_derivatives(z);
+  const int nx = L_.nx, nz = L_.nz();
+  double H[16 * 16];
+  int n = 0;
+  for (int k = 0; k <= L_.N; ++k) {
+    const int size = k < L_.N ? nz : nx;
+    std::fill(H, H + size * size, 0.0);
+    // Cost: pose entries map to block rows 0..2, controls to nx, nx+1.
+    if (k < L_.N) {
+      const Jet5 l = stage_jet(z + L_.x(k), z + L_.u(k), refs_[k], s_);
+      const int map[5] = {0, 1, 2, nx, nx + 1};
+      for (int a = 0; a < 5; ++a)
+        for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
+      for (int i = 0; i < nx; ++i) {
+        const double lam = lambda[L_.g_dyn(k) + i];
+        const double* Hi = &dyn_hess_[(k * nx + i) * nz * nz];
+        for (int a = 0; a < nz * nz; ++a) H[a] += lam * Hi[a];
+      }
+    } else {
+      const Jet3 vf = terminal_jet(z + L_.x(k), refs_[k], P_);
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) H[a * size + b] += obj_factor * vf.hess(a, b);
+    }
+    if (k >= 1)
+      for (int j = 0; j < L_.n_obstacles; ++j) {
+        const double lam = lambda[L_.g_obs(k, j)];
+        H[0] += 2.0 * lam;
+        H[size + 1] += 2.0 * lam;
+      }
+    for (int i = 0; i < size; ++i)
+      for (int c = 0; c <= i; ++c) vals[n++] = H[i * size + c];
+  }
+}
+
+}  // namespace nmpc

@@ -1,0 +1,118 @@
+// Direct multiple-shooting transcription of the thesis OCP (eqs. 3.11-3.14).
+//
+// Decision vector z = (x_0, u_0, x_1, u_1, ..., u_{N-1}, x_N), x_0 fixed to the
+// measured state by equal bounds. Constraints: the shooting gaps
+// F(x_k, u_k) - x_{k+1} = 0 (k < N) followed by the obstacle rows
+// |p_k - o_j|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j). All derivatives are
+// exact; every index comes from OcpLayout.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "solver/model.hpp"
+#include "solver/reference.hpp"
+
+namespace nmpc {
+
+struct Obstacle {
+  double x = 0, y = 0, r = 0;  // centre (m) and r_o (m): obstacle + robot + safety margin
+};
+
+// What makes point stabilization converge despite Brockett's obstruction
+// (see README, "Stabilizing ingredient").
+enum class Stabilizer {
+  None,          // the plain thesis cost, no terminal term (for comparison)
+  TerminalCost,  // terminal cost V_f(x_N) = x_e(N)' (P_factor Q) x_e(N)
+};
+
+struct OcpSettings {
+  int steps = 20;      // N
+  double dt_s = 0.25;  // interval length
+  std::array<double, 3> Q{1, 1, 1};
+  std::array<double, 2> R{1, 1};
+  std::array<double, 2> u_min{-0.3, -0.7};  // (v m/s, omega rad/s)
+  std::array<double, 2> u_max{0.6, 0.7};
+  Stabilizer stabilizer = Stabilizer::TerminalCost;
+  double terminal_factor = 1000.0;  // P = terminal_factor * Q
+  // Inflate r_o so that the continuous path between two feasible nodes stays
+  // clear (chord and arc sagitta bound, see obstacle_node_radius()).
+  bool continuous_clearance = true;
+};
+
+// Radius that nodes must keep from an obstacle centre so that the arc driven
+// between two such nodes, at most L = max|v| dt long and turning at most
+// phi = max|omega| dt, never comes closer than r: the arc stays within
+// L phi / 8 of its chord, and a chord of length <= L between two points at
+// distance >= sqrt(rho^2 + (L/2)^2) stays at distance >= rho.
+double obstacle_node_radius(double r, const OcpSettings& s);
+
+struct OcpLayout {
+  int nx = 0, nu = 0, N = 0, n_obstacles = 0;
+  int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
+  int x(int k) const { return k * (nx + nu); }      // first index of x_k
+  int u(int k) const { return k * (nx + nu) + nx; } // first index of u_k
+  int n_vars() const { return N * (nx + nu) + nx; }
+  int n_dyn() const { return N * nx; }
+  int n_cons() const { return n_dyn() + N * n_obstacles; }
+  int g_dyn(int k) const { return k * nx; }  // first gap row of interval k
+  int g_obs(int k, int j) const { return n_dyn() + (k - 1) * n_obstacles + j; }  // k = 1..N
+  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2; }
+  int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2; }
+};
+
+class Ocp {
+ public:
+  Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
+      std::vector<Obstacle> obstacles);
+
+  const OcpLayout& layout() const { return L_; }
+  const OcpSettings& settings() const { return s_; }
+  const DiscreteModel& model() const { return *model_; }
+  const std::vector<Obstacle>& obstacles() const { return obstacles_; }
+  // Move the obstacles without changing their count (the problem structure).
+  void set_obstacles(const std::vector<Obstacle>& obstacles);
+  double node_radius(int j) const { return node_radius_[j]; }
+
+  // Per-solve inputs: measured state (nx) and reference at nodes 0..N.
+  void set_initial_state(const double* x0);
+  const double* initial_state() const { return x0_.data(); }
+  std::vector<RefPoint>& refs() { return refs_; }
+  const std::vector<RefPoint>& refs() const { return refs_; }
+
+  void bounds(double* z_l, double* z_u, double* g_l, double* g_u) const;
+  double objective(const double* z) const;
+  void gradient(const double* z, double* grad) const;
+  void constraints(const double* z, double* g) const;
+  void jacobian_structure(int* rows, int* cols) const;
+  void jacobian_values(const double* z, double* vals);
+  void hessian_structure(int* rows, int* cols) const;
+  void hessian_values(const double* z, double obj_factor, const double* lambda, double* vals);
+  // The point z changed: cached model derivatives are stale.
+  void invalidate() { derivs_valid_ = false; }
+
+  // Stage cost l(x_k, u_k) (eq. 3.11) and terminal cost, exposed for tests and telemetry.
+  double stage_cost(const double* x, const double* u, const RefPoint& r) const;
+  double terminal_cost(const double* x, const RefPoint& r) const;
+
+ private:
+  void ensure_derivatives(const double* z);
+
+  std::shared_ptr<const DiscreteModel> model_;
+  OcpSettings s_;
+  std::vector<Obstacle> obstacles_;
+  std::vector<double> node_radius_;
+  OcpLayout L_;
+  std::array<double, 3> P_{};  // terminal weights (zero when no terminal cost)
+
+  std::vector<double> x0_;
+  std::vector<RefPoint> refs_;
+
+  // Workspace, sized once: model value, Jacobian and output Hessians per interval.
+  bool derivs_valid_ = false;
+  std::vector<double> dyn_next_, dyn_jac_, dyn_hess_;
+};
+
+}  // namespace nmpc

@@ -1,0 +1,104 @@
+#include "solver/reference.hpp"
+
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace nmpc {
+
+std::string GoalReference::describe() const {
+  char buf[128];
+  std::snprintf(buf, sizeof buf, "point goal (%.4f, %.4f, %.4f)", goal_.x, goal_.y, goal_.theta);
+  return buf;
+}
+
+std::string CircleReference::describe() const {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "circle centre (%.4f, %.4f) radius %.3f w0 %.4f", cx_, cy_, r_,
+                w0_);
+  return buf;
+}
+
+TrajectoryReference::TrajectoryReference(std::vector<Sample> samples)
+    : samples_(std::move(samples)) {
+  if (samples_.empty()) throw std::invalid_argument("trajectory has no samples");
+  for (std::size_t i = 0; i < samples_.size(); ++i) {
+    const Sample& s = samples_[i];
+    for (double f : {s.t, s.x, s.y, s.theta, s.v, s.omega})
+      if (!std::isfinite(f))
+        throw std::invalid_argument("trajectory sample " + std::to_string(i) + " is not finite");
+    if (i > 0 && !(s.t > samples_[i - 1].t))
+      throw std::invalid_argument("trajectory time not strictly increasing at sample " +
+                                  std::to_string(i));
+  }
+  for (std::size_t i = 1; i < samples_.size(); ++i)
+    samples_[i].theta += unwrap_offset(samples_[i].theta, samples_[i - 1].theta);
+}
+
+RefPoint TrajectoryReference::at(double t) const {
+  const Sample& first = samples_.front();
+  const Sample& last = samples_.back();
+  if (t <= first.t) return {first.x, first.y, first.theta, first.v, first.omega};
+  if (t >= last.t) return {last.x, last.y, last.theta, 0.0, 0.0};
+  // Binary search for the interval [a, b] containing t.
+  std::size_t lo = 0, hi = samples_.size() - 1;
+  while (hi - lo > 1) {
+    const std::size_t mid = (lo + hi) / 2;
+    (samples_[mid].t <= t ? lo : hi) = mid;
+  }
+  const Sample& a = samples_[lo];
+  const Sample& b = samples_[hi];
+  const double s = (t - a.t) / (b.t - a.t);
+  auto lerp = [s](double p, double q) { return p + s * (q - p); };
+  return {lerp(a.x, b.x), lerp(a.y, b.y), lerp(a.theta, b.theta), lerp(a.v, b.v),
+          lerp(a.omega, b.omega)};
+}
+
+std::string TrajectoryReference::describe() const {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "trajectory of %zu samples over %.2f s", samples_.size(),
+                samples_.back().t - samples_.front().t);
+  return buf;
+}
+
+std::vector<TrajectoryReference::Sample> read_trajectory_csv(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open trajectory file");
+  std::vector<TrajectoryReference::Sample> out;
+  std::string line;
+  int lineno = 0;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    if (lineno == 1) {
+      if (line != "t,x,y,theta,v,omega")
+        throw std::runtime_error(path + ":1: header must be 't,x,y,theta,v,omega', got '" + line +
+                                 "'");
+      continue;
+    }
+    double f[6];
+    std::istringstream ss(line);
+    std::string cell;
+    int n = 0;
+    while (std::getline(ss, cell, ',')) {
+      if (n == 6) {
+        n = 7;  // more than six columns
+        break;
+      }
+      char* end = nullptr;
+      f[n] = std::strtod(cell.c_str(), &end);
+      if (cell.empty() || *end != '\0' || !std::isfinite(f[n]))
+        throw std::runtime_error(path + ":" + std::to_string(lineno) + ": bad number '" + cell +
+                                 "' in column " + std::to_string(n + 1));
+      ++n;
+    }
+    if (n != 6)
+      throw std::runtime_error(path + ":" + std::to_string(lineno) + ": expected 6 columns");
+    out.push_back({f[0], f[1], f[2], f[3], f[4], f[5]});
+  }
+  return out;
+}
+
+}  // namespace nmpc
