@@ -1,0 +1,313 @@
+#include "config/config.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <initializer_list>
+#include <sstream>
+
+namespace nmpc::config {
+namespace {
+
+using json = nlohmann::json;
+
+std::string show(const json& v) {
+  std::string s = v.dump();
+  return s.size() > 60 ? s.substr(0, 57) + "..." : s;
+}
+
+// One JSON object at a key path; every read names the path in its error.
+class Obj {
+ public:
+  Obj(const json& j, std::string path, const std::string& origin)
+      : j_(j), path_(std::move(path)), origin_(origin) {
+    if (!j_.is_object()) fail(path_, j_, "an object");
+  }
+
+  [[noreturn]] void fail(const std::string& key_path, const json& v, const std::string& allowed) const {
+    throw ConfigError(origin_ + ": " + (key_path.empty() ? "(top level)" : key_path) + ": " +
+                      show(v) + " is not allowed; expected " + allowed);
+  }
+  std::string key(const std::string& k) const { return path_.empty() ? k : path_ + "." + k; }
+  bool has(const std::string& k) const { return j_.contains(k); }
+  const json& at(const std::string& k) const { return j_.at(k); }
+
+  void only(std::initializer_list<const char*> allowed) const {
+    for (auto it = j_.begin(); it != j_.end(); ++it) {
+      bool ok = false;
+      std::string list;
+      for (const char* a : allowed) {
+        ok = ok || it.key() == a;
+        list += list.empty() ? a : std::string(", ") + a;
+      }
+      if (!ok)
+        throw ConfigError(origin_ + ": " + key(it.key()) + ": unknown key; allowed here: " + list);
+    }
+  }
+
+  void number(const std::string& k, double& out, double lo, double hi, bool lo_open = false) const {
+    if (!has(k)) return;
+    const json& v = at(k);
+    char range[96];
+    std::snprintf(range, sizeof range, "a number in %s%g, %g]", lo_open ? "(" : "[", lo, hi);
+    if (!v.is_number()) fail(key(k), v, range);
+    const double d = v.get<double>();
+    if (!std::isfinite(d) || d > hi || (lo_open ? d <= lo : d < lo)) fail(key(k), v, range);
+    out = d;
+  }
+  void integer(const std::string& k, int& out, int lo, int hi) const {
+    if (!has(k)) return;
+    const json& v = at(k);
+    const std::string range = "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+    if (!v.is_number_integer()) fail(key(k), v, range);
+    const long long i = v.get<long long>();
+    if (i < lo || i > hi) fail(key(k), v, range);
+    out = static_cast<int>(i);
+  }
+  void string(const std::string& k, std::string& out, std::initializer_list<const char*> choices = {}) const {
+    if (!has(k)) return;
+    const json& v = at(k);
+    std::string list;
+    for (const char* c : choices) list += (list.empty() ? "" : " | ") + std::string(c);
+    if (!v.is_string()) fail(key(k), v, choices.size() ? "one of " + list : "a string");
+    const std::string s = v.get<std::string>();
+    if (choices.size()) {
+      bool ok = false;
+      for (const char* c : choices) ok = ok || s == c;
+      if (!ok) fail(key(k), v, "one of " + list);
+    }
+    out = s;
+  }
+  void boolean(const std::string& k, bool& out) const {
+    if (!has(k)) return;
+    if (!at(k).is_boolean()) fail(key(k), at(k), "true or false");
+    out = at(k).get<bool>();
+  }
+  template <std::size_t N>
+  void numbers(const std::string& k, std::array<double, N>& out, double lo, double hi) const {
+    if (!has(k)) return;
+    const json& v = at(k);
+    char what[96];
+    std::snprintf(what, sizeof what, "an array of %zu numbers in [%g, %g]", N, lo, hi);
+    if (!v.is_array() || v.size() != N) fail(key(k), v, what);
+    for (std::size_t i = 0; i < N; ++i) {
+      if (!v[i].is_number()) fail(key(k), v, what);
+      const double d = v[i].get<double>();
+      if (!std::isfinite(d) || d < lo || d > hi) fail(key(k), v, what);
+      out[i] = d;
+    }
+  }
+  void required(const std::string& k) const {
+    if (!has(k)) throw ConfigError(origin_ + ": " + key(k) + ": missing (required)");
+  }
+  const std::string& origin() const { return origin_; }
+
+ private:
+  const json& j_;
+  std::string path_;
+  const std::string& origin_;
+};
+
+constexpr double kBig = 1e6;  // bound on coordinates (m) and such
+
+std::string resolve(const std::string& base_dir, const std::string& p) {
+  if (p.empty() || p[0] == '/' || base_dir.empty()) return p;
+  return base_dir + "/" + p;
+}
+
+void read_endpoint(const Obj& o, Endpoint& e) {
+  o.string("host", e.host);
+  if (e.host.empty()) o.fail(o.key("host"), o.at("host"), "a host name or address");
+  o.integer("port", e.port, 1, 65535);
+}
+
+TaskConfig read_task(const Obj& o, const std::string& base_dir) {
+  TaskConfig t;
+  o.required("type");
+  std::string type;
+  o.string("type", type, {"point", "circle", "trajectory"});
+  if (type == "point") {
+    o.only({"type", "goal"});
+    o.required("goal");
+    t.type = TaskConfig::Type::Point;
+    o.numbers("goal", t.goal, -kBig, kBig);
+  } else if (type == "circle") {
+    o.only({"type", "center", "radius", "w0"});
+    o.required("center");
+    t.type = TaskConfig::Type::Circle;
+    o.numbers("center", t.center, -kBig, kBig);
+    o.number("radius", t.radius_m, 0.0, 1e4, true);
+    o.number("w0", t.w0_radps, -10.0, 10.0);
+  } else {
+    o.only({"type", "file"});
+    o.required("file");
+    t.type = TaskConfig::Type::Trajectory;
+    o.string("file", t.file);
+    t.file = resolve(base_dir, t.file);
+  }
+  return t;
+}
+
+std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& path,
+                                           const std::string& origin) {
+  if (!j.is_array())
+    throw ConfigError(origin + ": " + path + ": " + show(j) + " is not allowed; expected an array of {x, y, r}");
+  std::vector<ObstacleConfig> out;
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    Obj o(j[i], path + "[" + std::to_string(i) + "]", origin);
+    o.only({"x", "y", "r"});
+    o.required("x");
+    o.required("y");
+    o.required("r");
+    ObstacleConfig ob;
+    o.number("x", ob.x, -kBig, kBig);
+    o.number("y", ob.y, -kBig, kBig);
+    o.number("r", ob.r, 0.0, 1e3, true);
+    out.push_back(ob);
+  }
+  return out;
+}
+
+void read_limits(const Obj& o, const char* k, std::array<double, 2>& lim) {
+  o.numbers(k, lim, -100.0, 100.0);
+  // Zero must be inside: it is the braking command.
+  if (o.has(k) && !(lim[0] <= 0.0 && 0.0 <= lim[1] && lim[0] < lim[1]))
+    o.fail(o.key(k), o.at(k), "[lo, hi] with lo <= 0 <= hi and lo < hi");
+}
+
+}  // namespace
+
+TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
+  return read_task(Obj(j, "task", origin), base_dir);
+}
+
+std::vector<ObstacleConfig> parse_obstacles(const json& j, const std::string& origin) {
+  return read_obstacles(j, "obstacles", origin);
+}
+
+Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::parse_error& e) {
+    throw ConfigError(origin + ": not valid JSON: " + e.what());
+  }
+  Config c;
+  c.file = origin;
+  const Obj top(j, "", origin);
+  top.only({"robot", "control", "horizon", "limits", "weights", "stabilizer", "clearance", "task",
+            "obstacles", "solver", "telemetry", "log", "sim", "description"});
+  if (top.has("horizon")) {
+    const Obj o(top.at("horizon"), "horizon", origin);
+    o.only({"dt_s", "steps", "substeps"});
+    o.number("dt_s", c.dt_s, 0.0, 10.0, true);
+    o.integer("steps", c.steps, 1, 1000);
+    o.integer("substeps", c.substeps, 1, 100);
+  }
+  c.robot.status_timeout_s = 3.0 * c.dt_s;
+  if (top.has("robot")) {
+    const Obj o(top.at("robot"), "robot", origin);
+    o.only({"host", "port", "status_timeout_s"});
+    read_endpoint(o, c.robot);
+    o.number("status_timeout_s", c.robot.status_timeout_s, 0.0, 3600.0, true);
+  }
+  if (top.has("control")) {
+    const Obj o(top.at("control"), "control", origin);
+    o.only({"host", "port", "token"});
+    read_endpoint(o, c.control);
+    o.string("token", c.control.token);
+  }
+  if (top.has("limits")) {
+    const Obj o(top.at("limits"), "limits", origin);
+    o.only({"v_mps", "omega_radps"});
+    read_limits(o, "v_mps", c.v_mps);
+    read_limits(o, "omega_radps", c.omega_radps);
+  }
+  if (top.has("weights")) {
+    const Obj o(top.at("weights"), "weights", origin);
+    o.only({"Q", "R"});
+    o.numbers("Q", c.Q, 0.0, 1e8);
+    o.numbers("R", c.R, 0.0, 1e8);
+    if (o.has("R") && !(c.R[0] > 0.0 && c.R[1] > 0.0))
+      o.fail(o.key("R"), o.at("R"), "two numbers > 0 (R must be positive definite)");
+  }
+  if (top.has("stabilizer")) {
+    const Obj o(top.at("stabilizer"), "stabilizer", origin);
+    o.only({"type", "factor"});
+    o.string("type", c.stabilizer, {"terminal_cost", "none"});
+    o.number("factor", c.terminal_factor, 0.0, 1e8);
+  }
+  if (top.has("clearance")) {
+    const Obj o(top.at("clearance"), "clearance", origin);
+    o.only({"between_nodes"});
+    o.boolean("between_nodes", c.continuous_clearance);
+  }
+  if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
+  if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
+  if (top.has("solver")) {
+    const Obj o(top.at("solver"), "solver", origin);
+    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "ipopt"});
+    o.number("tol", c.tol, 0.0, 1.0, true);
+    o.integer("max_iter", c.max_iter, 1, 100000);
+    o.number("budget_s", c.budget_s, 0.0, 60.0, true);
+    o.number("first_budget_s", c.first_budget_s, 0.0, 600.0, true);
+    o.number("accept_violation", c.accept_violation, 0.0, 1.0, true);
+    if (o.has("ipopt")) {
+      const Obj ip(o.at("ipopt"), "solver.ipopt", origin);
+      for (auto it = o.at("ipopt").begin(); it != o.at("ipopt").end(); ++it) {
+        const json& v = it.value();
+        if (v.is_string()) c.ipopt.emplace_back(it.key(), v.get<std::string>());
+        else if (v.is_number_integer()) c.ipopt.emplace_back(it.key(), v.get<int>());
+        else if (v.is_number()) c.ipopt.emplace_back(it.key(), v.get<double>());
+        else ip.fail(ip.key(it.key()), v, "a string or a number (an Ipopt option value)");
+      }
+    }
+  }
+  if (top.has("telemetry")) {
+    const Obj o(top.at("telemetry"), "telemetry", origin);
+    o.only({"csv"});
+    o.string("csv", c.telemetry_csv);
+    c.telemetry_csv = resolve(base_dir, c.telemetry_csv);
+  }
+  if (top.has("log")) {
+    const Obj o(top.at("log"), "log", origin);
+    o.only({"level"});
+    o.string("level", c.log_level, {"trace", "debug", "info", "warn", "error", "off"});
+  }
+  if (top.has("description") && !top.at("description").is_string())
+    top.fail("description", top.at("description"), "a string");
+  if (top.has("sim")) {
+    const Obj o(top.at("sim"), "sim", origin);
+    o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
+            "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv"});
+    SimConfig& s = c.sim;
+    o.numbers("start", s.start, -kBig, kBig);
+    o.string("plant", s.plant, {"perfect", "mobilesim"});
+    o.number("duration_s", s.duration_s, 0.0, 1e7);
+    o.number("noise_xy_m", s.noise_xy_m, 0.0, 10.0);
+    o.number("noise_theta_rad", s.noise_theta_rad, 0.0, 10.0);
+    o.number("dead_time_s", s.dead_time_s, 0.0, 10.0);
+    o.number("accel_v_mps2", s.accel_v_mps2, 0.0, 1e6, true);
+    o.number("accel_omega_radps2", s.accel_omega_radps2, 0.0, 1e6, true);
+    o.number("tau_v_s", s.tau_v_s, 0.0, 100.0);
+    o.number("tau_omega_s", s.tau_omega_s, 0.0, 100.0);
+    int seed = 1;
+    o.integer("seed", seed, 0, 2147483647);
+    s.seed = static_cast<unsigned>(seed);
+    o.string("trajectory_csv", s.trajectory_csv);
+    s.trajectory_csv = resolve(base_dir, s.trajectory_csv);
+  }
+  return c;
+}
+
+Config load_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(path + ": cannot open config file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::size_t slash = path.find_last_of('/');
+  return load_text(ss.str(), path, slash == std::string::npos ? "." : path.substr(0, slash));
+}
+
+}  // namespace nmpc::config

@@ -1,0 +1,97 @@
+// nmpcd configuration: plain data read from one JSON file, validated strictly.
+// Every key is listed in README.md ("Configuration"); an unknown key, a wrong
+// type or an out-of-range value throws ConfigError naming the file, the key
+// path, the value and what is allowed. Depends on nothing else of ours.
+#pragma once
+
+#include <array>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+namespace nmpc::config {
+
+struct ConfigError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct Endpoint {
+  std::string host = "127.0.0.1";
+  int port = 0;
+};
+
+struct RobotConfig : Endpoint {
+  double status_timeout_s = 0.0;  // default 3 * dt_s
+};
+
+struct ControlConfig : Endpoint {
+  std::string token;  // empty: no token required
+};
+
+struct TaskConfig {
+  enum class Type { Point, Circle, Trajectory } type = Type::Point;
+  std::array<double, 3> goal{0, 0, 0};  // point: x, y, theta
+  std::array<double, 2> center{0, 0};   // circle
+  double radius_m = 1.5;
+  double w0_radps = 0.15;
+  std::string file;                     // trajectory CSV, absolute after loading
+};
+
+struct ObstacleConfig {
+  double x = 0, y = 0, r = 0;
+};
+
+struct SimConfig {
+  std::array<double, 3> start{0, 0, 0};
+  std::string plant = "perfect";  // perfect | mobilesim
+  double duration_s = 0.0;        // 0: the scenario's scoring duration
+  double noise_xy_m = -1, noise_theta_rad = -1;  // < 0: the profile's value
+  double dead_time_s = -1, accel_v_mps2 = -1, accel_omega_radps2 = -1;
+  double tau_v_s = -1, tau_omega_s = -1;
+  unsigned seed = 1;
+  std::string trajectory_csv;     // where the fake robot writes the true path
+};
+
+using OptionValue = std::variant<std::string, int, double>;
+
+struct Config {
+  std::string file;  // where it was read from
+  RobotConfig robot{{"127.0.0.1", 7272}, 0.0};
+  ControlConfig control{{"127.0.0.1", 7373}, ""};
+  double dt_s = 0.25;
+  int steps = 20;
+  int substeps = 2;
+  std::array<double, 2> v_mps{-0.3, 0.6};
+  std::array<double, 2> omega_radps{-0.7, 0.7};
+  std::array<double, 3> Q{1, 1, 1};
+  std::array<double, 2> R{1, 1};
+  std::string stabilizer = "terminal_cost";  // terminal_cost | none
+  double terminal_factor = 1000.0;
+  bool continuous_clearance = true;
+  TaskConfig task;
+  std::vector<ObstacleConfig> obstacles;
+  double tol = 1e-8;
+  int max_iter = 100;
+  double budget_s = 0.1;
+  double first_budget_s = 1.0;
+  double accept_violation = 1e-5;
+  std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
+  std::string telemetry_csv;  // empty: no telemetry
+  std::string log_level = "info";
+  SimConfig sim;
+};
+
+// Reads and validates; relative file paths resolve against the file's folder.
+Config load_file(const std::string& path);
+// Same, from JSON text; `origin` names the source in messages, `base_dir`
+// resolves relative paths.
+Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir);
+// Validates one task object (as in the config's "task", or a control request).
+TaskConfig parse_task(const nlohmann::json& j, const std::string& origin, const std::string& base_dir);
+std::vector<ObstacleConfig> parse_obstacles(const nlohmann::json& j, const std::string& origin);
+
+}  // namespace nmpc::config

@@ -1,0 +1,87 @@
+#include "daemon/setup.hpp"
+
+#include <cmath>
+
+namespace nmpc {
+
+MpcSettings mpc_settings(const config::Config& c) {
+  MpcSettings s;
+  s.ocp.steps = c.steps;
+  s.ocp.dt_s = c.dt_s;
+  s.ocp.Q = c.Q;
+  s.ocp.R = c.R;
+  s.ocp.u_min = {c.v_mps[0], c.omega_radps[0]};
+  s.ocp.u_max = {c.v_mps[1], c.omega_radps[1]};
+  s.ocp.stabilizer = c.stabilizer == "none" ? Stabilizer::None : Stabilizer::TerminalCost;
+  s.ocp.terminal_factor = c.terminal_factor;
+  s.ocp.continuous_clearance = c.continuous_clearance;
+  s.substeps = c.substeps;
+  s.solver.tol = c.tol;
+  s.solver.max_iter = c.max_iter;
+  for (const auto& [name, value] : c.ipopt) s.solver.options.push_back({name, value});
+  s.budget_s = c.budget_s;
+  s.first_budget_s = c.first_budget_s;
+  s.accept_violation = c.accept_violation;
+  return s;
+}
+
+std::shared_ptr<const Reference> make_reference(const config::TaskConfig& t) {
+  using T = config::TaskConfig::Type;
+  switch (t.type) {
+    case T::Point: return std::make_shared<GoalReference>(t.goal[0], t.goal[1], t.goal[2]);
+    case T::Circle:
+      return std::make_shared<CircleReference>(t.center[0], t.center[1], t.radius_m, t.w0_radps);
+    case T::Trajectory:
+      try {
+        return std::make_shared<TrajectoryReference>(read_trajectory_csv(t.file));
+      } catch (const std::exception& e) {
+        throw config::ConfigError(std::string("task.file: ") + e.what());
+      }
+  }
+  throw config::ConfigError("task.type: unknown");
+}
+
+std::vector<Obstacle> make_obstacles(const std::vector<config::ObstacleConfig>& obs) {
+  std::vector<Obstacle> out;
+  for (const auto& o : obs) out.push_back({o.x, o.y, o.r});
+  return out;
+}
+
+sim::PlantSettings plant_settings(const config::SimConfig& s) {
+  sim::PlantSettings p = s.plant == "mobilesim" ? sim::mobilesim_profile() : sim::PlantSettings{};
+  if (s.plant == "mobilesim") {
+    // Localization noise of the order the thesis saw indoors.
+    p.noise_xy_m = 0.005;
+    p.noise_theta_rad = 0.005;
+  }
+  auto set = [](double& field, double v) {
+    if (v >= 0) field = v;
+  };
+  set(p.noise_xy_m, s.noise_xy_m);
+  set(p.noise_theta_rad, s.noise_theta_rad);
+  set(p.dead_time_s, s.dead_time_s);
+  set(p.tau_v_s, s.tau_v_s);
+  set(p.tau_omega_s, s.tau_omega_s);
+  if (s.accel_v_mps2 > 0) p.accel_v_mps2 = s.accel_v_mps2;
+  if (s.accel_omega_radps2 > 0) p.accel_omega_radps2 = s.accel_omega_radps2;
+  p.seed = s.seed;
+  return p;
+}
+
+double scoring_duration_s(const config::Config& c) {
+  if (c.sim.duration_s > 0) return c.sim.duration_s;
+  using T = config::TaskConfig::Type;
+  switch (c.task.type) {
+    case T::Point: return 120.0;
+    case T::Circle: return 2.0 * 2.0 * kPi / std::fabs(c.task.w0_radps);
+    case T::Trajectory: return read_trajectory_csv(c.task.file).back().t + 10.0;
+  }
+  return 120.0;
+}
+
+std::unique_ptr<MpcController> make_controller(const config::Config& c) {
+  return std::make_unique<MpcController>(mpc_settings(c), make_reference(c.task),
+                                         make_obstacles(c.obstacles));
+}
+
+}  // namespace nmpc
