@@ -1,0 +1,61 @@
+// Config loading: every shipped scenario loads; bad input names file, key, value.
+#include <catch2/catch.hpp>
+
+#include "config/config.hpp"
+#include "daemon/setup.hpp"
+
+using namespace nmpc;
+using config::ConfigError;
+
+namespace {
+const std::string kDir = std::string(NMPC_SOURCE_DIR) + "/config/scenarios/";
+config::Config text(const std::string& t) { return config::load_text(t, "test.json", "/base"); }
+}  // namespace
+
+TEST_CASE("Every thesis scenario file loads and builds a controller") {
+  for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
+    INFO(id);
+    const config::Config c = config::load_file(kDir + id + ".json");
+    CHECK(c.file == kDir + id + ".json");
+    CHECK_NOTHROW(make_controller(c));
+  }
+  const config::Config c = config::load_file(kDir + "ps-obst.json");
+  CHECK(c.steps == 20);
+  CHECK(c.dt_s == 0.25);
+  CHECK(c.obstacles.size() == 3);
+  CHECK(c.robot.status_timeout_s == Approx(0.75));  // default 3 dt
+  CHECK(c.sim.start[0] == Approx(0.9782));
+}
+
+TEST_CASE("Config errors name the file, the key path, the value and what is allowed") {
+  CHECK_THROWS_WITH(text(R"({"horizon": {"dt_s": 0.25, "stepz": 3}})"),
+                    Catch::Contains("test.json") && Catch::Contains("horizon.stepz") &&
+                        Catch::Contains("unknown key") && Catch::Contains("steps"));
+  CHECK_THROWS_WITH(text(R"({"horizon": {"steps": "twenty"}})"),
+                    Catch::Contains("horizon.steps") && Catch::Contains("\"twenty\"") &&
+                        Catch::Contains("an integer in [1, 1000]"));
+  CHECK_THROWS_WITH(text(R"({"limits": {"v_mps": [0.2, 0.6]}})"),
+                    Catch::Contains("limits.v_mps") && Catch::Contains("lo <= 0 <= hi"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": -1}]})"),
+                    Catch::Contains("obstacles[0].r") && Catch::Contains("-1"));
+  CHECK_THROWS_WITH(text(R"({"task": {"type": "spiral"}})"),
+                    Catch::Contains("task.type") && Catch::Contains("point | circle | trajectory"));
+  CHECK_THROWS_WITH(text(R"({"task": {"type": "point"}})"), Catch::Contains("task.goal: missing"));
+  CHECK_THROWS_WITH(text(R"({"robot": {"port": 70000}})"), Catch::Contains("robot.port"));
+  CHECK_THROWS_WITH(text("{\"weights\": {\"R\": [0, 1]}}"), Catch::Contains("weights.R"));
+  CHECK_THROWS_WITH(text("{ not json"), Catch::Contains("test.json: not valid JSON"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"ipopt": {"mu_init": [1]}}})"), Catch::Contains("solver.ipopt.mu_init"));
+  CHECK_THROWS_WITH(config::load_file("/nonexistent/x.json"), Catch::Contains("/nonexistent/x.json: cannot open"));
+}
+
+TEST_CASE("Relative paths resolve against the config file's folder") {
+  const config::Config c = text(R"({"task": {"type": "trajectory", "file": "ref.csv"}, "telemetry": {"csv": "run.csv"}})");
+  CHECK(c.task.file == "/base/ref.csv");
+  CHECK(c.telemetry_csv == "/base/run.csv");
+}
+
+TEST_CASE("Ipopt options from the config reach the solver and are checked there") {
+  config::Config c = config::load_file(kDir + "ps-mocap.json");
+  c.ipopt = {{"bogus_option", 3}};
+  CHECK_THROWS_WITH(make_controller(c), Catch::Contains("bogus_option"));
+}

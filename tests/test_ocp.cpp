@@ -1,0 +1,222 @@
+// The transcription: every derivative block against finite differences,
+// Ipopt's own second-order derivative checker, a problem with a known optimum,
+// and the between-node clearance bound.
+#include <catch2/catch.hpp>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <random>
+
+#include "solver/ipopt_solver.hpp"
+#include "solver/ocp.hpp"
+
+using namespace nmpc;
+
+namespace {
+
+OcpSettings small_settings() {
+  OcpSettings s;
+  s.steps = 5;
+  s.dt_s = 0.3;
+  s.Q = {3, 2, 0.5};
+  s.R = {4, 5};
+  return s;
+}
+
+// A point away from any symmetry: states and controls all non-zero.
+std::vector<double> test_point(const Ocp& ocp, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> d(-1.0, 1.0);
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z(L.n_vars());
+  for (double& v : z) v = d(rng);
+  for (int k = 0; k <= L.N; ++k) z[L.x(k) + 2] = 2.5 + 0.3 * d(rng);
+  return z;
+}
+
+Ocp make_ocp(const OcpSettings& s) {
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  Ocp ocp(model, s, {{0.2, 0.1, 0.3}, {-0.5, 0.4, 0.2}});
+  const CircleReference circle(0.1, -0.2, 1.5, 0.15);
+  for (int k = 0; k <= s.steps; ++k) ocp.refs()[k] = circle.at(2.0 + k * s.dt_s);
+  const double x0[3] = {0.1, 0.2, 2.6};
+  ocp.set_initial_state(x0);
+  return ocp;
+}
+
+// Dense Lagrangian Hessian from the sparse lower triangle.
+Eigen::MatrixXd dense_hessian(Ocp& ocp, const std::vector<double>& z, double sigma,
+                              const std::vector<double>& lambda) {
+  const OcpLayout& L = ocp.layout();
+  std::vector<int> r(L.nnz_hess()), c(L.nnz_hess());
+  std::vector<double> v(L.nnz_hess());
+  ocp.hessian_structure(r.data(), c.data());
+  ocp.invalidate();
+  ocp.hessian_values(z.data(), sigma, lambda.data(), v.data());
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(L.n_vars(), L.n_vars());
+  for (int i = 0; i < L.nnz_hess(); ++i) {
+    REQUIRE(r[i] >= c[i]);  // lower triangle only
+    H(r[i], c[i]) += v[i];
+    if (r[i] != c[i]) H(c[i], r[i]) += v[i];
+  }
+  return H;
+}
+
+Eigen::MatrixXd dense_jacobian(Ocp& ocp, const std::vector<double>& z) {
+  const OcpLayout& L = ocp.layout();
+  std::vector<int> r(L.nnz_jac()), c(L.nnz_jac());
+  std::vector<double> v(L.nnz_jac());
+  ocp.jacobian_structure(r.data(), c.data());
+  ocp.invalidate();
+  ocp.jacobian_values(z.data(), v.data());
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(L.n_cons(), L.n_vars());
+  for (int i = 0; i < L.nnz_jac(); ++i) J(r[i], c[i]) += v[i];
+  return J;
+}
+
+Eigen::VectorXd lagrangian_gradient(Ocp& ocp, const std::vector<double>& z, double sigma,
+                                    const std::vector<double>& lambda) {
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> g(L.n_vars());
+  ocp.gradient(z.data(), g.data());
+  const Eigen::VectorXd lam = Eigen::Map<const Eigen::VectorXd>(lambda.data(), L.n_cons());
+  return sigma * Eigen::Map<Eigen::VectorXd>(g.data(), L.n_vars()) +
+         dense_jacobian(ocp, z).transpose() * lam;
+}
+
+}  // namespace
+
+TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
+  Ocp ocp = make_ocp(small_settings());
+  const OcpLayout& L = ocp.layout();
+  const std::vector<double> z = test_point(ocp, 7);
+  std::vector<double> grad(L.n_vars());
+  ocp.gradient(z.data(), grad.data());
+  const Eigen::MatrixXd J = dense_jacobian(ocp, z);
+  const double h = 1e-6;
+  for (int c = 0; c < L.n_vars(); ++c) {
+    std::vector<double> zp = z, zm = z;
+    zp[c] += h;
+    zm[c] -= h;
+    INFO("variable " << c);
+    CHECK(grad[c] == Approx((ocp.objective(zp.data()) - ocp.objective(zm.data())) / (2 * h)).margin(1e-6));
+    std::vector<double> gp(L.n_cons()), gm(L.n_cons());
+    ocp.constraints(zp.data(), gp.data());
+    ocp.constraints(zm.data(), gm.data());
+    for (int r = 0; r < L.n_cons(); ++r) CHECK(J(r, c) == Approx((gp[r] - gm[r]) / (2 * h)).margin(1e-6));
+  }
+}
+
+TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
+  Ocp ocp = make_ocp(small_settings());
+  const OcpLayout& L = ocp.layout();
+  const std::vector<double> z = test_point(ocp, 11);
+  std::vector<double> lambda(L.n_cons());
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> d(-2.0, 2.0);
+  for (double& l : lambda) l = d(rng);
+  const double sigma = 0.7;
+  const Eigen::MatrixXd H = dense_hessian(ocp, z, sigma, lambda);
+  const double h = 1e-6;
+  double worst = 0.0;
+  for (int c = 0; c < L.n_vars(); ++c) {
+    std::vector<double> zp = z, zm = z;
+    zp[c] += h;
+    zm[c] -= h;
+    const Eigen::VectorXd col =
+        (lagrangian_gradient(ocp, zp, sigma, lambda) - lagrangian_gradient(ocp, zm, sigma, lambda)) / (2 * h);
+    worst = std::max(worst, (H.col(c) - col).cwiseAbs().maxCoeff());
+  }
+  CHECK(worst < 1e-6);
+  CHECK(H.norm() > 1.0);  // the check is not vacuous
+}
+
+TEST_CASE("Ipopt's second-order derivative checker finds no error") {
+  OcpSettings s = small_settings();
+  Ocp ocp = make_ocp(s);
+  IpoptSolver solver(ocp, SolverSettings{});
+  const std::vector<double> z = test_point(ocp, 5);
+  std::copy(z.begin(), z.end(), solver.z().begin());
+  // x_0 must sit at its fixed value for Ipopt to accept the point as given.
+  std::copy(ocp.initial_state(), ocp.initial_state() + 3, solver.z().begin());
+  const std::string report = solver.derivative_test(1e-7, 1e-5);
+  INFO(report);
+  REQUIRE(report.find("Starting derivative checker for second derivatives") != std::string::npos);
+  CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
+}
+
+TEST_CASE("OCP with a known optimum: one interval, terminal cost, straight ahead") {
+  // Start at the origin facing +x, goal (g, 0, 0), N = 1. By symmetry omega = 0
+  // and x_1 = (v dt, 0, 0), so J(v) = Q0 g^2 + R0 v^2 + P0 (g - v dt)^2 with
+  // minimiser v* = P0 g dt / (R0 + P0 dt^2).
+  OcpSettings s;
+  s.steps = 1;
+  s.dt_s = 0.5;
+  s.Q = {1, 1, 1};
+  s.R = {2, 3};
+  s.terminal_factor = 4.0;
+  s.u_min = {-1.0, -1.0};
+  s.u_max = {1.0, 1.0};
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 1);
+  const double g = 0.8;
+  const double P0 = 4.0, R0 = 2.0, dt = 0.5;
+  const double v_star = P0 * g * dt / (R0 + P0 * dt * dt);
+
+  Ocp ocp(model, s, {});
+  ocp.refs()[0] = ocp.refs()[1] = {g, 0.0, 0.0, 0.0, 0.0};
+  const double x0[3] = {0, 0, 0};
+  ocp.set_initial_state(x0);
+  IpoptSolver solver(ocp, SolverSettings{});
+  const SolveReport r = solver.solve(10.0, false);
+  REQUIRE(r.status == SolveStatus::Converged);
+  const OcpLayout& L = ocp.layout();
+  CHECK(solver.z()[L.u(0)] == Approx(v_star).epsilon(1e-7));
+  CHECK(std::fabs(solver.z()[L.u(0) + 1]) < 1e-8);
+  CHECK(r.cost == Approx(g * g + R0 * v_star * v_star + P0 * std::pow(g - v_star * dt, 2)).epsilon(1e-8));
+
+  // With an active bound the optimum sits on it, with a positive bound multiplier.
+  s.u_max = {0.3, 1.0};
+  Ocp bounded(model, s, {});
+  bounded.refs()[0] = bounded.refs()[1] = {g, 0.0, 0.0, 0.0, 0.0};
+  bounded.set_initial_state(x0);
+  IpoptSolver solver2(bounded, SolverSettings{});
+  REQUIRE(solver2.solve(10.0, false).status == SolveStatus::Converged);
+  CHECK(solver2.z()[L.u(0)] == Approx(0.3).epsilon(1e-6));
+  CHECK(solver2.z_upper()[L.u(0)] > 1e-3);
+}
+
+TEST_CASE("Obstacle node radius keeps every arc between feasible nodes clear") {
+  OcpSettings s;
+  s.dt_s = 0.25;
+  s.u_min = {-0.3, -0.7};
+  s.u_max = {0.6, 0.7};
+  const double r = 0.5;
+  const double R = obstacle_node_radius(r, s);
+  CHECK(R > r);
+  CHECK(R - r < 0.01);  // a few mm, not a crude inflation
+  std::mt19937 rng(42);
+  std::uniform_real_distribution<double> uv(s.u_min[0], s.u_max[0]), uw(s.u_min[1], s.u_max[1]),
+      ang(-kPi, kPi);
+  double closest = 1e9;
+  int tried = 0;
+  for (int n = 0; n < 200000; ++n) {
+    // Start on or just outside the node circle, heading anywhere.
+    const double a = ang(rng), th = ang(rng), v = uv(rng), w = uw(rng);
+    const double x0 = R * std::cos(a), y0 = R * std::sin(a);
+    // End node of the arc.
+    const double t1 = th + w * s.dt_s;
+    const double ex = std::fabs(w) < 1e-9 ? x0 + v * s.dt_s * std::cos(th) : x0 + v / w * (std::sin(t1) - std::sin(th));
+    const double ey = std::fabs(w) < 1e-9 ? y0 + v * s.dt_s * std::sin(th) : y0 - v / w * (std::cos(t1) - std::cos(th));
+    if (std::hypot(ex, ey) < R) continue;  // end node infeasible: not a case the bound covers
+    ++tried;
+    for (int i = 1; i < 50; ++i) {
+      const double t = s.dt_s * i / 50.0, ti = th + w * t;
+      const double px = std::fabs(w) < 1e-9 ? x0 + v * t * std::cos(th) : x0 + v / w * (std::sin(ti) - std::sin(th));
+      const double py = std::fabs(w) < 1e-9 ? y0 + v * t * std::sin(th) : y0 - v / w * (std::cos(ti) - std::cos(th));
+      closest = std::min(closest, std::hypot(px, py));
+    }
+  }
+  CHECK(tried > 10000);
+  CHECK(closest >= r);
+  CHECK(closest < r + 0.003);  // and the bound is nearly tight
+}
