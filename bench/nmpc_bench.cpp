@@ -1,0 +1,90 @@
+// nmpc-bench: per-tick solve time of the controller, closed loop on the
+// simulated plant, one JSON line per case.
+//
+//   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]
+//
+// Cases: every thesis scenario (perfect plant), then a sweep over the horizon
+// N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
+// small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal.
+// Compare ratios within one run: the machine is shared and noisy.
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <string>
+
+#include "config/config.hpp"
+#include "daemon/setup.hpp"
+#include "sim/closed_loop.hpp"
+
+using namespace nmpc;
+
+namespace {
+
+std::string g_only;  // run only the cases whose name contains this
+
+void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
+  const sim::TimingScore t = sim::score_timing(log);
+  std::printf(
+      "{\"case\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, \"median_ms\": %.3f, "
+      "\"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
+      "\"iters_max\": %d, \"callback_share\": %.3f, \"fallbacks\": %d}\n",
+      name.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms, t.p90_ms, t.p99_ms,
+      t.max_ms, t.iters_median, t.iters_max, t.callback_share, t.fallbacks);
+  std::fflush(stdout);
+}
+
+sim::RunLog run(const config::Config& c, double duration_s) {
+  auto mpc = make_controller(c);
+  sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  return sim::run_closed_loop(*mpc, plant, duration_s);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string dir = std::string(NMPC_SOURCE_DIR) + "/config/scenarios";
+  bool quick = false;
+  for (int i = 1; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--quick")) {
+      quick = true;
+    } else if (!std::strcmp(argv[i], "--only") && i + 1 < argc) {
+      g_only = argv[++i];
+    } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
+      dir = argv[++i];
+    } else {
+      std::fprintf(stderr, "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]\n");
+      return 2;
+    }
+  }
+  try {
+    for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
+      if (std::string(id).find(g_only) == std::string::npos) continue;
+      const config::Config c = config::load_file(dir + "/" + id + ".json");
+      const double d = scoring_duration_s(c);
+      report(id, c, run(c, quick ? std::min(d, 20.0) : d));
+    }
+    const config::Config base = config::load_file(dir + "/ps-obst.json");
+    for (int N : {10, 20, 40, 80, 160}) {
+      for (int n_obs : {0, 3, 10, 30}) {
+        const std::string name = "sweep-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
+        if (name.find(g_only) == std::string::npos) continue;
+        config::Config c = base;
+        c.steps = N;
+        c.sim.noise_xy_m = 0.002;
+        c.sim.noise_theta_rad = 0.002;
+        c.obstacles.resize(std::min(n_obs, 3));
+        // Further obstacles away from the route, so the problem stays the same
+        // task with more (mostly inactive) constraints.
+        std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
+        std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
+        while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
+        report(name, c, run(c, quick ? 10.0 : 60.0));
+      }
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
