@@ -41,6 +41,10 @@ target_link_libraries(nmpc_sim PUBLIC nmpc_solver)
 add_library(nmpc_app daemon/setup.cpp)
 target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_sim)
 
+# In-process lockstep scenario runner (used by scripts/run_scenario.sh).
+add_executable(nmpc-scenario sim/nmpc_scenario.cpp)
+target_link_libraries(nmpc-scenario PRIVATE nmpc_app)
+
 if(NMPC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
