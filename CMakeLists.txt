@@ -16,6 +16,8 @@ pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(Threads REQUIRED)
 
 add_compile_options(-Wall -Wextra)
 
@@ -40,6 +42,21 @@ target_link_libraries(nmpc_sim PUBLIC nmpc_solver)
 # app: config -> controller and plant settings (shared by nmpcd, the fake robot, tests, bench).
 add_library(nmpc_app daemon/setup.cpp)
 target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_sim)
+
+# protocol: robot-link line codec (depends on nothing else of ours).
+add_library(nmpc_protocol protocol/robot_link.cpp)
+target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
+# nmpcd: the daemon.
+add_library(nmpc_daemon daemon/service.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp)
+target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
+target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
+add_executable(nmpcd daemon/main.cpp)
+target_link_libraries(nmpcd PRIVATE nmpc_daemon)
+
+# Fake robot: a protocol-v1 robot bridge around the simulated plant.
+add_executable(nmpc-fake-robot sim/fake_robot.cpp)
+target_link_libraries(nmpc-fake-robot PRIVATE nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 
 # In-process lockstep scenario runner (used by scripts/run_scenario.sh).
 add_executable(nmpc-scenario sim/nmpc_scenario.cpp)

@@ -1,6 +1,7 @@
 #include "solver/ipopt_solver.hpp"
 
 #include <IpIpoptApplication.hpp>
+#include <IpoptConfig.h>
 #include <IpSolveStatistics.hpp>
 #include <IpTNLP.hpp>
 #include <spdlog/spdlog.h>
@@ -71,6 +72,8 @@ void set_option(Ipopt::OptionsList& opts, const IpoptOption& o) {
 }
 
 }  // namespace
+
+const char* ipopt_version() { return IPOPT_VERSION; }
 
 const char* to_string(SolveStatus s) {
   switch (s) {

@@ -26,6 +26,8 @@ enum class SolveStatus {
   Error,          // invalid numbers, exceptions, internal errors
 };
 const char* to_string(SolveStatus s);
+// Version of the Ipopt library this was built against, e.g. "3.11.9".
+const char* ipopt_version();
 
 struct IpoptOption {
   std::string name;

@@ -1,0 +1,64 @@
+// nmpcd: NMPC daemon for nonholonomic wheeled robots.
+//   nmpcd --config FILE | --check-config FILE | --help | --version
+#include <spdlog/spdlog.h>
+
+#include <boost/asio.hpp>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "config/config.hpp"
+#include "daemon/service.hpp"
+#include "daemon/setup.hpp"
+
+namespace {
+
+const char* kUsage =
+    "usage: nmpcd --config FILE        run the controller\n"
+    "       nmpcd --check-config FILE  validate FILE (and its Ipopt options, trajectory file) and exit\n"
+    "       nmpcd --help | --version\n"
+    "\n"
+    "nmpcd connects to the robot bridge at robot.host:robot.port (protocol v1, see README),\n"
+    "answers every STATUS with CMD or STOP, and serves the JSON control API on\n"
+    "control.host:control.port. SIGINT/SIGTERM send STOP shutdown to the robot and exit 0.\n";
+
+spdlog::level::level_enum level_of(const std::string& s) {
+  return spdlog::level::from_str(s);  // validated by the config loader
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc == 2 && (!std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h"))) {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  if (argc == 2 && !std::strcmp(argv[1], "--version")) {
+    std::printf("nmpcd %s (Ipopt %s)\n", NMPCD_VERSION, nmpc::ipopt_version());
+    return 0;
+  }
+  if (argc != 3 || (std::strcmp(argv[1], "--config") && std::strcmp(argv[1], "--check-config"))) {
+    std::fputs(kUsage, stderr);
+    return 2;
+  }
+  const bool check_only = !std::strcmp(argv[1], "--check-config");
+  try {
+    nmpc::config::Config cfg = nmpc::config::load_file(argv[2]);
+    spdlog::set_level(level_of(cfg.log_level));
+    if (check_only) {
+      nmpc::make_controller(cfg);  // Ipopt options and the trajectory file are checked here
+      std::printf("%s: ok\n", argv[2]);
+      return 0;
+    }
+    boost::asio::io_context io;
+    nmpc::Service service(io, std::move(cfg));
+    service.start();
+    io.run();
+    spdlog::info("nmpcd: stopped");
+    return 0;
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    std::fprintf(stderr, "nmpcd: %s\n", e.what());
+    return 1;
+  }
+}

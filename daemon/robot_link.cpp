@@ -1,0 +1,200 @@
+#include "daemon/robot_link.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+
+namespace nmpc {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+
+namespace {
+constexpr double kBackoffMin_s = 0.2, kBackoffMax_s = 5.0;
+constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not read is dropped
+std::chrono::steady_clock::duration seconds(double s) {
+  return std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(s));
+}
+}  // namespace
+
+RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s,
+                     StatusHandler on_status)
+    : io_(io),
+      host_(std::move(host)),
+      port_(port),
+      status_timeout_s_(status_timeout_s),
+      on_status_(std::move(on_status)),
+      socket_(io),
+      resolver_(io),
+      reconnect_timer_(io),
+      watchdog_(io) {}
+
+void RobotLink::start() { connect(); }
+
+void RobotLink::connect() {
+  if (stopped_) return;
+  resolver_.async_resolve(host_, std::to_string(port_), [this](boost::system::error_code ec, tcp::resolver::results_type eps) {
+    if (stopped_) return;
+    if (ec) {
+      spdlog::warn("robot link: cannot resolve {}:{}: {}", host_, port_, ec.message());
+      schedule_reconnect();
+      return;
+    }
+    asio::async_connect(socket_, eps, [this](boost::system::error_code ec2, const tcp::endpoint&) {
+      if (stopped_) return;
+      if (ec2) {
+        spdlog::debug("robot link: connect to {}:{} failed: {}", host_, port_, ec2.message());
+        boost::system::error_code ignored;
+        socket_.close(ignored);
+        schedule_reconnect();
+        return;
+      }
+      on_connected();
+    });
+  });
+}
+
+void RobotLink::schedule_reconnect() {
+  if (stopped_) return;
+  reconnect_timer_.expires_after(seconds(backoff_s_));
+  backoff_s_ = std::min(2.0 * backoff_s_, kBackoffMax_s);
+  reconnect_timer_.async_wait([this](boost::system::error_code ec) {
+    if (stopped_ || ec) return;
+    connect();
+  });
+}
+
+void RobotLink::on_connected() {
+  connected_ = true;
+  ++connections_;
+  backoff_s_ = kBackoffMin_s;
+  have_t_ = false;  // a reconnected robot may have restarted its clock
+  stale_sent_ = false;
+  lines_.clear();
+  boost::system::error_code ec;
+  socket_.set_option(tcp::no_delay(true), ec);
+  spdlog::info("robot link: connected to {}:{}", host_, port_);
+  send(protocol::kHello);
+  arm_watchdog();
+  read();
+}
+
+void RobotLink::read() {
+  socket_.async_read_some(asio::buffer(read_buf_), [this](boost::system::error_code ec, std::size_t n) {
+    if (stopped_) return;
+    if (ec) {
+      drop(ec == asio::error::eof ? "bridge closed the connection" : ec.message());
+      return;
+    }
+    lines_.feed(read_buf_, n, [this](const protocol::LineBuffer::Line& l) { on_line(l); });
+    if (connected_) read();
+  });
+}
+
+void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
+  if (!connected_) return;
+  auto reject = [this](const std::string& reason, const std::string& text) {
+    spdlog::warn("robot link: rejected line: {} ({})", reason, text);
+    send(protocol::format_err(reason, text));
+    send(protocol::format_stop("bad_status"));
+  };
+  if (line.too_long) {
+    reject("too_long", "line longer than 256 bytes");
+    return;
+  }
+  const protocol::BridgeMessage m = protocol::parse_bridge_line(line.text);
+  if (std::holds_alternative<protocol::Empty>(m)) return;
+  if (const auto* bad = std::get_if<protocol::Invalid>(&m)) {
+    reject(bad->reason, bad->text);
+    return;
+  }
+  const protocol::Status& s = std::get<protocol::Status>(m);
+  if (have_t_ && !(s.t > last_t_)) {
+    reject("t_not_increasing", "t " + s.t_text + " is not after the previous status");
+    return;
+  }
+  have_t_ = true;
+  last_t_ = s.t;
+  stale_sent_ = false;
+  arm_watchdog();
+  send(on_status_(s));
+}
+
+void RobotLink::arm_watchdog() {
+  watchdog_.expires_after(seconds(status_timeout_s_));
+  watchdog_.async_wait([this](boost::system::error_code ec) {
+    if (stopped_ || ec || !connected_ || stale_sent_) return;
+    stale_sent_ = true;
+    spdlog::warn("robot link: no valid STATUS for {:.3f} s: sent STOP stale", status_timeout_s_);
+    send(protocol::format_stop("stale"));
+  });
+}
+
+void RobotLink::send(std::string line) {
+  if (!connected_) return;
+  queued_bytes_ += line.size();
+  write_queue_.push_back(std::move(line));
+  if (queued_bytes_ > kMaxQueuedBytes) {
+    drop("bridge is not reading (write queue over 64 KiB)");
+    return;
+  }
+  if (!writing_) write_next();
+}
+
+void RobotLink::write_next() {
+  if (write_queue_.empty() || !connected_) {
+    writing_ = false;
+    return;
+  }
+  writing_ = true;
+  asio::async_write(socket_, asio::buffer(write_queue_.front()), [this](boost::system::error_code ec, std::size_t) {
+    if (stopped_) return;
+    if (ec) {
+      writing_ = false;
+      drop("write failed: " + ec.message());
+      return;
+    }
+    if (!write_queue_.empty()) {
+      queued_bytes_ -= write_queue_.front().size();
+      write_queue_.pop_front();
+    }
+    write_next();
+  });
+}
+
+void RobotLink::drop(const std::string& why) {
+  if (!connected_) return;
+  spdlog::warn("robot link: connection to {}:{} lost: {}; reconnecting", host_, port_, why);
+  connected_ = false;
+  boost::system::error_code ec;
+  socket_.close(ec);
+  watchdog_.cancel();
+  write_queue_.clear();
+  queued_bytes_ = 0;
+  writing_ = false;  // the pending write completes with operation_aborted
+  schedule_reconnect();
+}
+
+void RobotLink::shutdown(const std::string& reason) {
+  if (stopped_) return;
+  if (connected_) {
+    // Immediate write of the final STOP. The socket is put in non-blocking
+    // mode, so a bridge that does not read cannot hold the shutdown: the line
+    // is then lost and the log says so.
+    const std::string line = protocol::format_stop(reason);
+    boost::system::error_code ec;
+    socket_.non_blocking(true, ec);
+    asio::write(socket_, asio::buffer(line), ec);
+    if (ec) spdlog::warn("robot link: could not send STOP {}: {}", reason, ec.message());
+    else spdlog::info("robot link: sent STOP {}", reason);
+  }
+  stopped_ = true;
+  connected_ = false;
+  boost::system::error_code ec;
+  socket_.close(ec);
+  reconnect_timer_.cancel();
+  watchdog_.cancel();
+  resolver_.cancel();
+}
+
+}  // namespace nmpc

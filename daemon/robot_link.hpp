@@ -1,0 +1,71 @@
+// nmpcd's side of the robot link: a TCP client to the robot bridge.
+//
+//   connect ──ok──> send HELLO, read loop ──EOF/error──> close ──backoff──> connect
+//      └─fail──> backoff (0.2 s doubling to 5 s) ──> connect
+//   read loop: bytes -> LineBuffer -> on_line -> reply lines -> bounded write queue
+//   watchdog:  no valid STATUS for status_timeout_s -> "STOP stale" once
+//
+// Every handler starts with `if (stopped_) return;`. One thread (the
+// io_context's) runs everything, so no locks.
+#pragma once
+
+#include <boost/asio.hpp>
+
+#include <deque>
+#include <functional>
+#include <string>
+
+#include "protocol/robot_link.hpp"
+
+namespace nmpc {
+
+class RobotLink {
+ public:
+  // Handles one valid STATUS (t already checked increasing); returns the reply line.
+  using StatusHandler = std::function<std::string(const protocol::Status&)>;
+
+  RobotLink(boost::asio::io_context& io, std::string host, int port, double status_timeout_s,
+            StatusHandler on_status);
+
+  void start();
+  // Sends "STOP <reason>" now (blocking, short timeout) if connected, then stops.
+  void shutdown(const std::string& reason);
+
+  bool connected() const { return connected_; }
+  int connections() const { return connections_; }
+
+ private:
+  void connect();
+  void schedule_reconnect();
+  void on_connected();
+  void read();
+  void on_line(const protocol::LineBuffer::Line& line);
+  void send(std::string line);
+  void write_next();
+  void drop(const std::string& why);
+  void arm_watchdog();
+
+  boost::asio::io_context& io_;
+  std::string host_;
+  int port_;
+  double status_timeout_s_;
+  StatusHandler on_status_;
+
+  boost::asio::ip::tcp::socket socket_;
+  boost::asio::ip::tcp::resolver resolver_;
+  boost::asio::steady_timer reconnect_timer_, watchdog_;
+  double backoff_s_ = 0.2;
+  bool stopped_ = false;
+  bool connected_ = false;
+  int connections_ = 0;
+  bool stale_sent_ = false;
+  bool have_t_ = false;
+  double last_t_ = 0.0;
+  protocol::LineBuffer lines_;
+  char read_buf_[4096];
+  std::deque<std::string> write_queue_;
+  std::size_t queued_bytes_ = 0;
+  bool writing_ = false;
+};
+
+}  // namespace nmpc

@@ -1,0 +1,183 @@
+#include "daemon/service.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <csignal>
+
+#include "daemon/setup.hpp"
+
+namespace nmpc {
+
+using nlohmann::json;
+
+namespace {
+
+json task_to_json(const config::TaskConfig& t) {
+  using T = config::TaskConfig::Type;
+  switch (t.type) {
+    case T::Point: return {{"type", "point"}, {"goal", t.goal}};
+    case T::Circle: return {{"type", "circle"}, {"center", t.center}, {"radius", t.radius_m}, {"w0", t.w0_radps}};
+    case T::Trajectory: return {{"type", "trajectory"}, {"file", t.file}};
+  }
+  return nullptr;
+}
+
+json obstacles_to_json(const std::vector<config::ObstacleConfig>& obs) {
+  json a = json::array();
+  for (const auto& o : obs) a.push_back({{"x", o.x}, {"y", o.y}, {"r", o.r}});
+  return a;
+}
+
+json error(const std::string& what) { return {{"ok", false}, {"error", what}}; }
+
+std::string folder_of(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  return slash == std::string::npos ? "." : path.substr(0, slash);
+}
+
+}  // namespace
+
+Service::Service(boost::asio::io_context& io, config::Config cfg)
+    : io_(io),
+      cfg_(std::move(cfg)),
+      base_dir_(folder_of(cfg_.file)),
+      mpc_(make_controller(cfg_)),
+      telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv)),
+      link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s,
+            [this](const protocol::Status& s) { return on_status(s); }),
+      control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
+      signals_(io, SIGINT, SIGTERM) {
+  task_json_ = task_to_json(cfg_.task);
+  obstacles_json_ = obstacles_to_json(cfg_.obstacles);
+}
+
+void Service::start() {
+  spdlog::info("nmpcd {} starting: config {}, Ipopt {}, robot bridge {}:{}, control API {}:{}, telemetry {}",
+               NMPCD_VERSION, cfg_.file, ipopt_version(), cfg_.robot.host, cfg_.robot.port,
+               cfg_.control.host, control_.port(), cfg_.telemetry_csv.empty() ? "off" : cfg_.telemetry_csv);
+  spdlog::info("task: {}; {} obstacle(s); N = {}, dt = {} s, budget {} s", mpc_->reference().describe(),
+               mpc_->obstacles().size(), cfg_.steps, cfg_.dt_s, cfg_.budget_s);
+  signals_.async_wait([this](boost::system::error_code ec, int sig) {
+    if (!ec) shutdown(sig);
+  });
+  link_.start();
+}
+
+void Service::shutdown(int sig) {
+  spdlog::info("nmpcd: signal {} received: stopping the robot and exiting", sig);
+  link_.shutdown("shutdown");
+  control_.stop();
+  io_.stop();
+}
+
+std::string Service::on_status(const protocol::Status& s) {
+  const double measured[6] = {s.t, s.x, s.y, s.theta, s.v, s.omega};
+  last_status_ = s;
+  if (operator_stop_) {
+    last_sent_ = "STOP operator";
+    return protocol::format_stop("operator");
+  }
+  const double pose[3] = {s.x, s.y, wrap_angle(s.theta)};
+  last_ = mpc_->tick(s.t, pose);
+  have_tick_ = true;
+  const Command& c = last_.command;
+  std::string reply;
+  if (!std::isfinite(c.v) || !std::isfinite(c.omega)) {  // cannot happen: clip() replaces NaN
+    reply = protocol::format_stop("internal");
+  } else {
+    reply = protocol::format_cmd(s.t_text, c.v, c.omega);
+    if (last_.status == TickStatus::Fallback || last_.status == TickStatus::Failed)
+      spdlog::warn("tick t={}: solver {} -> {} command v={:.3f} omega={:.3f}", s.t_text,
+                   to_string(last_.solve.status), to_string(last_.status), c.v, c.omega);
+  }
+  last_sent_ = reply.substr(0, reply.size() - 1);
+  if (telemetry_) telemetry_->row(measured, last_, last_.status == TickStatus::Failed ? "brake" : "cmd");
+  return reply;
+}
+
+json Service::state() const {
+  json j = {{"ok", true},
+            {"connected", link_.connected()},
+            {"connections", link_.connections()},
+            {"operator_stop", operator_stop_},
+            {"task", task_json_},
+            {"obstacles", obstacles_json_},
+            {"last_sent", last_sent_}};
+  const protocol::Status& s = last_status_;
+  j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
+  if (have_tick_) {
+    j["command"] = {{"v", last_.command.v}, {"omega", last_.command.omega}};
+    j["status"] = to_string(last_.status);
+    j["solver_status"] = to_string(last_.solve.status);
+    j["iterations"] = last_.solve.iterations;
+    j["solve_ms"] = 1e3 * last_.solve.time_s;
+    j["error"] = {last_.error[0], last_.error[1], last_.error[2]};
+    j["min_clearance_m"] = std::isfinite(last_.min_clearance_m) ? json(last_.min_clearance_m) : json(nullptr);
+  }
+  json plan = json::array();
+  if (mpc_->has_plan()) {
+    const int N = mpc_->ocp().layout().N;
+    for (int k = 0; k <= N; ++k) {
+      const double* x = mpc_->plan_state(k);
+      json p = {x[0], x[1], x[2]};
+      if (k < N) {
+        p.push_back(mpc_->plan_control(k)[0]);
+        p.push_back(mpc_->plan_control(k)[1]);
+      }
+      plan.push_back(p);
+    }
+  }
+  j["plan"] = plan;
+  j["plan_t"] = mpc_->plan_time();
+  return j;
+}
+
+std::string Service::on_control(const std::string& request) {
+  json reply;
+  try {
+    const json req = json::parse(request);
+    if (!req.is_object() || !req.contains("cmd") || !req["cmd"].is_string()) {
+      reply = error("request must be a JSON object with a string \"cmd\"");
+    } else if (!cfg_.control.token.empty() &&
+               (!req.contains("token") || req["token"] != cfg_.control.token)) {
+      reply = error("missing or wrong \"token\"");
+    } else {
+      const std::string cmd = req["cmd"];
+      if (cmd == "state") {
+        reply = state();
+      } else if (cmd == "set_task") {
+        if (!req.contains("task")) throw config::ConfigError("set_task needs \"task\"");
+        const config::TaskConfig t = config::parse_task(req["task"], "control", base_dir_);
+        mpc_->set_reference(make_reference(t));
+        task_json_ = task_to_json(t);
+        spdlog::info("control: new task: {}", mpc_->reference().describe());
+        reply = {{"ok", true}, {"task", task_json_}};
+      } else if (cmd == "set_obstacles") {
+        if (!req.contains("obstacles")) throw config::ConfigError("set_obstacles needs \"obstacles\"");
+        const auto obs = config::parse_obstacles(req["obstacles"], "control");
+        mpc_->set_obstacles(make_obstacles(obs));
+        obstacles_json_ = obstacles_to_json(obs);
+        spdlog::info("control: {} obstacle(s) set", obs.size());
+        reply = {{"ok", true}, {"obstacles", obstacles_json_}};
+      } else if (cmd == "stop") {
+        operator_stop_ = true;
+        spdlog::info("control: operator stop");
+        reply = {{"ok", true}};
+      } else if (cmd == "resume") {
+        operator_stop_ = false;
+        spdlog::info("control: resume");
+        reply = {{"ok", true}};
+      } else {
+        reply = error("unknown cmd '" + cmd + "'; known: state, set_task, set_obstacles, stop, resume");
+      }
+    }
+  } catch (const json::exception& e) {
+    reply = error(std::string("bad JSON: ") + e.what());
+  } catch (const std::exception& e) {
+    reply = error(e.what());
+  }
+  return reply.dump();
+}
+
+}  // namespace nmpc

@@ -1,0 +1,106 @@
+// Robot-link protocol v1: the line codec, without sockets (README, "Protocol v1").
+//
+//   bridge -> nmpcd   STATUS <t> <x> <y> <theta> <v> <omega>
+//   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | STOP <reason> | ERR <reason> <text>
+//
+// ASCII lines ending in LF (a CR before it is dropped), at most 256 bytes with
+// the LF, fields separated by spaces, C-locale numbers (no NaN, Inf, hex, junk).
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <variant>
+
+namespace nmpc::protocol {
+
+constexpr std::size_t kMaxLine = 256;  // bytes, including the LF
+constexpr const char* kHello = "HELLO nmpcd 1\n";
+
+struct Status {
+  double t, x, y, theta, v, omega;
+  std::string t_text;  // t as sent, echoed verbatim in the CMD
+};
+struct Cmd {
+  double t, v, omega;
+};
+struct Stop {
+  std::string reason;
+};
+struct Hello {
+  std::string peer;
+  int version;
+};
+// Why a line was rejected: a one-word reason and a human-readable text.
+struct Invalid {
+  std::string reason, text;
+};
+struct Empty {};
+
+using BridgeMessage = std::variant<Empty, Status, Invalid>;
+using NmpcdMessage = std::variant<Empty, Hello, Cmd, Stop, Invalid>;
+
+// A line as read (without LF, CR dropped), bridge -> nmpcd.
+BridgeMessage parse_bridge_line(std::string_view line);
+// nmpcd -> bridge (used by the fake robot and the tests).
+NmpcdMessage parse_nmpcd_line(std::string_view line);
+
+// Strict C-locale number: optional sign, digits, optional fraction and exponent.
+std::optional<double> parse_number(std::string_view field);
+
+std::string format_status(const Status& s);
+// CMD echoing the STATUS's t exactly as it was sent.
+std::string format_cmd(std::string_view t_text, double v, double omega);
+std::string format_stop(std::string_view reason);
+std::string format_err(std::string_view reason, std::string_view text);
+
+// Splits a byte stream into lines, never holding more than kMaxLine bytes.
+// A line longer than that is reported once as too long and skipped up to its LF.
+class LineBuffer {
+ public:
+  struct Line {
+    std::string text;       // without LF / CR
+    bool too_long = false;  // the line exceeded kMaxLine; text is empty
+  };
+  // Feed bytes; complete lines are passed to on_line(const Line&).
+  template <class F>
+  void feed(const char* data, std::size_t n, F&& on_line) {
+    for (std::size_t i = 0; i < n; ++i) {
+      const char c = data[i];
+      if (c == '\n') {
+        if (discarding_) {
+          discarding_ = false;
+        } else {
+          if (!buf_.empty() && buf_.back() == '\r') buf_.pop_back();
+          line_.text = buf_;
+          line_.too_long = false;
+          on_line(static_cast<const Line&>(line_));
+        }
+        buf_.clear();
+      } else if (!discarding_) {
+        if (buf_.size() + 1 >= kMaxLine) {  // no room for this byte and the LF
+          discarding_ = true;
+          buf_.clear();
+          line_.text.clear();
+          line_.too_long = true;
+          on_line(static_cast<const Line&>(line_));
+        } else {
+          buf_.push_back(c);
+        }
+      }
+    }
+  }
+  std::size_t pending() const { return buf_.size(); }
+  void clear() {
+    buf_.clear();
+    discarding_ = false;
+  }
+
+ private:
+  std::string buf_;
+  Line line_;
+  bool discarding_ = false;
+};
+
+}  // namespace nmpc::protocol

@@ -1,0 +1,289 @@
+// nmpc-fake-robot: a robot bridge speaking protocol v1 around the simulated
+// plant, so nmpcd can run without a robot.
+//
+//   nmpc-fake-robot --config SCENARIO.json [--host H] [--port P]
+//                   [--clock lockstep|realtime] [--plant perfect|mobilesim]
+//                   [--duration S] [--trajectory-csv FILE] [--summary-json FILE]
+//
+// lockstep: after HELLO it sends STATUS; every CMD (or STOP) is applied and the
+//           plant advances dt of simulated time before the next STATUS.
+// realtime: a STATUS every dt of wall time; without a CMD it keeps the last one,
+//           and brakes after 2 s without one (as ARIA's watchdog does).
+// The plant outlives connections: a reconnecting nmpcd finds the robot where
+// it left it. After --duration of robot time it writes its files and exits 0.
+#include <boost/asio.hpp>
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <memory>
+#include <string>
+
+#include "config/config.hpp"
+#include "daemon/setup.hpp"
+#include "protocol/robot_link.hpp"
+#include "sim/plant.hpp"
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using namespace nmpc;
+
+namespace {
+
+struct Options {
+  std::string config, host, clock = "lockstep", plant, trajectory_csv, summary_json;
+  int port = 0;
+  double duration_s = 0.0;
+};
+
+class FakeRobot {
+ public:
+  FakeRobot(asio::io_context& io, const config::Config& cfg, const Options& opt)
+      : io_(io),
+        cfg_(cfg),
+        opt_(opt),
+        plant_(plant_settings(cfg.sim), cfg.sim.start[0], cfg.sim.start[1], cfg.sim.start[2]),
+        acceptor_(io),
+        socket_(io),
+        timer_(io),
+        dt_(cfg.dt_s),
+        ticks_total_(static_cast<long>(std::lround(opt.duration_s / cfg.dt_s))),
+        realtime_(opt.clock == "realtime") {
+    const tcp::endpoint ep(asio::ip::make_address(opt.host), static_cast<unsigned short>(opt.port));
+    acceptor_.open(ep.protocol());
+    acceptor_.set_option(tcp::acceptor::reuse_address(true));
+    acceptor_.bind(ep);
+    acceptor_.listen();
+    if (!opt.trajectory_csv.empty()) {
+      csv_.open(opt.trajectory_csv);
+      if (!csv_) throw std::runtime_error(opt.trajectory_csv + ": cannot open for writing");
+      csv_ << "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+    }
+    min_clearance_ = clearance(plant_.truth());
+    spdlog::info("fake robot: listening on {}:{}, {} clock, plant {}, dt {} s, {} s of robot time",
+                 opt.host, acceptor_.local_endpoint().port(), opt.clock, cfg.sim.plant, dt_, opt.duration_s);
+    accept();
+    if (realtime_) arm_timer();
+  }
+
+ private:
+  double clearance(const sim::PlantState& s) const {
+    double c = std::numeric_limits<double>::infinity();
+    for (const auto& o : cfg_.obstacles) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+    return c;
+  }
+
+  void accept() {
+    acceptor_.async_accept([this](boost::system::error_code ec, tcp::socket s) {
+      if (done_) return;
+      if (!ec) {
+        if (socket_.is_open()) {
+          spdlog::info("fake robot: new connection replaces the old one");
+          boost::system::error_code ignored;
+          socket_.close(ignored);
+        }
+        socket_ = std::move(s);
+        socket_.set_option(tcp::no_delay(true), ec);
+        lines_.clear();
+        awaiting_answer_ = false;
+        ++session_;
+        spdlog::info("fake robot: nmpcd connected");
+        read(session_);
+      }
+      accept();
+    });
+  }
+
+  void read(int session) {
+    socket_.async_read_some(asio::buffer(buf_), [this, session](boost::system::error_code ec, std::size_t n) {
+      if (done_ || session != session_) return;
+      if (ec) {
+        spdlog::info("fake robot: nmpcd disconnected ({})", ec.message());
+        boost::system::error_code ignored;
+        socket_.close(ignored);
+        return;
+      }
+      lines_.feed(buf_, n, [this](const protocol::LineBuffer::Line& l) { on_line(l); });
+      if (!done_ && socket_.is_open()) read(session);
+    });
+  }
+
+  void on_line(const protocol::LineBuffer::Line& l) {
+    const protocol::NmpcdMessage m = protocol::parse_nmpcd_line(l.text);
+    if (std::holds_alternative<protocol::Hello>(m)) {
+      if (!realtime_) send_status();  // lockstep: the first STATUS answers HELLO
+    } else if (const auto* c = std::get_if<protocol::Cmd>(&m)) {
+      if (!std::isfinite(c->v) || !std::isfinite(c->omega) || c->v < cfg_.v_mps[0] || c->v > cfg_.v_mps[1] ||
+          c->omega < cfg_.omega_radps[0] || c->omega > cfg_.omega_radps[1]) {
+        ++out_of_bounds_;
+        spdlog::error("fake robot: command out of bounds: v={} omega={}", c->v, c->omega);
+      }
+      apply(c->v, c->omega, "cmd");
+    } else if (const auto* s = std::get_if<protocol::Stop>(&m)) {
+      spdlog::info("fake robot: STOP {}", s->reason);
+      ++stops_;
+      apply(0.0, 0.0, "stop");
+    } else if (const auto* e = std::get_if<protocol::Invalid>(&m)) {
+      spdlog::warn("fake robot: nmpcd said ERR/unknown: {} {}", e->reason, e->text);
+    }
+  }
+
+  void apply(double v, double omega, const char* answer) {
+    plant_.command(v, omega);
+    cmd_v_ = v;
+    cmd_omega_ = omega;
+    last_cmd_t_ = plant_.truth().t;
+    if (realtime_ || !awaiting_answer_) return;
+    awaiting_answer_ = false;
+    record(answer);
+    advance();
+    if (!finished()) send_status();
+  }
+
+  void advance() {
+    plant_.advance(dt_, [this](const sim::PlantState& s) { min_clearance_ = std::min(min_clearance_, clearance(s)); });
+    ++ticks_;
+  }
+
+  bool finished() {
+    if (ticks_ < ticks_total_) return false;
+    finish();
+    return true;
+  }
+
+  void send_status() {
+    if (!socket_.is_open()) return;
+    const sim::PlantState m = plant_.measured();
+    const std::string line = protocol::format_status({m.t, m.x, m.y, m.theta, m.v, m.omega, ""});
+    awaiting_answer_ = true;
+    boost::system::error_code ec;
+    asio::write(socket_, asio::buffer(line), ec);  // tiny line to a local peer
+    if (ec) spdlog::warn("fake robot: write failed: {}", ec.message());
+  }
+
+  void record(const char* answer) {
+    if (!csv_) return;
+    const sim::PlantState& s = plant_.truth();
+    char b[256];
+    std::snprintf(b, sizeof b, "%.4f,%.9f,%.9f,%.9f,%.6f,%.6f,%.6f,%.6f,%s\n", s.t, s.x, s.y, s.theta, s.v,
+                  s.omega, cmd_v_, cmd_omega_, answer);
+    csv_ << b;
+  }
+
+  // Real-time clock: a STATUS every dt of wall time, whatever nmpcd does.
+  void arm_timer() {
+    next_ = next_ == asio::steady_timer::time_point{} ? asio::steady_timer::clock_type::now() : next_;
+    next_ += std::chrono::duration_cast<asio::steady_timer::duration>(std::chrono::duration<double>(dt_));
+    timer_.expires_at(next_);
+    timer_.async_wait([this](boost::system::error_code ec) {
+      if (ec || done_) return;
+      if (plant_.truth().t - last_cmd_t_ > 2.0 && (cmd_v_ != 0.0 || cmd_omega_ != 0.0)) {
+        spdlog::warn("fake robot: no command for 2 s: braking");
+        plant_.command(0.0, 0.0);
+        cmd_v_ = cmd_omega_ = 0.0;
+      }
+      record("tick");
+      advance();
+      if (finished()) return;
+      send_status();
+      arm_timer();
+    });
+  }
+
+  void finish() {
+    done_ = true;
+    const sim::PlantState& s = plant_.truth();
+    if (csv_) csv_.close();
+    char b[512];
+    std::snprintf(b, sizeof b,
+                  "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
+                  "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d}\n",
+                  ticks_, s.t, s.x, s.y, s.theta,
+                  std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
+                  stops_);
+    std::fputs(b, stdout);
+    std::fflush(stdout);
+    if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
+    boost::system::error_code ec;
+    socket_.close(ec);
+    acceptor_.close(ec);
+    timer_.cancel();
+    io_.stop();
+  }
+
+  asio::io_context& io_;
+  const config::Config& cfg_;
+  Options opt_;
+  sim::Plant plant_;
+  tcp::acceptor acceptor_;
+  tcp::socket socket_;
+  asio::steady_timer timer_;
+  asio::steady_timer::time_point next_{};
+  double dt_;
+  long ticks_total_, ticks_ = 0;
+  bool realtime_;
+  bool done_ = false, awaiting_answer_ = false;
+  int session_ = 0, out_of_bounds_ = 0, stops_ = 0;
+  double cmd_v_ = 0, cmd_omega_ = 0, last_cmd_t_ = 0;
+  double min_clearance_;
+  protocol::LineBuffer lines_;
+  char buf_[4096];
+  std::ofstream csv_;
+};
+
+int usage() {
+  std::fputs(
+      "usage: nmpc-fake-robot --config SCENARIO.json [--host H] [--port P] [--clock lockstep|realtime]\n"
+      "                       [--plant perfect|mobilesim] [--duration S] [--trajectory-csv FILE]\n"
+      "                       [--summary-json FILE]\n",
+      stderr);
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options opt;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      usage();
+      return 0;
+    }
+    if (i + 1 >= argc) return usage();
+    const std::string v = argv[++i];
+    if (a == "--config") opt.config = v;
+    else if (a == "--host") opt.host = v;
+    else if (a == "--port") opt.port = std::atoi(v.c_str());
+    else if (a == "--clock") opt.clock = v;
+    else if (a == "--plant") opt.plant = v;
+    else if (a == "--duration") opt.duration_s = std::atof(v.c_str());
+    else if (a == "--trajectory-csv") opt.trajectory_csv = v;
+    else if (a == "--summary-json") opt.summary_json = v;
+    else return usage();
+  }
+  if (opt.config.empty() || (opt.clock != "lockstep" && opt.clock != "realtime")) return usage();
+  try {
+    config::Config cfg = config::load_file(opt.config);
+    if (!opt.plant.empty()) {
+      if (opt.plant != "perfect" && opt.plant != "mobilesim") return usage();
+      cfg.sim.plant = opt.plant;
+    }
+    if (opt.host.empty()) opt.host = cfg.robot.host;
+    if (opt.port == 0) opt.port = cfg.robot.port;
+    if (opt.duration_s <= 0) opt.duration_s = scoring_duration_s(cfg);
+    if (opt.trajectory_csv.empty()) opt.trajectory_csv = cfg.sim.trajectory_csv;
+    asio::io_context io;
+    asio::signal_set signals(io, SIGINT, SIGTERM);
+    signals.async_wait([&](boost::system::error_code, int) { io.stop(); });
+    FakeRobot robot(io, cfg, opt);
+    io.run();
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "nmpc-fake-robot: %s\n", e.what());
+    return 1;
+  }
+}
