@@ -70,7 +70,7 @@ struct Config {
   std::array<double, 3> Q{1, 1, 1};
   std::array<double, 2> R{1, 1};
   std::string stabilizer = "terminal_cost";  // terminal_cost | none
-  double terminal_factor = 1000.0;
+  double terminal_factor = 1e4;
   bool continuous_clearance = true;
   TaskConfig task;
   std::vector<ObstacleConfig> obstacles;

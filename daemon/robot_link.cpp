@@ -65,6 +65,15 @@ void RobotLink::schedule_reconnect() {
 }
 
 void RobotLink::on_connected() {
+  // On loopback, connecting to a free port in the ephemeral range can pick that
+  // same port locally and connect the socket to itself (TCP simultaneous open).
+  boost::system::error_code le, re;
+  if (socket_.local_endpoint(le) == socket_.remote_endpoint(re) && !le && !re) {
+    spdlog::debug("robot link: self-connection to {}:{} discarded", host_, port_);
+    socket_.close(le);
+    schedule_reconnect();
+    return;
+  }
   connected_ = true;
   ++connections_;
   backoff_s_ = kBackoffMin_s;

@@ -36,7 +36,7 @@ struct OcpSettings {
   std::array<double, 2> u_min{-0.3, -0.7};  // (v m/s, omega rad/s)
   std::array<double, 2> u_max{0.6, 0.7};
   Stabilizer stabilizer = Stabilizer::TerminalCost;
-  double terminal_factor = 1000.0;  // P = terminal_factor * Q
+  double terminal_factor = 1e4;  // P = terminal_factor * Q
   // Inflate r_o so that the continuous path between two feasible nodes stays
   // clear (chord and arc sagitta bound, see obstacle_node_radius()).
   bool continuous_clearance = true;

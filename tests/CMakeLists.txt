@@ -10,8 +10,9 @@ add_executable(nmpc_unit_tests
   test_model.cpp
   test_ocp.cpp
   test_mpc.cpp
-  test_config.cpp)
-target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_app Eigen3::Eigen)
+  test_config.cpp
+  test_protocol.cpp)
+target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_app nmpc_protocol Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests TEST_PREFIX "unit: ")
 
@@ -20,3 +21,12 @@ add_executable(nmpc_scenario_tests test_scenarios.cpp)
 target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_app)
 target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_scenario_tests TEST_PREFIX "scenario: ")
+
+# Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
+add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/harness.cpp)
+target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
+target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                           NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot)
+catch_discover_tests(nmpc_integration_tests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)

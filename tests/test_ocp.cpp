@@ -20,6 +20,7 @@ OcpSettings small_settings() {
   s.dt_s = 0.3;
   s.Q = {3, 2, 0.5};
   s.R = {4, 5};
+  s.terminal_factor = 10.0;  // moderate scale: the differences test the code, not the weights
   return s;
 }
 

@@ -1,0 +1,305 @@
+// nmpcd against the fake robot and against a scripted bridge, over real TCP
+// on loopback, as separate processes.
+#include <catch2/catch.hpp>
+
+#include <signal.h>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "protocol/robot_link.hpp"
+#include "sim/plant.hpp"
+#include "solver/reference.hpp"
+#include "tests/integration/harness.hpp"
+
+using namespace nmpc;
+using namespace nmpc::it;
+using namespace std::chrono_literals;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+std::vector<std::vector<std::string>> read_csv(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::vector<std::string>> rows;
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) cells.push_back(c);
+    rows.push_back(cells);
+  }
+  return rows;
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// nmpcd connected to a scripted bridge the test controls.
+struct Scripted {
+  TempDir dir;
+  int robot_port = free_port(), control_port = free_port();
+  Listener bridge{robot_port};
+  std::string cfg;
+  std::unique_ptr<Process> nmpcd;
+  Conn link;
+
+  explicit Scripted(const json& patch = json::object(), const std::string& scenario = "ps-mocap") {
+    cfg = write_config(dir.path, "nmpcd.json", scenario, robot_port, control_port, patch);
+    nmpcd = std::make_unique<Process>(std::vector<std::string>{binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+    link = bridge.accept(10s);
+    REQUIRE(link.ok());
+    REQUIRE(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  }
+  std::string log() { return slurp(dir.path + "/nmpcd.log"); }
+};
+
+bool is_cmd_for(const std::optional<std::string>& l, const std::string& t) {
+  return l && l->rfind("CMD " + t + " ", 0) == 0;
+}
+
+}  // namespace
+
+TEST_CASE("End to end, lockstep: ps-obst reaches the goal and stays clear") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  const std::string cfg = write_config(dir.path, "ps-obst.json", "ps-obst", rp, cp);
+  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv",
+                 "--summary-json", dir.path + "/summary.json"},
+                dir.path + "/robot.log");
+  std::this_thread::sleep_for(100ms);
+  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  REQUIRE(robot.wait(120s) == std::optional<int>(0));
+  const json s = json::parse(slurp(dir.path + "/summary.json"));
+  INFO(s.dump());
+  CHECK(s["ticks"] == 480);
+  CHECK(std::hypot(s["x"].get<double>() - 3.8061, s["y"].get<double>() + 2.0550) <= 0.005);
+  CHECK(std::fabs(wrap_angle(s["theta"].get<double>() + 1.5378)) <= 0.01);
+  CHECK(s["min_clearance_m"].get<double>() >= 0.0);
+  CHECK(s["out_of_bounds"] == 0);
+  CHECK(s["stops"] == 0);
+  CHECK(read_csv(dir.path + "/truth.csv").size() == 480);
+  nmpcd.signal(SIGTERM);
+  CHECK(nmpcd.wait(5s) == std::optional<int>(0));
+}
+
+TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  const std::string cfg = write_config(dir.path, "tt-mocap.json", "tt-mocap", rp, cp,
+                                       {{"telemetry", {{"csv", "telemetry.csv"}}}});
+  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv"},
+                dir.path + "/robot.log");
+  std::this_thread::sleep_for(100ms);
+  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  REQUIRE(robot.wait(120s) == std::optional<int>(0));
+  nmpcd.signal(SIGTERM);
+  REQUIRE(nmpcd.wait(5s) == std::optional<int>(0));
+
+  // Second lap, robot-frame error of the true pose at every status time.
+  const CircleReference ref(0.3301, -0.4489, 1.5, 0.15);
+  const double lap = 2 * kPi / 0.15;
+  double se = 0;
+  int n = 0;
+  for (const auto& r : read_csv(dir.path + "/truth.csv")) {
+    const double t = std::stod(r[0]);
+    if (t < lap) continue;
+    const RefPoint p = ref.at(t);
+    const double x = std::stod(r[1]), y = std::stod(r[2]);
+    se += (p.x - x) * (p.x - x) + (p.y - y) * (p.y - y);
+    ++n;
+  }
+  REQUIRE(n > 100);
+  const double rms = std::sqrt(se / n);
+  INFO("second-lap RMS position error " << rms << " m over " << n << " ticks");
+  CHECK(rms <= 1e-5);
+  // nmpcd wrote one telemetry row per tick.
+  CHECK(read_csv(dir.path + "/telemetry.csv").size() == read_csv(dir.path + "/truth.csv").size());
+}
+
+TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a CMD") {
+  Scripted s;
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "1"));
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"FOO 2 1 1 1 1 1\n", "unknown"},
+      {"STATUS 2 1 1 1 1\n", "fields"},
+      {"STATUS 2 1 1 1 1 nan\n", "number"},
+      {"STATUS 2 1 inf 1 1 1\n", "number"},
+      {"STATUS 0x2 1 1 1 1 1\n", "number"},
+      {"STATUS 2 1 1 1 1 1.0junk\n", "number"},
+      {"STATUS 0.5 1.15 1.55 0.02 0 0\n", "t_not_increasing"},
+      {"STATUS 1 1.15 1.55 0.02 0 0\n", "t_not_increasing"},
+      {"STATUS " + std::string(300, '1') + "\n", "too_long"},
+      {std::string("STATUS 2 \x01\xfe\xff 1 1 1 1\n"), "binary"},
+  };
+  for (const auto& [line, reason] : bad) {
+    INFO("sent " << line.substr(0, 40) << " expecting " << reason);
+    s.link.send(line);
+    const auto err = s.link.line(5s);
+    REQUIRE(err);
+    CHECK(err->rfind("ERR " + reason + " ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  // Nothing else is pending (no CMD was sent for any of them), and the next
+  // valid STATUS is served normally.
+  CHECK(!s.link.line(200ms));
+  s.link.send("\n\r\n");  // empty lines are ignored
+  s.link.send("STATUS 2 1.15 1.55 0.02 0 0\r\n");
+  CHECK(is_cmd_for(s.link.line(5s), "2"));
+  CHECK(s.nmpcd->running());
+}
+
+TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") {
+  Scripted s(json{{"robot", {{"status_timeout_s", 0.3}}}});
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1"));
+  const auto t0 = Clock::now();
+  CHECK(s.link.line(2s) == std::optional<std::string>("STOP stale"));
+  const double delay = ms_since(t0);
+  INFO("stall-to-STOP delay " << delay << " ms for a 300 ms timeout");
+  CHECK(delay >= 250);
+  CHECK(delay <= 600);
+  CHECK(!s.link.line(1s));  // once only
+  s.link.send("STATUS 2 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "2"));
+  CHECK(s.log().find("STOP stale") != std::string::npos);
+}
+
+TEST_CASE("Link: nmpcd reconnects after the bridge goes away and sends nothing stale") {
+  Scripted s;
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1"));
+  // The bridge dies: connection and listening socket gone.
+  s.link.close();
+  s.bridge.close();
+  std::this_thread::sleep_for(500ms);
+  Listener again(s.robot_port);
+  const auto t0 = Clock::now();
+  Conn c = again.accept(10s);
+  REQUIRE(c.ok());
+  const double reconnect_ms = ms_since(t0);
+  INFO("reconnect took " << reconnect_ms << " ms after the bridge came back");
+  CHECK(reconnect_ms < 5500);
+  CHECK(c.line(2s) == std::optional<std::string>("HELLO nmpcd 1"));
+  CHECK(!c.line(300ms));  // no command before a fresh STATUS
+  c.send("STATUS 0.1 1.15 1.55 0.02 0 0\n");  // a restarted robot clock is accepted
+  CHECK(is_cmd_for(c.line(5s), "0.1"));
+}
+
+TEST_CASE("Signals: SIGTERM puts STOP shutdown on the wire and exits 0") {
+  Scripted s;
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1"));
+  s.nmpcd->signal(SIGTERM);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP shutdown"));
+  CHECK(s.link.closed(5s));
+  CHECK(s.nmpcd->wait(5s) == std::optional<int>(0));
+}
+
+TEST_CASE("Control API: a goal set mid-run is reached; bad requests get errors and the loop keeps its rate") {
+  Scripted s(json{{"solver", {{"budget_s", 0.05}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto request = [&](const std::string& r) {
+    api.send(r + "\n");
+    const auto l = api.line(5s);
+    REQUIRE(l);
+    return json::parse(*l);
+  };
+  sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
+  const double dt = 0.25;
+  double worst_ms = 0;
+  auto tick = [&](int k) {
+    const sim::PlantState m = plant.truth();
+    char line[160];
+    std::snprintf(line, sizeof line, "STATUS %.2f %.9f %.9f %.9f %.6f %.6f\n", k * dt, m.x, m.y, m.theta, m.v, m.omega);
+    const auto t0 = Clock::now();
+    s.link.send(line);
+    const auto reply = s.link.line(5s);
+    worst_ms = std::max(worst_ms, ms_since(t0));
+    REQUIRE(reply);
+    const auto msg = protocol::parse_nmpcd_line(*reply);
+    REQUIRE(std::holds_alternative<protocol::Cmd>(msg));
+    const auto& c = std::get<protocol::Cmd>(msg);
+    CHECK(c.v >= -0.3);
+    CHECK(c.v <= 0.6);
+    CHECK(std::fabs(c.omega) <= 0.7);
+    plant.command(c.v, c.omega);
+    plant.advance(dt);
+  };
+  for (int k = 0; k < 40; ++k) tick(k);
+
+  // Malformed, oversized and unknown requests while the robot is driven.
+  CHECK(request("{not json")["ok"] == false);
+  CHECK(request(R"({"cmd": "fly"})")["error"].get<std::string>().find("unknown cmd") != std::string::npos);
+  CHECK(request(R"({"cmd": "set_task", "task": {"type": "point", "goal": [1, 2]}})")["error"]
+            .get<std::string>()
+            .find("task.goal") != std::string::npos);
+  CHECK(request(std::string(100000, 'x'))["error"].get<std::string>().find("longer") != std::string::npos);
+  for (int k = 40; k < 60; ++k) tick(k);
+
+  // New goal mid-run.
+  const json r = request(R"({"cmd": "set_task", "task": {"type": "point", "goal": [2.0, 0.0, 1.0]}})");
+  REQUIRE(r["ok"] == true);
+  for (int k = 60; k < 540; ++k) tick(k);  // 120 s, the point-stabilization run length
+  const sim::PlantState f = plant.truth();
+  INFO("final pose " << f.x << ", " << f.y << ", " << f.theta << "; worst reply " << worst_ms << " ms");
+  CHECK(std::hypot(f.x - 2.0, f.y) <= 0.005);
+  CHECK(std::fabs(wrap_angle(f.theta - 1.0)) <= 0.01);
+  CHECK(worst_ms < 50 + 100);  // budget plus scheduling slack on a shared machine
+
+  const json st = request(R"({"cmd": "state"})");
+  CHECK(st["ok"] == true);
+  CHECK(st["task"]["goal"][0] == 2.0);
+  CHECK(st["plan"].size() == 21);
+  CHECK(st["status"] == "solved");
+
+  // Operator stop: every STATUS is answered with STOP operator until resume.
+  CHECK(request(R"({"cmd": "stop"})")["ok"] == true);
+  s.link.send("STATUS 600 2 0 1 0 0\n");
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator"));
+  CHECK(request(R"({"cmd": "resume"})")["ok"] == true);
+  s.link.send("STATUS 601 2 0 1 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "601"));
+}
+
+TEST_CASE("Control API token: requests without it are refused") {
+  Scripted s(json{{"control", {{"token", "s3cret"}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "stop"})" "\n");
+  const json no = json::parse(*api.line(5s));
+  CHECK(no["ok"] == false);
+  CHECK(no["error"].get<std::string>().find("token") != std::string::npos);
+  api.send(R"({"cmd": "state", "token": "s3cret"})" "\n");
+  CHECK(json::parse(*api.line(5s))["ok"] == true);
+}
+
+TEST_CASE("nmpcd --check-config names a bad key; --help and --version work") {
+  TempDir dir;
+  const std::string bad = write_config(dir.path, "bad.json", "ps-obst", 7272, 7373, {{"horizon", {{"stepz", 5}}}});
+  {
+    Process p({binary("nmpcd"), "--check-config", bad}, dir.path + "/bad.log");
+    CHECK(p.wait(10s) == std::optional<int>(1));
+    const std::string log = slurp(dir.path + "/bad.log");
+    CHECK(log.find("bad.json: horizon.stepz: unknown key") != std::string::npos);
+  }
+  const std::string good = write_config(dir.path, "good.json", "ps-obst", 7272, 7373);
+  Process ok({binary("nmpcd"), "--check-config", good}, dir.path + "/good.log");
+  CHECK(ok.wait(10s) == std::optional<int>(0));
+  Process v({binary("nmpcd"), "--version"}, dir.path + "/v.log");
+  CHECK(v.wait(10s) == std::optional<int>(0));
+  CHECK(slurp(dir.path + "/v.log").find("Ipopt 3.11.9") != std::string::npos);
+}

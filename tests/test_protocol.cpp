@@ -1,0 +1,95 @@
+// Protocol v1 codec: what is a valid STATUS, and the bounded line splitter.
+#include <catch2/catch.hpp>
+
+#include "protocol/robot_link.hpp"
+
+using namespace nmpc::protocol;
+
+namespace {
+std::string reason_of(const std::string& line) {
+  const BridgeMessage m = parse_bridge_line(line);
+  if (const auto* i = std::get_if<Invalid>(&m)) return i->reason;
+  return std::holds_alternative<Status>(m) ? "status" : "empty";
+}
+}  // namespace
+
+TEST_CASE("A valid STATUS parses to its six numbers and keeps t's text") {
+  const BridgeMessage m = parse_bridge_line("STATUS 12.5 -2.5 1e-3 3.3 +0.25 -.5");
+  REQUIRE(std::holds_alternative<Status>(m));
+  const Status& s = std::get<Status>(m);
+  CHECK(s.t == 12.5);
+  CHECK(s.x == -2.5);
+  CHECK(s.y == 1e-3);
+  CHECK(s.theta == 3.3);
+  CHECK(s.v == 0.25);
+  CHECK(s.omega == -0.5);
+  CHECK(s.t_text == "12.5");
+  CHECK(format_cmd(s.t_text, 0.3, -0.1) == "CMD 12.5 0.3 -0.1\n");
+  CHECK(reason_of("STATUS  1   2 3 4 5 6 ") == "status");  // repeated spaces are separators
+}
+
+TEST_CASE("Every malformed-line class is rejected with its reason") {
+  CHECK(reason_of("") == "empty");
+  CHECK(reason_of("   ") == "empty");
+  CHECK(reason_of("HELLO 1 2") == "unknown");
+  CHECK(reason_of("status 1 2 3 4 5 6") == "unknown");  // case matters
+  CHECK(reason_of("STATUS 1 2 3 4 5") == "fields");
+  CHECK(reason_of("STATUS 1 2 3 4 5 6 7") == "fields");
+  for (const char* bad : {"nan", "NaN", "inf", "-Inf", "0x1p3", "1.0abc", "1,5", "1e", "--1", ".", "1e999", "+", "1..2"})
+    CHECK(reason_of(std::string("STATUS 1 2 3 4 5 ") + bad) == "number");
+  CHECK(reason_of("STATUS 1 2 3 4 5 6\x01") == "binary");
+  CHECK(reason_of("STATUS 1 2 3 4 5 \xff") == "binary");
+  CHECK(reason_of("STATUS\t1 2 3 4 5 6") == "binary");  // only spaces separate fields
+}
+
+TEST_CASE("parse_number accepts C-locale decimal and exponent forms only") {
+  CHECK(parse_number("-2.5") == -2.5);
+  CHECK(parse_number("1e-3") == 1e-3);
+  CHECK(parse_number("5.") == 5.0);
+  CHECK(parse_number("1E+2") == 100.0);
+  CHECK(!parse_number(""));
+  CHECK(!parse_number(" 1"));
+  CHECK(!parse_number("1 "));
+  CHECK(!parse_number(std::string(70, '1')));
+}
+
+TEST_CASE("LineBuffer splits lines, drops CR, and bounds line length") {
+  LineBuffer b;
+  std::vector<LineBuffer::Line> got;
+  auto collect = [&](const LineBuffer::Line& l) { got.push_back(l); };
+  const std::string in = "STATUS 1 2 3 4 5 6\r\nSTA";
+  b.feed(in.data(), in.size(), collect);
+  REQUIRE(got.size() == 1);
+  CHECK(got[0].text == "STATUS 1 2 3 4 5 6");
+  CHECK(b.pending() == 3);
+  const std::string rest = "TUS 2 2 3 4 5 6\n";
+  b.feed(rest.data(), rest.size(), collect);
+  REQUIRE(got.size() == 2);
+  CHECK(got[1].text == "STATUS 2 2 3 4 5 6");
+
+  // 255 bytes + LF is the longest line; 256 + LF is too long, reported once,
+  // and the bytes up to its LF are skipped.
+  got.clear();
+  const std::string ok(255, 'a'), too(1000000, 'b');
+  const std::string s = ok + "\n" + too + "\nSTATUS 3 1 1 1 1 1\n";
+  b.feed(s.data(), s.size(), collect);
+  REQUIRE(got.size() == 3);
+  CHECK(got[0].text == ok);
+  CHECK(got[1].too_long);
+  CHECK(got[2].text == "STATUS 3 1 1 1 1 1");
+  CHECK(b.pending() == 0);
+}
+
+TEST_CASE("Replies are well-formed single lines") {
+  CHECK(format_stop("stale") == "STOP stale\n");
+  const std::string e = format_err("number", std::string(500, 'x') + "\x01");
+  CHECK(e.size() <= kMaxLine);
+  CHECK(e.back() == '\n');
+  CHECK(e.rfind("ERR number ", 0) == 0);
+  CHECK(e.find('\x01') == std::string::npos);
+  const NmpcdMessage m = parse_nmpcd_line("CMD 12.5 0.3 -0.1");
+  REQUIRE(std::holds_alternative<Cmd>(m));
+  CHECK(std::get<Cmd>(m).omega == -0.1);
+  CHECK(std::holds_alternative<Stop>(parse_nmpcd_line("STOP bad_status")));
+  CHECK(std::holds_alternative<Hello>(parse_nmpcd_line("HELLO nmpcd 1")));
+}
