@@ -58,9 +58,6 @@ target_link_libraries(nmpcd PRIVATE nmpc_daemon)
 add_executable(nmpc-fake-robot sim/fake_robot.cpp)
 target_link_libraries(nmpc-fake-robot PRIVATE nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 
-# In-process lockstep scenario runner (used by scripts/run_scenario.sh).
-add_executable(nmpc-scenario sim/nmpc_scenario.cpp)
-target_link_libraries(nmpc-scenario PRIVATE nmpc_app)
 
 if(NMPC_BUILD_TESTS)
   enable_testing()

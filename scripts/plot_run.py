@@ -1,7 +1,13 @@
 #!/usr/bin/python3
-"""Plot and score one scenario run: RUN_DIR/ticks.csv + summary.json -> RUN_DIR/run.png, result.md.
+"""Score and plot one end-to-end run -> RUN_DIR/summary.json, run.png, result.md.
 
-    plot_run.py RUN_DIR CONFIG.json
+    plot_run.py RUN_DIR SCENARIO.json
+
+Reads the fake robot's true trajectory (truth.csv, robot.json) and nmpcd's
+telemetry (telemetry.csv). Scores exactly as ../shared/SCENARIOS.md defines:
+point stabilization |final pose - goal| (theta wrapped); tracking RMS over the
+second lap of the robot-frame error and of v - v_r, omega - omega_r; minimum
+clearance over the fine simulated path; commands in bounds; compute time.
 
 Panels follow the thesis's figures: (a) trajectory with reference and obstacles to
 scale, (b) error state, (c) linear and (d) angular velocity commanded / actual /
@@ -31,6 +37,57 @@ THESIS = {
 }
 
 
+def wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def percentile(xs, p):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(p * len(xs)))] if xs else float("nan")
+
+
+def score(run_dir, cfg):
+    truth = list(csv.DictReader(open(os.path.join(run_dir, "truth.csv"))))
+    tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
+    robot = json.load(open(os.path.join(run_dir, "robot.json")))
+    task = cfg["task"]
+    s = {"plant": cfg.get("sim", {}).get("plant", "perfect"), "ticks": len(tel),
+         "min_clearance_m": robot["min_clearance_m"]}
+    if task["type"] == "point":
+        gx, gy, gth = task["goal"]
+        s.update(kind="point", err_x=abs(robot["x"] - gx), err_y=abs(robot["y"] - gy),
+                 err_theta=abs(wrap(robot["theta"] - gth)))
+    else:
+        cx, cy = task["center"]
+        r, w0 = task.get("radius", 1.5), task.get("w0", 0.15)
+        lap = 2 * math.pi / abs(w0)
+        acc = [0.0] * 5
+        n = 0
+        for row in truth:
+            t = float(row["t"])
+            if t < lap - 1e-9:
+                continue
+            x, y, th, v, om = (float(row[k]) for k in ("x", "y", "theta", "v", "omega"))
+            xr, yr, thr = cx + r * math.sin(w0 * t), cy + r * math.cos(w0 * t), -w0 * t
+            dx, dy = xr - x, yr - y
+            e = (math.cos(th) * dx + math.sin(th) * dy, -math.sin(th) * dx + math.cos(th) * dy,
+                 wrap(thr - th), v - r * w0, om + w0)
+            acc = [a + b * b for a, b in zip(acc, e)]
+            n += 1
+        rms = [math.sqrt(a / n) if n else float("nan") for a in acc]
+        s.update(kind="tracking", rms_x=rms[0], rms_y=rms[1], rms_theta=rms[2], rms_v=rms[3], rms_omega=rms[4])
+    vlo, vhi = cfg["limits"]["v_mps"]
+    wlo, whi = cfg["limits"]["omega_radps"]
+    s["commands_in_bounds"] = robot["out_of_bounds"] == 0 and all(
+        vlo <= float(r["cmd_v"]) <= vhi and wlo <= float(r["cmd_omega"]) <= whi for r in tel)
+    s["fallbacks"] = sum(r["status"] in ("fallback", "failed") for r in tel)
+    ms = [float(r["solve_ms"]) for r in tel[1:]]
+    it = [int(r["iterations"]) for r in tel[1:]]
+    s.update(median_ms=percentile(ms, 0.5), p99_ms=percentile(ms, 0.99), max_ms=max(ms),
+             iters_median=percentile(it, 0.5), iters_max=max(it))
+    return s
+
+
 def ours(summary):
     if summary["kind"] == "point":
         return "{:.2g} / {:.2g} / {:.2g}".format(summary["err_x"], summary["err_y"], summary["err_theta"])
@@ -40,23 +97,26 @@ def ours(summary):
 
 def result_row(scenario, summary):
     clear = summary["min_clearance_m"]
-    return "| {} | {} | {} | {} | {} | {} | {:.2f} / {:.2f} / {:.2f} ms, {} / {} it |".format(
+    return "| {} | {} | {} | {} | {} | {} | {:.2f} / {:.2f} / {:.2f} ms, {} / {} |".format(
         scenario, summary["plant"], ours(summary), "—" if clear is None else "{:.4f}".format(clear),
         "yes" if summary["commands_in_bounds"] else "**no**", summary["fallbacks"],
         summary["median_ms"], summary["p99_ms"], summary["max_ms"], summary["iters_median"], summary["iters_max"])
 
 
-HEADER = ("| scenario | plant | ours: x / y / θ (v / ω) | min clearance m | in bounds | fallbacks | solve median / p99 / max, iters median / max |\n"
+HEADER = ("| scenario | plant | ours: x / y / θ (v / ω) | min clearance m | in bounds | fallbacks | solve median / p99 / max, Ipopt iterations median / max |\n"
           "|---|---|---|---|---|---|---|")
 
 
 def main():
     run_dir, cfg_path = sys.argv[1], sys.argv[2]
     scenario = os.path.splitext(os.path.basename(cfg_path))[0]
-    cfg = json.load(open(cfg_path))
-    summary = json.load(open(os.path.join(run_dir, "summary.json")))
-    rows = list(csv.DictReader(open(os.path.join(run_dir, "ticks.csv"))))
-    col = lambda k: [float(r[k]) for r in rows]  # noqa: E731
+    cfg = json.load(open(os.path.join(run_dir, "config.json")))
+    summary = score(run_dir, cfg)
+    json.dump(summary, open(os.path.join(run_dir, "summary.json"), "w"), indent=2)
+    truth = list(csv.DictReader(open(os.path.join(run_dir, "truth.csv"))))
+    tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
+    col = lambda k: [float(r[k]) for r in tel]  # noqa: E731
+    tcol = lambda k: [float(r[k]) for r in truth]  # noqa: E731
     t = col("t")
 
     fig = plt.figure(figsize=(15, 9), constrained_layout=True)
@@ -75,12 +135,12 @@ def main():
     for o in cfg.get("obstacles", []):
         ax.add_patch(plt.Circle((o["x"], o["y"]), o["r"], color="tab:red", alpha=0.3))
         ax.plot(o["x"], o["y"], "x", color="tab:red")
-    ax.plot(col("x"), col("y"), color="tab:blue", label="robot (true)")
-    ax.plot(col("x")[0], col("y")[0], "o", color="tab:blue", label="start")
+    ax.plot(tcol("x"), tcol("y"), color="tab:blue", label="robot (true)")
+    ax.plot(tcol("x")[0], tcol("y")[0], "o", color="tab:blue", label="start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title("(a) trajectory — " + scenario)
+    ax.set_title("(a) trajectory — {} ({} plant)".format(scenario, summary["plant"]))
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
 
@@ -94,7 +154,7 @@ def main():
 
     ax = fig.add_subplot(gs[1, 1])
     ax.step(t, col("cmd_v"), where="post", label="commanded")
-    ax.plot(t, col("v"), label="actual")
+    ax.plot(tcol("t"), tcol("v"), label="actual")
     ax.plot(t, col("ref_v"), "--", label="reference")
     ax.set_title("(c) linear velocity [m/s]")
     ax.legend(fontsize=8)
@@ -102,7 +162,7 @@ def main():
 
     ax = fig.add_subplot(gs[1, 2])
     ax.step(t, col("cmd_omega"), where="post", label="commanded")
-    ax.plot(t, col("omega"), label="actual")
+    ax.plot(tcol("t"), tcol("omega"), label="actual")
     ax.plot(t, col("ref_omega"), "--", label="reference")
     ax.set_title("(d) angular velocity [rad/s]")
     ax.legend(fontsize=8)

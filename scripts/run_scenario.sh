@@ -1,21 +1,63 @@
 #!/usr/bin/env bash
-# Runs thesis scenarios closed-loop, scores them as SCENARIOS.md defines and
-# plots them.   scripts/run_scenario.sh ID|all [--plant perfect|mobilesim]
-# Output: runs/ID/{ticks.csv,summary.json,run.png,result.md}; for `all` also
-# runs/summary.md and runs/thumbnails.png.
+# Runs thesis scenarios end to end: the fake robot and nmpcd as two processes
+# talking protocol v1 over TCP on loopback; then scores each run exactly as
+# ../shared/SCENARIOS.md defines and plots it.
+#
+#   scripts/run_scenario.sh ID|all [--realtime] [--plant perfect|mobilesim]
+#
+# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,*.log,run.png,result.md};
+# for `all` also runs/summary.md and runs/thumbnails.png. Ports: NMPC_ROBOT_PORT
+# (default 17272) and NMPC_CONTROL_PORT (default 17373).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -ge 1 ] || { echo "usage: $0 ID|all [--plant perfect|mobilesim]" >&2; exit 2; }
+usage() { echo "usage: $0 ID|all [--realtime] [--plant perfect|mobilesim]" >&2; exit 2; }
+[ $# -ge 1 ] || usage
 id=$1; shift
-[ -x build/nmpc-scenario ] || bash scripts/setup.sh
+clock=lockstep; plant=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --realtime) clock=realtime ;;
+    --plant) [ $# -ge 2 ] || usage; plant=$2; shift ;;
+    *) usage ;;
+  esac
+  shift
+done
+[ -x build/nmpcd ] && [ -x build/nmpc-fake-robot ] || bash scripts/setup.sh
+py=/usr/bin/python3  # Debian's, which has python3-matplotlib
+rport=${NMPC_ROBOT_PORT:-17272}; cport=${NMPC_CONTROL_PORT:-17373}
+
 ids=("$id")
 [ "$id" = all ] && ids=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst)
 for s in "${ids[@]}"; do
-  cfg=config/scenarios/$s.json
-  [ -f "$cfg" ] || { echo "no scenario $s (looked for $cfg)" >&2; exit 2; }
-  build/nmpc-scenario "$cfg" --out "runs/$s" "$@"
-  /usr/bin/python3 scripts/plot_run.py "runs/$s" "$cfg"
+  src=config/scenarios/$s.json
+  [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
+  out=runs/$s; rm -rf "$out"; mkdir -p "$out"
+  # The run's own config: the scenario with this run's ports and telemetry file.
+  $py - "$src" "$out/config.json" "$rport" "$cport" "${plant}" <<'PY'
+import json, os, sys
+src, dst, rport, cport, plant = sys.argv[1:6]
+c = json.load(open(src))
+c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
+c["telemetry"] = {"csv": "telemetry.csv"}
+if plant: c.setdefault("sim", {})["plant"] = plant
+json.dump(c, open(dst, "w"), indent=2)
+PY
+  echo "== $s ($clock clock, plant ${plant:-from scenario})"
+  build/nmpc-fake-robot --config "$out/config.json" --clock "$clock" \
+      --trajectory-csv "$out/truth.csv" --summary-json "$out/robot.json" > "$out/robot.log" 2>&1 &
+  robot=$!
+  build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
+  nmpcd=$!
+  status=0
+  wait "$robot" || status=$?
+  kill -TERM "$nmpcd" 2>/dev/null || true
+  wait "$nmpcd" 2>/dev/null || true
+  if [ "$status" -ne 0 ]; then
+    echo "fake robot failed ($status); see $out/robot.log and $out/nmpcd.log" >&2
+    exit 1
+  fi
+  $py scripts/plot_run.py "$out" "$src"
 done
 if [ "$id" = all ]; then
-  /usr/bin/python3 scripts/summarize.py runs "${ids[@]}"
+  $py scripts/summarize.py runs "${ids[@]}"
 fi
