@@ -22,7 +22,7 @@ while [ $# -gt 0 ]; do
   esac
   shift
 done
-[ -x build/nmpcd ] && [ -x build/nmpc-fake-robot ] || bash scripts/setup.sh
+bash scripts/setup.sh  # idempotent: installs what is missing, builds what changed
 py=/usr/bin/python3  # Debian's, which has python3-matplotlib
 rport=${NMPC_ROBOT_PORT:-17272}; cport=${NMPC_CONTROL_PORT:-17373}
 

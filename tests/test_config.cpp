@@ -19,6 +19,7 @@ TEST_CASE("Every thesis scenario file loads and builds a controller") {
     CHECK(c.file == kDir + id + ".json");
     CHECK_NOTHROW(make_controller(c));
   }
+  CHECK_NOTHROW(make_controller(config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json")));
   const config::Config c = config::load_file(kDir + "ps-obst.json");
   CHECK(c.steps == 20);
   CHECK(c.dt_s == 0.25);
