@@ -103,7 +103,7 @@ TEST_CASE("Commands are clipped to the bounds and never NaN") {
   CHECK(c.omega == 0.2);
 }
 
-TEST_CASE("A tiny wall-clock budget stops Ipopt; the command stays safe") {
+TEST_CASE("A tiny wall-clock budget stops Ipopt and the command stays safe") {
   MpcSettings s = mocap_settings();
   s.budget_s = 1e-6;
   s.first_budget_s = 1e-6;

@@ -208,7 +208,7 @@ TEST_CASE("Signals: SIGTERM puts STOP shutdown on the wire and exits 0") {
   CHECK(s.nmpcd->wait(5s) == std::optional<int>(0));
 }
 
-TEST_CASE("Control API: a goal set mid-run is reached; bad requests get errors and the loop keeps its rate") {
+TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, the loop keeps its rate") {
   Scripted s(json{{"solver", {{"budget_s", 0.05}}}});
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
@@ -287,7 +287,7 @@ TEST_CASE("Control API token: requests without it are refused") {
   CHECK(json::parse(*api.line(5s))["ok"] == true);
 }
 
-TEST_CASE("nmpcd --check-config names a bad key; --help and --version work") {
+TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
   TempDir dir;
   const std::string bad = write_config(dir.path, "bad.json", "ps-obst", 7272, 7373, {{"horizon", {{"stepz", 5}}}});
   {
