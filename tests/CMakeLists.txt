@@ -14,13 +14,13 @@ add_executable(nmpc_unit_tests
   test_protocol.cpp)
 target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_app nmpc_protocol Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-catch_discover_tests(nmpc_unit_tests TEST_PREFIX "unit: ")
+catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
 
 # Closed-loop scenario tests: the eight thesis experiments on a perfect plant.
 add_executable(nmpc_scenario_tests test_scenarios.cpp)
 target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_app)
 target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-catch_discover_tests(nmpc_scenario_tests TEST_PREFIX "scenario: ")
+catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "scenario: ")
 
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/harness.cpp)
@@ -29,4 +29,4 @@ target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot)
-catch_discover_tests(nmpc_integration_tests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)

@@ -128,6 +128,60 @@ TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m") {
   CHECK(read_csv(dir.path + "/telemetry.csv").size() == read_csv(dir.path + "/truth.csv").size());
 }
 
+TEST_CASE("End to end: the fake robot is killed and restarted mid-run, nmpcd reconnects and resumes") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  const std::string cfg = write_config(dir.path, "ps-mocap.json", "ps-mocap", rp, cp);
+  auto robot = std::make_unique<Process>(
+      std::vector<std::string>{binary("nmpc-fake-robot"), "--config", cfg, "--duration", "100000",
+                               "--trajectory-csv", dir.path + "/truth1.csv"},
+      dir.path + "/robot1.log");
+  std::this_thread::sleep_for(100ms);
+  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  // Let it drive for a while, then kill the robot bridge hard.
+  for (int i = 0; i < 200 && read_csv(dir.path + "/truth1.csv").size() < 50; ++i) std::this_thread::sleep_for(10ms);
+  REQUIRE(read_csv(dir.path + "/truth1.csv").size() >= 50);
+  robot->signal(SIGKILL);
+  robot->wait(5s);
+  robot.reset();
+  std::this_thread::sleep_for(300ms);
+  // A new bridge on the same port: nmpcd must reconnect and drive it to the end.
+  const auto t0 = Clock::now();
+  Process robot2({binary("nmpc-fake-robot"), "--config", cfg, "--duration", "20", "--summary-json",
+                  dir.path + "/summary2.json"},
+                 dir.path + "/robot2.log");
+  REQUIRE(robot2.wait(30s) == std::optional<int>(0));
+  INFO("restart to end of an 80-tick run: " << ms_since(t0) << " ms");
+  const json s = json::parse(slurp(dir.path + "/summary2.json"));
+  CHECK(s["ticks"] == 80);
+  CHECK(s["out_of_bounds"] == 0);
+  CHECK(ms_since(t0) < 6000);  // reconnect backoff is at most 5 s
+  CHECK(nmpcd.running());
+  CHECK(slurp(dir.path + "/nmpcd.log").find("reconnecting") != std::string::npos);
+}
+
+TEST_CASE("End to end, real-time clock: a STATUS every dt of wall time, each answered") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  const std::string cfg = write_config(dir.path, "tt-mocap.json", "tt-mocap", rp, cp);
+  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--clock", "realtime", "--duration", "3",
+                 "--trajectory-csv", dir.path + "/truth.csv", "--summary-json", dir.path + "/summary.json"},
+                dir.path + "/robot.log");
+  std::this_thread::sleep_for(100ms);
+  const auto t0 = Clock::now();
+  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  REQUIRE(robot.wait(20s) == std::optional<int>(0));
+  const double wall_ms = ms_since(t0);
+  const json s = json::parse(slurp(dir.path + "/summary.json"));
+  INFO(s.dump() << " in " << wall_ms << " ms");
+  CHECK(s["ticks"] == 15);  // 3 s at dt = 0.2 s
+  CHECK(wall_ms > 2500);     // it really ran against the wall clock
+  CHECK(wall_ms < 6000);
+  CHECK(s["out_of_bounds"] == 0);
+  // Commands arrived: the robot moved along the circle's start.
+  CHECK(std::hypot(s["x"].get<double>() - 0.3301, s["y"].get<double>() + 0.4489) > 0.1);
+}
+
 TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a CMD") {
   Scripted s;
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
