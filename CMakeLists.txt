@@ -10,6 +10,8 @@ endif()
 
 option(NMPC_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(NMPC_BUILD_BENCH "Build the benchmarks" ON)
+option(NMPC_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(NMPC_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
@@ -20,6 +22,10 @@ find_package(Boost 1.74 REQUIRED)
 find_package(Threads REQUIRED)
 
 add_compile_options(-Wall -Wextra)
+if(NMPC_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # solver: model, OCP transcription, Ipopt adapter, receding-horizon controller.
 add_library(nmpc_solver
@@ -31,7 +37,7 @@ target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog PRIVATE PkgConfig::IPOPT)
 
 # config: JSON loading and validation (depends on nothing else of ours).
-add_library(nmpc_config config/config.cpp)
+add_library(nmpc_config config/config.cpp config/control_request.cpp)
 target_include_directories(nmpc_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(nmpc_config PUBLIC nlohmann_json::nlohmann_json)
 
@@ -65,4 +71,10 @@ if(NMPC_BUILD_TESTS)
 endif()
 if(NMPC_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+if(NMPC_FUZZ)
+  # The libraries the targets link are instrumented for coverage too.
+  target_compile_options(nmpc_protocol PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+  target_compile_options(nmpc_config PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+  add_subdirectory(tests/fuzz)
 endif()

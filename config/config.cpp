@@ -190,7 +190,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
     throw ConfigError(origin + ": not valid JSON: " + e.what());
   }
   Config c;

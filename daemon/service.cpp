@@ -5,6 +5,7 @@
 #include <cmath>
 #include <csignal>
 
+#include "config/control_request.hpp"
 #include "daemon/setup.hpp"
 
 namespace nmpc {
@@ -134,46 +135,33 @@ json Service::state() const {
 }
 
 std::string Service::on_control(const std::string& request) {
-  json reply;
+  using Kind = config::ControlRequest::Kind;
+  json reply = {{"ok", true}};
   try {
-    const json req = json::parse(request);
-    if (!req.is_object() || !req.contains("cmd") || !req["cmd"].is_string()) {
-      reply = error("request must be a JSON object with a string \"cmd\"");
-    } else if (!cfg_.control.token.empty() &&
-               (!req.contains("token") || req["token"] != cfg_.control.token)) {
-      reply = error("missing or wrong \"token\"");
-    } else {
-      const std::string cmd = req["cmd"];
-      if (cmd == "state") {
-        reply = state();
-      } else if (cmd == "set_task") {
-        if (!req.contains("task")) throw config::ConfigError("set_task needs \"task\"");
-        const config::TaskConfig t = config::parse_task(req["task"], "control", base_dir_);
-        mpc_->set_reference(make_reference(t));
-        task_json_ = task_to_json(t);
+    const config::ControlRequest r = config::parse_control_request(request, cfg_.control.token, base_dir_);
+    switch (r.kind) {
+      case Kind::State: reply = state(); break;
+      case Kind::SetTask:
+        mpc_->set_reference(make_reference(r.task));
+        task_json_ = task_to_json(r.task);
         spdlog::info("control: new task: {}", mpc_->reference().describe());
-        reply = {{"ok", true}, {"task", task_json_}};
-      } else if (cmd == "set_obstacles") {
-        if (!req.contains("obstacles")) throw config::ConfigError("set_obstacles needs \"obstacles\"");
-        const auto obs = config::parse_obstacles(req["obstacles"], "control");
-        mpc_->set_obstacles(make_obstacles(obs));
-        obstacles_json_ = obstacles_to_json(obs);
-        spdlog::info("control: {} obstacle(s) set", obs.size());
-        reply = {{"ok", true}, {"obstacles", obstacles_json_}};
-      } else if (cmd == "stop") {
+        reply["task"] = task_json_;
+        break;
+      case Kind::SetObstacles:
+        mpc_->set_obstacles(make_obstacles(r.obstacles));
+        obstacles_json_ = obstacles_to_json(r.obstacles);
+        spdlog::info("control: {} obstacle(s) set", r.obstacles.size());
+        reply["obstacles"] = obstacles_json_;
+        break;
+      case Kind::Stop:
         operator_stop_ = true;
         spdlog::info("control: operator stop");
-        reply = {{"ok", true}};
-      } else if (cmd == "resume") {
+        break;
+      case Kind::Resume:
         operator_stop_ = false;
         spdlog::info("control: resume");
-        reply = {{"ok", true}};
-      } else {
-        reply = error("unknown cmd '" + cmd + "'; known: state, set_task, set_obstacles, stop, resume");
-      }
+        break;
     }
-  } catch (const json::exception& e) {
-    reply = error(std::string("bad JSON: ") + e.what());
   } catch (const std::exception& e) {
     reply = error(e.what());
   }

@@ -1,6 +1,17 @@
 #!/usr/bin/env bash
-# Installs what is missing, builds, and runs the whole test suite with CTest.
+# Installs what is missing, builds, and runs the whole test suite:
+#   1. libFuzzer targets, 25 s each (scripts/fuzz.sh)
+#   2. every test under AddressSanitizer + UndefinedBehaviorSanitizer (build-asan/)
+#   3. every test on the Release build (build/)
+#   scripts/test.sh [--quick]     --quick: step 3 only
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+if [ "${1:-}" != "--quick" ]; then
+  bash scripts/fuzz.sh 25
+  cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCH=OFF > /dev/null
+  cmake --build build-asan -j2
+  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    ctest --test-dir build-asan --output-on-failure -j2
+fi
 ctest --test-dir build --output-on-failure -j2

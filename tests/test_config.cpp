@@ -45,6 +45,8 @@ TEST_CASE("Config errors name the file, the key path, the value and what is allo
   CHECK_THROWS_WITH(text(R"({"robot": {"port": 70000}})"), Catch::Contains("robot.port"));
   CHECK_THROWS_WITH(text("{\"weights\": {\"R\": [0, 1]}}"), Catch::Contains("weights.R"));
   CHECK_THROWS_WITH(text("{ not json"), Catch::Contains("test.json: not valid JSON"));
+  // Found by fuzz_config: a number too large for a double is an out_of_range, not a parse_error.
+  CHECK_THROWS_AS(text("8000000000000044168516685e321046"), ConfigError);
   CHECK_THROWS_WITH(text(R"({"solver": {"ipopt": {"mu_init": [1]}}})"), Catch::Contains("solver.ipopt.mu_init"));
   CHECK_THROWS_WITH(config::load_file("/nonexistent/x.json"), Catch::Contains("/nonexistent/x.json: cannot open"));
 }

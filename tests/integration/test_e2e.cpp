@@ -217,13 +217,13 @@ TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a
 
 TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") {
   Scripted s(json{{"robot", {{"status_timeout_s", 0.3}}}});
+  const auto t0 = Clock::now();  // the timeout runs from the last valid STATUS
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
   REQUIRE(is_cmd_for(s.link.line(5s), "1"));
-  const auto t0 = Clock::now();
   CHECK(s.link.line(2s) == std::optional<std::string>("STOP stale"));
   const double delay = ms_since(t0);
-  INFO("stall-to-STOP delay " << delay << " ms for a 300 ms timeout");
-  CHECK(delay >= 250);
+  INFO("STATUS-to-STOP stale delay " << delay << " ms for a 300 ms timeout");
+  CHECK(delay >= 290);
   CHECK(delay <= 600);
   CHECK(!s.link.line(1s));  // once only
   s.link.send("STATUS 2 1.15 1.55 0.02 0 0\n");
