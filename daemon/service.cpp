@@ -88,13 +88,32 @@ std::string Service::on_status(const protocol::Status& s) {
     reply = protocol::format_stop("internal");
   } else {
     reply = protocol::format_cmd(s.t_text, c.v, c.omega);
-    if (last_.status == TickStatus::Fallback || last_.status == TickStatus::Failed)
-      spdlog::warn("tick t={}: solver {} -> {} command v={:.3f} omega={:.3f}", s.t_text,
-                   to_string(last_.solve.status), to_string(last_.status), c.v, c.omega);
+    log_transitions(s);
   }
   last_sent_ = reply.substr(0, reply.size() - 1);
   if (telemetry_) telemetry_->row(measured, last_, last_.status == TickStatus::Failed ? "brake" : "cmd");
   return reply;
+}
+
+// One log line when the controller degrades or the robot enters an obstacle,
+// and one when it recovers, not one per tick.
+void Service::log_transitions(const protocol::Status& s) {
+  const bool degraded = last_.status == TickStatus::Fallback || last_.status == TickStatus::Failed;
+  if (degraded && !degraded_)
+    spdlog::warn("t={}: solve {} ({}): {} command v={:.3f} omega={:.3f}, until a solve succeeds", s.t_text,
+                 to_string(last_.solve.status), last_.solve.iterations,
+                 last_.status == TickStatus::Fallback ? "fallback to the last plan" : "braking", last_.command.v,
+                 last_.command.omega);
+  else if (!degraded && degraded_)
+    spdlog::info("t={}: solving again ({})", s.t_text, to_string(last_.solve.status));
+  degraded_ = degraded;
+  const bool inside = last_.min_clearance_m < 0.0;
+  if (inside && !inside_obstacle_)
+    spdlog::warn("t={}: robot at ({:.3f}, {:.3f}) is inside an obstacle (clearance {:.3f} m)", s.t_text, s.x, s.y,
+                 last_.min_clearance_m);
+  else if (!inside && inside_obstacle_)
+    spdlog::info("t={}: robot is clear of all obstacles again", s.t_text);
+  inside_obstacle_ = inside;
 }
 
 json Service::state() const {

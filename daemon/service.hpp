@@ -29,6 +29,7 @@ class Service {
   std::string on_status(const protocol::Status& s);
   std::string on_control(const std::string& request);
   nlohmann::json state() const;
+  void log_transitions(const protocol::Status& s);
   void shutdown(int signal);
 
   boost::asio::io_context& io_;
@@ -41,6 +42,7 @@ class Service {
   boost::asio::signal_set signals_;
 
   bool operator_stop_ = false;
+  bool degraded_ = false, inside_obstacle_ = false;  // for log_transitions
   nlohmann::json task_json_, obstacles_json_;
   bool have_tick_ = false;
   protocol::Status last_status_{};

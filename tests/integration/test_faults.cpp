@@ -1,0 +1,221 @@
+// Fault cases over real sockets: what the robot receives when the bridge, the
+// operator or the environment misbehave. Every command must be finite and in
+// bounds, and nmpcd must still answer afterwards.
+#include <catch2/catch.hpp>
+
+#include <signal.h>
+
+#include <cmath>
+#include <random>
+#include <thread>
+
+#include "protocol/robot_link.hpp"
+#include "sim/plant.hpp"
+#include "tests/integration/scripted.hpp"
+
+using namespace nmpc;
+using namespace nmpc::it;
+
+namespace {
+
+// ps-mocap bounds: v in [-0.3, 0.6], omega in [-0.7, 0.7].
+bool safe_cmd(const std::string& line) {
+  const auto m = protocol::parse_nmpcd_line(line);
+  const auto* c = std::get_if<protocol::Cmd>(&m);
+  return c && std::isfinite(c->v) && std::isfinite(c->omega) && c->v >= -0.3 && c->v <= 0.6 &&
+         std::fabs(c->omega) <= 0.7;
+}
+
+// Valid STATUS at time t; answered by a safe CMD echoing t?
+void expect_served(Conn& link, double t, double x = 1.15, double y = 1.55, double th = 0.02) {
+  char line[128];
+  std::snprintf(line, sizeof line, "STATUS %g %.6f %.6f %.6f 0 0\n", t, x, y, th);
+  link.send(line);
+  const auto r = link.line(5s);
+  REQUIRE(r);
+  char head[32];
+  std::snprintf(head, sizeof head, "CMD %g ", t);
+  CHECK(r->rfind(head, 0) == 0);
+  CHECK(safe_cmd(*r));
+}
+
+}  // namespace
+
+TEST_CASE("Fault: 64 KiB of random bytes get only ERR/STOP replies, then service resumes") {
+  Scripted s;
+  expect_served(s.link, 1);
+  std::mt19937 rng(7);
+  std::string junk(65536, '\0');
+  for (char& c : junk) c = static_cast<char>(rng() % 256);
+  s.link.send(junk + "\n");
+  int errs = 0, stops = 0, other = 0;
+  while (auto l = s.link.line(500ms)) {
+    if (l->rfind("ERR ", 0) == 0) ++errs;
+    else if (*l == "STOP bad_status") ++stops;
+    else ++other;
+  }
+  INFO(errs << " ERR, " << stops << " STOP, " << other << " other");
+  CHECK(errs > 0);
+  CHECK(errs == stops);
+  CHECK(other == 0);
+  expect_served(s.link, 2);
+}
+
+TEST_CASE("Fault: a 1 MB line is one too_long error, then service resumes") {
+  Scripted s;
+  expect_served(s.link, 1);
+  s.link.send("STATUS " + std::string(1 << 20, '7') + "\n");
+  CHECK(s.link.line(5s)->rfind("ERR too_long ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  CHECK(!s.link.line(300ms));
+  expect_served(s.link, 2);
+}
+
+TEST_CASE("Fault: a STATUS split across one-byte TCP writes is served once") {
+  Scripted s;
+  const std::string line = "STATUS 1 1.15 1.55 0.02 0 0\n";
+  for (char c : line) {
+    s.link.send(std::string(1, c));
+    std::this_thread::sleep_for(2ms);
+  }
+  const auto r = s.link.line(5s);
+  REQUIRE(r);
+  CHECK(r->rfind("CMD 1 ", 0) == 0);
+  CHECK(!s.link.line(300ms));
+}
+
+TEST_CASE("Fault: 1000 STATUS lines in one write get 1000 CMDs, in order") {
+  Scripted s;
+  std::string burst;
+  for (int i = 1; i <= 1000; ++i) burst += "STATUS " + std::to_string(i) + " 1.15 1.55 0.02 0 0\n";
+  const auto t0 = Clock::now();
+  s.link.send(burst);
+  int n = 0, unsafe = 0;
+  for (int i = 1; i <= 1000; ++i) {
+    const auto r = s.link.line(10s);
+    if (!r) break;
+    if (r->rfind("CMD " + std::to_string(i) + " ", 0) != 0 || !safe_cmd(*r)) ++unsafe;
+    ++n;
+  }
+  INFO("1000 replies in " << ms_since(t0) << " ms");
+  CHECK(n == 1000);
+  CHECK(unsafe == 0);
+  expect_served(s.link, 1001);
+}
+
+TEST_CASE("Fault: a bridge that connects and never speaks gets STOP stale once") {
+  Scripted s(json{{"robot", {{"status_timeout_s", 0.3}}}});
+  CHECK(s.link.line(2s) == std::optional<std::string>("STOP stale"));
+  CHECK(!s.link.line(800ms));
+  expect_served(s.link, 1);
+}
+
+TEST_CASE("Fault: a bridge that closes mid-line; the fragment does not leak into the next connection") {
+  Scripted s;
+  expect_served(s.link, 1);
+  s.link.send("STATUS 2 1.15 1.");
+  s.link.close();
+  Conn c = s.bridge.accept(10s);
+  REQUIRE(c.ok());
+  CHECK(c.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  c.send("55 0.02 0 0\n");  // would complete the old fragment if it were kept
+  CHECK(c.line(5s)->rfind("ERR ", 0) == 0);
+  CHECK(c.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_served(c, 3);
+}
+
+TEST_CASE("Fault: nmpcd SIGKILLed and restarted sends nothing before a fresh STATUS") {
+  Scripted s;
+  expect_served(s.link, 1);
+  s.nmpcd->signal(SIGKILL);
+  s.nmpcd->wait(5s);
+  CHECK(s.link.closed(5s));
+  Process again({binary("nmpcd"), "--config", s.cfg}, s.dir.path + "/nmpcd2.log");
+  Conn c = s.bridge.accept(10s);
+  REQUIRE(c.ok());
+  CHECK(c.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  CHECK(!c.line(500ms));  // no stale command from before the crash
+  expect_served(c, 2);
+}
+
+TEST_CASE("Fault: robot inside an obstacle gets a safe command and one log line, recovers when it is removed") {
+  Scripted s(json{{"obstacles", json::array({{{"x", 1.2}, {"y", 1.5}, {"r", 0.5}}})}});
+  for (int k = 1; k <= 5; ++k) expect_served(s.link, k);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const json st = json::parse(*api.line(5s));
+  CHECK(st["min_clearance_m"].get<double>() < 0.0);
+  CHECK(st["status"] != "solved");
+  api.send(R"({"cmd": "set_obstacles", "obstacles": []})" "\n");
+  CHECK(json::parse(*api.line(5s))["ok"] == true);
+  expect_served(s.link, 6);
+  api.send(R"({"cmd": "state"})" "\n");
+  CHECK(json::parse(*api.line(5s))["status"] == "solved");
+  const std::string log = s.log();
+  std::size_t inside = 0;
+  for (std::size_t p = log.find("is inside an obstacle"); p != std::string::npos; p = log.find("is inside an obstacle", p + 1)) ++inside;
+  CHECK(inside == 1);
+  CHECK(log.find("clear of all obstacles again") != std::string::npos);
+}
+
+TEST_CASE("Fault: a goal inside an obstacle: the robot stops short, stays clear, and no command is unsafe") {
+  Scripted s(json{{"task", {{"type", "point"}, {"goal", {2.0, 0.0, 0.0}}}},
+                  {"obstacles", json::array({{{"x", 2.0}, {"y", 0.0}, {"r", 0.4}}})}});
+  sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
+  double min_clear = 1e9;
+  for (int k = 0; k < 200; ++k) {
+    const auto m = plant.truth();
+    char line[160];
+    std::snprintf(line, sizeof line, "STATUS %d %.9f %.9f %.9f %.6f %.6f\n", k + 1, m.x, m.y, m.theta, m.v, m.omega);
+    s.link.send(line);
+    const auto r = s.link.line(5s);
+    REQUIRE(r);
+    REQUIRE(safe_cmd(*r));
+    const auto c = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*r));
+    plant.command(c.v, c.omega);
+    plant.advance(0.25, [&](const sim::PlantState& p) { min_clear = std::min(min_clear, std::hypot(p.x - 2.0, p.y) - 0.4); });
+  }
+  INFO("closest approach to the obstacle " << min_clear << " m");
+  CHECK(min_clear >= 0.0);
+  CHECK(min_clear < 0.1);  // it did drive up to it
+}
+
+TEST_CASE("Fault: task and obstacles changed through the control API every tick") {
+  Scripted s;
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  for (int k = 1; k <= 60; ++k) {
+    char req[256];
+    if (k % 2)
+      std::snprintf(req, sizeof req, R"({"cmd": "set_task", "task": {"type": "point", "goal": [%d, %d, %d]}})" "\n",
+                    k % 5, -(k % 3), k % 4);
+    else
+      std::snprintf(req, sizeof req, R"({"cmd": "set_obstacles", "obstacles": [{"x": %d.5, "y": 0, "r": 0.3}%s]})" "\n",
+                    k % 4, k % 4 ? R"(, {"x": -3, "y": -3, "r": 0.2})" : "");
+    api.send(req);
+    REQUIRE(json::parse(*api.line(5s))["ok"] == true);
+    expect_served(s.link, k);
+  }
+}
+
+TEST_CASE("Fault: 50 control clients at once, some sending garbage; all answered, loop unaffected") {
+  Scripted s;
+  std::vector<Conn> clients;
+  for (int i = 0; i < 50; ++i) {
+    clients.push_back(Conn::connect(s.control_port, 5s));
+    REQUIRE(clients.back().ok());
+  }
+  for (int i = 0; i < 50; ++i)
+    clients[i].send(i % 3 == 0 ? std::string("\x01\x02garbage{{{\n") : std::string(R"({"cmd": "state"})" "\n"));
+  expect_served(s.link, 1);
+  int ok = 0, err = 0;
+  for (int i = 0; i < 50; ++i) {
+    const auto r = clients[i].line(5s);
+    REQUIRE(r);
+    (json::parse(*r)["ok"] == true ? ok : err)++;
+  }
+  CHECK(ok == 33);
+  CHECK(err == 17);
+  expect_served(s.link, 2);
+}
