@@ -80,6 +80,7 @@ void RobotLink::on_connected() {
   have_t_ = false;  // a reconnected robot may have restarted its clock
   stale_sent_ = false;
   lines_.clear();
+  pending_ = false;
   boost::system::error_code ec;
   socket_.set_option(tcp::no_delay(true), ec);
   spdlog::info("robot link: connected to {}:{}", host_, port_);
@@ -96,6 +97,12 @@ void RobotLink::read() {
       return;
     }
     lines_.feed(read_buf_, n, [this](const protocol::LineBuffer::Line& l) { on_line(l); });
+    // Solve only for the newest STATUS of what arrived together: the older
+    // ones were answered "STOP superseded" as they were overtaken.
+    if (pending_ && connected_) {
+      pending_ = false;
+      send(on_status_(pending_status_));
+    }
     if (connected_) read();
   });
 }
@@ -126,7 +133,9 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   last_t_ = s.t;
   stale_sent_ = false;
   arm_watchdog();
-  send(on_status_(s));
+  if (pending_) send(protocol::format_stop("superseded"));
+  pending_status_ = s;
+  pending_ = true;
 }
 
 void RobotLink::arm_watchdog() {

@@ -3,6 +3,8 @@
 //   connect ──ok──> send HELLO, read loop ──EOF/error──> close ──backoff──> connect
 //      └─fail──> backoff (0.2 s doubling to 5 s) ──> connect
 //   read loop: bytes -> LineBuffer -> on_line -> reply lines -> bounded write queue
+//              (of several STATUS lines read at once only the newest is solved;
+//               each older one is answered "STOP superseded")
 //   watchdog:  no valid STATUS for status_timeout_s -> "STOP stale" once
 //
 // Every handler starts with `if (stopped_) return;`. One thread (the
@@ -62,6 +64,8 @@ class RobotLink {
   bool have_t_ = false;
   double last_t_ = 0.0;
   protocol::LineBuffer lines_;
+  bool pending_ = false;  // a valid STATUS of the current read awaits its solve
+  protocol::Status pending_status_;
   char read_buf_[4096];
   std::deque<std::string> write_queue_;
   std::size_t queued_bytes_ = 0;

@@ -84,22 +84,31 @@ TEST_CASE("Fault: a STATUS split across one-byte TCP writes is served once") {
   CHECK(!s.link.line(300ms));
 }
 
-TEST_CASE("Fault: 1000 STATUS lines in one write get 1000 CMDs, in order") {
+TEST_CASE("Fault: 1000 STATUS lines in one write: one reply each, in order, only the newest solved") {
   Scripted s;
   std::string burst;
   for (int i = 1; i <= 1000; ++i) burst += "STATUS " + std::to_string(i) + " 1.15 1.55 0.02 0 0\n";
   const auto t0 = Clock::now();
   s.link.send(burst);
-  int n = 0, unsafe = 0;
+  int n = 0, cmds = 0, superseded = 0, wrong = 0;
+  std::string last;
   for (int i = 1; i <= 1000; ++i) {
     const auto r = s.link.line(10s);
     if (!r) break;
-    if (r->rfind("CMD " + std::to_string(i) + " ", 0) != 0 || !safe_cmd(*r)) ++unsafe;
     ++n;
+    last = *r;
+    if (*r == "STOP superseded") ++superseded;
+    else if (r->rfind("CMD " + std::to_string(i) + " ", 0) == 0 && safe_cmd(*r)) ++cmds;
+    else ++wrong;
   }
-  INFO("1000 replies in " << ms_since(t0) << " ms");
+  const double ms = ms_since(t0);
+  INFO("1000 replies in " << ms << " ms: " << cmds << " CMD, " << superseded << " STOP superseded");
   CHECK(n == 1000);
-  CHECK(unsafe == 0);
+  CHECK(wrong == 0);
+  CHECK(last.rfind("CMD 1000 ", 0) == 0);  // the newest STATUS is always solved
+  CHECK(cmds < 100);                       // and the overtaken ones are not
+  CHECK(ms < 3000);
+  CHECK(!s.link.line(300ms));
   expect_served(s.link, 1001);
 }
 
@@ -110,7 +119,7 @@ TEST_CASE("Fault: a bridge that connects and never speaks gets STOP stale once")
   expect_served(s.link, 1);
 }
 
-TEST_CASE("Fault: a bridge that closes mid-line; the fragment does not leak into the next connection") {
+TEST_CASE("Fault: a bridge that closes mid-line, the fragment does not leak into the next connection") {
   Scripted s;
   expect_served(s.link, 1);
   s.link.send("STATUS 2 1.15 1.");
@@ -199,7 +208,7 @@ TEST_CASE("Fault: task and obstacles changed through the control API every tick"
   }
 }
 
-TEST_CASE("Fault: 50 control clients at once, some sending garbage; all answered, loop unaffected") {
+TEST_CASE("Fault: 50 control clients at once, some sending garbage, all answered, loop unaffected") {
   Scripted s;
   std::vector<Conn> clients;
   for (int i = 0; i < 50; ++i) {
