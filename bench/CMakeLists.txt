@@ -1,3 +1,10 @@
 add_executable(nmpc-bench nmpc_bench.cpp)
 target_link_libraries(nmpc-bench PRIVATE nmpc_app)
 target_compile_definitions(nmpc-bench PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Soak: the real nmpcd for a day of robot time (uses the integration harness).
+add_executable(nmpc-soak nmpc_soak.cpp ${PROJECT_SOURCE_DIR}/tests/integration/harness.cpp)
+target_link_libraries(nmpc-soak PRIVATE nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
+target_include_directories(nmpc-soak PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(nmpc-soak PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(nmpc-soak nmpcd)

@@ -2,6 +2,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include <arpa/inet.h>
+
 #include <cmath>
 #include <fstream>
 #include <initializer_list>
@@ -216,6 +218,11 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     const Obj o(top.at("control"), "control", origin);
     o.only({"host", "port", "token"});
     read_endpoint(o, c.control);
+    // The control API binds to this address: it must be a numeric one.
+    unsigned char addr[16];
+    if (o.has("host") && inet_pton(AF_INET, c.control.host.c_str(), addr) != 1 &&
+        inet_pton(AF_INET6, c.control.host.c_str(), addr) != 1)
+      o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
     o.string("token", c.control.token);
   }
   if (top.has("limits")) {

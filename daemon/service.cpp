@@ -82,6 +82,9 @@ std::string Service::on_status(const protocol::Status& s) {
   const double pose[3] = {s.x, s.y, wrap_angle(s.theta)};
   last_ = mpc_->tick(s.t, pose);
   have_tick_ = true;
+  ++ticks_;
+  if (last_.status == TickStatus::Fallback) ++fallbacks_;
+  if (last_.status == TickStatus::Failed) ++brakes_;
   const Command& c = last_.command;
   std::string reply;
   if (!std::isfinite(c.v) || !std::isfinite(c.omega)) {  // cannot happen: clip() replaces NaN
@@ -123,7 +126,10 @@ json Service::state() const {
             {"operator_stop", operator_stop_},
             {"task", task_json_},
             {"obstacles", obstacles_json_},
-            {"last_sent", last_sent_}};
+            {"last_sent", last_sent_},
+            {"ticks", ticks_},
+            {"fallbacks", fallbacks_},
+            {"brakes", brakes_}};
   const protocol::Status& s = last_status_;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {

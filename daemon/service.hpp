@@ -43,6 +43,7 @@ class Service {
 
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false;  // for log_transitions
+  long ticks_ = 0, fallbacks_ = 0, brakes_ = 0;      // counters reported by "state"
   nlohmann::json task_json_, obstacles_json_;
   bool have_tick_ = false;
   protocol::Status last_status_{};

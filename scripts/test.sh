@@ -2,8 +2,9 @@
 # Installs what is missing, builds, and runs the whole test suite:
 #   1. libFuzzer targets, 25 s each (scripts/fuzz.sh)
 #   2. every test under AddressSanitizer + UndefinedBehaviorSanitizer (build-asan/)
-#   3. every test on the Release build (build/)
-#   scripts/test.sh [--quick]     --quick: step 3 only
+#   3. a one-hour (robot time) soak of the real nmpcd, 20 000 ticks (bench/nmpc_soak.cpp)
+#   4. every test on the Release build (build/)
+#   scripts/test.sh [--quick]     --quick: step 4 only
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -13,5 +14,6 @@ if [ "${1:-}" != "--quick" ]; then
   cmake --build build-asan -j2
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir build-asan --output-on-failure -j2
+  build/bench/nmpc-soak --ticks 20000
 fi
 ctest --test-dir build --output-on-failure -j2

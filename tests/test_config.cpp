@@ -43,6 +43,8 @@ TEST_CASE("Config errors name the file, the key path, the value and what is allo
                     Catch::Contains("task.type") && Catch::Contains("point | circle | trajectory"));
   CHECK_THROWS_WITH(text(R"({"task": {"type": "point"}})"), Catch::Contains("task.goal: missing"));
   CHECK_THROWS_WITH(text(R"({"robot": {"port": 70000}})"), Catch::Contains("robot.port"));
+  CHECK_THROWS_WITH(text(R"({"control": {"host": "localhost"}})"), Catch::Contains("control.host") && Catch::Contains("numeric"));
+  CHECK_NOTHROW(text(R"({"control": {"host": "::1"}})"));
   CHECK_THROWS_WITH(text("{\"weights\": {\"R\": [0, 1]}}"), Catch::Contains("weights.R"));
   CHECK_THROWS_WITH(text("{ not json"), Catch::Contains("test.json: not valid JSON"));
   // Found by fuzz_config: a number too large for a double is an out_of_range, not a parse_error.
