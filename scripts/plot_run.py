@@ -152,21 +152,15 @@ def main():
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
 
-    ax = fig.add_subplot(gs[1, 1])
-    ax.step(t, col("cmd_v"), where="post", label="commanded")
-    ax.plot(tcol("t"), tcol("v"), label="actual")
-    ax.plot(t, col("ref_v"), "--", label="reference")
-    ax.set_title("(c) linear velocity [m/s]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-
-    ax = fig.add_subplot(gs[1, 2])
-    ax.step(t, col("cmd_omega"), where="post", label="commanded")
-    ax.plot(tcol("t"), tcol("omega"), label="actual")
-    ax.plot(t, col("ref_omega"), "--", label="reference")
-    ax.set_title("(d) angular velocity [rad/s]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    for cell, key, title in ((gs[1, 1], "v", "(c) linear velocity [m/s]"),
+                             (gs[1, 2], "omega", "(d) angular velocity [rad/s]")):
+        ax = fig.add_subplot(cell)
+        ax.step(t, col("cmd_" + key), where="post", label="commanded")
+        ax.plot(tcol("t"), tcol(key), label="actual")
+        ax.plot(t, col("ref_" + key), "--", label="reference")
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
 
     ax = fig.add_subplot(gs[2, 1:])
     ax.plot(t, col("solve_ms"), ".", ms=3)
