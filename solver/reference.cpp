@@ -68,14 +68,16 @@ std::vector<TrajectoryReference::Sample> read_trajectory_csv(const std::string& 
   std::vector<TrajectoryReference::Sample> out;
   std::string line;
   int lineno = 0;
+  bool header = false;
   while (std::getline(in, line)) {
     ++lineno;
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) continue;
-    if (lineno == 1) {
+    if (!header) {
       if (line != "t,x,y,theta,v,omega")
-        throw std::runtime_error(path + ":1: header must be 't,x,y,theta,v,omega', got '" + line +
-                                 "'");
+        throw std::runtime_error(path + ":" + std::to_string(lineno) +
+                                 ": header must be 't,x,y,theta,v,omega', got '" + line + "'");
+      header = true;
       continue;
     }
     double f[6];

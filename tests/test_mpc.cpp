@@ -3,7 +3,10 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
+#include <fstream>
 #include <thread>
+#include <unistd.h>
 
 #include "solver/mpc.hpp"
 
@@ -149,4 +152,55 @@ TEST_CASE("Unknown Ipopt option and hessian_approximation are rejected at constr
   s.solver.options = {{"hessian_approximation", std::string("limited-memory")}};
   CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
                     Catch::Contains("exact Hessian"));
+}
+
+TEST_CASE("Trajectory CSV: interpolated, heading unwrapped, bad rows named by file and line") {
+  char path[] = "/tmp/nmpc-traj-XXXXXX";
+  const int fd = mkstemp(path);
+  REQUIRE(fd >= 0);
+  close(fd);
+  {
+    std::ofstream f(path);
+    f << "t,x,y,theta,v,omega\n";
+    // A straight segment, then a turn whose heading crosses +pi (written wrapped).
+    for (int i = 0; i <= 100; ++i) {
+      const double t = 0.1 * i, th = i < 50 ? 3.0 : 3.0 + 0.02 * (i - 50);
+      f << t << "," << 0.2 * t << "," << 0.0 << "," << wrap_angle(th) << ",0.2," << (i < 50 ? 0.0 : 0.2) << "\n";
+    }
+  }
+  const TrajectoryReference ref(read_trajectory_csv(path));
+  CHECK(ref.at(0.55).x == Approx(0.11));
+  CHECK(ref.at(9.0).theta == Approx(3.0 + 0.02 * 40).margin(1e-9));  // continuous past pi
+  CHECK(ref.at(20.0).v == 0.0);  // held at the end with zero velocity
+  {
+    std::ofstream f(path);
+    f << "t,x,y,theta,v,omega\n0,0,0,0,0,0\n0.1,0,zero,0,0,0\n";
+  }
+  CHECK_THROWS_WITH(read_trajectory_csv(path), Catch::Contains(std::string(path) + ":3: bad number 'zero'"));
+  {
+    std::ofstream f(path);
+    f << "t,x,y,theta,v,omega\n0,0,0,0,0,0\n0,1,0,0,0,0\n";
+  }
+  CHECK_THROWS_WITH(TrajectoryReference(read_trajectory_csv(path)), Catch::Contains("not strictly increasing"));
+  std::remove(path);
+}
+
+TEST_CASE("A trajectory task is tracked closed-loop") {
+  // Straight line at 0.2 m/s along +x, starting 10 cm to the side of it.
+  std::vector<TrajectoryReference::Sample> s;
+  for (int i = 0; i <= 300; ++i) s.push_back({0.1 * i, 0.02 * i, 0.0, 0.0, 0.2, 0.0});
+  MpcController mpc(mocap_settings(), std::make_shared<TrajectoryReference>(s));
+  double pose[3] = {0.0, 0.1, 0.0};
+  const UnicycleModel plant(0.25, 50);
+  for (int k = 0; k < 100; ++k) {  // 25 s
+    const TickResult r = mpc.tick(0.25 * k, pose);
+    REQUIRE(in_bounds(mpc, r.command));
+    const double u[2] = {r.command.v, r.command.omega};
+    double next[3];
+    plant.step(pose, u, next);
+    std::copy(next, next + 3, pose);
+  }
+  // The reference ended at x = 6 m at t = 30 s; by t = 25 s the robot is on the line.
+  CHECK(std::fabs(pose[1]) < 1e-3);
+  CHECK(pose[0] == Approx(0.2 * 25).margin(0.01));
 }
