@@ -24,7 +24,7 @@ json task_to_json(const config::TaskConfig& t) {
   return nullptr;
 }
 
-json obstacles_to_json(const std::vector<config::ObstacleConfig>& obs) {
+json obstacles_to_json(const std::vector<Obstacle>& obs) {
   json a = json::array();
   for (const auto& o : obs) a.push_back({{"x", o.x}, {"y", o.y}, {"r", o.r}});
   return a;
@@ -44,13 +44,13 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       cfg_(std::move(cfg)),
       base_dir_(folder_of(cfg_.file)),
       mpc_(make_controller(cfg_)),
+      task_(cfg_.task),
       telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv)),
       link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s,
             [this](const protocol::Status& s) { return on_status(s); }),
       control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
       signals_(io, SIGINT, SIGTERM) {
-  task_json_ = task_to_json(cfg_.task);
-  obstacles_json_ = obstacles_to_json(cfg_.obstacles);
+  warn_if_goal_blocked();
 }
 
 void Service::start() {
@@ -119,13 +119,26 @@ void Service::log_transitions(const protocol::Status& s) {
   inside_obstacle_ = inside;
 }
 
+// A point goal inside an obstacle cannot be reached: the robot will stop at
+// the obstacle's edge. Say so once, when the task or the obstacles are set.
+void Service::warn_if_goal_blocked() const {
+  if (task_.type != config::TaskConfig::Type::Point) return;
+  for (const Obstacle& o : mpc_->obstacles()) {
+    const double d = std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y);
+    if (d < o.r)
+      spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}: "
+                   "the robot will stop short of it",
+                   task_.goal[0], task_.goal[1], o.x, o.y, o.r);
+  }
+}
+
 json Service::state() const {
   json j = {{"ok", true},
             {"connected", link_.connected()},
             {"connections", link_.connections()},
             {"operator_stop", operator_stop_},
-            {"task", task_json_},
-            {"obstacles", obstacles_json_},
+            {"task", task_to_json(task_)},
+            {"obstacles", obstacles_to_json(mpc_->obstacles())},
             {"last_sent", last_sent_},
             {"ticks", ticks_},
             {"fallbacks", fallbacks_},
@@ -168,15 +181,16 @@ std::string Service::on_control(const std::string& request) {
       case Kind::State: reply = state(); break;
       case Kind::SetTask:
         mpc_->set_reference(make_reference(r.task));
-        task_json_ = task_to_json(r.task);
+        task_ = r.task;
         spdlog::info("control: new task: {}", mpc_->reference().describe());
-        reply["task"] = task_json_;
+        warn_if_goal_blocked();
+        reply["task"] = task_to_json(task_);
         break;
       case Kind::SetObstacles:
         mpc_->set_obstacles(make_obstacles(r.obstacles));
-        obstacles_json_ = obstacles_to_json(r.obstacles);
         spdlog::info("control: {} obstacle(s) set", r.obstacles.size());
-        reply["obstacles"] = obstacles_json_;
+        warn_if_goal_blocked();
+        reply["obstacles"] = obstacles_to_json(mpc_->obstacles());
         break;
       case Kind::Stop:
         operator_stop_ = true;

@@ -30,12 +30,14 @@ class Service {
   std::string on_control(const std::string& request);
   nlohmann::json state() const;
   void log_transitions(const protocol::Status& s);
+  void warn_if_goal_blocked() const;
   void shutdown(int signal);
 
   boost::asio::io_context& io_;
   config::Config cfg_;
   std::string base_dir_;  // for relative trajectory files in set_task
   std::unique_ptr<MpcController> mpc_;
+  config::TaskConfig task_;  // the current task, as set (config or control API)
   std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
   RobotLink link_;
   ControlServer control_;
@@ -44,7 +46,7 @@ class Service {
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false;  // for log_transitions
   long ticks_ = 0, fallbacks_ = 0, brakes_ = 0;      // counters reported by "state"
-  nlohmann::json task_json_, obstacles_json_;
+
   bool have_tick_ = false;
   protocol::Status last_status_{};
   TickResult last_;

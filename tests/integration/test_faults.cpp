@@ -188,6 +188,9 @@ TEST_CASE("Fault: a goal inside an obstacle: the robot stops short, stays clear,
   INFO("closest approach to the obstacle " << min_clear << " m");
   CHECK(min_clear >= 0.0);
   CHECK(min_clear < 0.1);  // it did drive up to it
+  const std::string log = s.log();
+  CHECK(log.find("lies inside the obstacle") != std::string::npos);
+  CHECK(log.find("lies inside the obstacle") == log.rfind("lies inside the obstacle"));  // once
 }
 
 TEST_CASE("Fault: task and obstacles changed through the control API every tick") {
