@@ -65,7 +65,7 @@ class ControlServer::Session : public std::enable_shared_from_this<ControlServer
 };
 
 ControlServer::ControlServer(asio::io_context& io, const std::string& host, int port, Handler handler)
-    : acceptor_(io), handler_(std::move(handler)) {
+    : acceptor_(io), retry_(io), handler_(std::move(handler)) {
   const tcp::endpoint ep(asio::ip::make_address(host), static_cast<unsigned short>(port));
   acceptor_.open(ep.protocol());
   acceptor_.set_option(tcp::acceptor::reuse_address(true));
@@ -88,8 +88,14 @@ void ControlServer::accept() {
         std::make_shared<Session>(std::move(s), handler_, sessions_)->start();
       }
     } else {
-      // Keep accepting after transient errors (EMFILE, ECONNABORTED, ...).
-      spdlog::warn("control: accept failed: {}", ec.message());
+      // Keep accepting after errors (EMFILE, ECONNABORTED, ...), but not in a
+      // tight loop: a persistent one would otherwise spin the control thread.
+      spdlog::warn("control: accept failed: {}; retrying in 100 ms", ec.message());
+      retry_.expires_after(std::chrono::milliseconds(100));
+      retry_.async_wait([this](boost::system::error_code e) {
+        if (!e && !stopped_) accept();
+      });
+      return;
     }
     accept();
   });
@@ -99,6 +105,7 @@ void ControlServer::stop() {
   stopped_ = true;
   boost::system::error_code ec;
   acceptor_.close(ec);
+  retry_.cancel();
 }
 
 }  // namespace nmpc

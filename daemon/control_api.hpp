@@ -29,6 +29,7 @@ class ControlServer {
   void accept();
 
   boost::asio::ip::tcp::acceptor acceptor_;
+  boost::asio::steady_timer retry_;  // after an accept error
   Handler handler_;
   bool stopped_ = false;
   std::shared_ptr<int> sessions_ = std::make_shared<int>(0);  // live session count

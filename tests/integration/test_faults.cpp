@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <random>
+#include <unistd.h>
 #include <thread>
 
 #include "protocol/robot_link.hpp"
@@ -33,6 +34,7 @@ void expect_served(Conn& link, double t, double x = 1.15, double y = 1.55, doubl
   link.send(line);
   const auto r = link.line(5s);
   REQUIRE(r);
+  INFO("reply: " << *r);
   char head[32];
   std::snprintf(head, sizeof head, "CMD %g ", t);
   CHECK(r->rfind(head, 0) == 0);
@@ -230,4 +232,50 @@ TEST_CASE("Fault: 50 control clients at once, some sending garbage, all answered
   CHECK(ok == 33);
   CHECK(err == 17);
   expect_served(s.link, 2);
+}
+
+namespace {
+// utime + stime of a process, in seconds.
+double cpu_seconds(int pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::istringstream fields(s.substr(s.rfind(')') + 2));
+  std::string f;
+  double ticks = 0;
+  for (int i = 3; i <= 15 && fields >> f; ++i)
+    if (i == 14 || i == 15) ticks += std::stod(f);
+  return ticks / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+}  // namespace
+
+TEST_CASE("Fault: out of file descriptors, the control API backs off instead of spinning and recovers") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  Listener bridge(rp);
+  const std::string cfg = write_config(dir.path, "nmpcd.json", "ps-mocap", rp, cp,
+                                       json{{"robot", {{"status_timeout_s", 30.0}}}});
+  // nmpcd with only 24 descriptors: a few dozen control clients exhaust them.
+  Process nmpcd({"/bin/sh", "-c", "ulimit -n 24 && exec " + binary("nmpcd") + " --config " + cfg},
+                dir.path + "/nmpcd.log");
+  Conn link = bridge.accept(10s);
+  REQUIRE(link.ok());
+  REQUIRE(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  std::vector<Conn> clients;
+  for (int i = 0; i < 40; ++i) clients.push_back(Conn::connect(cp, 2s));
+  std::this_thread::sleep_for(300ms);
+  const double cpu0 = cpu_seconds(nmpcd.pid());
+  std::this_thread::sleep_for(1s);
+  const double spent = cpu_seconds(nmpcd.pid()) - cpu0;
+  INFO("nmpcd used " << spent << " s of CPU in 1 s with accept failing");
+  CHECK(spent < 0.3);
+  expect_served(link, 1);  // the control loop is unaffected
+  clients.clear();         // descriptors come back
+  std::this_thread::sleep_for(500ms);
+  Conn api = Conn::connect(cp, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const auto r = api.line(5s);
+  REQUIRE(r);
+  CHECK(json::parse(*r)["ok"] == true);
+  CHECK(slurp(dir.path + "/nmpcd.log").find("accept failed") != std::string::npos);
 }
