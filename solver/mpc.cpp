@@ -138,7 +138,8 @@ void MpcController::keep_iterate(double t_s) {
 TickResult MpcController::tick(double t_s, const double pose[3]) {
   TickResult r;
   const OcpLayout& L = ocp_->layout();
-  if (!task_started_) {
+  const bool first_of_task = !task_started_;
+  if (first_of_task) {
     task_started_ = true;
     task_t0_ = t_s;
     have_plan_ = false;
@@ -170,13 +171,21 @@ TickResult MpcController::tick(double t_s, const double pose[3]) {
     cold_start(x0);
   ocp_->set_initial_state(x0);
 
-  r.solve = solver_->solve(warm ? s_.budget_s : s_.first_budget_s, warm);
+  // Only a task's very first solve gets the long budget; a later cold start
+  // (after a failed solve) must still answer within the tick.
+  r.solve = solver_->solve(first_of_task ? s_.first_budget_s : s_.budget_s, warm);
   const SolveStatus st = r.solve.status;
   const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations) &&
                               r.solve.max_violation <= s_.accept_violation;
   const std::vector<double>& z = solver_->z();
   const bool finite = std::all_of(z.begin(), z.end(), [](double v) { return std::isfinite(v); });
-  if (finite) keep_iterate(t_s);
+  // An iterate cut short by the budget or max_iter is progress worth continuing
+  // from; one from an infeasible or failed solve is not, and would mislead the
+  // next solve (e.g. once an obstacle the robot was inside is removed).
+  const bool progress = st == SolveStatus::Converged || st == SolveStatus::Acceptable ||
+                        st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations;
+  if (finite && progress) keep_iterate(t_s);
+  else if (!progress) have_guess_ = false;
   const int plan_shift = have_plan_ ? intervals_since(plan_t_) : L.N;
   if (finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate)) {
     r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;

@@ -29,4 +29,7 @@ target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot)
+if(NMPC_SANITIZE)
+  target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)
+endif()
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
