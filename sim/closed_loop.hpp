@@ -2,7 +2,6 @@
 // of ../shared/SCENARIOS.md ("How we score a run").
 #pragma once
 
-#include <functional>
 #include <vector>
 
 #include "sim/plant.hpp"
