@@ -2,7 +2,8 @@
 // robot bridge (perfect plant with 2 mm / 2 mrad noise), for a day of robot
 // time; the task changes every 3 minutes through the control API. Prints one
 // JSON line: ticks, missed ticks, STOPs, fallbacks, nmpcd's resident memory
-// after warm-up and at the end. Exits 1 on a missed tick or memory growth.
+// after warm-up and at the end. Exits 1 on a missed tick (no reply, or one
+// more than 100 ms past the reply deadline) or memory growth.
 //
 //   nmpc-soak [--ticks N] [--scenario ID]    (default 432000 ticks of tt-mocap = 24 h)
 #include <signal.h>
@@ -41,9 +42,13 @@ int main(int argc, char** argv) {
   }
   it::TempDir dir;
   const int rport = it::free_port(), cport = it::free_port();
-  const std::string cfg = it::write_config(dir.path, "soak.json", scenario, rport, cport, {{"log", {{"level", "warn"}}}});
+  // Real-time clock: every reply is due by its reply deadline, which is what
+  // "missed" measures (the bridge itself sends the next STATUS at once).
+  const std::string cfg = it::write_config(dir.path, "soak.json", scenario, rport, cport,
+                                           {{"log", {{"level", "warn"}}}, {"robot", {{"clock", "realtime"}}}});
   const json c = json::parse(std::ifstream(cfg));
-  const double dt = c["horizon"]["dt_s"], budget_ms = 1e3 * c["solver"].value("budget_s", 0.1);
+  const double dt = c["horizon"]["dt_s"];
+  const double deadline_ms = 1e3 * c["robot"].value("reply_deadline_s", 0.8 * dt);
   it::Listener bridge(rport);
   it::Process nmpcd({it::binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
   it::Conn link = bridge.accept(10s);
@@ -84,7 +89,7 @@ int main(int argc, char** argv) {
     const auto reply = link.line(5s);
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     worst_ms = std::max(worst_ms, ms);
-    if (!reply || ms > budget_ms + 100.0) {
+    if (!reply || ms > deadline_ms + 100.0) {
       ++missed;
       if (!reply) break;
       continue;

@@ -178,6 +178,26 @@ void read_limits(const Obj& o, const char* k, std::array<double, 2>& lim) {
     o.fail(o.key(k), o.at(k), "[lo, hi] with lo <= 0 <= hi and lo < hi");
 }
 
+// What can be run is what is accepted: the timing keys must fit together.
+void check_timing(const Config& c, const std::string& origin) {
+  auto fail = [&](const std::string& what) { throw ConfigError(origin + ": " + what); };
+  auto num = [](double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%g", v);
+    return std::string(b);
+  };
+  const std::string dt = "horizon.dt_s (" + num(c.dt_s) + ")";
+  const std::string deadline = "robot.reply_deadline_s (" + num(c.robot.reply_deadline_s) + ")";
+  if (!(c.robot.reply_deadline_s < c.dt_s)) fail(deadline + " must be < " + dt + ": a reply must leave before the next STATUS");
+  if (!(c.budget_s < c.robot.reply_deadline_s))
+    fail("solver.budget_s (" + num(c.budget_s) + ") must be < " + deadline + ": the solve must end before its reply is due");
+  if (!(c.first_budget_s >= c.budget_s))
+    fail("solver.first_budget_s (" + num(c.first_budget_s) + ") must be >= solver.budget_s (" + num(c.budget_s) + ")");
+  if (!(c.robot.status_timeout_s > c.dt_s))
+    fail("robot.status_timeout_s (" + num(c.robot.status_timeout_s) + ") must be > " + dt +
+         ": a STATUS every dt would otherwise be called stale");
+}
+
 }  // namespace
 
 TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
@@ -208,11 +228,14 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.integer("substeps", c.substeps, 1, 100);
   }
   c.robot.status_timeout_s = 3.0 * c.dt_s;
+  c.robot.reply_deadline_s = 0.8 * c.dt_s;
   if (top.has("robot")) {
     const Obj o(top.at("robot"), "robot", origin);
-    o.only({"host", "port", "status_timeout_s"});
+    o.only({"host", "port", "status_timeout_s", "clock", "reply_deadline_s"});
     read_endpoint(o, c.robot);
     o.number("status_timeout_s", c.robot.status_timeout_s, 0.0, 3600.0, true);
+    o.string("clock", c.robot.clock, {"realtime", "lockstep"});
+    o.number("reply_deadline_s", c.robot.reply_deadline_s, 0.0, 3600.0, true);
   }
   if (top.has("control")) {
     const Obj o(top.at("control"), "control", origin);
@@ -254,12 +277,13 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
-    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "ipopt"});
+    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "fallback_intervals", "ipopt"});
     o.number("tol", c.tol, 0.0, 1.0, true);
     o.integer("max_iter", c.max_iter, 1, 100000);
     o.number("budget_s", c.budget_s, 0.0, 60.0, true);
     o.number("first_budget_s", c.first_budget_s, 0.0, 600.0, true);
     o.number("accept_violation", c.accept_violation, 0.0, 1.0, true);
+    o.integer("fallback_intervals", c.fallback_intervals, 0, 1000);
     if (o.has("ipopt")) {
       const Obj ip(o.at("ipopt"), "solver.ipopt", origin);
       for (auto it = o.at("ipopt").begin(); it != o.at("ipopt").end(); ++it) {
@@ -305,6 +329,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.string("trajectory_csv", s.trajectory_csv);
     s.trajectory_csv = resolve(base_dir, s.trajectory_csv);
   }
+  check_timing(c, origin);
   return c;
 }
 

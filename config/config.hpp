@@ -26,6 +26,13 @@ struct Endpoint {
 
 struct RobotConfig : Endpoint {
   double status_timeout_s = 0.0;  // default 3 * dt_s
+  // realtime: a robot. Each STATUS is answered by arrival + reply_deadline_s
+  //   at the latest (by the checked fallback when the solve is not done).
+  // lockstep: a simulator that waits for every reply. No deadline, no solve
+  //   budget (solver.max_iter bounds a solve): results do not depend on the
+  //   machine's speed. Never beside a real robot.
+  std::string clock = "realtime";
+  double reply_deadline_s = 0.0;  // default 0.8 * dt_s; must be < dt_s
 };
 
 struct ControlConfig : Endpoint {
@@ -79,6 +86,7 @@ struct Config {
   double budget_s = 0.1;
   double first_budget_s = 1.0;
   double accept_violation = 1e-5;
+  int fallback_intervals = 2;
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   std::string log_level = "info";

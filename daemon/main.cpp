@@ -15,7 +15,7 @@ namespace {
 
 const char* kUsage =
     "usage: nmpcd --config FILE        run the controller\n"
-    "       nmpcd --check-config FILE  validate FILE (and its Ipopt options, trajectory file) and exit\n"
+    "       nmpcd --check-config FILE  validate FILE (Ipopt options, trajectory file, one test solve) and exit\n"
     "       nmpcd --help | --version\n"
     "\n"
     "nmpcd connects to the robot bridge at robot.host:robot.port (protocol v1, see README),\n"
@@ -46,7 +46,9 @@ int main(int argc, char** argv) {
     nmpc::config::Config cfg = nmpc::config::load_file(argv[2]);
     spdlog::set_level(level_of(cfg.log_level));
     if (check_only) {
-      nmpc::make_controller(cfg);  // Ipopt options and the trajectory file are checked here
+      // Ipopt options and the trajectory file are checked here, and one solve runs.
+      const std::string problem = nmpc::check_one_solve(cfg);
+      if (!problem.empty()) throw std::runtime_error(cfg.file + ": " + problem);
       std::printf("%s: ok\n", argv[2]);
       return 0;
     }

@@ -17,12 +17,13 @@ std::chrono::steady_clock::duration seconds(double s) {
 }
 }  // namespace
 
-RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s,
+RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
                      StatusHandler on_status)
     : io_(io),
       host_(std::move(host)),
       port_(port),
       status_timeout_s_(status_timeout_s),
+      lockstep_(lockstep),
       on_status_(std::move(on_status)),
       socket_(io),
       resolver_(io),
@@ -101,7 +102,7 @@ void RobotLink::read() {
     // ones were answered "STOP superseded" as they were overtaken.
     if (pending_ && connected_) {
       pending_ = false;
-      send(on_status_(pending_status_));
+      on_status_(pending_status_);
     }
     if (connected_) read();
   });
@@ -132,7 +133,8 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   have_t_ = true;
   last_t_ = s.t;
   stale_sent_ = false;
-  arm_watchdog();
+  if (lockstep_) watchdog_.cancel();  // nmpcd owes the reply; armed again when it is sent
+  else arm_watchdog();
   if (pending_) send(protocol::format_stop("superseded"));
   pending_status_ = s;
   pending_ = true;
@@ -146,6 +148,11 @@ void RobotLink::arm_watchdog() {
     spdlog::warn("robot link: no valid STATUS for {:.3f} s: sent STOP stale", status_timeout_s_);
     send(protocol::format_stop("stale"));
   });
+}
+
+void RobotLink::reply(std::string line) {
+  send(std::move(line));
+  if (lockstep_ && connected_) arm_watchdog();
 }
 
 void RobotLink::send(std::string line) {

@@ -2,10 +2,13 @@
 //
 //   connect ──ok──> send HELLO, read loop ──EOF/error──> close ──backoff──> connect
 //      └─fail──> backoff (0.2 s doubling to 5 s) ──> connect
-//   read loop: bytes -> LineBuffer -> on_line -> reply lines -> bounded write queue
-//              (of several STATUS lines read at once only the newest is solved;
-//               each older one is answered "STOP superseded")
-//   watchdog:  no valid STATUS for status_timeout_s -> "STOP stale" once
+//   read loop: bytes -> LineBuffer -> on_line -> on_status (the newest valid
+//              STATUS of what was read together; each older one is answered
+//              "STOP superseded"); the owner answers it later with reply()
+//   writes:    bounded write queue
+//   watchdog:  realtime: no valid STATUS for status_timeout_s -> "STOP stale"
+//              once; lockstep: the time runs from nmpcd's last reply, since
+//              the simulator waits for it
 //
 // Every handler starts with `if (stopped_) return;`. One thread (the
 // io_context's) runs everything, so no locks.
@@ -23,17 +26,23 @@ namespace nmpc {
 
 class RobotLink {
  public:
-  // Handles one valid STATUS (t already checked increasing); returns the reply line.
-  using StatusHandler = std::function<std::string(const protocol::Status&)>;
+  // Takes one valid STATUS (t already checked increasing); the owner answers
+  // it with exactly one reply() on the same connection.
+  using StatusHandler = std::function<void(const protocol::Status&)>;
 
-  RobotLink(boost::asio::io_context& io, std::string host, int port, double status_timeout_s,
+  RobotLink(boost::asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
             StatusHandler on_status);
 
   void start();
+  // The answer to the last STATUS handed out (a CMD or STOP line).
+  void reply(std::string line);
+  // A line nmpcd sends of its own accord (e.g. STOP operator).
+  void send(std::string line);
   // Sends "STOP <reason>" now (blocking, short timeout) if connected, then stops.
   void shutdown(const std::string& reason);
 
   bool connected() const { return connected_; }
+  // Counts connections; a reply is for the connection its STATUS came on.
   int connections() const { return connections_; }
 
  private:
@@ -42,7 +51,6 @@ class RobotLink {
   void on_connected();
   void read();
   void on_line(const protocol::LineBuffer::Line& line);
-  void send(std::string line);
   void write_next();
   void drop(const std::string& why);
   void arm_watchdog();
@@ -51,6 +59,7 @@ class RobotLink {
   std::string host_;
   int port_;
   double status_timeout_s_;
+  bool lockstep_;
   StatusHandler on_status_;
 
   boost::asio::ip::tcp::socket socket_;

@@ -37,19 +37,28 @@ std::string folder_of(const std::string& path) {
   return slash == std::string::npos ? "." : path.substr(0, slash);
 }
 
+std::chrono::steady_clock::duration seconds(double s) {
+  return std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(s));
+}
+
 }  // namespace
 
 Service::Service(boost::asio::io_context& io, config::Config cfg)
     : io_(io),
       cfg_(std::move(cfg)),
+      lockstep_(cfg_.robot.clock == "lockstep"),
       base_dir_(folder_of(cfg_.file)),
-      mpc_(make_controller(cfg_)),
       task_(cfg_.task),
+      reference_(make_reference(cfg_.task)),
+      obstacles_(make_obstacles(cfg_.obstacles)),
       telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv)),
-      link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s,
-            [this](const protocol::Status& s) { return on_status(s); }),
+      worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, obstacles_),
+              [this](long seq, const TickResult& r) { on_solved(seq, r); }),
+      link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s, lockstep_,
+            [this](const protocol::Status& s) { on_status(s); }),
       control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
-      signals_(io, SIGINT, SIGTERM) {
+      signals_(io, SIGINT, SIGTERM),
+      deadline_timer_(io) {
   warn_if_goal_blocked();
 }
 
@@ -57,8 +66,11 @@ void Service::start() {
   spdlog::info("nmpcd {} starting: config {}, Ipopt {}, robot bridge {}:{}, control API {}:{}, telemetry {}",
                NMPCD_VERSION, cfg_.file, ipopt_version(), cfg_.robot.host, cfg_.robot.port,
                cfg_.control.host, control_.port(), cfg_.telemetry_csv.empty() ? "off" : cfg_.telemetry_csv);
-  spdlog::info("task: {}; {} obstacle(s); N = {}, dt = {} s, budget {} s", mpc_->reference().describe(),
-               mpc_->obstacles().size(), cfg_.steps, cfg_.dt_s, cfg_.budget_s);
+  spdlog::info("task: {}; {} obstacle(s); N = {}, dt = {} s; {}", reference_->describe(), obstacles_.size(),
+               cfg_.steps, cfg_.dt_s,
+               lockstep_ ? std::string("LOCKSTEP clock: no reply deadline, no solve budget (simulation only)")
+                         : fmt::format("reply deadline {} s, solve budget {} s", cfg_.robot.reply_deadline_s,
+                                       cfg_.budget_s));
   signals_.async_wait([this](boost::system::error_code ec, int sig) {
     if (!ec) shutdown(sig);
   });
@@ -67,55 +79,153 @@ void Service::start() {
 
 void Service::shutdown(int sig) {
   spdlog::info("nmpcd: signal {} received: stopping the robot and exiting", sig);
-  link_.shutdown("shutdown");
+  link_.shutdown("shutdown");  // on the wire first, whatever the solver is doing
   control_.stop();
+  deadline_timer_.cancel();
+  worker_.stop();  // the running solve ends at its next iteration
   io_.stop();
 }
 
-std::string Service::on_status(const protocol::Status& s) {
-  const double measured[6] = {s.t, s.x, s.y, s.theta, s.v, s.omega};
-  last_status_ = s;
-  if (operator_stop_) {
-    last_sent_ = "STOP operator";
-    return protocol::format_stop("operator");
-  }
-  const double pose[3] = {s.x, s.y, wrap_angle(s.theta)};
-  last_ = mpc_->tick(s.t, pose);
-  have_tick_ = true;
-  ++ticks_;
-  if (last_.status == TickStatus::Fallback) ++fallbacks_;
-  if (last_.status == TickStatus::Failed) ++brakes_;
-  const Command& c = last_.command;
-  std::string reply;
-  if (!std::isfinite(c.v) || !std::isfinite(c.omega)) {  // cannot happen: clip() replaces NaN
-    reply = protocol::format_stop("internal");
+// Robot time plus an offset. On a new connection the controller clock goes on
+// one period after where it stopped, whatever the robot's clock says (a
+// restarted bridge starts again near 0): the reference does not jump and a
+// time-varying task keeps its phase; the outage itself is not counted.
+double Service::controller_time(const protocol::Status& s) {
+  if (link_.connections() != clock_connection_) {
+    clock_connection_ = link_.connections();
+    const double offset = have_ctrl_t_ ? last_ctrl_t_ + cfg_.dt_s - s.t : 0.0;
+    if (have_ctrl_t_)
+      spdlog::info("robot link: new connection, robot time {}: controller time continues at {:.3f} s", s.t_text,
+                   s.t + offset);
+    clock_offset_ = offset;
+    period_s_ = 0.0;  // unknown until the second STATUS of this connection
   } else {
-    reply = protocol::format_cmd(s.t_text, c.v, c.omega);
-    log_transitions(s);
+    watch_period(s.t + clock_offset_ - last_ctrl_t_);
   }
-  last_sent_ = reply.substr(0, reply.size() - 1);
-  if (telemetry_) telemetry_->row(measured, last_, last_.status == TickStatus::Failed ? "brake" : "cmd");
-  return reply;
+  last_ctrl_t_ = s.t + clock_offset_;
+  have_ctrl_t_ = true;
+  return last_ctrl_t_;
 }
 
-// One log line when the controller degrades or the robot enters an obstacle,
-// and one when it recovers, not one per tick.
-void Service::log_transitions(const protocol::Status& s) {
-  const bool degraded = last_.status == TickStatus::Fallback || last_.status == TickStatus::Failed;
+// The bridge should send a STATUS every dt; say so once when it does not.
+void Service::watch_period(double period_s) {
+  period_s_ = period_s;
+  const bool off = period_s < 0.5 * cfg_.dt_s || period_s > 1.5 * cfg_.dt_s;
+  if (off && !period_off_)
+    spdlog::warn("robot link: STATUS period {:.3f} s is outside [0.5, 1.5] x dt = {} s (until it is back)", period_s,
+                 cfg_.dt_s);
+  else if (!off && period_off_)
+    spdlog::info("robot link: STATUS period back to {:.3f} s", period_s);
+  period_off_ = off;
+}
+
+void Service::on_status(const protocol::Status& s) {
+  last_status_ = s;
+  const double t = controller_time(s);
+  // One reply per STATUS: one still unanswered is overtaken by this one.
+  if (outstanding_) answer(protocol::format_stop("superseded"));
+  Outstanding o;
+  o.seq = ++seq_;
+  o.connection = link_.connections();
+  o.status = s;
+  o.t_s = t;
+  o.pose[0] = s.x;
+  o.pose[1] = s.y;
+  o.pose[2] = wrap_angle(s.theta);
+  outstanding_ = o;
+  if (operator_stop_) {
+    answer(protocol::format_stop("operator"));
+    return;
+  }
+  SolveWorker::Job job;
+  job.seq = o.seq;
+  job.t_s = t;
+  std::copy(o.pose, o.pose + 3, job.pose);
+  if (!lockstep_) {
+    job.deadline = Clock::now() + seconds(cfg_.robot.reply_deadline_s);
+    deadline_timer_.expires_at(job.deadline);
+    deadline_timer_.async_wait([this, seq = o.seq](boost::system::error_code ec) {
+      if (!ec) on_deadline(seq);
+    });
+  }
+  worker_.submit(job);
+}
+
+// Sends the answer to the outstanding STATUS, on the connection it came on.
+void Service::answer(const std::string& line) {
+  if (outstanding_ && outstanding_->connection == link_.connections() && link_.connected()) {
+    link_.reply(line);
+    last_sent_ = line.substr(0, line.size() - 1);
+  }
+  outstanding_.reset();
+  deadline_timer_.cancel();
+}
+
+void Service::on_solved(long seq, const TickResult& r) {
+  last_ = r;
+  have_tick_ = true;
+  task_t0_ = r.t_s - r.task_time_s;
+  have_task_t0_ = true;
+  if (!outstanding_ || outstanding_->seq != seq) return;  // answered at its deadline: the result seeds the next tick
+  const Outstanding o = *outstanding_;
+  ++ticks_;
+  if (r.status == TickStatus::Fallback) ++fallbacks_;
+  if (r.status == TickStatus::Failed) ++brakes_;
+  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega));
+  log_transitions(o.status.t_text, r, false);
+  const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
+  if (telemetry_) telemetry_->row(measured, r, r.status == TickStatus::Failed ? "brake" : "cmd");
+}
+
+// The solve is not done and the reply is due: the checked fallback, computed
+// here against the obstacles as they are now.
+void Service::on_deadline(long seq) {
+  if (!outstanding_ || outstanding_->seq != seq) return;
+  const Outstanding o = *outstanding_;
+  const OcpSettings& ocp = worker_.settings().ocp;
+  const FallbackDecision d = checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_,
+                                              cfg_.fallback_intervals, clip_command(ocp, {0.0, 0.0}));
+  TickResult r;
+  r.t_s = o.t_s;
+  describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, obstacles_, r);
+  r.late = true;
+  r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
+  r.command = clip_command(ocp, d.command);
+  r.brake_reason = d.reason;
+  ++ticks_;
+  ++late_replies_;
+  (d.replay ? fallbacks_ : brakes_)++;
+  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega));
+  log_transitions(o.status.t_text, r, true);
+  const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
+  if (telemetry_) telemetry_->row(measured, r, d.replay ? "late_replay" : "late_brake");
+}
+
+// One log line when the controller degrades, misses its deadline or the robot
+// enters an obstacle, and one when it recovers, not one per tick.
+void Service::log_transitions(const std::string& t_text, const TickResult& r, bool late) {
+  if (late && !late_)
+    spdlog::warn("t={}: reply deadline ({} s) came before the solve: {} v={:.3f} omega={:.3f}{}{} (until on time again)",
+                 t_text, cfg_.robot.reply_deadline_s, r.status == TickStatus::Fallback ? "replayed the plan" : "braking",
+                 r.command.v, r.command.omega, *r.brake_reason ? ": " : "", r.brake_reason);
+  else if (!late && late_)
+    spdlog::info("t={}: replies on time again", t_text);
+  late_ = late;
+  const bool degraded = !late && (r.status == TickStatus::Fallback || r.status == TickStatus::Failed);
   if (degraded && !degraded_)
-    spdlog::warn("t={}: solve {} ({}): {} command v={:.3f} omega={:.3f}, until a solve succeeds", s.t_text,
-                 to_string(last_.solve.status), last_.solve.iterations,
-                 last_.status == TickStatus::Fallback ? "fallback to the last plan" : "braking", last_.command.v,
-                 last_.command.omega);
-  else if (!degraded && degraded_)
-    spdlog::info("t={}: solving again ({})", s.t_text, to_string(last_.solve.status));
-  degraded_ = degraded;
-  const bool inside = last_.min_clearance_m < 0.0;
+    spdlog::warn("t={}: solve {} ({}): {} command v={:.3f} omega={:.3f}{}{}, until a solve succeeds", t_text,
+                 to_string(r.solve.status), r.solve.iterations,
+                 r.status == TickStatus::Fallback ? "fallback to the last plan" : "braking", r.command.v,
+                 r.command.omega, *r.brake_reason ? ": " : "", r.brake_reason);
+  else if (!degraded && degraded_ && !late)
+    spdlog::info("t={}: solving again ({})", t_text, to_string(r.solve.status));
+  if (!late) degraded_ = degraded;
+  const bool inside = r.min_clearance_m < 0.0;
   if (inside && !inside_obstacle_)
-    spdlog::warn("t={}: robot at ({:.3f}, {:.3f}) is inside an obstacle (clearance {:.3f} m)", s.t_text, s.x, s.y,
-                 last_.min_clearance_m);
+    spdlog::warn("t={}: robot at ({:.3f}, {:.3f}) is inside an obstacle (clearance {:.3f} m)", t_text,
+                 last_status_.x, last_status_.y, r.min_clearance_m);
   else if (!inside && inside_obstacle_)
-    spdlog::info("t={}: robot is clear of all obstacles again", s.t_text);
+    spdlog::info("t={}: robot is clear of all obstacles again", t_text);
   inside_obstacle_ = inside;
 }
 
@@ -123,7 +233,7 @@ void Service::log_transitions(const protocol::Status& s) {
 // the obstacle's edge. Say so once, when the task or the obstacles are set.
 void Service::warn_if_goal_blocked() const {
   if (task_.type != config::TaskConfig::Type::Point) return;
-  for (const Obstacle& o : mpc_->obstacles()) {
+  for (const Obstacle& o : obstacles_) {
     const double d = std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y);
     if (d < o.r)
       spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}: "
@@ -136,13 +246,20 @@ json Service::state() const {
   json j = {{"ok", true},
             {"connected", link_.connected()},
             {"connections", link_.connections()},
+            {"clock", cfg_.robot.clock},
+            {"reply_deadline_s", lockstep_ ? json(nullptr) : json(cfg_.robot.reply_deadline_s)},
             {"operator_stop", operator_stop_},
             {"task", task_to_json(task_)},
-            {"obstacles", obstacles_to_json(mpc_->obstacles())},
+            {"obstacles", obstacles_to_json(obstacles_)},
             {"last_sent", last_sent_},
             {"ticks", ticks_},
             {"fallbacks", fallbacks_},
-            {"brakes", brakes_}};
+            {"brakes", brakes_},
+            {"late_replies", late_replies_},
+            {"solving", worker_.busy()},
+            {"controller_t", last_ctrl_t_},
+            {"status_period_s", period_s_ > 0.0 ? json(period_s_) : json(nullptr)},
+            {"status_period_ok", !period_off_}};
   const protocol::Status& s = last_status_;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {
@@ -151,25 +268,37 @@ json Service::state() const {
     j["solver_status"] = to_string(last_.solve.status);
     j["iterations"] = last_.solve.iterations;
     j["solve_ms"] = 1e3 * last_.solve.time_s;
+    j["task_time_s"] = last_.task_time_s;
     j["error"] = {last_.error[0], last_.error[1], last_.error[2]};
     j["min_clearance_m"] = std::isfinite(last_.min_clearance_m) ? json(last_.min_clearance_m) : json(nullptr);
   }
   json plan = json::array();
-  if (mpc_->has_plan()) {
-    const int N = mpc_->ocp().layout().N;
-    for (int k = 0; k <= N; ++k) {
-      const double* x = mpc_->plan_state(k);
-      json p = {x[0], x[1], x[2]};
-      if (k < N) {
-        p.push_back(mpc_->plan_control(k)[0]);
-        p.push_back(mpc_->plan_control(k)[1]);
-      }
-      plan.push_back(p);
+  const Plan p = worker_.plan();
+  for (std::size_t k = 0; k < p.x.size(); ++k) {
+    json row = {p.x[k][0], p.x[k][1], p.x[k][2]};
+    if (k < p.u.size()) {
+      row.push_back(p.u[k].v);
+      row.push_back(p.u[k].omega);
     }
+    plan.push_back(row);
   }
   j["plan"] = plan;
-  j["plan_t"] = mpc_->plan_time();
+  j["plan_t"] = p.t_s;
   return j;
+}
+
+// At once, whatever the solver is doing: the outstanding STATUS (if any) is
+// answered STOP operator, otherwise the STOP goes out unasked.
+void Service::operator_stop() {
+  operator_stop_ = true;
+  spdlog::info("control: operator stop");
+  const std::string stop = protocol::format_stop("operator");
+  if (outstanding_) {
+    answer(stop);
+  } else if (link_.connected()) {
+    link_.send(stop);
+    last_sent_ = stop.substr(0, stop.size() - 1);
+  }
 }
 
 std::string Service::on_control(const std::string& request) {
@@ -180,22 +309,22 @@ std::string Service::on_control(const std::string& request) {
     switch (r.kind) {
       case Kind::State: reply = state(); break;
       case Kind::SetTask:
-        mpc_->set_reference(make_reference(r.task));
+        reference_ = make_reference(r.task);
+        worker_.set_task(reference_);
         task_ = r.task;
-        spdlog::info("control: new task: {}", mpc_->reference().describe());
+        have_task_t0_ = false;
+        spdlog::info("control: new task: {}", reference_->describe());
         warn_if_goal_blocked();
         reply["task"] = task_to_json(task_);
         break;
       case Kind::SetObstacles:
-        mpc_->set_obstacles(make_obstacles(r.obstacles));
+        obstacles_ = make_obstacles(r.obstacles);
+        worker_.set_obstacles(obstacles_);
         spdlog::info("control: {} obstacle(s) set", r.obstacles.size());
         warn_if_goal_blocked();
-        reply["obstacles"] = obstacles_to_json(mpc_->obstacles());
+        reply["obstacles"] = obstacles_to_json(obstacles_);
         break;
-      case Kind::Stop:
-        operator_stop_ = true;
-        spdlog::info("control: operator stop");
-        break;
+      case Kind::Stop: operator_stop(); break;
       case Kind::Resume:
         operator_stop_ = false;
         spdlog::info("control: resume");

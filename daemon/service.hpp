@@ -1,19 +1,29 @@
 // nmpcd: the controller between a robot link and a control API.
 //
-//   RobotLink --STATUS--> on_status: MpcController::tick -> CMD / STOP --> RobotLink
+//   RobotLink --STATUS--> on_status --job--> SolveWorker (own thread)
+//                            |                   | MpcController::tick
+//                            |  deadline timer   v
+//                            +--> on_deadline    on_solved <--posted--+
+//                 (checked fallback)   \\          /  (the first of the two
+//                                   CMD / STOP --> RobotLink   answers the STATUS)
 //   ControlServer --JSON--> on_control: state | set_task | set_obstacles | stop | resume
-//   signal_set (SIGINT, SIGTERM) --> STOP shutdown, close, io.stop()
+//   signal_set (SIGINT, SIGTERM) --> STOP shutdown, worker stopped, io.stop()
+//
+// Everything here runs on the I/O thread; only SolveWorker has a thread of its own.
 #pragma once
 
 #include <boost/asio.hpp>
 #include <nlohmann/json.hpp>
 
+#include <chrono>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "config/config.hpp"
 #include "daemon/control_api.hpp"
 #include "daemon/robot_link.hpp"
+#include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
 #include "solver/mpc.hpp"
 
@@ -26,26 +36,60 @@ class Service {
   void start();
 
  private:
-  std::string on_status(const protocol::Status& s);
+  using Clock = std::chrono::steady_clock;
+  // A STATUS that has not been answered yet.
+  struct Outstanding {
+    long seq = 0;
+    int connection = 0;
+    protocol::Status status;
+    double t_s = 0.0;  // controller time
+    double pose[3] = {0, 0, 0};
+  };
+
+  void on_status(const protocol::Status& s);
+  void on_solved(long seq, const TickResult& r);
+  void on_deadline(long seq);
+  void answer(const std::string& line);
+  double controller_time(const protocol::Status& s);
+  void watch_period(double period_s);
   std::string on_control(const std::string& request);
+  void operator_stop();
   nlohmann::json state() const;
-  void log_transitions(const protocol::Status& s);
+  void log_transitions(const std::string& t_text, const TickResult& r, bool late);
   void warn_if_goal_blocked() const;
   void shutdown(int signal);
 
   boost::asio::io_context& io_;
   config::Config cfg_;
+  const bool lockstep_;
   std::string base_dir_;  // for relative trajectory files in set_task
-  std::unique_ptr<MpcController> mpc_;
   config::TaskConfig task_;  // the current task, as set (config or control API)
+  std::shared_ptr<const Reference> reference_;  // immutable, shared with the worker
+  std::vector<Obstacle> obstacles_;              // the current set (the worker may lag a tick behind)
   std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
+  SolveWorker worker_;
   RobotLink link_;
   ControlServer control_;
   boost::asio::signal_set signals_;
+  boost::asio::steady_timer deadline_timer_;
 
+  std::optional<Outstanding> outstanding_;
+  long seq_ = 0;
   bool operator_stop_ = false;
-  bool degraded_ = false, inside_obstacle_ = false;  // for log_transitions
-  long ticks_ = 0, fallbacks_ = 0, brakes_ = 0;      // counters reported by "state"
+  bool degraded_ = false, inside_obstacle_ = false, late_ = false;  // for log_transitions
+  long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"
+
+  // Controller clock: robot time plus an offset that keeps it continuous when
+  // a reconnected robot restarted its clock.
+  int clock_connection_ = 0;
+  double clock_offset_ = 0.0, last_ctrl_t_ = 0.0;
+  bool have_ctrl_t_ = false;
+  // STATUS period (robot time between two STATUS of one connection).
+  double period_s_ = 0.0;
+  bool period_off_ = false;
+  // Task time of the newest finished tick, to place the reference at a deadline reply.
+  double task_t0_ = 0.0;
+  bool have_task_t0_ = false;
 
   bool have_tick_ = false;
   protocol::Status last_status_{};

@@ -1,6 +1,7 @@
 #include "daemon/setup.hpp"
 
 #include <cmath>
+#include <limits>
 
 namespace nmpc {
 
@@ -19,9 +20,13 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.solver.tol = c.tol;
   s.solver.max_iter = c.max_iter;
   for (const auto& [name, value] : c.ipopt) s.solver.options.push_back({name, value});
-  s.budget_s = c.budget_s;
-  s.first_budget_s = c.first_budget_s;
+  // Lockstep: the simulator waits, so no wall-clock budget; max_iter bounds
+  // each solve and the result is the same on any machine.
+  const bool lockstep = c.robot.clock == "lockstep";
+  s.budget_s = lockstep ? std::numeric_limits<double>::infinity() : c.budget_s;
+  s.first_budget_s = lockstep ? std::numeric_limits<double>::infinity() : c.first_budget_s;
   s.accept_violation = c.accept_violation;
+  s.fallback_intervals = c.fallback_intervals;
   return s;
 }
 
@@ -82,6 +87,22 @@ double scoring_duration_s(const config::Config& c) {
 std::unique_ptr<MpcController> make_controller(const config::Config& c) {
   return std::make_unique<MpcController>(mpc_settings(c), make_reference(c.task),
                                          make_obstacles(c.obstacles));
+}
+
+}  // namespace nmpc
+
+namespace nmpc {
+
+std::string check_one_solve(const config::Config& c) {
+  std::unique_ptr<MpcController> mpc = make_controller(c);
+  // From 10 cm beside the task's start, as a robot would be.
+  const RefPoint r = mpc->reference().at(0.0);
+  const double pose[3] = {r.x - 0.1 * std::sin(r.theta), r.y + 0.1 * std::cos(r.theta), r.theta};
+  const TickResult t = mpc->tick(0.0, pose);
+  if (t.solve.status == SolveStatus::Error)
+    return std::string("one test solve failed: Ipopt returned code ") + std::to_string(t.solve.ipopt_code) +
+           " (" + to_string(t.solve.status) + "); check solver.ipopt (e.g. a linear_solver that is not installed)";
+  return "";
 }
 
 }  // namespace nmpc

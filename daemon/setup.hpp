@@ -2,6 +2,7 @@
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "config/config.hpp"
@@ -21,5 +22,8 @@ sim::PlantSettings plant_settings(const config::SimConfig& s);
 double scoring_duration_s(const config::Config& c);
 // The whole controller, as nmpcd builds it; Ipopt option errors surface here.
 std::unique_ptr<MpcController> make_controller(const config::Config& c);
+// Builds the controller and runs one solve (from 10 cm beside the task's
+// start); returns what went wrong, or "" when the solve ran.
+std::string check_one_solve(const config::Config& c);
 
 }  // namespace nmpc

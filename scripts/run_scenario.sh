@@ -33,17 +33,18 @@ for s in "${ids[@]}"; do
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/$s; rm -rf "$out"; mkdir -p "$out"
   # The run's own config: the scenario with this run's ports and telemetry file.
-  $py - "$src" "$out/config.json" "$rport" "$cport" "${plant}" <<'PY'
+  $py - "$src" "$out/config.json" "$rport" "$cport" "${plant}" "$clock" <<'PY'
 import json, os, sys
-src, dst, rport, cport, plant = sys.argv[1:6]
+src, dst, rport, cport, plant, clock = sys.argv[1:7]
 c = json.load(open(src))
 c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
+c["robot"]["clock"] = clock  # nmpcd and the fake robot read the same clock
 c["telemetry"] = {"csv": "telemetry.csv"}
 if plant: c.setdefault("sim", {})["plant"] = plant
 json.dump(c, open(dst, "w"), indent=2)
 PY
   echo "== $s ($clock clock, plant ${plant:-from scenario})"
-  build/nmpc-fake-robot --config "$out/config.json" --clock "$clock" \
+  build/nmpc-fake-robot --config "$out/config.json" \
       --trajectory-csv "$out/truth.csv" --summary-json "$out/robot.json" > "$out/robot.log" 2>&1 &
   robot=$!
   build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &

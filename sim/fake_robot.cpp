@@ -5,10 +5,13 @@
 //                   [--clock lockstep|realtime] [--plant perfect|mobilesim]
 //                   [--duration S] [--trajectory-csv FILE] [--summary-json FILE]
 //
+// The clock defaults to the config's robot.clock, which nmpcd reads too.
 // lockstep: after HELLO it sends STATUS; every CMD (or STOP) is applied and the
 //           plant advances dt of simulated time before the next STATUS.
-// realtime: a STATUS every dt of wall time; without a CMD it keeps the last one,
-//           and brakes after 2 s without one (as ARIA's watchdog does).
+// realtime: plant time is wall time since start; a STATUS every dt; a command
+//           acts from the moment it arrives (so solve latency reaches the
+//           plant); without a CMD it keeps the last one, and brakes after 2 s
+//           without one (as ARIA's watchdog does).
 // The plant outlives connections: a reconnecting nmpcd finds the robot where
 // it left it. After --duration of robot time it writes its files and exits 0.
 #include <boost/asio.hpp>
@@ -34,7 +37,7 @@ using namespace nmpc;
 namespace {
 
 struct Options {
-  std::string config, host, clock = "lockstep", plant, trajectory_csv, summary_json;
+  std::string config, host, clock, plant, trajectory_csv, summary_json;
   int port = 0;
   double duration_s = 0.0;
 };
@@ -121,6 +124,7 @@ class FakeRobot {
         ++out_of_bounds_;
         spdlog::error("fake robot: command out of bounds: v={} omega={}", c->v, c->omega);
       }
+      ++cmds_;
       apply(c->v, c->omega, "cmd");
     } else if (const auto* s = std::get_if<protocol::Stop>(&m)) {
       spdlog::info("fake robot: STOP {}", s->reason);
@@ -132,6 +136,7 @@ class FakeRobot {
   }
 
   void apply(double v, double omega, const char* answer) {
+    if (realtime_) catch_up(wall_time());
     plant_.command(v, omega);
     cmd_v_ = v;
     cmd_omega_ = omega;
@@ -144,8 +149,19 @@ class FakeRobot {
   }
 
   void advance() {
-    plant_.advance(dt_, [this](const sim::PlantState& s) { min_clearance_ = std::min(min_clearance_, clearance(s)); });
+    catch_up((ticks_ + 1) * dt_);
     ++ticks_;
+  }
+
+  // Integrates the plant up to robot time t (never backwards).
+  void catch_up(double t) {
+    const double h = t - plant_.truth().t;
+    if (h <= 0.0) return;
+    plant_.advance(h, [this](const sim::PlantState& s) { min_clearance_ = std::min(min_clearance_, clearance(s)); });
+  }
+
+  double wall_time() const {
+    return std::chrono::duration<double>(asio::steady_timer::clock_type::now() - start_).count();
   }
 
   bool finished() {
@@ -159,6 +175,7 @@ class FakeRobot {
     const sim::PlantState m = plant_.measured();
     const std::string line = protocol::format_status({m.t, m.x, m.y, m.theta, m.v, m.omega, ""});
     awaiting_answer_ = true;
+    ++statuses_;
     boost::system::error_code ec;
     asio::write(socket_, asio::buffer(line), ec);  // tiny line to a local peer
     if (ec) spdlog::warn("fake robot: write failed: {}", ec.message());
@@ -175,18 +192,18 @@ class FakeRobot {
 
   // Real-time clock: a STATUS every dt of wall time, whatever nmpcd does.
   void arm_timer() {
-    next_ = next_ == asio::steady_timer::time_point{} ? asio::steady_timer::clock_type::now() : next_;
+    if (next_ == asio::steady_timer::time_point{}) next_ = start_ = asio::steady_timer::clock_type::now();
     next_ += std::chrono::duration_cast<asio::steady_timer::duration>(std::chrono::duration<double>(dt_));
     timer_.expires_at(next_);
     timer_.async_wait([this](boost::system::error_code ec) {
       if (ec || done_) return;
+      advance();  // to this STATUS's time; commands that arrived since act from their arrival
       if (plant_.truth().t - last_cmd_t_ > 2.0 && (cmd_v_ != 0.0 || cmd_omega_ != 0.0)) {
         spdlog::warn("fake robot: no command for 2 s: braking");
         plant_.command(0.0, 0.0);
         cmd_v_ = cmd_omega_ = 0.0;
       }
-      record("tick");
-      advance();
+      record("tick");  // the state at this STATUS's time and the command acting then
       if (finished()) return;
       send_status();
       arm_timer();
@@ -200,10 +217,11 @@ class FakeRobot {
     char b[512];
     std::snprintf(b, sizeof b,
                   "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
-                  "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d}\n",
+                  "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"statuses\": %ld, "
+                  "\"cmds\": %ld}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
-                  stops_);
+                  stops_, statuses_, cmds_);
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
@@ -221,12 +239,13 @@ class FakeRobot {
   tcp::acceptor acceptor_;
   tcp::socket socket_;
   asio::steady_timer timer_;
-  asio::steady_timer::time_point next_{};
+  asio::steady_timer::time_point next_{}, start_{};
   double dt_;
   long ticks_total_, ticks_ = 0;
   bool realtime_;
   bool done_ = false, awaiting_answer_ = false;
   int session_ = 0, out_of_bounds_ = 0, stops_ = 0;
+  long statuses_ = 0, cmds_ = 0;  // STATUS lines sent, CMD lines received
   double cmd_v_ = 0, cmd_omega_ = 0, last_cmd_t_ = 0;
   double min_clearance_;
   protocol::LineBuffer lines_;
@@ -265,13 +284,18 @@ int main(int argc, char** argv) {
     else if (a == "--summary-json") opt.summary_json = v;
     else return usage();
   }
-  if (opt.config.empty() || (opt.clock != "lockstep" && opt.clock != "realtime")) return usage();
+  if (opt.config.empty()) return usage();
   try {
     config::Config cfg = config::load_file(opt.config);
     if (!opt.plant.empty()) {
       if (opt.plant != "perfect" && opt.plant != "mobilesim") return usage();
       cfg.sim.plant = opt.plant;
     }
+    if (opt.clock.empty()) opt.clock = cfg.robot.clock;
+    if (opt.clock != "lockstep" && opt.clock != "realtime") return usage();
+    if (opt.clock != cfg.robot.clock)
+      spdlog::warn("fake robot: --clock {} but the config's robot.clock (which nmpcd reads) is {}", opt.clock,
+                   cfg.robot.clock);
     if (opt.host.empty()) opt.host = cfg.robot.host;
     if (opt.port == 0) opt.port = cfg.robot.port;
     if (opt.duration_s <= 0) opt.duration_s = scoring_duration_s(cfg);

@@ -7,6 +7,8 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -23,7 +25,8 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-// MUMPS (sequential) keeps global state: one Ipopt solve per process at a time.
+// MUMPS (sequential) keeps global state: one Ipopt solve, construction or
+// destruction per process at a time.
 std::mutex& solve_mutex() {
   static std::mutex m;
   return m;
@@ -43,8 +46,8 @@ SolveStatus map_status(Ipopt::ApplicationReturnStatus s, bool budget_hit) {
     case Ipopt::Maximum_CpuTime_Exceeded: return SolveStatus::BudgetExceeded;
     case Ipopt::Infeasible_Problem_Detected:
     case Ipopt::Restoration_Failed:
-    case Ipopt::Diverging_Iterates:
-    case Ipopt::Search_Direction_Becomes_Too_Small: return SolveStatus::Infeasible;
+    case Ipopt::Search_Direction_Becomes_Too_Small: return SolveStatus::TinyStep;
+    case Ipopt::Diverging_Iterates: return SolveStatus::Infeasible;
     case Ipopt::Feasible_Point_Found:  // only in the square-problem mode
     case Ipopt::Error_In_Step_Computation:
     case Ipopt::Not_Enough_Degrees_Of_Freedom:
@@ -59,12 +62,24 @@ SolveStatus map_status(Ipopt::ApplicationReturnStatus s, bool budget_hit) {
   return SolveStatus::Error;  // not reached: every enumerator is handled above
 }
 
-void set_option(Ipopt::OptionsList& opts, const IpoptOption& o) {
+// Options nmpcd sets before every solve: a user value would be overwritten.
+constexpr const char* kSetPerSolve[] = {"mu_init", "warm_start_init_point", "warm_start_same_structure"};
+
+void set_option(Ipopt::IpoptApplication& app, const IpoptOption& o) {
+  Ipopt::OptionsList& opts = *app.Options();
+  const Ipopt::SmartPtr<const Ipopt::RegisteredOption> reg = app.RegOptions()->GetOption(o.name);
+  for (const char* own : kSetPerSolve)
+    if (o.name == own)
+      throw std::invalid_argument("Ipopt option '" + o.name +
+                                  "' cannot be set: nmpcd sets it before every solve (warm start)");
   bool ok = std::visit(
       [&](const auto& v) {
         using T = std::decay_t<decltype(v)>;
         if constexpr (std::is_same_v<T, std::string>) return opts.SetStringValue(o.name, v);
-        else if constexpr (std::is_same_v<T, int>) return opts.SetIntegerValue(o.name, v);
+        // JSON has one number type: 1 is also a valid value of a Number option.
+        else if constexpr (std::is_same_v<T, int>)
+          return IsValid(reg) && reg->Type() == Ipopt::OT_Number ? opts.SetNumericValue(o.name, static_cast<double>(v))
+                                                                : opts.SetIntegerValue(o.name, v);
         else return opts.SetNumericValue(o.name, v);
       },
       o.value);
@@ -81,6 +96,7 @@ const char* to_string(SolveStatus s) {
     case SolveStatus::Acceptable: return "acceptable";
     case SolveStatus::BudgetExceeded: return "budget_exceeded";
     case SolveStatus::MaxIterations: return "max_iterations";
+    case SolveStatus::TinyStep: return "tiny_step";
     case SolveStatus::Infeasible: return "infeasible";
     case SolveStatus::Error: return "error";
   }
@@ -93,8 +109,9 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
   Nlp(Ocp& ocp, IpoptSolver& owner) : ocp_(ocp), o_(owner) {}
 
   bool warm = false;
-  Clock::time_point deadline;
+  Clock::time_point deadline, last_iteration;
   bool budget_hit = false;
+  const std::atomic<bool>* abort = nullptr;
   int iterations = 0;
   double callback_s = 0.0;
   double final_cost = 0.0;
@@ -170,7 +187,13 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
                              Number, Number, Number, Number, Index, const Ipopt::IpoptData*,
                              Ipopt::IpoptCalculatedQuantities*) override {
     iterations = iter;
-    if (Clock::now() > deadline) {
+    if (abort && abort->load(std::memory_order_relaxed)) return false;
+    // Stop when the next iteration, if it takes as long as the last one,
+    // would end past the deadline.
+    const auto now = Clock::now();
+    const auto predicted_end = now + (now - last_iteration);
+    last_iteration = now;
+    if (predicted_end > deadline) {
       budget_hit = true;
       return false;
     }
@@ -211,7 +234,7 @@ struct IpoptSolver::Impl {
   bool solved_once = false;
 };
 
-IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings)
+IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::atomic<bool>* abort)
     : ocp_(ocp), impl_(std::make_unique<Impl>()) {
   const OcpLayout& L = ocp.layout();
   z_.assign(L.n_vars(), 0.0);
@@ -220,8 +243,10 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings)
   lambda_.assign(L.n_cons(), 0.0);
 
   impl_->settings = settings;
+  std::lock_guard<std::mutex> lock(solve_mutex());
   impl_->app = IpoptApplicationFactory();
   impl_->nlp = new Nlp(ocp, *this);
+  impl_->nlp->abort = abort;
   std::istringstream no_options_file;  // never read ipopt.opt from the working directory
   impl_->app->Initialize(no_options_file);
   Ipopt::OptionsList& o = *impl_->app->Options();
@@ -246,11 +271,14 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings)
     if (opt.name == "hessian_approximation")
       throw std::invalid_argument(
           "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
-    set_option(o, opt);
+    set_option(*impl_->app, opt);
   }
 }
 
-IpoptSolver::~IpoptSolver() = default;
+IpoptSolver::~IpoptSolver() {
+  std::lock_guard<std::mutex> lock(solve_mutex());
+  impl_.reset();
+}
 
 SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   std::lock_guard<std::mutex> lock(solve_mutex());
@@ -261,7 +289,10 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   o.SetNumericValue("mu_init", warm ? 1e-4 : 0.1);
 
   const auto t0 = Clock::now();
-  nlp.deadline = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(budget_s));
+  nlp.deadline = std::isfinite(budget_s)
+                     ? t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(budget_s))
+                     : Clock::time_point::max();
+  nlp.last_iteration = t0;
   nlp.budget_hit = false;
   nlp.iterations = 0;
   nlp.callback_s = 0.0;
@@ -316,7 +347,8 @@ std::string IpoptSolver::derivative_test(double perturbation, double tol) {
   // The checker runs at the start point: keep it where we put it.
   o.SetNumericValue("bound_push", 1e-12);
   o.SetNumericValue("bound_frac", 1e-12);
-  impl_->nlp->deadline = Clock::now() + std::chrono::hours(1);
+  impl_->nlp->deadline = Clock::time_point::max();
+  impl_->nlp->last_iteration = Clock::now();
   app->OptimizeTNLP(impl_->nlp);
   app = nullptr;  // closes the output file
   std::ifstream in(path);

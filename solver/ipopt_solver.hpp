@@ -3,10 +3,18 @@
 // intermediate_callback (Ipopt 3.11 has no max_wall_time, and max_cpu_time
 // counts process CPU time).
 //
-// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every solve
-// in the process takes one mutex, so two controllers in two threads are safe.
+// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every solve,
+// and the construction and destruction of every Ipopt object (which set up and
+// free MUMPS state), take one process-wide mutex, so two controllers in two
+// threads are safe.
+//
+// The budget is checked between Ipopt iterations, acados-style: a solve stops
+// when the next iteration, predicted to take as long as the last one, would
+// end past the budget. An infinite budget means none (max_iter bounds the
+// solve): lockstep simulation, where results must not depend on machine speed.
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <string>
 #include <variant>
@@ -22,6 +30,7 @@ enum class SolveStatus {
   Acceptable,     // Solved_To_Acceptable_Level
   BudgetExceeded, // stopped by the wall-clock budget; the iterate may still be usable
   MaxIterations,  // max_iter reached; the iterate may still be usable
+  TinyStep,       // Search_Direction_Becomes_Too_Small: stalled; usable if feasible
   Infeasible,     // locally infeasible, restoration failed, ...
   Error,          // invalid numbers, exceptions, internal errors
 };
@@ -38,8 +47,10 @@ struct SolverSettings {
   double tol = 1e-8;
   int max_iter = 100;
   // Extra Ipopt options, applied last; an unknown name or a bad value is an
-  // error at construction. hessian_approximation cannot be changed: the
-  // product always uses the exact Hessian.
+  // error at construction. hessian_approximation cannot be changed (the
+  // product always uses the exact Hessian), nor the options nmpcd sets on
+  // every solve (mu_init, warm_start_init_point, warm_start_same_structure).
+  // An integer value is accepted for a Number-valued option.
   std::vector<IpoptOption> options;
 };
 
@@ -55,8 +66,11 @@ struct SolveReport {
 
 class IpoptSolver {
  public:
-  IpoptSolver(Ocp& ocp, const SolverSettings& settings);  // throws std::invalid_argument
-  ~IpoptSolver();
+  // abort: when non-null and set (from any thread), a running solve ends at
+  // its next iteration and every later one at once (shutdown).
+  IpoptSolver(Ocp& ocp, const SolverSettings& settings,
+              const std::atomic<bool>* abort = nullptr);  // throws std::invalid_argument
+  ~IpoptSolver();  // under the process-wide solver mutex
   IpoptSolver(const IpoptSolver&) = delete;
   IpoptSolver& operator=(const IpoptSolver&) = delete;
 
@@ -68,6 +82,7 @@ class IpoptSolver {
   const std::vector<double>& z() const { return z_; }
 
   // Solve from the current start; warm also starts from the stored multipliers.
+  // budget_s: wall-clock budget, +inf for none.
   SolveReport solve(double budget_s, bool warm);
 
   // Run Ipopt's second-order derivative checker at the current start point and

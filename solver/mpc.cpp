@@ -24,6 +24,7 @@ MpcController::MpcController(const MpcSettings& settings,
   if (!reference_) throw std::invalid_argument("MpcController: no reference");
   if (!(s_.budget_s > 0.0) || !(s_.first_budget_s > 0.0))
     throw std::invalid_argument("MpcController: budgets must be > 0");
+  if (s_.fallback_intervals < 0) throw std::invalid_argument("MpcController: fallback_intervals must be >= 0");
   for (int i = 0; i < 2; ++i)
     if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
       throw std::invalid_argument("MpcController: control lower bound above upper bound");
@@ -33,13 +34,18 @@ MpcController::MpcController(const MpcSettings& settings,
 
 // Builds the problem for this obstacle count. A plan survives: the primal
 // layout does not depend on the obstacles, so its controls stay a valid
-// fallback; the multipliers of the obstacle rows start at zero.
+// fallback (checked against the new obstacles when used); the multipliers of
+// the obstacle rows start at zero. Exception-safe: the new problem is built
+// before the old one is replaced.
 void MpcController::build(std::vector<Obstacle> obstacles) {
-  solver_.reset();
-  ocp_ = std::make_unique<Ocp>(model_, s_.ocp, std::move(obstacles));
-  solver_ = std::make_unique<IpoptSolver>(*ocp_, s_.solver);
+  auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::move(obstacles));
+  auto solver = std::make_unique<IpoptSolver>(*ocp, s_.solver, &abort_);
+  solver_ = std::move(solver);  // the old solver (which refers to the old Ocp) goes first
+  ocp_ = std::move(ocp);
   const OcpLayout& L = ocp_->layout();
-  if (!have_plan_) plan_z_.assign(L.n_vars(), 0.0);
+  plan_.dt_s = s_.ocp.dt_s;
+  plan_.x.reserve(L.N + 1);
+  plan_.u.reserve(L.N);
   if (!have_guess_) {
     guess_z_.assign(L.n_vars(), 0.0);
     guess_zl_.assign(L.n_vars(), 0.0);
@@ -53,7 +59,8 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   if (!reference) throw std::invalid_argument("MpcController: no reference");
   reference_ = std::move(reference);
   task_started_ = false;
-  have_plan_ = false;
+  plan_.u.clear();
+  plan_.x.clear();
   have_guess_ = false;
 }
 
@@ -62,16 +69,6 @@ void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
     ocp_->set_obstacles(obstacles);  // same structure: keep the plan as a warm start
   else
     build(std::move(obstacles));
-}
-
-Command MpcController::clip(Command c) const {
-  const auto& lo = s_.ocp.u_min;
-  const auto& hi = s_.ocp.u_max;
-  if (!std::isfinite(c.v)) c.v = 0.0;
-  if (!std::isfinite(c.omega)) c.omega = 0.0;
-  c.v = std::clamp(c.v, lo[0], hi[0]);
-  c.omega = std::clamp(c.omega, lo[1], hi[1]);
-  return c;
 }
 
 void MpcController::fill_references(double tau, double theta) {
@@ -101,13 +98,14 @@ void MpcController::warm_start(int shift, const double* x0) {
   std::vector<double>& zl = solver_->z_lower();
   std::vector<double>& zu = solver_->z_upper();
   const int nx = L.nx, nu = L.nu;
+  const int th = model_->heading_index();
   // Bring the plan's continuous heading next to the measured one.
-  const double off = unwrap_offset(guess_z_[L.x(std::min(shift, L.N)) + 2], x0[2]);
+  const double off = unwrap_offset(guess_z_[L.x(std::min(shift, L.N)) + th], x0[th]);
   for (int k = 0; k <= L.N; ++k) {
     const int src = std::min(k + shift, L.N);
     if (k + shift <= L.N) {
       std::copy(&guess_z_[L.x(src)], &guess_z_[L.x(src)] + nx, &z[L.x(k)]);
-      z[L.x(k) + 2] += off;
+      z[L.x(k) + th] += off;
     } else {
       model_->step(&z[L.x(k - 1)], &z[L.u(k - 1)], &z[L.x(k)]);
     }
@@ -135,31 +133,55 @@ void MpcController::keep_iterate(double t_s) {
   have_guess_ = true;
 }
 
-TickResult MpcController::tick(double t_s, const double pose[3]) {
+void describe_tick(const Reference& ref, double task_time_s, const double pose[3],
+                   const std::vector<Obstacle>& obstacles, TickResult& r) {
+  r.task_time_s = task_time_s;
+  r.reference = ref.at(task_time_s);
+  r.reference.theta += unwrap_offset(r.reference.theta, pose[2]);
+  const double dx = r.reference.x - pose[0], dy = r.reference.y - pose[1];
+  const double c = std::cos(pose[2]), s = std::sin(pose[2]);
+  r.error[0] = c * dx + s * dy;
+  r.error[1] = -s * dx + c * dy;
+  r.error[2] = r.reference.theta - pose[2];
+  r.min_clearance_m = std::numeric_limits<double>::infinity();
+  for (const Obstacle& o : obstacles)
+    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(pose[0] - o.x, pose[1] - o.y) - o.r);
+}
+
+void MpcController::keep_plan(double t_s) {
+  const OcpLayout& L = ocp_->layout();
+  const std::vector<double>& z = solver_->z();
+  plan_.t_s = t_s;
+  plan_.x.resize(L.N + 1);  // within the reserved capacity: no allocation
+  plan_.u.resize(L.N);
+  for (int k = 0; k <= L.N; ++k) std::copy(&z[L.x(k)], &z[L.x(k)] + 3, plan_.x[k].data());
+  for (int k = 0; k < L.N; ++k) plan_.u[k] = {z[L.u(k)], z[L.u(k) + 1]};
+}
+
+FallbackDecision MpcController::fallback(double t_s, const double pose[3],
+                                         const std::vector<Obstacle>& obstacles) const {
+  FallbackDecision d = checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, brake());
+  d.command = clip(d.command);
+  return d;
+}
+
+TickResult MpcController::tick(double t_s, const double pose[3], double max_budget_s) {
   TickResult r;
   const OcpLayout& L = ocp_->layout();
   const bool first_of_task = !task_started_;
   if (first_of_task) {
     task_started_ = true;
     task_t0_ = t_s;
-    have_plan_ = false;
+    plan_.u.clear();
+    plan_.x.clear();
     have_guess_ = false;
   }
+  r.t_s = t_s;
   r.task_time_s = t_s - task_t0_;
   const double x0[3] = {pose[0], pose[1], pose[2]};
 
   fill_references(r.task_time_s, x0[2]);
-  r.reference = ocp_->refs()[0];
-  {
-    const double dx = r.reference.x - x0[0], dy = r.reference.y - x0[1];
-    const double c = std::cos(x0[2]), s = std::sin(x0[2]);
-    r.error[0] = c * dx + s * dy;
-    r.error[1] = -s * dx + c * dy;
-    r.error[2] = r.reference.theta - x0[2];
-  }
-  r.min_clearance_m = std::numeric_limits<double>::infinity();
-  for (const Obstacle& o : ocp_->obstacles())
-    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(x0[0] - o.x, x0[1] - o.y) - o.r);
+  describe_tick(*reference_, r.task_time_s, x0, ocp_->obstacles(), r);
 
   // Intervals elapsed since the latest iterate and since the accepted plan.
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
@@ -173,9 +195,10 @@ TickResult MpcController::tick(double t_s, const double pose[3]) {
 
   // Only a task's very first solve gets the long budget; a later cold start
   // (after a failed solve) must still answer within the tick.
-  r.solve = solver_->solve(first_of_task ? s_.first_budget_s : s_.budget_s, warm);
+  r.solve = solver_->solve(std::min(first_of_task ? s_.first_budget_s : s_.budget_s, max_budget_s), warm);
   const SolveStatus st = r.solve.status;
-  const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations) &&
+  const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
+                               st == SolveStatus::TinyStep) &&
                               r.solve.max_violation <= s_.accept_violation;
   const std::vector<double>& z = solver_->z();
   const bool finite = std::all_of(z.begin(), z.end(), [](double v) { return std::isfinite(v); });
@@ -183,24 +206,20 @@ TickResult MpcController::tick(double t_s, const double pose[3]) {
   // from; one from an infeasible or failed solve is not, and would mislead the
   // next solve (e.g. once an obstacle the robot was inside is removed).
   const bool progress = st == SolveStatus::Converged || st == SolveStatus::Acceptable ||
-                        st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations;
+                        st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
+                        (st == SolveStatus::TinyStep && usable_iterate);
   if (finite && progress) keep_iterate(t_s);
   else if (!progress) have_guess_ = false;
-  const int plan_shift = have_plan_ ? intervals_since(plan_t_) : L.N;
   if (finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate)) {
     r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
     r.command = clip({z[L.u(0)], z[L.u(0) + 1]});
-    plan_z_ = z;  // same size: a copy, no allocation
-    plan_t_ = t_s;
-    have_plan_ = true;
-  } else if (plan_shift >= 0 && plan_shift < L.N) {
-    // Never apply a failed solve: the accepted plan still has controls ahead.
-    r.status = TickStatus::Fallback;
-    const double* u = plan_control(plan_shift);
-    r.command = clip({u[0], u[1]});
+    keep_plan(t_s);
   } else {
-    r.status = TickStatus::Failed;
-    r.command = brake();
+    // Never apply a failed solve: replay the accepted plan if that is safe.
+    const FallbackDecision d = fallback(t_s, x0, ocp_->obstacles());
+    r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
+    r.command = d.command;
+    r.brake_reason = d.reason;
   }
   return r;
 }

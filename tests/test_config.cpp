@@ -25,6 +25,10 @@ TEST_CASE("Every thesis scenario file loads and builds a controller") {
   CHECK(c.dt_s == 0.25);
   CHECK(c.obstacles.size() == 3);
   CHECK(c.robot.status_timeout_s == Approx(0.75));  // default 3 dt
+  CHECK(c.robot.reply_deadline_s == Approx(0.2));   // default 0.8 dt
+  CHECK(c.robot.clock == "lockstep");               // the scenarios are simulations
+  CHECK(c.fallback_intervals == 2);
+  CHECK(config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json").robot.clock == "realtime");
   CHECK(c.sim.start[0] == Approx(0.9782));
 }
 
@@ -53,6 +57,24 @@ TEST_CASE("Config errors name the file, the key path, the value and what is allo
   CHECK_THROWS_WITH(config::load_file("/nonexistent/x.json"), Catch::Contains("/nonexistent/x.json: cannot open"));
 }
 
+TEST_CASE("Timing keys that cannot run together are refused, naming both keys") {
+  // dt 0.25: deadline 0.2, budget 0.1, status timeout 0.75 by default.
+  CHECK_NOTHROW(text(R"({"horizon": {"dt_s": 0.25}})"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"budget_s": 5}})"),
+                    Catch::Contains("solver.budget_s (5)") && Catch::Contains("robot.reply_deadline_s (0.2)"));
+  CHECK_THROWS_WITH(text(R"({"robot": {"reply_deadline_s": 0.25}})"),
+                    Catch::Contains("robot.reply_deadline_s (0.25)") && Catch::Contains("horizon.dt_s (0.25)"));
+  CHECK_THROWS_WITH(text(R"({"robot": {"status_timeout_s": 0.2}})"),
+                    Catch::Contains("robot.status_timeout_s (0.2)") && Catch::Contains("horizon.dt_s"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"budget_s": 0.15, "first_budget_s": 0.1}})"),
+                    Catch::Contains("solver.first_budget_s (0.1)") && Catch::Contains("solver.budget_s (0.15)"));
+  // A shorter period with the default budget: the budget must shrink with it.
+  CHECK_THROWS_WITH(text(R"({"horizon": {"dt_s": 0.1}})"), Catch::Contains("solver.budget_s (0.1)"));
+  CHECK_NOTHROW(text(R"({"horizon": {"dt_s": 0.1}, "solver": {"budget_s": 0.05}})"));
+  CHECK_THROWS_WITH(text(R"({"robot": {"clock": "sundial"}})"), Catch::Contains("robot.clock") && Catch::Contains("realtime | lockstep"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"fallback_intervals": -1}})"), Catch::Contains("solver.fallback_intervals"));
+}
+
 TEST_CASE("Relative paths resolve against the config file's folder") {
   const config::Config c = text(R"({"task": {"type": "trajectory", "file": "ref.csv"}, "telemetry": {"csv": "run.csv"}})");
   CHECK(c.task.file == "/base/ref.csv");
@@ -63,4 +85,11 @@ TEST_CASE("Ipopt options from the config reach the solver and are checked there"
   config::Config c = config::load_file(kDir + "ps-mocap.json");
   c.ipopt = {{"bogus_option", 3}};
   CHECK_THROWS_WITH(make_controller(c), Catch::Contains("bogus_option"));
+  c.ipopt.clear();
+  CHECK(check_one_solve(c).empty());
+  // A linear solver this Ipopt does not have: the controller builds, every
+  // solve fails; the one test solve of --check-config says so.
+  c.ipopt = {{"linear_solver", std::string("ma57")}};
+  CHECK_NOTHROW(make_controller(c));
+  CHECK_THAT(check_one_solve(c), Catch::Contains("one test solve failed") && Catch::Contains("linear_solver"));
 }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <thread>
 #include <unistd.h>
 
@@ -13,8 +14,11 @@
 using namespace nmpc;
 
 namespace {
+// No wall-clock budget (as in lockstep): every result below is the same on a
+// slow (sanitizer, loaded) machine as on a fast one; max_iter bounds a solve.
 MpcSettings mocap_settings() {
   MpcSettings s;
+  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
   s.ocp.steps = 20;
   s.ocp.dt_s = 0.25;
   s.ocp.Q = {3, 2, 0.5};
@@ -65,15 +69,16 @@ TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations") {
   CHECK(second.solve.iterations * 2 <= first.solve.iterations);
 }
 
-TEST_CASE("A failed solve is never applied: fallback to the plan, then brake") {
-  MpcSettings s = mocap_settings();
-  MpcController mpc(s, std::make_shared<GoalReference>(3.0, 0.0, 0.0));
+TEST_CASE("A failed solve is never applied: checked replay of the plan, else brake") {
+  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.0, 0.0, 0.0));
   const double pose[3] = {0.0, 0.0, 0.0};
   REQUIRE(mpc.tick(0.0, pose).status == TickStatus::Solved);
-  const Command planned{mpc.plan_control(1)[0], mpc.plan_control(1)[1]};
+  const Command planned = mpc.plan().u[1];
+  REQUIRE(planned.v > 0.1);  // the plan drives off along +x
 
-  // An obstacle right on the robot makes every node infeasible.
-  mpc.set_obstacles({{0.05, 0.0, 2.0}});
+  // The robot is inside an obstacle behind it: no node can be feasible
+  // (it cannot leave in one interval), but replaying the plan drives it out.
+  mpc.set_obstacles({{-0.3, 0.0, 0.5}});
   const TickResult fb = mpc.tick(0.25, pose);
   CHECK(fb.status == TickStatus::Fallback);
   CHECK(fb.command.v == Approx(planned.v));
@@ -81,20 +86,77 @@ TEST_CASE("A failed solve is never applied: fallback to the plan, then brake") {
   CHECK(in_bounds(mpc, fb.command));
   CHECK(fb.min_clearance_m < 0.0);
 
+  // Inside an obstacle whose centre is ahead: replaying would go deeper: brake.
+  mpc.set_obstacles({{0.05, 0.0, 2.0}});
+  const TickResult deeper = mpc.tick(0.5, pose);
+  CHECK(deeper.status == TickStatus::Failed);
+  CHECK(std::string(deeper.brake_reason) == "plan goes deeper into an obstacle");
+  CHECK(deeper.command.v == 0.0);
+  CHECK(deeper.command.omega == 0.0);
+
   // A new task has no plan: the command is braking, inside the bounds.
   mpc.set_reference(std::make_shared<GoalReference>(-3.0, 0.0, 0.0));
-  const TickResult br = mpc.tick(0.5, pose);
+  const TickResult br = mpc.tick(0.75, pose);
   CHECK(br.status == TickStatus::Failed);
+  CHECK(std::string(br.brake_reason) == "no plan");
   CHECK(br.command.v == 0.0);
   CHECK(br.command.omega == 0.0);
 
-  // Once the obstacle is gone the controller solves again: at once on a fast
-  // build; a slow (sanitizer) build may need a tick or two, each within budget.
+  // Once the obstacle is gone the very next tick is solved (no budget: the
+  // same on any machine).
   mpc.set_obstacles({});
-  int ticks = 0;
-  TickStatus st = TickStatus::Failed;
-  while (st != TickStatus::Solved && ticks < 5) st = mpc.tick(0.75 + 0.25 * ticks++, pose).status;
-  CHECK(st == TickStatus::Solved);
+  CHECK(mpc.tick(1.0, pose).status == TickStatus::Solved);
+}
+
+TEST_CASE("Checked fallback: replays only a young plan that keeps clear of the obstacles as they are now") {
+  // A plan straight along +x at 0.4 m/s from the origin, made at t = 0.
+  Plan plan;
+  plan.t_s = 0.0;
+  plan.dt_s = 0.25;
+  for (int k = 0; k <= 20; ++k) plan.x.push_back({0.1 * k, 0.0, 0.0});
+  for (int k = 0; k < 20; ++k) plan.u.push_back({0.4, 0.0});
+  const Command brake{0.0, 0.0};
+  const double pose[3] = {0.1, 0.0, 0.0};  // where the plan said it would be at t = 0.25
+
+  // Clear road: the control for this interval is replayed.
+  FallbackDecision d = checked_fallback(plan, 0.25, pose, {}, 2, brake);
+  CHECK(d.replay);
+  CHECK(d.command.v == 0.4);
+  // Too old: three intervals on, with fallback_intervals = 2.
+  d = checked_fallback(plan, 0.75, pose, {}, 2, brake);
+  CHECK(!d.replay);
+  CHECK(std::string(d.reason) == "plan too old");
+  CHECK(checked_fallback(plan, 0.75, pose, {}, 3, brake).replay);
+  // An obstacle set after the plan was made, 0.35 m ahead of the robot with
+  // r = 0.2: the two intervals still to replay (0.2 m) reach it: brake.
+  const std::vector<Obstacle> ahead{{0.1 + 0.35, 0.0, 0.2}};
+  d = checked_fallback(plan, 0.25, pose, ahead, 2, brake);
+  CHECK(!d.replay);
+  CHECK(std::string(d.reason) == "plan hits an obstacle");
+  CHECK(d.command.v == 0.0);
+  // The same obstacle, but only one interval may be replayed (0.1 m): clear.
+  CHECK(checked_fallback(plan, 0.25, pose, ahead, 1, brake).replay);
+  // Beside the path: clear.
+  CHECK(checked_fallback(plan, 0.25, pose, {{0.4, 0.5, 0.3}}, 2, brake).replay);
+  // Inside an obstacle behind the robot: replaying drives it out: allowed.
+  CHECK(checked_fallback(plan, 0.25, pose, {{0.0, 0.0, 0.3}}, 2, brake).replay);
+  // Inside one whose centre is ahead: deeper: brake.
+  d = checked_fallback(plan, 0.25, pose, {{0.3, 0.0, 0.5}}, 2, brake);
+  CHECK(!d.replay);
+  CHECK(std::string(d.reason) == "plan goes deeper into an obstacle");
+  // No plan at all.
+  CHECK(std::string(checked_fallback(Plan{}, 0.25, pose, {}, 2, brake).reason) == "no plan");
+}
+
+TEST_CASE("unicycle_arc is the exact solution of the unicycle for constant controls") {
+  const UnicycleModel fine(0.7, 400);  // RK4, tiny steps: the reference
+  for (const double w : {0.0, 1e-12, 0.3, -1.1}) {
+    const double p[3] = {0.3, -0.2, 0.8}, u[2] = {0.5, w};
+    double a[3], b[3];
+    unicycle_arc(p, u[0], u[1], 0.7, a);
+    fine.step(p, u, b);
+    for (int i = 0; i < 3; ++i) CHECK(a[i] == Approx(b[i]).margin(1e-10));
+  }
 }
 
 TEST_CASE("Commands are clipped to the bounds and never NaN") {
@@ -110,30 +172,53 @@ TEST_CASE("Commands are clipped to the bounds and never NaN") {
   CHECK(c.omega == 0.2);
 }
 
-TEST_CASE("A tiny wall-clock budget stops Ipopt and the command stays safe") {
+TEST_CASE("The wall-clock budget stops a long solve near the budget and the command stays safe") {
+  // A cold N = 160 problem with 30 obstacles takes far longer than 0.15 s on
+  // any machine; the budget must cut it off close to 0.15 s: at most about
+  // one iteration past it (plus scheduling slack).
   MpcSettings s = mocap_settings();
-  s.budget_s = 1e-6;
-  s.first_budget_s = 1e-6;
-  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5));
+  s.ocp.steps = 160;
+  s.solver.max_iter = 25;
+  s.budget_s = s.first_budget_s = 0.15;
+  std::vector<Obstacle> obs;
+  for (int j = 0; j < 30; ++j) obs.push_back({5.0 + 0.5 * (j % 6), 2.0 + 0.5 * (j / 6), 0.1});  // off the route
+  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const double pose[3] = {1.15, 1.55, 0.02};
   const TickResult r = mpc.tick(0.0, pose);
+  const double per_iteration = r.solve.time_s / std::max(1, r.solve.iterations);
+  INFO("solve " << 1e3 * r.solve.time_s << " ms, " << r.solve.iterations << " iterations");
   CHECK(r.solve.status == SolveStatus::BudgetExceeded);
-  CHECK(r.solve.iterations <= 1);
+  CHECK(r.solve.time_s <= s.budget_s + 2.0 * per_iteration + 0.005);
   CHECK(in_bounds(mpc, r.command));
   CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
+  // The same problem with no budget runs on to max_iter: the cut above was the budget's.
+  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
+  MpcController free(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  const TickResult f = free.tick(0.0, pose);
+  INFO("unbudgeted: " << 1e3 * f.solve.time_s << " ms, " << f.solve.iterations << " iterations");
+  CHECK(f.solve.status != SolveStatus::BudgetExceeded);
+  CHECK(f.solve.time_s > 0.15);
+  CHECK(f.solve.iterations > r.solve.iterations);
 }
 
-TEST_CASE("Solves from two threads are serialized and agree with one thread") {
+TEST_CASE("Controllers built, rebuilt, solved and destroyed in two threads agree with one thread") {
+  // Every Ipopt object is made, used and freed under the solver mutex (MUMPS
+  // keeps global state); two controllers in two threads must give exactly
+  // what each gives alone.
   auto run = [](double gx, Command& out) {
-    MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(gx, -2.0, -1.5));
-    double pose[3] = {1.15, 1.55, 0.02};
-    for (int k = 0; k < 30; ++k) {
-      const TickResult r = mpc.tick(0.25 * k, pose);
-      const double* x1 = mpc.plan_state(1);
-      pose[0] = x1[0];
-      pose[1] = x1[1];
-      pose[2] = x1[2];
-      out = r.command;
+    for (int life = 0; life < 3; ++life) {  // construction and destruction, concurrently
+      MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(gx, -2.0, -1.5));
+      double pose[3] = {1.15, 1.55, 0.02};
+      for (int k = 0; k < 12; ++k) {
+        if (k == 4) mpc.set_obstacles({{2.5, 0.0, 0.3}});                     // rebuild
+        if (k == 8) mpc.set_obstacles({{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}});  // rebuild again
+        const TickResult r = mpc.tick(0.25 * k, pose);
+        const double* x1 = mpc.plan_state(1);
+        pose[0] = x1[0] + 0.01;  // off the prediction: real work every tick
+        pose[1] = x1[1];
+        pose[2] = x1[2];
+        out = r.command;
+      }
     }
   };
   Command seq_a, seq_b, par_a, par_b;
@@ -148,7 +233,7 @@ TEST_CASE("Solves from two threads are serialized and agree with one thread") {
   CHECK(par_b.omega == Approx(seq_b.omega).margin(1e-9));
 }
 
-TEST_CASE("Unknown Ipopt option and hessian_approximation are rejected at construction") {
+TEST_CASE("Unknown Ipopt options, hessian_approximation and per-solve options are rejected at construction") {
   MpcSettings s = mocap_settings();
   s.solver.options = {{"no_such_option", 1}};
   CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
@@ -156,6 +241,16 @@ TEST_CASE("Unknown Ipopt option and hessian_approximation are rejected at constr
   s.solver.options = {{"hessian_approximation", std::string("limited-memory")}};
   CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
                     Catch::Contains("exact Hessian"));
+  // Options nmpcd sets before every solve would be overwritten: refused.
+  s.solver.options = {{"mu_init", 0.01}};
+  CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
+                    Catch::Contains("nmpcd sets it before every solve"));
+  // An integer JSON value for a Number-valued option is accepted...
+  s.solver.options = {{"bound_push", 1}};
+  CHECK_NOTHROW(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)));
+  // ... but not a fraction for an Integer-valued one.
+  s.solver.options = {{"max_soc", 1.5}};
+  CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)), Catch::Contains("max_soc"));
 }
 
 TEST_CASE("Trajectory CSV: interpolated, heading unwrapped, bad rows named by file and line") {

@@ -24,8 +24,12 @@ Run run(config::Config c) {
   return {std::move(c), std::move(log)};
 }
 
+// Lockstep (as the scenario files say): no wall-clock budget, so the result
+// is the same on a slow (sanitizer, loaded) machine as on a fast one.
 config::Config load(const std::string& id) {
-  return config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/" + id + ".json");
+  config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/" + id + ".json");
+  REQUIRE(c.robot.clock == "lockstep");
+  return c;
 }
 
 sim::PointScore point(const Run& r) {

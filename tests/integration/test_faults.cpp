@@ -32,7 +32,7 @@ void expect_served(Conn& link, double t, double x = 1.15, double y = 1.55, doubl
   char line[128];
   std::snprintf(line, sizeof line, "STATUS %g %.6f %.6f %.6f 0 0\n", t, x, y, th);
   link.send(line);
-  const auto r = link.line(5s);
+  const auto r = link.line(30s);  // a cold solve on a slow (sanitizer, loaded) machine
   REQUIRE(r);
   INFO("reply: " << *r);
   char head[32];
@@ -44,7 +44,9 @@ void expect_served(Conn& link, double t, double x = 1.15, double y = 1.55, doubl
 }  // namespace
 
 TEST_CASE("Fault: 64 KiB of random bytes get only ERR/STOP replies, then service resumes") {
-  Scripted s;
+  // A long status timeout: on a slow machine answering 261 bad lines may take
+  // longer than 3 dt, and STOP stale would then be right, but not the point here.
+  Scripted s(json{{"robot", {{"status_timeout_s", 30.0}}}});
   expect_served(s.link, 1);
   std::mt19937 rng(7);
   std::string junk(65536, '\0');
@@ -160,14 +162,11 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command and one log line,
   CHECK(st["status"] != "solved");
   api.send(R"({"cmd": "set_obstacles", "obstacles": []})" "\n");
   CHECK(json::parse(*api.line(5s))["ok"] == true);
-  // Solved again after the removal (a slow sanitizer build may need a few ticks).
-  std::string status;
-  for (int k = 6; k < 11 && status != "solved"; ++k) {
-    expect_served(s.link, k);
-    api.send(R"({"cmd": "state"})" "\n");
-    status = json::parse(*api.line(5s))["status"];
-  }
-  CHECK(status == "solved");
+  // Solved again at the first tick after the removal (lockstep: no budget, the
+  // same on any machine).
+  expect_served(s.link, 6);
+  api.send(R"({"cmd": "state"})" "\n");
+  CHECK(json::parse(*api.line(5s))["status"] == "solved");
   const std::string log = s.log();
   std::size_t inside = 0;
   for (std::size_t p = log.find("is inside an obstacle"); p != std::string::npos; p = log.find("is inside an obstacle", p + 1)) ++inside;

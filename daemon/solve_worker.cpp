@@ -1,0 +1,112 @@
+#include "daemon/solve_worker.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <limits>
+
+namespace nmpc {
+
+namespace {
+// Left between the end of a solve and the reply deadline, for the reply itself.
+constexpr double kReplyMargin_s = 0.002;
+}  // namespace
+
+SolveWorker::SolveWorker(boost::asio::io_context& io, std::unique_ptr<MpcController> mpc, Done done)
+    : io_(io), mpc_(std::move(mpc)), settings_(mpc_->settings()), done_(std::move(done)), thread_([this] { run(); }) {}
+
+SolveWorker::~SolveWorker() { stop(); }
+
+void SolveWorker::submit(const Job& job) {
+  {
+    std::lock_guard<std::mutex> lock(m_);
+    job_ = job;
+  }
+  cv_.notify_one();
+}
+
+void SolveWorker::set_task(std::shared_ptr<const Reference> reference) {
+  {
+    std::lock_guard<std::mutex> lock(m_);
+    new_reference_ = std::move(reference);
+  }
+  cv_.notify_one();
+}
+
+void SolveWorker::set_obstacles(std::vector<Obstacle> obstacles) {
+  {
+    std::lock_guard<std::mutex> lock(m_);
+    new_obstacles_ = std::move(obstacles);
+    obstacles_changed_ = true;
+  }
+  cv_.notify_one();
+}
+
+void SolveWorker::stop() {
+  {
+    std::lock_guard<std::mutex> lock(m_);
+    if (stop_ && !thread_.joinable()) return;
+    stop_ = true;
+  }
+  mpc_->abort();
+  cv_.notify_one();
+  if (thread_.joinable()) thread_.join();
+}
+
+Plan SolveWorker::plan() const {
+  std::lock_guard<std::mutex> lock(m_);
+  return plan_;
+}
+
+bool SolveWorker::busy() const {
+  std::lock_guard<std::mutex> lock(m_);
+  return solving_ || job_.has_value();
+}
+
+void SolveWorker::run() {
+  for (;;) {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait(lock, [&] { return stop_ || job_ || new_reference_ || obstacles_changed_; });
+    if (stop_) return;
+    std::shared_ptr<const Reference> reference = std::move(new_reference_);
+    new_reference_.reset();
+    const bool obstacles_changed = obstacles_changed_;
+    std::vector<Obstacle> obstacles;
+    if (obstacles_changed) obstacles.swap(new_obstacles_);
+    obstacles_changed_ = false;
+    std::optional<Job> job = std::move(job_);
+    job_.reset();
+    solving_ = job.has_value();
+    lock.unlock();
+
+    if (reference) mpc_->set_reference(std::move(reference));
+    if (obstacles_changed) {
+      try {
+        mpc_->set_obstacles(std::move(obstacles));
+      } catch (const std::exception& e) {  // the old problem stays in place
+        spdlog::error("controller: cannot rebuild the problem for the new obstacles: {}", e.what());
+      }
+    }
+    if (!job) continue;
+    // The solve must end before the reply is due; a task's first (cold) solve
+    // may run on in the background, its ticks answered by the fallback.
+    double max_budget = std::numeric_limits<double>::infinity();
+    if (job->deadline != Clock::time_point::max() && mpc_->task_started())
+      max_budget = std::chrono::duration<double>(job->deadline - Clock::now()).count() - kReplyMargin_s;
+    TickResult r;
+    if (max_budget > 0.0) {
+      r = mpc_->tick(job->t_s, job->pose, max_budget);
+    } else {  // already late: not worth a solve; the I/O thread has answered it
+      lock.lock();
+      solving_ = false;
+      continue;
+    }
+    lock.lock();
+    plan_ = mpc_->plan();
+    solving_ = false;
+    lock.unlock();
+    boost::asio::post(io_, [this, seq = job->seq, r] { done_(seq, r); });
+  }
+}
+
+}  // namespace nmpc

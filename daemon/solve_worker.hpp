@@ -1,0 +1,77 @@
+// The controller's own thread: every solve runs here, off the I/O thread, so
+// that replies at the deadline, operator stops, the watchdog, the control API
+// and signals never wait for Ipopt.
+//
+//   I/O thread                         worker thread
+//   submit(job) ──────────────────────▶ apply queued task / obstacles
+//   set_task / set_obstacles (queued)   MpcController::tick(job)
+//   plan() (copy of the last accepted)  publish plan, post done(seq, result)
+//   stop(): abort the solve, join       ──────────────────────▶ I/O thread
+//
+// At most one job waits: a newer submit replaces it (the replaced STATUS is
+// answered by the I/O thread at its deadline). The MpcController is touched
+// only by the worker thread; the I/O thread sees copies.
+#pragma once
+
+#include <boost/asio.hpp>
+
+#include <chrono>
+#include <condition_variable>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <thread>
+#include <vector>
+
+#include "solver/mpc.hpp"
+
+namespace nmpc {
+
+class SolveWorker {
+ public:
+  using Clock = std::chrono::steady_clock;
+  struct Job {
+    long seq = 0;
+    double t_s = 0.0;            // controller time
+    double pose[3] = {0, 0, 0};
+    Clock::time_point deadline = Clock::time_point::max();  // reply due (max: lockstep)
+  };
+  // Called on the I/O thread (posted to io) with every finished tick.
+  using Done = std::function<void(long seq, const TickResult& result)>;
+
+  SolveWorker(boost::asio::io_context& io, std::unique_ptr<MpcController> mpc, Done done);
+  ~SolveWorker();  // stop()
+  SolveWorker(const SolveWorker&) = delete;
+  SolveWorker& operator=(const SolveWorker&) = delete;
+
+  void submit(const Job& job);
+  // Applied on the worker thread before the next solve.
+  void set_task(std::shared_ptr<const Reference> reference);
+  void set_obstacles(std::vector<Obstacle> obstacles);
+  // Ends a running solve at its next Ipopt iteration and joins the thread.
+  void stop();
+
+  Plan plan() const;   // the last accepted plan (copy)
+  bool busy() const;   // a solve is running or waiting
+  const MpcSettings& settings() const { return settings_; }
+
+ private:
+  void run();
+
+  boost::asio::io_context& io_;
+  std::unique_ptr<MpcController> mpc_;
+  const MpcSettings settings_;
+  Done done_;
+  mutable std::mutex m_;
+  std::condition_variable cv_;
+  bool stop_ = false, solving_ = false;
+  std::optional<Job> job_;
+  std::shared_ptr<const Reference> new_reference_;
+  bool obstacles_changed_ = false;
+  std::vector<Obstacle> new_obstacles_;
+  Plan plan_;
+  std::thread thread_;  // last: starts once everything above exists
+};
+
+}  // namespace nmpc

@@ -1,0 +1,71 @@
+#include "solver/fallback.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace nmpc {
+
+Command clip_command(const OcpSettings& s, Command c) {
+  if (!std::isfinite(c.v)) c.v = 0.0;
+  if (!std::isfinite(c.omega)) c.omega = 0.0;
+  c.v = std::clamp(c.v, s.u_min[0], s.u_max[0]);
+  c.omega = std::clamp(c.omega, s.u_min[1], s.u_max[1]);
+  return c;
+}
+
+void unicycle_arc(const double p[3], double v, double omega, double h, double out[3]) {
+  const double th1 = p[2] + omega * h;
+  if (std::fabs(omega * h) < 1e-9) {
+    out[0] = p[0] + v * h * std::cos(p[2] + 0.5 * omega * h);
+    out[1] = p[1] + v * h * std::sin(p[2] + 0.5 * omega * h);
+  } else {
+    out[0] = p[0] + v / omega * (std::sin(th1) - std::sin(p[2]));
+    out[1] = p[1] - v / omega * (std::cos(th1) - std::cos(p[2]));
+  }
+  out[2] = th1;
+}
+
+FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
+                                  const std::vector<Obstacle>& obstacles, int max_intervals,
+                                  Command brake) {
+  FallbackDecision d;
+  d.command = brake;
+  if (plan.empty()) {
+    d.reason = "no plan";
+    return d;
+  }
+  const int N = static_cast<int>(plan.u.size());
+  const long k = std::lround((t_s - plan.t_s) / plan.dt_s);
+  if (k < 0 || k > max_intervals || k >= N) {
+    d.reason = "plan too old";
+    return d;
+  }
+  constexpr int kSamples = 16;
+  const double h = plan.dt_s / kSamples;
+  // Distance to each centre at the start, to tell "outside" from "inside".
+  auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
+  double p[3] = {pose[0], pose[1], pose[2]};
+  const int last = static_cast<int>(std::min<long>(max_intervals, N - 1));
+  for (long j = k; j <= last; ++j) {
+    const Command& u = plan.u[j];
+    for (int s = 0; s < kSamples; ++s) {
+      double q[3];
+      unicycle_arc(p, u.v, u.omega, h, q);
+      for (const Obstacle& o : obstacles) {
+        const double d0 = dist(pose, o), dq = dist(q, o);
+        const bool inside = d0 < o.r;
+        if ((!inside && dq < o.r) || (inside && dq < d0 - 1e-9)) {
+          d.reason = inside ? "plan goes deeper into an obstacle" : "plan hits an obstacle";
+          return d;
+        }
+      }
+      std::copy(q, q + 3, p);
+    }
+  }
+  d.replay = true;
+  d.command = plan.u[k];
+  d.reason = "";
+  return d;
+}
+
+}  // namespace nmpc

@@ -1,0 +1,52 @@
+// The checked fallback: what the robot is sent when no fresh solve is there in
+// time (the solve failed, or the reply deadline came first).
+//
+// The last accepted plan may be replayed only while it is at most
+// max_intervals intervals old, and only if the controls it would still replay,
+// re-simulated from the measured pose (exact unicycle arcs, 16 samples per
+// interval) against the obstacles as they are now, keep clear of every one of
+// them: never closer than r to an obstacle the robot is outside of, never
+// closer to the centre of one it is already inside. Otherwise the robot brakes
+// (zero velocity clipped to the bounds), which moves it nowhere. The same
+// check also covers obstacles set after the plan was made.
+#pragma once
+
+#include <array>
+#include <vector>
+
+#include "solver/ocp.hpp"
+
+namespace nmpc {
+
+struct Command {
+  double v = 0.0;      // m/s
+  double omega = 0.0;  // rad/s
+};
+
+// An accepted plan: x[k] (k = 0..N) from controller time t_s, u[k] held over
+// [t_s + k dt, t_s + (k+1) dt).
+struct Plan {
+  double t_s = 0.0;
+  double dt_s = 0.0;
+  std::vector<std::array<double, 3>> x;
+  std::vector<Command> u;
+  bool empty() const { return u.empty(); }
+};
+
+struct FallbackDecision {
+  bool replay = false;    // false: brake
+  Command command;        // the replayed control, or the braking command
+  const char* reason = "";  // why it brakes ("" when it replays)
+};
+
+// Within the bounds of s; a non-finite component becomes 0 first.
+Command clip_command(const OcpSettings& s, Command c);
+
+FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
+                                  const std::vector<Obstacle>& obstacles, int max_intervals,
+                                  Command brake);
+
+// Pose after driving (v, omega) for h seconds from pose (exact arc).
+void unicycle_arc(const double pose[3], double v, double omega, double h, double out[3]);
+
+}  // namespace nmpc
