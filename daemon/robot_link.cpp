@@ -133,8 +133,7 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   have_t_ = true;
   last_t_ = s.t;
   stale_sent_ = false;
-  if (lockstep_) watchdog_.cancel();  // nmpcd owes the reply; armed again when it is sent
-  else arm_watchdog();
+  if (!lockstep_) arm_watchdog();  // lockstep: nmpcd owes the reply; armed again when it is sent
   if (pending_) send(protocol::format_stop("superseded"));
   pending_status_ = s;
   pending_ = true;
@@ -148,6 +147,10 @@ void RobotLink::arm_watchdog() {
     spdlog::warn("robot link: no valid STATUS for {:.3f} s: sent STOP stale", status_timeout_s_);
     send(protocol::format_stop("stale"));
   });
+}
+
+void RobotLink::awaiting_reply() {
+  if (lockstep_) watchdog_.cancel();
 }
 
 void RobotLink::reply(std::string line) {

@@ -38,6 +38,8 @@ class RobotLink {
   void reply(std::string line);
   // A line nmpcd sends of its own accord (e.g. STOP operator).
   void send(std::string line);
+  // A STATUS waits for its reply: with the lockstep clock the watchdog waits too.
+  void awaiting_reply();
   // Sends "STOP <reason>" now (blocking, short timeout) if connected, then stops.
   void shutdown(const std::string& reason);
 
