@@ -33,9 +33,10 @@ add_library(nmpc_solver
   solver/ocp.cpp
   solver/ipopt_solver.cpp
   solver/fallback.cpp
+  solver/estimator.cpp
   solver/mpc.cpp)
 target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog PRIVATE PkgConfig::IPOPT)
+target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog Eigen3::Eigen PRIVATE PkgConfig::IPOPT)
 
 # config: JSON loading and validation (depends on nothing else of ours).
 add_library(nmpc_config config/config.cpp config/control_request.cpp)

@@ -8,3 +8,10 @@ target_link_libraries(nmpc-soak PRIVATE nmpc_sim nmpc_protocol nlohmann_json::nl
 target_include_directories(nmpc-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc-soak PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(nmpc-soak nmpcd)
+
+# Latency: STATUS-to-reply of the real nmpcd against a wall-clock bridge, with and without a CPU hog.
+add_executable(nmpc-latency nmpc_latency.cpp ${PROJECT_SOURCE_DIR}/tests/integration/harness.cpp)
+target_link_libraries(nmpc-latency PRIVATE nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
+target_include_directories(nmpc-latency PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(nmpc-latency PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(nmpc-latency nmpcd)

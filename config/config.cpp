@@ -218,7 +218,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   Config c;
   c.file = origin;
   const Obj top(j, "", origin);
-  top.only({"robot", "control", "horizon", "limits", "weights", "stabilizer", "clearance", "task",
+  top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
             "obstacles", "solver", "telemetry", "log", "sim", "description"});
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
@@ -231,11 +231,12 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.robot.reply_deadline_s = 0.8 * c.dt_s;
   if (top.has("robot")) {
     const Obj o(top.at("robot"), "robot", origin);
-    o.only({"host", "port", "status_timeout_s", "clock", "reply_deadline_s"});
+    o.only({"host", "port", "status_timeout_s", "clock", "reply_deadline_s", "dead_time_s"});
     read_endpoint(o, c.robot);
     o.number("status_timeout_s", c.robot.status_timeout_s, 0.0, 3600.0, true);
     o.string("clock", c.robot.clock, {"realtime", "lockstep"});
     o.number("reply_deadline_s", c.robot.reply_deadline_s, 0.0, 3600.0, true);
+    o.number("dead_time_s", c.robot.dead_time_s, 0.0, 10.0);
   }
   if (top.has("control")) {
     const Obj o(top.at("control"), "control", origin);
@@ -250,9 +251,34 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("limits")) {
     const Obj o(top.at("limits"), "limits", origin);
-    o.only({"v_mps", "omega_radps"});
+    o.only({"v_mps", "omega_radps", "accel_v_mps2", "accel_omega_radps2"});
     read_limits(o, "v_mps", c.v_mps);
     read_limits(o, "omega_radps", c.omega_radps);
+    o.number("accel_v_mps2", c.accel_v_mps2, 0.0, 1e4, true);
+    o.number("accel_omega_radps2", c.accel_omega_radps2, 0.0, 1e4, true);
+  }
+  if (top.has("estimator")) {
+    const Obj o(top.at("estimator"), "estimator", origin);
+    o.only({"type", "pose_sigma_m", "heading_sigma_rad", "velocity_sigma", "process_pos", "process_heading",
+            "process_vel", "reset_gate"});
+    EstimatorConfig& e = c.estimator;
+    o.string("type", e.type, {"none", "ekf"});
+    o.number("pose_sigma_m", e.pose_sigma_m, 0.0, 100.0, true);
+    o.number("heading_sigma_rad", e.heading_sigma_rad, 0.0, 10.0, true);
+    o.numbers("velocity_sigma", e.velocity_sigma, 0.0, 100.0);
+    o.number("process_pos", e.process_pos, 0.0, 100.0, true);
+    o.number("process_heading", e.process_heading, 0.0, 100.0, true);
+    o.numbers("process_vel", e.process_vel, 0.0, 100.0);
+    if (o.has("process_vel") && !(e.process_vel[0] > 0 && e.process_vel[1] > 0))
+      o.fail(o.key("process_vel"), o.at("process_vel"), "two numbers > 0");
+    o.number("reset_gate", e.reset_gate, 0.0, 1e12, true);
+  }
+  if (top.has("model")) {
+    const Obj o(top.at("model"), "model", origin);
+    o.only({"type", "tau_v_s", "tau_omega_s"});
+    o.string("type", c.model.type, {"kinematic", "actuated"});
+    o.number("tau_v_s", c.model.tau_v_s, 0.0, 100.0, true);
+    o.number("tau_omega_s", c.model.tau_omega_s, 0.0, 100.0, true);
   }
   if (top.has("weights")) {
     const Obj o(top.at("weights"), "weights", origin);
@@ -314,7 +340,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
             "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv"});
     SimConfig& s = c.sim;
     o.numbers("start", s.start, -kBig, kBig);
-    o.string("plant", s.plant, {"perfect", "mobilesim"});
+    o.string("plant", s.plant, {"perfect", "mobilesim", "lagged"});
     o.number("duration_s", s.duration_s, 0.0, 1e7);
     o.number("noise_xy_m", s.noise_xy_m, 0.0, 10.0);
     o.number("noise_theta_rad", s.noise_theta_rad, 0.0, 10.0);

@@ -33,6 +33,21 @@ struct RobotConfig : Endpoint {
   //   machine's speed. Never beside a real robot.
   std::string clock = "realtime";
   double reply_deadline_s = 0.0;  // default 0.8 * dt_s; must be < dt_s
+  double dead_time_s = 0.0;       // from a STATUS's time until its command acts (reply latency included)
+};
+
+struct EstimatorConfig {
+  std::string type = "none";  // none | ekf
+  double pose_sigma_m = 0.005, heading_sigma_rad = 0.005;
+  std::array<double, 2> velocity_sigma{0.0, 0.0};  // 0: reported v, omega not used
+  double process_pos = 0.0005, process_heading = 0.0005;
+  std::array<double, 2> process_vel{0.2, 0.3};
+  double reset_gate = 25.0;
+};
+
+struct ModelConfig {
+  std::string type = "kinematic";  // kinematic | actuated
+  double tau_v_s = 0.3, tau_omega_s = 0.3;  // actuated: first-order lag time constants
 };
 
 struct ControlConfig : Endpoint {
@@ -54,7 +69,7 @@ struct ObstacleConfig {
 
 struct SimConfig {
   std::array<double, 3> start{0, 0, 0};
-  std::string plant = "perfect";  // perfect | mobilesim
+  std::string plant = "perfect";  // perfect | mobilesim | lagged
   double duration_s = 0.0;        // 0: the scenario's scoring duration
   double noise_xy_m = -1, noise_theta_rad = -1;  // < 0: the profile's value
   double dead_time_s = -1, accel_v_mps2 = -1, accel_omega_radps2 = -1;
@@ -74,6 +89,9 @@ struct Config {
   int substeps = 2;
   std::array<double, 2> v_mps{-0.3, 0.6};
   std::array<double, 2> omega_radps{-0.7, 0.7};
+  double accel_v_mps2 = 0.0, accel_omega_radps2 = 0.0;  // 0: no limit
+  ModelConfig model;
+  EstimatorConfig estimator;
   std::array<double, 3> Q{1, 1, 1};
   std::array<double, 2> R{1, 1};
   std::string stabilizer = "terminal_cost";  // terminal_cost | none

@@ -133,14 +133,20 @@ void Service::on_status(const protocol::Status& s) {
   o.pose[1] = s.y;
   o.pose[2] = wrap_angle(s.theta);
   outstanding_ = o;
+  link_.awaiting_reply();
   if (operator_stop_) {
     answer(protocol::format_stop("operator"));
     return;
   }
   SolveWorker::Job job;
   job.seq = o.seq;
-  job.t_s = t;
-  std::copy(o.pose, o.pose + 3, job.pose);
+  job.input.t_s = t;
+  std::copy(o.pose, o.pose + 3, job.input.pose);
+  job.input.v = s.v;
+  job.input.omega = s.omega;
+  job.input.has_previous = have_sent_;
+  job.input.previous_t_s = sent_t_;
+  job.input.previous = sent_;
   if (!lockstep_) {
     job.deadline = Clock::now() + seconds(cfg_.robot.reply_deadline_s);
     deadline_timer_.expires_at(job.deadline);
@@ -152,13 +158,26 @@ void Service::on_status(const protocol::Status& s) {
 }
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
+// After a STOP the robot brakes: the next command ramps from zero.
 void Service::answer(const std::string& line) {
   if (outstanding_ && outstanding_->connection == link_.connections() && link_.connected()) {
     link_.reply(line);
     last_sent_ = line.substr(0, line.size() - 1);
+    if (line.rfind("STOP", 0) == 0) {
+      have_sent_ = true;
+      sent_t_ = outstanding_->t_s;
+      sent_ = {0.0, 0.0};
+    }
   }
   outstanding_.reset();
   deadline_timer_.cancel();
+}
+
+void Service::answer_cmd(const Outstanding& o, const Command& c) {
+  answer(protocol::format_cmd(o.status.t_text, c.v, c.omega));
+  have_sent_ = true;
+  sent_t_ = o.t_s;
+  sent_ = c;
 }
 
 void Service::on_solved(long seq, const TickResult& r) {
@@ -171,7 +190,7 @@ void Service::on_solved(long seq, const TickResult& r) {
   ++ticks_;
   if (r.status == TickStatus::Fallback) ++fallbacks_;
   if (r.status == TickStatus::Failed) ++brakes_;
-  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega));
+  answer_cmd(o, r.command);
   log_transitions(o.status.t_text, r, false);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   if (telemetry_) telemetry_->row(measured, r, r.status == TickStatus::Failed ? "brake" : "cmd");
@@ -183,19 +202,21 @@ void Service::on_deadline(long seq) {
   if (!outstanding_ || outstanding_->seq != seq) return;
   const Outstanding o = *outstanding_;
   const OcpSettings& ocp = worker_.settings().ocp;
-  const FallbackDecision d = checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_,
-                                              cfg_.fallback_intervals, clip_command(ocp, {0.0, 0.0}));
+  const Command* last = have_sent_ ? &sent_ : nullptr;
+  const FallbackDecision d =
+      checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_, cfg_.fallback_intervals, rate_limit(ocp, {0.0, 0.0}, last),
+                       last ? *last : Command{}, last ? cfg_.robot.dead_time_s : 0.0);
   TickResult r;
   r.t_s = o.t_s;
   describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, obstacles_, r);
   r.late = true;
   r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
-  r.command = clip_command(ocp, d.command);
+  r.command = rate_limit(ocp, d.command, last);
   r.brake_reason = d.reason;
   ++ticks_;
   ++late_replies_;
   (d.replay ? fallbacks_ : brakes_)++;
-  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega));
+  answer_cmd(o, r.command);
   log_transitions(o.status.t_text, r, true);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   if (telemetry_) telemetry_->row(measured, r, d.replay ? "late_replay" : "late_brake");

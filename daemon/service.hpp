@@ -50,6 +50,7 @@ class Service {
   void on_solved(long seq, const TickResult& r);
   void on_deadline(long seq);
   void answer(const std::string& line);
+  void answer_cmd(const Outstanding& o, const Command& c);
   double controller_time(const protocol::Status& s);
   void watch_period(double period_s);
   std::string on_control(const std::string& request);
@@ -75,6 +76,10 @@ class Service {
 
   std::optional<Outstanding> outstanding_;
   long seq_ = 0;
+  // The last command sent and the controller time of the STATUS it answered.
+  bool have_sent_ = false;
+  double sent_t_ = 0.0;
+  Command sent_;
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false, late_ = false;  // for log_transitions
   long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"

@@ -16,6 +16,23 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.ocp.stabilizer = c.stabilizer == "none" ? Stabilizer::None : Stabilizer::TerminalCost;
   s.ocp.terminal_factor = c.terminal_factor;
   s.ocp.continuous_clearance = c.continuous_clearance;
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  s.ocp.accel = {c.accel_v_mps2 > 0 ? c.accel_v_mps2 : inf, c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : inf};
+  s.model = c.model.type == "actuated" ? ModelType::Actuated : ModelType::Kinematic;
+  s.tau_v_s = c.model.tau_v_s;
+  s.tau_omega_s = c.model.tau_omega_s;
+  s.dead_time_s = c.robot.dead_time_s;
+  s.estimate = c.estimator.type == "ekf";
+  const config::EstimatorConfig& e = c.estimator;
+  s.estimator.pose_sigma_m = e.pose_sigma_m;
+  s.estimator.heading_sigma_rad = e.heading_sigma_rad;
+  s.estimator.velocity_sigma[0] = e.velocity_sigma[0];
+  s.estimator.velocity_sigma[1] = e.velocity_sigma[1];
+  s.estimator.process_pos = e.process_pos;
+  s.estimator.process_heading = e.process_heading;
+  s.estimator.process_vel[0] = e.process_vel[0];
+  s.estimator.process_vel[1] = e.process_vel[1];
+  s.estimator.reset_gate = e.reset_gate;
   s.substeps = c.substeps;
   s.solver.tol = c.tol;
   s.solver.max_iter = c.max_iter;
@@ -53,8 +70,10 @@ std::vector<Obstacle> make_obstacles(const std::vector<config::ObstacleConfig>& 
 }
 
 sim::PlantSettings plant_settings(const config::SimConfig& s) {
-  sim::PlantSettings p = s.plant == "mobilesim" ? sim::mobilesim_profile() : sim::PlantSettings{};
-  if (s.plant == "mobilesim") {
+  sim::PlantSettings p = s.plant == "mobilesim" ? sim::mobilesim_profile()
+                         : s.plant == "lagged"  ? sim::lagged_profile()
+                                                : sim::PlantSettings{};
+  if (s.plant != "perfect") {
     // Localization noise of the order the thesis saw indoors.
     p.noise_xy_m = 0.005;
     p.noise_theta_rad = 0.005;

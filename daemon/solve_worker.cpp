@@ -95,7 +95,7 @@ void SolveWorker::run() {
       max_budget = std::chrono::duration<double>(job->deadline - Clock::now()).count() - kReplyMargin_s;
     TickResult r;
     if (max_budget > 0.0) {
-      r = mpc_->tick(job->t_s, job->pose, max_budget);
+      r = mpc_->tick(job->input, max_budget);
     } else {  // already late: not worth a solve; the I/O thread has answered it
       lock.lock();
       solving_ = false;

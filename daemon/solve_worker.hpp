@@ -33,8 +33,7 @@ class SolveWorker {
   using Clock = std::chrono::steady_clock;
   struct Job {
     long seq = 0;
-    double t_s = 0.0;            // controller time
-    double pose[3] = {0, 0, 0};
+    TickInput input;  // controller time, measured state, command sent for the previous STATUS
     Clock::time_point deadline = Clock::time_point::max();  // reply due (max: lockstep)
   };
   // Called on the I/O thread (posted to io) with every finished tick.

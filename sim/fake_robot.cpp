@@ -2,7 +2,7 @@
 // plant, so nmpcd can run without a robot.
 //
 //   nmpc-fake-robot --config SCENARIO.json [--host H] [--port P]
-//                   [--clock lockstep|realtime] [--plant perfect|mobilesim]
+//                   [--clock lockstep|realtime] [--plant perfect|mobilesim|lagged]
 //                   [--duration S] [--trajectory-csv FILE] [--summary-json FILE]
 //
 // The clock defaults to the config's robot.clock, which nmpcd reads too.
@@ -256,7 +256,7 @@ class FakeRobot {
 int usage() {
   std::fputs(
       "usage: nmpc-fake-robot --config SCENARIO.json [--host H] [--port P] [--clock lockstep|realtime]\n"
-      "                       [--plant perfect|mobilesim] [--duration S] [--trajectory-csv FILE]\n"
+      "                       [--plant perfect|mobilesim|lagged] [--duration S] [--trajectory-csv FILE]\n"
       "                       [--summary-json FILE]\n",
       stderr);
   return 2;
@@ -288,7 +288,7 @@ int main(int argc, char** argv) {
   try {
     config::Config cfg = config::load_file(opt.config);
     if (!opt.plant.empty()) {
-      if (opt.plant != "perfect" && opt.plant != "mobilesim") return usage();
+      if (opt.plant != "perfect" && opt.plant != "mobilesim" && opt.plant != "lagged") return usage();
       cfg.sim.plant = opt.plant;
     }
     if (opt.clock.empty()) opt.clock = cfg.robot.clock;

@@ -13,6 +13,14 @@ PlantSettings mobilesim_profile() {
   return s;
 }
 
+PlantSettings lagged_profile() {
+  PlantSettings s = mobilesim_profile();
+  s.dead_time_s = 0.2;
+  s.tau_v_s = 0.3;
+  s.tau_omega_s = 0.2;
+  return s;
+}
+
 Plant::Plant(const PlantSettings& s, double x, double y, double theta) : s_(s), rng_(s.seed) {
   st_.x = x;
   st_.y = y;

@@ -27,6 +27,9 @@ struct PlantSettings {
 // Settings that reproduce what MobileSim's (AMRISim's) Seekur Jr. model shows:
 // ~0.25 s from command to first visible change, 0.3 m/s^2 and 100 deg/s^2.
 PlantSettings mobilesim_profile();
+// First-order lag and dead time: tau_v 0.3 s, tau_omega 0.2 s, 0.2 s dead time,
+// plus MobileSim's acceleration limits (a lagging skid-steer drive).
+PlantSettings lagged_profile();
 
 struct PlantState {
   double t = 0, x = 0, y = 0, theta = 0, v = 0, omega = 0;

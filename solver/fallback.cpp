@@ -13,6 +13,15 @@ Command clip_command(const OcpSettings& s, Command c) {
   return c;
 }
 
+Command rate_limit(const OcpSettings& s, Command c, const Command* last) {
+  c = clip_command(s, c);
+  if (!last) return c;
+  const double d[2] = {s.accel[0] * s.dt_s, s.accel[1] * s.dt_s};
+  if (std::isfinite(d[0])) c.v = std::clamp(c.v, last->v - d[0], last->v + d[0]);
+  if (std::isfinite(d[1])) c.omega = std::clamp(c.omega, last->omega - d[1], last->omega + d[1]);
+  return clip_command(s, c);
+}
+
 void unicycle_arc(const double p[3], double v, double omega, double h, double out[3]) {
   const double th1 = p[2] + omega * h;
   if (std::fabs(omega * h) < 1e-9) {
@@ -27,7 +36,7 @@ void unicycle_arc(const double p[3], double v, double omega, double h, double ou
 
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  Command brake) {
+                                  Command brake, Command lead, double lead_s) {
   FallbackDecision d;
   d.command = brake;
   if (plan.empty()) {
@@ -41,13 +50,14 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
     return d;
   }
   constexpr int kSamples = 16;
-  const double h = plan.dt_s / kSamples;
   // Distance to each centre at the start, to tell "outside" from "inside".
   auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
   double p[3] = {pose[0], pose[1], pose[2]};
   const int last = static_cast<int>(std::min<long>(max_intervals, N - 1));
-  for (long j = k; j <= last; ++j) {
-    const Command& u = plan.u[j];
+  // Segment -1: the command in flight for the dead time; then the replay.
+  for (long j = lead_s > 0.0 ? k - 1 : k; j <= last; ++j) {
+    const Command& u = j < k ? lead : plan.u[j];
+    const double h = (j < k ? lead_s : plan.dt_s) / kSamples;
     for (int s = 0; s < kSamples; ++s) {
       double q[3];
       unicycle_arc(p, u.v, u.omega, h, q);

@@ -42,9 +42,15 @@ struct FallbackDecision {
 // Within the bounds of s; a non-finite component becomes 0 first.
 Command clip_command(const OcpSettings& s, Command c);
 
+// Within the bounds, and within accel dt of `last` when there is one (so a
+// brake is as fast as allowed, not a jump to zero).
+Command rate_limit(const OcpSettings& s, Command c, const Command* last);
+
+// lead / lead_s: the command already sent, which drives the robot for the dead
+// time before a replayed control acts; simulated (and checked) first.
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  Command brake);
+                                  Command brake, Command lead = {}, double lead_s = 0.0);
 
 // Pose after driving (v, omega) for h seconds from pose (exact arc).
 void unicycle_arc(const double pose[3], double v, double omega, double h, double out[3]);

@@ -2,11 +2,15 @@
 //
 // The transcription (ocp.hpp) only sees DiscreteModel: x_{k+1} = F(x_k, u_k)
 // over one interval, with its exact Jacobian and the exact Hessian of every
-// output. A new model (for example one with velocity states for actuator lag)
-// is a new continuous-time Dynamics struct plugged into Rk4Model; nothing in
-// the transcription changes.
+// output. A model is a continuous-time Dynamics struct plugged into Rk4Model;
+// nothing in the transcription changes. Two are here: the kinematic unicycle
+// (thesis eq. 3.1) and the unicycle with first-order actuator lag, whose
+// states include the achieved (v, omega) and whose controls are the commanded
+// ones. The state always starts with the pose (x, y, theta).
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -26,6 +30,11 @@ class DiscreteModel {
 
   // x_next = F(x, u) over one interval.
   virtual void step(const double* x, const double* u, double* x_next) const = 0;
+  // The same flow over any duration h >= 0 (dead-time prediction, estimator).
+  virtual void advance(const double* x, const double* u, double h, double* x_next) const = 0;
+  // ... and its Jacobian d x_next / d x (nx by nx, row-major).
+  virtual void advance_jacobian(const double* x, const double* u, double h, double* x_next,
+                                double* jac_x) const = 0;
 
   // x_next, the Jacobian dF/d(x,u) (nx rows, nx+nu columns, row-major) and, for
   // every output i, the Hessian d2F_i/d(x,u)^2 stored at hess + i*nz*nz
@@ -40,10 +49,28 @@ struct UnicycleDynamics {
   static constexpr int nu = 2;
   static constexpr const char* name = "unicycle";
   template <class T>
-  static void f(const T* x, const T* u, T* xdot) {
+  void f(const T* x, const T* u, T* xdot) const {
     xdot[0] = u[0] * cos(x[2]);
     xdot[1] = u[0] * sin(x[2]);
     xdot[2] = u[1];
+  }
+};
+
+// Unicycle with first-order actuator lag. State (x, y, theta, v, omega), v and
+// omega as achieved; control (v_c, omega_c) as commanded:
+//   v' = (v_c - v) / tau_v,  omega' = (omega_c - omega) / tau_omega.
+struct ActuatedUnicycleDynamics {
+  static constexpr int nx = 5;
+  static constexpr int nu = 2;
+  static constexpr const char* name = "actuated";
+  double tau_v_s = 0.3, tau_omega_s = 0.3;
+  template <class T>
+  void f(const T* x, const T* u, T* xdot) const {
+    xdot[0] = x[3] * cos(x[2]);
+    xdot[1] = x[3] * sin(x[2]);
+    xdot[2] = x[4];
+    xdot[3] = (u[0] - x[3]) * (1.0 / tau_v_s);
+    xdot[4] = (u[1] - x[4]) * (1.0 / tau_omega_s);
   }
 };
 
@@ -56,7 +83,7 @@ class Rk4Model final : public DiscreteModel {
   static constexpr int NU = Dynamics::nu;
   static constexpr int NZ = NX + NU;
 
-  Rk4Model(double dt_s, int substeps) : dt_(dt_s), substeps_(substeps) {
+  Rk4Model(double dt_s, int substeps, Dynamics dyn = {}) : dt_(dt_s), substeps_(substeps), dyn_(dyn) {
     if (!(dt_s > 0.0)) throw std::invalid_argument("Rk4Model: dt_s must be > 0");
     if (substeps < 1) throw std::invalid_argument("Rk4Model: substeps must be >= 1");
   }
@@ -67,26 +94,56 @@ class Rk4Model final : public DiscreteModel {
   double dt() const { return dt_; }
   int substeps() const { return substeps_; }
 
+  // RK4 over `duration` in `substeps` equal steps.
   template <class T>
-  void integrate(const T* x, const T* u, T* out) const {
-    const double h = dt_ / substeps_;
+  void integrate(const T* x, const T* u, T* out, double duration, int substeps) const {
+    const double h = duration / substeps;
     T s[NX], k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
     for (int i = 0; i < NX; ++i) s[i] = x[i];
-    for (int step = 0; step < substeps_; ++step) {
-      Dynamics::f(s, u, k1);
+    for (int step = 0; step < substeps; ++step) {
+      dyn_.f(s, u, k1);
       for (int i = 0; i < NX; ++i) tmp[i] = s[i] + (0.5 * h) * k1[i];
-      Dynamics::f(tmp, u, k2);
+      dyn_.f(tmp, u, k2);
       for (int i = 0; i < NX; ++i) tmp[i] = s[i] + (0.5 * h) * k2[i];
-      Dynamics::f(tmp, u, k3);
+      dyn_.f(tmp, u, k3);
       for (int i = 0; i < NX; ++i) tmp[i] = s[i] + h * k3[i];
-      Dynamics::f(tmp, u, k4);
+      dyn_.f(tmp, u, k4);
       for (int i = 0; i < NX; ++i) s[i] = s[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
     for (int i = 0; i < NX; ++i) out[i] = s[i];
   }
+  template <class T>
+  void integrate(const T* x, const T* u, T* out) const {
+    integrate(x, u, out, dt_, substeps_);
+  }
 
   void step(const double* x, const double* u, double* x_next) const override {
     integrate(x, u, x_next);
+  }
+
+  // At most the interval's substep length per RK4 step.
+  int substeps_for(double h) const {
+    return std::max(1, static_cast<int>(std::ceil(h / (dt_ / substeps_) - 1e-9)));
+  }
+  void advance(const double* x, const double* u, double h, double* x_next) const override {
+    if (!(h > 0.0)) {
+      for (int i = 0; i < NX; ++i) x_next[i] = x[i];
+      return;
+    }
+    integrate(x, u, x_next, h, substeps_for(h));
+  }
+  void advance_jacobian(const double* x, const double* u, double h, double* x_next,
+                        double* jac_x) const override {
+    using J = Jet<NX>;
+    J xj[NX], uj[NU], out[NX];
+    for (int i = 0; i < NX; ++i) xj[i] = J::variable(x[i], i);
+    for (int i = 0; i < NU; ++i) uj[i] = J(u[i]);
+    if (h > 0.0) integrate(xj, uj, out, h, substeps_for(h));
+    else for (int i = 0; i < NX; ++i) out[i] = xj[i];
+    for (int i = 0; i < NX; ++i) {
+      x_next[i] = out[i].v;
+      for (int k = 0; k < NX; ++k) jac_x[i * NX + k] = out[i].g[k];
+    }
   }
 
   void step_derivatives(const double* x, const double* u, double* x_next, double* jac,
@@ -106,8 +163,10 @@ class Rk4Model final : public DiscreteModel {
  private:
   double dt_;
   int substeps_;
+  Dynamics dyn_;
 };
 
 using UnicycleModel = Rk4Model<UnicycleDynamics>;
+using ActuatedUnicycleModel = Rk4Model<ActuatedUnicycleDynamics>;
 
 }  // namespace nmpc

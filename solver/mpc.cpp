@@ -28,7 +28,17 @@ MpcController::MpcController(const MpcSettings& settings,
   for (int i = 0; i < 2; ++i)
     if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
       throw std::invalid_argument("MpcController: control lower bound above upper bound");
-  model_ = std::make_shared<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
+  if (!(s_.dead_time_s >= 0.0)) throw std::invalid_argument("MpcController: dead_time_s must be >= 0");
+  if (s_.model == ModelType::Actuated) {
+    if (!(s_.tau_v_s > 0.0) || !(s_.tau_omega_s > 0.0))
+      throw std::invalid_argument("MpcController: actuator time constants must be > 0");
+    model_ = std::make_shared<ActuatedUnicycleModel>(s_.ocp.dt_s, s_.substeps,
+                                                     ActuatedUnicycleDynamics{s_.tau_v_s, s_.tau_omega_s});
+  } else {
+    model_ = std::make_shared<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
+  }
+  history_.reserve(64);
+  if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
   build(std::move(obstacles));
 }
 
@@ -61,7 +71,7 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   task_started_ = false;
   plan_.u.clear();
   plan_.x.clear();
-  have_guess_ = false;
+  have_guess_ = false;  // the command history stays: those commands are still acting
 }
 
 void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
@@ -81,12 +91,17 @@ void MpcController::fill_references(double tau, double theta) {
   for (RefPoint& r : refs) r.theta += off;
 }
 
-void MpcController::cold_start(const double* x0) {
+// Every node at x0, every control holding the last command (zero at rest),
+// which also satisfies the acceleration limits.
+void MpcController::cold_start(const double* x0, const Command& last) {
   const OcpLayout& L = ocp_->layout();
   std::vector<double>& z = solver_->z();
+  const Command u = clip(last);
   for (int k = 0; k <= L.N; ++k) std::copy(x0, x0 + L.nx, &z[L.x(k)]);
-  for (int k = 0; k < L.N; ++k)
-    for (int i = 0; i < L.nu; ++i) z[L.u(k) + i] = std::clamp(0.0, s_.ocp.u_min[i], s_.ocp.u_max[i]);
+  for (int k = 0; k < L.N; ++k) {
+    z[L.u(k)] = u.v;
+    z[L.u(k) + 1] = u.omega;
+  }
 }
 
 // Shift the latest iterate by `shift` intervals; past its end, hold the last
@@ -158,16 +173,70 @@ void MpcController::keep_plan(double t_s) {
   for (int k = 0; k < L.N; ++k) plan_.u[k] = {z[L.u(k)], z[L.u(k) + 1]};
 }
 
-FallbackDecision MpcController::fallback(double t_s, const double pose[3],
-                                         const std::vector<Obstacle>& obstacles) const {
-  FallbackDecision d = checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, brake());
-  d.command = clip(d.command);
+FallbackDecision MpcController::fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
+                                         const Command* last) const {
+  FallbackDecision d = checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, brake(last),
+                                        last ? *last : Command{}, last ? s_.dead_time_s : 0.0);
+  d.command = rate_limit(s_.ocp, d.command, last);
   return d;
 }
 
+// The commands acting over [t_from, t_to): the one sent for the STATUS at t_i
+// acts from t_i + d; before the first known one, `before`. f(u, h) per piece.
+template <class F>
+void MpcController::for_each_acting(double t_from, double t_to, Command before, F&& f) const {
+  const double d = s_.dead_time_s;
+  Command acting = before;
+  std::size_t i = 0;
+  while (i < history_.size() && history_[i].t_s + d <= t_from + 1e-12) acting = history_[i++].u;
+  double tau = t_from;
+  while (tau < t_to - 1e-12) {
+    const double change = i < history_.size() ? std::min(t_to, history_[i].t_s + d) : t_to;
+    const double u[2] = {acting.v, acting.omega};
+    if (change > tau) f(u, change - tau);
+    tau = std::max(tau, change);
+    if (i < history_.size() && history_[i].t_s + d <= tau + 1e-12) acting = history_[i++].u;
+  }
+}
+
+// From t to t + d the robot runs on commands already sent. x has the model's
+// state followed by the measured (v, omega), taken to continue before the
+// first known command.
+void MpcController::predict(double t_s, const double* x, double* out) const {
+  const int nx = model_->nx();
+  std::copy(x, x + nx, out);
+  double next[8];
+  for_each_acting(t_s, t_s + s_.dead_time_s, Command{x[nx], x[nx + 1]}, [&](const double* u, double h) {
+    model_->advance(out, u, h, next);
+    std::copy(next, next + nx, out);
+  });
+}
+
 TickResult MpcController::tick(double t_s, const double pose[3], double max_budget_s) {
+  TickInput in;
+  in.t_s = t_s;
+  std::copy(pose, pose + 3, in.pose);
+  if (!history_.empty()) {
+    in.v = history_.back().u.v;
+    in.omega = history_.back().u.omega;
+  }
+  return tick(in, max_budget_s);
+}
+
+TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r;
+  const double t_s = in.t_s;
   const OcpLayout& L = ocp_->layout();
+  // The command sent for the previous STATUS (if told), then forget what can
+  // no longer be acting.
+  if (in.has_previous) {
+    if (!history_.empty() && std::fabs(history_.back().t_s - in.previous_t_s) < 1e-9) history_.back().u = in.previous;
+    else if (history_.empty() || in.previous_t_s > history_.back().t_s) history_.push_back({in.previous_t_s, in.previous});
+  }
+  while (!history_.empty() && history_.front().t_s < t_s - s_.dead_time_s - 2.0 * s_.ocp.dt_s)
+    history_.erase(history_.begin());  // no allocation
+  if (history_.size() >= 60) history_.erase(history_.begin());
+  const Command last = history_.empty() ? Command{in.v, in.omega} : history_.back().u;
   const bool first_of_task = !task_started_;
   if (first_of_task) {
     task_started_ = true;
@@ -178,10 +247,35 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
   }
   r.t_s = t_s;
   r.task_time_s = t_s - task_t0_;
-  const double x0[3] = {pose[0], pose[1], pose[2]};
+  // The measured state (pose, then actuator states), and after it the measured
+  // velocities for the prediction; x0 is the state when the new command acts.
+  const int nx = L.nx;
+  double measured[8] = {in.pose[0], in.pose[1], in.pose[2], in.v, in.omega, 0, 0, 0};
+  if (nx == 3) {
+    measured[3] = in.v;
+    measured[4] = in.omega;
+  } else {
+    measured[nx] = in.v;
+    measured[nx + 1] = in.omega;
+  }
+  // The estimator's view of the state now, when there is one.
+  if (ekf_) {
+    if (!ekf_->initialized() || t_s < ekf_->time() - 1e-9 || t_s - ekf_->time() > 10.0) {
+      ekf_->reset(t_s, measured);
+    } else {
+      for_each_acting(ekf_->time(), t_s, Command{in.v, in.omega},
+                      [&](const double* u, double h) { ekf_->predict(u, h); });
+      r.estimator_reset = !ekf_->update(t_s, measured);
+    }
+    std::copy(ekf_->state(), ekf_->state() + nx, measured);
+  }
+  std::copy(measured, measured + std::min(nx, 5), r.estimate);
+  double x0[8];
+  predict(t_s, measured, x0);
+  std::copy(x0, x0 + std::min(nx, 5), r.initial_state);
 
-  fill_references(r.task_time_s, x0[2]);
-  describe_tick(*reference_, r.task_time_s, x0, ocp_->obstacles(), r);
+  fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
+  describe_tick(*reference_, r.task_time_s, in.pose, ocp_->obstacles(), r);
 
   // Intervals elapsed since the latest iterate and since the accepted plan.
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
@@ -190,8 +284,10 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
   if (warm)
     warm_start(shift, x0);
   else
-    cold_start(x0);
+    cold_start(x0, last);
   ocp_->set_initial_state(x0);
+  const double u_prev[2] = {last.v, last.omega};
+  ocp_->set_previous_control(u_prev);
 
   // Only a task's very first solve gets the long budget; a later cold start
   // (after a failed solve) must still answer within the tick.
@@ -212,15 +308,16 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
   else if (!progress) have_guess_ = false;
   if (finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate)) {
     r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
-    r.command = clip({z[L.u(0)], z[L.u(0) + 1]});
+    r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);
     keep_plan(t_s);
   } else {
     // Never apply a failed solve: replay the accepted plan if that is safe.
-    const FallbackDecision d = fallback(t_s, x0, ocp_->obstacles());
+    const FallbackDecision d = fallback(t_s, in.pose, ocp_->obstacles(), &last);
     r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
     r.command = d.command;
     r.brake_reason = d.reason;
   }
+  history_.push_back({t_s, r.command});  // what is sent, unless the caller says otherwise next tick
   return r;
 }
 

@@ -1,17 +1,22 @@
 // Receding-horizon controller: one tick per robot status.
 //
-//   tick(t, measured pose):
-//     1. reference along the horizon at task time t - t_task, heading unwrapped
-//        against the measured heading
+//   tick(t, measured state, command sent for the previous STATUS):
+//     0. dead time d: the state at t + d, when the new command will act,
+//        predicted from the measured state through the commands sent but not
+//        yet acting, with the model the controller plans with
+//     1. reference along the horizon at task time t + d - t_task, heading
+//        unwrapped against the measured heading
 //     2. warm start: the latest iterate shifted by the intervals elapsed since it
-//        (primal and dual), x_0 = measured pose
+//        (primal and dual), x_0 = the predicted state; u_0 within accel dt of
+//        the last command sent
 //     3. Ipopt solve within the wall-clock budget (none: +inf)
 //     4. accept a converged solve, or a budget/iteration-limited (or stalled)
 //        one whose constraint violation is small; otherwise the checked
 //        fallback (fallback.hpp): replay the last accepted plan if it is young
 //        and, re-simulated from the measured pose, clear of the obstacles;
 //        else brake
-//     5. clip the command to the bounds (and replace anything non-finite)
+//     5. clip the command to the bounds (and replace anything non-finite) and
+//        to accel dt of the last command sent (braking as fast as allowed)
 //
 // t is the controller's clock (the daemon keeps it continuous across robot
 // reconnects). One thread at a time may call a controller; several controllers
@@ -24,6 +29,7 @@
 #include <memory>
 #include <vector>
 
+#include "solver/estimator.hpp"
 #include "solver/fallback.hpp"
 #include "solver/ipopt_solver.hpp"
 #include "solver/model.hpp"
@@ -32,8 +38,18 @@
 
 namespace nmpc {
 
+enum class ModelType {
+  Kinematic,  // unicycle, controls act at once (thesis eq. 3.1)
+  Actuated,   // unicycle with first-order lag of v and omega (states x, y, theta, v, omega)
+};
+
 struct MpcSettings {
   OcpSettings ocp;
+  ModelType model = ModelType::Kinematic;
+  double tau_v_s = 0.3, tau_omega_s = 0.3;  // actuated model's time constants
+  double dead_time_s = 0.0;       // from a STATUS's time to when its command acts
+  bool estimate = false;          // EKF over the model state (estimator.hpp)
+  EstimatorSettings estimator;
   int substeps = 2;               // RK4 substeps per interval
   SolverSettings solver;
   double budget_s = 0.1;          // wall-clock budget of one tick's solve (+inf: none)
@@ -50,6 +66,19 @@ enum class TickStatus {
 };
 const char* to_string(TickStatus s);
 
+// What a tick is told.
+struct TickInput {
+  double t_s = 0.0;             // controller time of the STATUS
+  double pose[3] = {0, 0, 0};   // measured x, y, theta
+  double v = 0.0, omega = 0.0;  // measured velocities (initial actuator state)
+  // The command actually sent for the previous STATUS, at that STATUS's time
+  // (it may differ from this controller's output: a deadline fallback). Unset:
+  // the controller's own last output.
+  bool has_previous = false;
+  double previous_t_s = 0.0;
+  Command previous;
+};
+
 struct TickResult {
   TickStatus status = TickStatus::Failed;
   SolveReport solve;
@@ -60,6 +89,9 @@ struct TickResult {
   bool late = false;        // answered at the reply deadline, before the solve ended (daemon)
   double error[3] = {0, 0, 0};  // robot-frame error x_e (eq. 3.3)
   double min_clearance_m = 0.0; // min over obstacles of |p - o| - r_o (+inf without obstacles)
+  double estimate[5] = {0, 0, 0, 0, 0};       // the state at t the controller used (EKF, or as measured)
+  double initial_state[5] = {0, 0, 0, 0, 0};  // x_0 of the OCP: the state predicted at t + dead time
+  bool estimator_reset = false;               // the measurement jumped: the EKF restarted from it
   const char* brake_reason = "";  // why a Failed tick brakes
 };
 
@@ -78,8 +110,9 @@ class MpcController {
   // New obstacle set; same count keeps the problem, another count rebuilds it.
   void set_obstacles(std::vector<Obstacle> obstacles);
 
-  // One control step at controller time t_s for the measured pose (x, y,
-  // theta); the solve's budget is at most max_budget_s.
+  // One control step; the solve's budget is at most max_budget_s.
+  TickResult tick(const TickInput& in, double max_budget_s = std::numeric_limits<double>::infinity());
+  // The same for a pose alone (velocities as last commanded).
   TickResult tick(double t_s, const double pose[3],
                   double max_budget_s = std::numeric_limits<double>::infinity());
   // Ends a running solve at its next iteration, and every later one (shutdown).
@@ -87,8 +120,14 @@ class MpcController {
   void abort() { abort_ = true; }
   // False until the first tick of the current task (whose solve is cold).
   bool task_started() const { return task_started_; }
-  // The checked fallback at time t_s from the measured pose, against `obstacles`.
-  FallbackDecision fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles) const;
+  // The checked fallback at time t_s from the measured pose, against
+  // `obstacles`, after `last` (the last command sent; it acts during the dead time).
+  FallbackDecision fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
+                            const Command* last) const;
+  // The state at t + dead time from the measured state x (model size), through
+  // the commands sent before t (history).
+  void predict(double t_s, const double* x, double* out) const;
+  const DiscreteModel& model() const { return *model_; }
 
   const MpcSettings& settings() const { return s_; }
   const Reference& reference() const { return *reference_; }
@@ -101,15 +140,18 @@ class MpcController {
   double plan_time() const { return plan_.t_s; }
 
   Command clip(Command c) const { return clip_command(s_.ocp, c); }
-  Command brake() const { return clip({0.0, 0.0}); }
+  // Zero velocity, as fast as the acceleration limits allow after `last`.
+  Command brake(const Command* last = nullptr) const { return rate_limit(s_.ocp, {0.0, 0.0}, last); }
 
  private:
   void build(std::vector<Obstacle> obstacles);
   void fill_references(double tau, double theta);
   void warm_start(int shift, const double* x0);
-  void cold_start(const double* x0);
+  void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s);
   void keep_plan(double t_s);
+  template <class F>
+  void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
 
   MpcSettings s_;
   std::shared_ptr<const DiscreteModel> model_;
@@ -127,6 +169,14 @@ class MpcController {
   bool have_guess_ = false;
   double guess_t_ = 0.0;
   std::vector<double> guess_z_, guess_lambda_, guess_zl_, guess_zu_;
+  // Commands sent, by the time of the STATUS they answered (oldest first):
+  // those of the last dead time + 2 dt, for the prediction.
+  struct Sent {
+    double t_s;
+    Command u;
+  };
+  std::vector<Sent> history_;
+  std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
 };
 
 }  // namespace nmpc

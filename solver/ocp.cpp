@@ -72,6 +72,9 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   L_.nu = model_->nu();
   L_.N = s_.steps;
   L_.n_obstacles = static_cast<int>(obstacles_.size());
+  L_.rate_rows = s_.has_accel_limits() && L_.N > 1;
+  for (int i = 0; i < 2; ++i)
+    if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
   for (const Obstacle& o : obstacles_) {
     if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
       throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
@@ -97,6 +100,11 @@ void Ocp::set_obstacles(const std::vector<Obstacle>& obstacles) {
 
 void Ocp::set_initial_state(const double* x0) { std::copy(x0, x0 + L_.nx, x0_.begin()); }
 
+void Ocp::set_previous_control(const double* u_prev) {
+  have_u_prev_ = u_prev != nullptr;
+  if (u_prev) std::copy(u_prev, u_prev + 2, u_prev_.begin());
+}
+
 void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
   std::fill(z_l, z_l + L_.n_vars(), -kInf);
   std::fill(z_u, z_u + L_.n_vars(), kInf);
@@ -106,10 +114,26 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
       z_l[L_.u(k) + i] = s_.u_min[i];
       z_u[L_.u(k) + i] = s_.u_max[i];
     }
+  // The first control within accel dt of the last command sent (kept inside
+  // the box, which always holds it: it was sent clipped).
+  if (have_u_prev_)
+    for (int i = 0; i < L_.nu; ++i)
+      if (std::isfinite(s_.accel[i])) {
+        const double d = s_.accel[i] * s_.dt_s;
+        z_l[L_.u(0) + i] = std::clamp(u_prev_[i] - d, s_.u_min[i], s_.u_max[i]);
+        z_u[L_.u(0) + i] = std::clamp(u_prev_[i] + d, s_.u_min[i], s_.u_max[i]);
+      }
   std::fill(g_l, g_l + L_.n_dyn(), 0.0);
   std::fill(g_u, g_u + L_.n_dyn(), 0.0);
-  std::fill(g_l + L_.n_dyn(), g_l + L_.n_cons(), 0.0);
-  std::fill(g_u + L_.n_dyn(), g_u + L_.n_cons(), kInf);
+  const int obs_end = L_.n_dyn() + L_.N * L_.n_obstacles;
+  std::fill(g_l + L_.n_dyn(), g_l + obs_end, 0.0);
+  std::fill(g_u + L_.n_dyn(), g_u + obs_end, kInf);
+  for (int k = 1; k < L_.N && L_.rate_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {
+      const double d = std::isfinite(s_.accel[i]) ? s_.accel[i] * s_.dt_s : kInf;
+      g_l[L_.g_rate(k) + i] = -d;
+      g_u[L_.g_rate(k) + i] = d;
+    }
 }
 
 double Ocp::stage_cost(const double* x, const double* u, const RefPoint& r) const {
@@ -149,6 +173,8 @@ void Ocp::constraints(const double* z, double* g) const {
       const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
       g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j];
     }
+  for (int k = 1; k < L_.N && L_.rate_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
 }
 
 void Ocp::jacobian_structure(int* rows, int* cols) const {
@@ -168,6 +194,13 @@ void Ocp::jacobian_structure(int* rows, int* cols) const {
         rows[n] = L_.g_obs(k, j);
         cols[n++] = L_.x(k) + c;
       }
+  for (int k = 1; k < L_.N && L_.rate_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {  // u_k,i - u_{k-1},i
+      rows[n] = L_.g_rate(k) + i;
+      cols[n++] = L_.u(k) + i;
+      rows[n] = L_.g_rate(k) + i;
+      cols[n++] = L_.u(k - 1) + i;
+    }
   if (n != L_.nnz_jac()) throw std::logic_error("Ocp: Jacobian structure count mismatch");
 }
 
@@ -193,6 +226,11 @@ void Ocp::jacobian_values(const double* z, double* vals) {
     for (int j = 0; j < L_.n_obstacles; ++j) {
       vals[n++] = 2.0 * (z[L_.x(k)] - obstacles_[j].x);
       vals[n++] = 2.0 * (z[L_.x(k) + 1] - obstacles_[j].y);
+    }
+  for (int k = 1; k < L_.N && L_.rate_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {
+      vals[n++] = 1.0;
+      vals[n++] = -1.0;
     }
 }
 

@@ -2,12 +2,16 @@
 //
 // Decision vector z = (x_0, u_0, x_1, u_1, ..., u_{N-1}, x_N), x_0 fixed to the
 // measured state by equal bounds. Constraints: the shooting gaps
-// F(x_k, u_k) - x_{k+1} = 0 (k < N) followed by the obstacle rows
-// |p_k - o_j|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j). All derivatives are
-// exact; every index comes from OcpLayout.
+// F(x_k, u_k) - x_{k+1} = 0 (k < N), the obstacle rows
+// |p_k - o_j|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j), and, with
+// acceleration limits, the rate rows |u_k - u_{k-1}| <= accel dt (k = 1..N-1;
+// u_0 against the last command sent is a bound). All derivatives are exact;
+// every index comes from OcpLayout.
 #pragma once
 
 #include <array>
+#include <cmath>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -40,6 +44,9 @@ struct OcpSettings {
   // Inflate r_o so that the continuous path between two feasible nodes stays
   // clear (chord and arc sagitta bound, see obstacle_node_radius()).
   bool continuous_clearance = true;
+  // |u_k - u_{k-1}| <= accel * dt_s per control (m/s^2, rad/s^2); +inf: none.
+  std::array<double, 2> accel{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
+  bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
 };
 
 // Radius that nodes must keep from an obstacle centre so that the arc driven
@@ -51,15 +58,18 @@ double obstacle_node_radius(double r, const OcpSettings& s);
 
 struct OcpLayout {
   int nx = 0, nu = 0, N = 0, n_obstacles = 0;
+  bool rate_rows = false;  // acceleration limits: (N-1) nu rows after the obstacle rows
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
   int x(int k) const { return k * (nx + nu); }      // first index of x_k
   int u(int k) const { return k * (nx + nu) + nx; } // first index of u_k
   int n_vars() const { return N * (nx + nu) + nx; }
   int n_dyn() const { return N * nx; }
-  int n_cons() const { return n_dyn() + N * n_obstacles; }
+  int n_rate() const { return rate_rows ? (N - 1) * nu : 0; }
+  int n_cons() const { return n_dyn() + N * n_obstacles + n_rate(); }
   int g_dyn(int k) const { return k * nx; }  // first gap row of interval k
   int g_obs(int k, int j) const { return n_dyn() + (k - 1) * n_obstacles + j; }  // k = 1..N
-  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2; }
+  int g_rate(int k) const { return n_dyn() + N * n_obstacles + (k - 1) * nu; }  // k = 1..N-1
+  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2 + 2 * n_rate(); }
   int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2; }
 };
 
@@ -76,8 +86,10 @@ class Ocp {
   void set_obstacles(const std::vector<Obstacle>& obstacles);
   double node_radius(int j) const { return node_radius_[j]; }
 
-  // Per-solve inputs: measured state (nx) and reference at nodes 0..N.
+  // Per-solve inputs: measured state (nx) and reference at nodes 0..N, and the
+  // last command sent (u_0 may differ from it by at most accel dt; nullptr: free).
   void set_initial_state(const double* x0);
+  void set_previous_control(const double* u_prev);
   const double* initial_state() const { return x0_.data(); }
   std::vector<RefPoint>& refs() { return refs_; }
   const std::vector<RefPoint>& refs() const { return refs_; }
@@ -109,6 +121,8 @@ class Ocp {
 
   std::vector<double> x0_;
   std::vector<RefPoint> refs_;
+  bool have_u_prev_ = false;
+  std::array<double, 2> u_prev_{};
 
   // Workspace, sized once: model value, Jacobian and output Hessians per interval.
   bool derivs_valid_ = false;

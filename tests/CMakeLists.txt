@@ -22,6 +22,15 @@ target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_app)
 target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "scenario: ")
 
+# Closed loop on lagging plants: dead time, acceleration limits, actuator lag, noise.
+add_executable(nmpc_lag_tests test_lag.cpp)
+target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_app)
+target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+if(NMPC_SANITIZE)
+  target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SANITIZED)
+endif()
+catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: ")
+
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp
   integration/test_realtime.cpp integration/harness.cpp)

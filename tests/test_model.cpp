@@ -83,3 +83,33 @@ TEST_CASE("Model rejects bad construction parameters") {
   CHECK_THROWS_AS(UnicycleModel(0.0, 1), std::invalid_argument);
   CHECK_THROWS_AS(UnicycleModel(0.1, 0), std::invalid_argument);
 }
+
+TEST_CASE("Actuated model: first-order lag toward the command, exact derivatives") {
+  const ActuatedUnicycleModel m(0.25, 4, ActuatedUnicycleDynamics{0.3, 0.2});
+  // Straight ahead from rest: v(t) = v_c (1 - exp(-t / tau)).
+  const double x[5] = {0, 0, 0, 0, 0}, u[2] = {0.5, 0.0};
+  double out[5];
+  m.advance(x, u, 0.9, out);
+  CHECK(out[3] == Approx(0.5 * (1 - std::exp(-0.9 / 0.3))).epsilon(1e-5));
+  CHECK(out[0] == Approx(0.5 * (0.9 - 0.3 * (1 - std::exp(-0.9 / 0.3)))).epsilon(1e-5));
+  CHECK(out[4] == 0.0);
+  // advance over a whole interval is step.
+  double a[5];
+  m.step(x, u, a);
+  m.advance(x, u, 0.25, out);
+  for (int i = 0; i < 5; ++i) CHECK(out[i] == Approx(a[i]).margin(1e-14));
+  // advance_jacobian against central differences.
+  const double p[5] = {0.3, -0.2, 0.7, 0.4, -0.3}, w[2] = {0.6, 0.5};
+  double nx[5], J[25];
+  m.advance_jacobian(p, w, 0.37, nx, J);
+  for (int c = 0; c < 5; ++c) {
+    double pp[5], pm[5], op[5], om[5];
+    std::copy(p, p + 5, pp);
+    std::copy(p, p + 5, pm);
+    pp[c] += 1e-6;
+    pm[c] -= 1e-6;
+    m.advance(pp, w, 0.37, op);
+    m.advance(pm, w, 0.37, om);
+    for (int r = 0; r < 5; ++r) CHECK(J[r * 5 + c] == Approx((op[r] - om[r]) / 2e-6).margin(1e-7));
+  }
+}

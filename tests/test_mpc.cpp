@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <fstream>
 #include <limits>
+#include <random>
 #include <thread>
 #include <unistd.h>
 
@@ -302,4 +303,97 @@ TEST_CASE("A trajectory task is tracked closed-loop") {
   // The reference ended at x = 6 m at t = 30 s; by t = 25 s the robot is on the line.
   CHECK(std::fabs(pose[1]) < 1e-3);
   CHECK(pose[0] == Approx(0.2 * 25).margin(0.01));
+}
+
+TEST_CASE("EKF: averages pose noise on a robot at rest, follows a moving one, resets on a jump") {
+  auto model = std::make_shared<UnicycleModel>(0.25, 2);
+  EstimatorSettings es;
+  es.pose_sigma_m = 0.005;
+  es.heading_sigma_rad = 0.005;
+  Ekf ekf(model, es);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0.0, 0.005);
+  const double rest[3] = {1.0, 2.0, 0.5}, zero[2] = {0.0, 0.0};
+  double z[3] = {rest[0] + n(rng), rest[1] + n(rng), rest[2] + n(rng)};
+  ekf.reset(0.0, z);
+  for (int k = 1; k <= 200; ++k) {
+    ekf.predict(zero, 0.25);
+    for (int i = 0; i < 3; ++i) z[i] = rest[i] + n(rng);
+    REQUIRE(ekf.update(0.25 * k, z));
+  }
+  // 200 samples of 5 mm noise: the estimate is good to ~1 mm, far better than one sample.
+  CHECK(std::hypot(ekf.state()[0] - rest[0], ekf.state()[1] - rest[1]) < 0.0015);
+  CHECK(std::fabs(ekf.state()[2] - rest[2]) < 0.0015);
+  // Driving at 0.4 m/s straight: the prediction carries it, the estimate stays on the truth.
+  const double go[2] = {0.4, 0.0};
+  double truth[3] = {rest[0], rest[1], rest[2]};
+  for (int k = 201; k <= 240; ++k) {
+    ekf.predict(go, 0.25);
+    unicycle_arc(truth, 0.4, 0.0, 0.25, truth);
+    for (int i = 0; i < 3; ++i) z[i] = truth[i] + n(rng);
+    REQUIRE(ekf.update(0.25 * k, z));
+  }
+  CHECK(std::hypot(ekf.state()[0] - truth[0], ekf.state()[1] - truth[1]) < 0.004);
+  // A relocalization 1 m away: not fused, the filter restarts from it.
+  ekf.predict(go, 0.25);
+  const double jump[3] = {truth[0] + 1.0, truth[1], truth[2]};
+  CHECK(!ekf.update(0.25 * 241, jump));
+  CHECK(ekf.state()[0] == jump[0]);
+  // A heading reported wrapped across pi is a small innovation, not a jump.
+  double w[3] = {0, 0, 3.13};
+  ekf.reset(0.0, w);
+  ekf.predict(zero, 0.25);
+  w[2] = 3.15 - 2 * kPi;
+  CHECK(ekf.update(0.25, w));
+  CHECK(ekf.state()[2] == Approx(3.14).margin(0.01));
+}
+
+TEST_CASE("Dead time: the controller plans from the state its commands in flight will reach") {
+  MpcSettings s = mocap_settings();
+  s.dead_time_s = 0.25;
+  MpcController mpc(s, std::make_shared<GoalReference>(3.0, 0.0, 0.0));
+  // Told that 0.5 m/s straight ahead was sent for the STATUS 0.25 s ago: it
+  // acts from t - 0.25 + 0.25 = t over the whole dead time: 0.125 m ahead.
+  TickInput in;
+  in.t_s = 1.0;
+  in.v = 0.5;
+  in.has_previous = true;
+  in.previous_t_s = 0.75;
+  in.previous = {0.5, 0.0};
+  const TickResult r = mpc.tick(in);
+  REQUIRE(r.status == TickStatus::Solved);
+  CHECK(r.initial_state[0] == Approx(0.125).margin(1e-9));
+  CHECK(r.initial_state[1] == Approx(0.0).margin(1e-12));
+  CHECK(mpc.plan_state(0)[0] == Approx(0.125).margin(1e-9));  // x_0 of the OCP
+  // No dead time: planned from the pose as measured.
+  MpcController now(mocap_settings(), std::make_shared<GoalReference>(3.0, 0.0, 0.0));
+  CHECK(now.tick(in).initial_state[0] == 0.0);
+}
+
+TEST_CASE("Acceleration limits: the plan ramps, the first control follows the last command sent, braking ramps down") {
+  MpcSettings s = mocap_settings();
+  s.ocp.accel = {0.3, 1.0};  // 0.075 m/s and 0.25 rad/s per 0.25 s interval
+  MpcController mpc(s, std::make_shared<GoalReference>(3.0, 1.0, 0.0));
+  TickInput in;
+  in.has_previous = true;
+  in.previous_t_s = -0.25;
+  in.previous = {0.2, 0.0};  // driving at 0.2 m/s
+  const TickResult r = mpc.tick(in);
+  REQUIRE(r.status == TickStatus::Solved);
+  CHECK(std::fabs(r.command.v - 0.2) <= 0.075 + 1e-9);
+  CHECK(std::fabs(r.command.omega) <= 0.25 + 1e-9);
+  const Plan& p = mpc.plan();
+  double worst_v = 0, worst_w = 0;
+  for (std::size_t k = 1; k < p.u.size(); ++k) {
+    worst_v = std::max(worst_v, std::fabs(p.u[k].v - p.u[k - 1].v));
+    worst_w = std::max(worst_w, std::fabs(p.u[k].omega - p.u[k - 1].omega));
+  }
+  CHECK(worst_v <= 0.075 + 1e-6);
+  CHECK(worst_w <= 0.25 + 1e-6);
+  CHECK(worst_v > 0.07);  // the limit is active: the plan accelerates as fast as allowed
+  // Braking from 0.6 m/s: 0.525, not 0.
+  const Command last{0.6, 0.5};
+  const Command b = mpc.brake(&last);
+  CHECK(b.v == Approx(0.525));
+  CHECK(b.omega == Approx(0.25));
 }

@@ -32,15 +32,23 @@ std::vector<double> test_point(const Ocp& ocp, unsigned seed) {
   std::vector<double> z(L.n_vars());
   for (double& v : z) v = d(rng);
   for (int k = 0; k <= L.N; ++k) z[L.x(k) + 2] = 2.5 + 0.3 * d(rng);
+  std::copy(ocp.initial_state(), ocp.initial_state() + L.nx, z.begin());  // x_0 as fixed
   return z;
 }
 
-Ocp make_ocp(const OcpSettings& s) {
-  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+// actuated: the lag model (5 states) with acceleration-limit rows.
+Ocp make_ocp(OcpSettings s, bool actuated = false) {
+  std::shared_ptr<const DiscreteModel> model;
+  if (actuated) {
+    model = std::make_shared<ActuatedUnicycleModel>(s.dt_s, 2, ActuatedUnicycleDynamics{0.3, 0.2});
+    s.accel = {0.3, 1.7};
+  } else {
+    model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  }
   Ocp ocp(model, s, {{0.2, 0.1, 0.3}, {-0.5, 0.4, 0.2}});
   const CircleReference circle(0.1, -0.2, 1.5, 0.15);
   for (int k = 0; k <= s.steps; ++k) ocp.refs()[k] = circle.at(2.0 + k * s.dt_s);
-  const double x0[3] = {0.1, 0.2, 2.6};
+  const double x0[5] = {0.1, 0.2, 2.6, 0.3, -0.1};
   ocp.set_initial_state(x0);
   return ocp;
 }
@@ -88,7 +96,9 @@ Eigen::VectorXd lagrangian_gradient(Ocp& ocp, const std::vector<double>& z, doub
 }  // namespace
 
 TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
-  Ocp ocp = make_ocp(small_settings());
+  const bool actuated = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
+  Ocp ocp = make_ocp(small_settings(), actuated);
   const OcpLayout& L = ocp.layout();
   const std::vector<double> z = test_point(ocp, 7);
   std::vector<double> grad(L.n_vars());
@@ -109,7 +119,9 @@ TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
 }
 
 TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
-  Ocp ocp = make_ocp(small_settings());
+  const bool actuated = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
+  Ocp ocp = make_ocp(small_settings(), actuated);
   const OcpLayout& L = ocp.layout();
   const std::vector<double> z = test_point(ocp, 11);
   std::vector<double> lambda(L.n_cons());
@@ -133,13 +145,15 @@ TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
 }
 
 TEST_CASE("Ipopt's second-order derivative checker finds no error") {
+  const bool actuated = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
   OcpSettings s = small_settings();
-  Ocp ocp = make_ocp(s);
+  Ocp ocp = make_ocp(s, actuated);
   IpoptSolver solver(ocp, SolverSettings{});
   const std::vector<double> z = test_point(ocp, 5);
   std::copy(z.begin(), z.end(), solver.z().begin());
   // x_0 must sit at its fixed value for Ipopt to accept the point as given.
-  std::copy(ocp.initial_state(), ocp.initial_state() + 3, solver.z().begin());
+  std::copy(ocp.initial_state(), ocp.initial_state() + ocp.layout().nx, solver.z().begin());
   const std::string report = solver.derivative_test(1e-7, 1e-5);
   INFO(report);
   REQUIRE(report.find("Starting derivative checker for second derivatives") != std::string::npos);
