@@ -5,7 +5,10 @@
 //
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
-// small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal.
+// small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal,
+// then the cost of the lag model: ps-obst on the lagged plant (2 mm noise) with
+// dead time and acceleration limits, kinematic vs actuated model (and their ratio).
+// Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <cmath>
 #include <cstdio>
@@ -34,7 +37,8 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
   std::fflush(stdout);
 }
 
-sim::RunLog run(const config::Config& c, double duration_s) {
+sim::RunLog run(config::Config c, double duration_s) {
+  c.robot.clock = "realtime";  // the scenario files are lockstep: measure with the budgets
   auto mpc = make_controller(c);
   sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
@@ -82,6 +86,27 @@ int main(int argc, char** argv) {
         report(name, c, run(c, quick ? 10.0 : 60.0));
       }
     }
+    double median[2] = {0, 0};
+    for (const char* model : {"kinematic", "actuated"}) {
+      const std::string name = std::string("lag-model-") + model;
+      if (name.find(g_only) == std::string::npos) continue;
+      config::Config c = base;
+      c.sim.plant = "lagged";
+      c.sim.noise_xy_m = 0.002;
+      c.sim.noise_theta_rad = 0.002;
+      const sim::PlantSettings p = plant_settings(c.sim);
+      c.robot.dead_time_s = p.dead_time_s;
+      c.accel_v_mps2 = p.accel_v_mps2;
+      c.accel_omega_radps2 = p.accel_omega_radps2;
+      c.model.type = model;
+      c.model.tau_v_s = p.tau_v_s;
+      c.model.tau_omega_s = p.tau_omega_s;
+      const sim::RunLog log = run(c, quick ? 20.0 : 60.0);
+      report(name, c, log);
+      median[name == "lag-model-actuated"] = sim::score_timing(log).median_ms;
+    }
+    if (median[0] > 0 && median[1] > 0)
+      std::printf("{\"case\": \"lag-model-ratio\", \"actuated_over_kinematic_median\": %.2f}\n", median[1] / median[0]);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
     return 1;
