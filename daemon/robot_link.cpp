@@ -114,6 +114,7 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
     spdlog::warn("robot link: rejected line: {} ({})", reason, text);
     send(protocol::format_err(reason, text));
     send(protocol::format_stop("bad_status"));
+    ++own_stops_;
   };
   if (line.too_long) {
     reject("too_long", "line longer than 256 bytes");
@@ -146,6 +147,7 @@ void RobotLink::arm_watchdog() {
     stale_sent_ = true;
     spdlog::warn("robot link: no valid STATUS for {:.3f} s: sent STOP stale", status_timeout_s_);
     send(protocol::format_stop("stale"));
+    ++own_stops_;
   });
 }
 

@@ -46,6 +46,8 @@ class RobotLink {
   bool connected() const { return connected_; }
   // Counts connections; a reply is for the connection its STATUS came on.
   int connections() const { return connections_; }
+  // Counts the STOPs the link sent of its own accord (stale, bad_status).
+  long own_stops() const { return own_stops_; }
 
  private:
   void connect();
@@ -71,6 +73,7 @@ class RobotLink {
   bool stopped_ = false;
   bool connected_ = false;
   int connections_ = 0;
+  long own_stops_ = 0;
   bool stale_sent_ = false;
   bool have_t_ = false;
   double last_t_ = 0.0;

@@ -121,6 +121,15 @@ void Service::watch_period(double period_s) {
 
 void Service::on_status(const protocol::Status& s) {
   last_status_ = s;
+  // The link said STOP by itself since (stale, bad_status): the robot braked.
+  if (link_.own_stops() != own_stops_seen_) {
+    own_stops_seen_ = link_.own_stops();
+    have_sent_ = true;
+    sent_t_ = last_ctrl_t_;
+    sent_ = {0.0, 0.0};
+  }
+  const bool new_connection = link_.connections() != clock_connection_;
+  if (new_connection) have_sent_ = false;  // the robot may have stopped or been moved
   const double t = controller_time(s);
   // One reply per STATUS: one still unanswered is overtaken by this one.
   if (outstanding_) answer(protocol::format_stop("superseded"));
@@ -144,6 +153,7 @@ void Service::on_status(const protocol::Status& s) {
   std::copy(o.pose, o.pose + 3, job.input.pose);
   job.input.v = s.v;
   job.input.omega = s.omega;
+  job.input.reset = new_connection;
   job.input.has_previous = have_sent_;
   job.input.previous_t_s = sent_t_;
   job.input.previous = sent_;
@@ -159,8 +169,10 @@ void Service::on_status(const protocol::Status& s) {
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
 // After a STOP the robot brakes: the next command ramps from zero.
-void Service::answer(const std::string& line) {
+bool Service::answer(const std::string& line) {
+  bool sent = false;
   if (outstanding_ && outstanding_->connection == link_.connections() && link_.connected()) {
+    sent = true;
     link_.reply(line);
     last_sent_ = line.substr(0, line.size() - 1);
     if (line.rfind("STOP", 0) == 0) {
@@ -171,10 +183,11 @@ void Service::answer(const std::string& line) {
   }
   outstanding_.reset();
   deadline_timer_.cancel();
+  return sent;
 }
 
 void Service::answer_cmd(const Outstanding& o, const Command& c) {
-  answer(protocol::format_cmd(o.status.t_text, c.v, c.omega));
+  if (!answer(protocol::format_cmd(o.status.t_text, c.v, c.omega))) return;
   have_sent_ = true;
   sent_t_ = o.t_s;
   sent_ = c;
@@ -183,8 +196,10 @@ void Service::answer_cmd(const Outstanding& o, const Command& c) {
 void Service::on_solved(long seq, const TickResult& r) {
   last_ = r;
   have_tick_ = true;
-  task_t0_ = r.t_s - r.task_time_s;
-  have_task_t0_ = true;
+  if (seq > task_seq_) {  // a tick of the current task
+    task_t0_ = r.t_s - r.task_time_s;
+    have_task_t0_ = true;
+  }
   if (!outstanding_ || outstanding_->seq != seq) return;  // answered at its deadline: the result seeds the next tick
   const Outstanding o = *outstanding_;
   ++ticks_;
@@ -203,15 +218,14 @@ void Service::on_deadline(long seq) {
   const Outstanding o = *outstanding_;
   const OcpSettings& ocp = worker_.settings().ocp;
   const Command* last = have_sent_ ? &sent_ : nullptr;
-  const FallbackDecision d =
-      checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_, cfg_.fallback_intervals, rate_limit(ocp, {0.0, 0.0}, last),
-                       last ? *last : Command{}, last ? cfg_.robot.dead_time_s : 0.0);
+  const FallbackDecision d = checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_, cfg_.fallback_intervals, ocp,
+                                              last, cfg_.robot.dead_time_s);
   TickResult r;
   r.t_s = o.t_s;
   describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, obstacles_, r);
   r.late = true;
   r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
-  r.command = rate_limit(ocp, d.command, last);
+  r.command = d.command;
   r.brake_reason = d.reason;
   ++ticks_;
   ++late_replies_;
@@ -319,6 +333,9 @@ void Service::operator_stop() {
   } else if (link_.connected()) {
     link_.send(stop);
     last_sent_ = stop.substr(0, stop.size() - 1);
+    have_sent_ = true;
+    sent_t_ = last_ctrl_t_;
+    sent_ = {0.0, 0.0};
   }
 }
 
@@ -334,6 +351,7 @@ std::string Service::on_control(const std::string& request) {
         worker_.set_task(reference_);
         task_ = r.task;
         have_task_t0_ = false;
+        task_seq_ = seq_;
         spdlog::info("control: new task: {}", reference_->describe());
         warn_if_goal_blocked();
         reply["task"] = task_to_json(task_);

@@ -49,7 +49,7 @@ class Service {
   void on_status(const protocol::Status& s);
   void on_solved(long seq, const TickResult& r);
   void on_deadline(long seq);
-  void answer(const std::string& line);
+  bool answer(const std::string& line);  // true when it went out
   void answer_cmd(const Outstanding& o, const Command& c);
   double controller_time(const protocol::Status& s);
   void watch_period(double period_s);
@@ -80,6 +80,8 @@ class Service {
   bool have_sent_ = false;
   double sent_t_ = 0.0;
   Command sent_;
+  long own_stops_seen_ = 0;  // STOPs the link sent itself (the robot brakes)
+  long task_seq_ = 0;        // seq of the last STATUS before the current task was set
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false, late_ = false;  // for log_transitions
   long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"

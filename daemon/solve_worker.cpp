@@ -20,6 +20,10 @@ SolveWorker::~SolveWorker() { stop(); }
 void SolveWorker::submit(const Job& job) {
   {
     std::lock_guard<std::mutex> lock(m_);
+    // A waiting job is overtaken: the command it reports as sent must still
+    // reach the controller's history (dead-time prediction).
+    if (job_ && job_->input.has_previous && unrecorded_.size() < 64)
+      unrecorded_.emplace_back(job_->input.previous_t_s, job_->input.previous);
     job_ = job;
   }
   cv_.notify_one();
@@ -29,6 +33,7 @@ void SolveWorker::set_task(std::shared_ptr<const Reference> reference) {
   {
     std::lock_guard<std::mutex> lock(m_);
     new_reference_ = std::move(reference);
+    plan_ = Plan{};
   }
   cv_.notify_one();
 }
@@ -76,9 +81,12 @@ void SolveWorker::run() {
     obstacles_changed_ = false;
     std::optional<Job> job = std::move(job_);
     job_.reset();
+    std::vector<std::pair<double, Command>> unrecorded;
+    unrecorded.swap(unrecorded_);
     solving_ = job.has_value();
     lock.unlock();
 
+    for (const auto& [t, u] : unrecorded) mpc_->record_sent(t, u);
     if (reference) mpc_->set_reference(std::move(reference));
     if (obstacles_changed) {
       try {
@@ -94,15 +102,24 @@ void SolveWorker::run() {
     if (job->deadline != Clock::time_point::max() && mpc_->task_started())
       max_budget = std::chrono::duration<double>(job->deadline - Clock::now()).count() - kReplyMargin_s;
     TickResult r;
-    if (max_budget > 0.0) {
-      r = mpc_->tick(job->input, max_budget);
-    } else {  // already late: not worth a solve; the I/O thread has answered it
+    if (!(max_budget > 0.0)) {  // already late: not worth a solve; the I/O thread has answered it
+      if (job->input.has_previous) mpc_->record_sent(job->input.previous_t_s, job->input.previous);
       lock.lock();
       solving_ = false;
       continue;
     }
+    try {
+      r = mpc_->tick(job->input, max_budget);
+    } catch (const std::exception& e) {  // e.g. out of memory: brake, keep serving
+      spdlog::error("controller: tick failed: {}", e.what());
+      r = TickResult{};
+      r.t_s = job->input.t_s;
+      r.status = TickStatus::Failed;
+      r.command = mpc_->brake();
+      r.brake_reason = "controller error";
+    }
     lock.lock();
-    plan_ = mpc_->plan();
+    if (!new_reference_) plan_ = mpc_->plan();  // a task set meanwhile: its plan is not this one
     solving_ = false;
     lock.unlock();
     boost::asio::post(io_, [this, seq = job->seq, r] { done_(seq, r); });

@@ -45,7 +45,8 @@ class SolveWorker {
   SolveWorker& operator=(const SolveWorker&) = delete;
 
   void submit(const Job& job);
-  // Applied on the worker thread before the next solve.
+  // Applied on the worker thread before the next solve. A new task also
+  // drops the plan shown by plan() (it was for the old task).
   void set_task(std::shared_ptr<const Reference> reference);
   void set_obstacles(std::vector<Obstacle> obstacles);
   // Ends a running solve at its next Ipopt iteration and joins the thread.
@@ -66,6 +67,7 @@ class SolveWorker {
   std::condition_variable cv_;
   bool stop_ = false, solving_ = false;
   std::optional<Job> job_;
+  std::vector<std::pair<double, Command>> unrecorded_;  // commands of jobs replaced before they ran
   std::shared_ptr<const Reference> new_reference_;
   bool obstacles_changed_ = false;
   std::vector<Obstacle> new_obstacles_;

@@ -30,7 +30,9 @@ void Ekf::predict(const double u[2], double h) {
   if (!(h > 0.0)) return;
   double next[kMax], jac[kMax * kMax];
   model_->advance_jacobian(x_.data(), u, h, next, jac);
-  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> F(jac, n_, n_);
+  Mat F(n_, n_);  // bounded size: no allocation
+  for (int i = 0; i < n_; ++i)
+    for (int k = 0; k < n_; ++k) F(i, k) = jac[i * n_ + k];
   for (int i = 0; i < n_; ++i) x_[i] = next[i];
   Mat Q = Mat::Zero(n_, n_);
   Q(0, 0) = Q(1, 1) = s_.process_pos * s_.process_pos * h;

@@ -37,6 +37,7 @@ class Ekf {
   Ekf(std::shared_ptr<const DiscreteModel> model, const EstimatorSettings& s);
 
   bool initialized() const { return init_; }
+  void clear() { init_ = false; }  // the next measurement restarts it
   // Starts from a measurement (pose, then actuator states as measured).
   void reset(double t_s, const double* z);
   // Propagates the estimate by h seconds under control u.

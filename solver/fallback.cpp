@@ -36,9 +36,9 @@ void unicycle_arc(const double p[3], double v, double omega, double h, double ou
 
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  Command brake, Command lead, double lead_s) {
+                                  const OcpSettings& limits, const Command* last, double lead_s) {
   FallbackDecision d;
-  d.command = brake;
+  d.command = rate_limit(limits, {0.0, 0.0}, last);
   if (plan.empty()) {
     d.reason = "no plan";
     return d;
@@ -53,27 +53,40 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   // Distance to each centre at the start, to tell "outside" from "inside".
   auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
   double p[3] = {pose[0], pose[1], pose[2]};
-  const int last = static_cast<int>(std::min<long>(max_intervals, N - 1));
-  // Segment -1: the command in flight for the dead time; then the replay.
-  for (long j = lead_s > 0.0 ? k - 1 : k; j <= last; ++j) {
-    const Command& u = j < k ? lead : plan.u[j];
-    const double h = (j < k ? lead_s : plan.dt_s) / kSamples;
+  // Drives u for h seconds from p; false if that comes too close.
+  auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
       double q[3];
-      unicycle_arc(p, u.v, u.omega, h, q);
+      unicycle_arc(p, u.v, u.omega, h / kSamples, q);
       for (const Obstacle& o : obstacles) {
         const double d0 = dist(pose, o), dq = dist(q, o);
         const bool inside = d0 < o.r;
         if ((!inside && dq < o.r) || (inside && dq < d0 - 1e-9)) {
           d.reason = inside ? "plan goes deeper into an obstacle" : "plan hits an obstacle";
-          return d;
+          return false;
         }
       }
       std::copy(q, q + 3, p);
     }
+    return true;
+  };
+  Command prev = last ? *last : plan.u[k];
+  if (last && lead_s > 0.0 && !drive(*last, lead_s)) return d;  // what is in flight
+  const Command first = rate_limit(limits, plan.u[k], last);
+  const int end = static_cast<int>(std::min<long>(max_intervals, N - 1));
+  for (long j = k; j <= end; ++j) {
+    prev = j == k ? first : rate_limit(limits, plan.u[j], &prev);
+    if (!drive(prev, plan.dt_s)) return d;
+  }
+  // Then down to zero as fast as allowed (at once without acceleration limits).
+  for (int j = 0; j < 1000 && (prev.v != 0.0 || prev.omega != 0.0); ++j) {
+    const Command next = rate_limit(limits, {0.0, 0.0}, &prev);
+    if (next.v == prev.v && next.omega == prev.omega) break;  // zero is outside the bounds
+    prev = next;
+    if (!drive(prev, plan.dt_s)) return d;
   }
   d.replay = true;
-  d.command = plan.u[k];
+  d.command = first;
   d.reason = "";
   return d;
 }

@@ -6,8 +6,10 @@
 // re-simulated from the measured pose (exact unicycle arcs, 16 samples per
 // interval) against the obstacles as they are now, keep clear of every one of
 // them: never closer than r to an obstacle the robot is outside of, never
-// closer to the centre of one it is already inside. Otherwise the robot brakes
-// (zero velocity clipped to the bounds), which moves it nowhere. The same
+// closer to the centre of one it is already inside. Otherwise the robot brakes:
+// zero velocity clipped to the bounds, reached as fast as the acceleration
+// limits allow (without limits it moves the robot nowhere; with them the robot
+// coasts down along its path, which is the least a drive can do). The same
 // check also covers obstacles set after the plan was made.
 #pragma once
 
@@ -46,11 +48,14 @@ Command clip_command(const OcpSettings& s, Command c);
 // brake is as fast as allowed, not a jump to zero).
 Command rate_limit(const OcpSettings& s, Command c, const Command* last);
 
-// lead / lead_s: the command already sent, which drives the robot for the dead
-// time before a replayed control acts; simulated (and checked) first.
+// `limits`: bounds and acceleration limits; what is simulated is what would
+// be sent (each replayed control rate-limited after the one before), then the
+// ramp down to zero that follows the last replayable interval. `last`: the
+// command already sent (nullptr: none), which drives the robot for `lead_s`
+// (the dead time) before a replayed control acts; simulated and checked first.
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  Command brake, Command lead = {}, double lead_s = 0.0);
+                                  const OcpSettings& limits, const Command* last = nullptr, double lead_s = 0.0);
 
 // Pose after driving (v, omega) for h seconds from pose (exact arc).
 void unicycle_arc(const double pose[3], double v, double omega, double h, double out[3]);

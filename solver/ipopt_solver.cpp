@@ -44,9 +44,9 @@ SolveStatus map_status(Ipopt::ApplicationReturnStatus s, bool budget_hit) {
       return budget_hit ? SolveStatus::BudgetExceeded : SolveStatus::Error;
     case Ipopt::Maximum_Iterations_Exceeded: return SolveStatus::MaxIterations;
     case Ipopt::Maximum_CpuTime_Exceeded: return SolveStatus::BudgetExceeded;
+    case Ipopt::Search_Direction_Becomes_Too_Small: return SolveStatus::TinyStep;
     case Ipopt::Infeasible_Problem_Detected:
     case Ipopt::Restoration_Failed:
-    case Ipopt::Search_Direction_Becomes_Too_Small: return SolveStatus::TinyStep;
     case Ipopt::Diverging_Iterates: return SolveStatus::Infeasible;
     case Ipopt::Feasible_Point_Found:  // only in the square-problem mode
     case Ipopt::Error_In_Step_Computation:

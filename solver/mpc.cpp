@@ -37,7 +37,8 @@ MpcController::MpcController(const MpcSettings& settings,
   } else {
     model_ = std::make_shared<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
   }
-  history_.reserve(64);
+  history_cap_ = static_cast<std::size_t>(std::ceil(s_.dead_time_s / s_.ocp.dt_s)) + 8;
+  history_.reserve(history_cap_);
   if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
   build(std::move(obstacles));
 }
@@ -175,10 +176,7 @@ void MpcController::keep_plan(double t_s) {
 
 FallbackDecision MpcController::fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
                                          const Command* last) const {
-  FallbackDecision d = checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, brake(last),
-                                        last ? *last : Command{}, last ? s_.dead_time_s : 0.0);
-  d.command = rate_limit(s_.ocp, d.command, last);
-  return d;
+  return checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, s_.ocp, last, s_.dead_time_s);
 }
 
 // The commands acting over [t_from, t_to): the one sent for the STATUS at t_i
@@ -212,6 +210,16 @@ void MpcController::predict(double t_s, const double* x, double* out) const {
   });
 }
 
+void MpcController::record_sent(double t_s, const Command& u) {
+  if (!history_.empty() && std::fabs(history_.back().t_s - t_s) < 1e-9) {
+    history_.back().u = u;
+    return;
+  }
+  if (!history_.empty() && t_s < history_.back().t_s) return;  // older than what is known
+  if (history_.size() >= history_cap_) history_.erase(history_.begin());
+  history_.push_back({t_s, u});
+}
+
 TickResult MpcController::tick(double t_s, const double pose[3], double max_budget_s) {
   TickInput in;
   in.t_s = t_s;
@@ -227,15 +235,15 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r;
   const double t_s = in.t_s;
   const OcpLayout& L = ocp_->layout();
+  if (in.reset) {
+    history_.clear();
+    if (ekf_) ekf_->clear();
+  }
   // The command sent for the previous STATUS (if told), then forget what can
   // no longer be acting.
-  if (in.has_previous) {
-    if (!history_.empty() && std::fabs(history_.back().t_s - in.previous_t_s) < 1e-9) history_.back().u = in.previous;
-    else if (history_.empty() || in.previous_t_s > history_.back().t_s) history_.push_back({in.previous_t_s, in.previous});
-  }
+  if (in.has_previous) record_sent(in.previous_t_s, in.previous);
   while (!history_.empty() && history_.front().t_s < t_s - s_.dead_time_s - 2.0 * s_.ocp.dt_s)
     history_.erase(history_.begin());  // no allocation
-  if (history_.size() >= 60) history_.erase(history_.begin());
   const Command last = history_.empty() ? Command{in.v, in.omega} : history_.back().u;
   const bool first_of_task = !task_started_;
   if (first_of_task) {
@@ -317,7 +325,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
     r.command = d.command;
     r.brake_reason = d.reason;
   }
-  history_.push_back({t_s, r.command});  // what is sent, unless the caller says otherwise next tick
+  record_sent(t_s, r.command);  // what is sent, unless the caller says otherwise next tick
   return r;
 }
 

@@ -71,6 +71,9 @@ struct TickInput {
   double t_s = 0.0;             // controller time of the STATUS
   double pose[3] = {0, 0, 0};   // measured x, y, theta
   double v = 0.0, omega = 0.0;  // measured velocities (initial actuator state)
+  // A new connection: the robot may have stopped or been moved; forget the
+  // commands sent before (and restart the estimator).
+  bool reset = false;
   // The command actually sent for the previous STATUS, at that STATUS's time
   // (it may differ from this controller's output: a deadline fallback). Unset:
   // the controller's own last output.
@@ -120,6 +123,9 @@ class MpcController {
   void abort() { abort_ = true; }
   // False until the first tick of the current task (whose solve is cold).
   bool task_started() const { return task_started_; }
+  // Records a command sent for the STATUS at t_s (the daemon: one whose tick
+  // was not solved here, or an answer that differed from this controller's).
+  void record_sent(double t_s, const Command& u);
   // The checked fallback at time t_s from the measured pose, against
   // `obstacles`, after `last` (the last command sent; it acts during the dead time).
   FallbackDecision fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
@@ -176,6 +182,7 @@ class MpcController {
     Command u;
   };
   std::vector<Sent> history_;
+  std::size_t history_cap_ = 0;  // from the dead time: no allocation on the tick path
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
 };
 

@@ -81,6 +81,7 @@ TEST_CASE("A failed solve is never applied: checked replay of the plan, else bra
   // (it cannot leave in one interval), but replaying the plan drives it out.
   mpc.set_obstacles({{-0.3, 0.0, 0.5}});
   const TickResult fb = mpc.tick(0.25, pose);
+  CHECK(fb.solve.status == SolveStatus::Infeasible);
   CHECK(fb.status == TickStatus::Fallback);
   CHECK(fb.command.v == Approx(planned.v));
   CHECK(fb.command.omega == Approx(planned.omega));
@@ -116,7 +117,7 @@ TEST_CASE("Checked fallback: replays only a young plan that keeps clear of the o
   plan.dt_s = 0.25;
   for (int k = 0; k <= 20; ++k) plan.x.push_back({0.1 * k, 0.0, 0.0});
   for (int k = 0; k < 20; ++k) plan.u.push_back({0.4, 0.0});
-  const Command brake{0.0, 0.0};
+  const OcpSettings brake = mocap_settings().ocp;  // bounds; no acceleration limits
   const double pose[3] = {0.1, 0.0, 0.0};  // where the plan said it would be at t = 0.25
 
   // Clear road: the control for this interval is replayed.
@@ -147,6 +148,27 @@ TEST_CASE("Checked fallback: replays only a young plan that keeps clear of the o
   CHECK(std::string(d.reason) == "plan goes deeper into an obstacle");
   // No plan at all.
   CHECK(std::string(checked_fallback(Plan{}, 0.25, pose, {}, 2, brake).reason) == "no plan");
+
+  // With acceleration limits (0.4 m/s^2: 0.1 m/s per interval) what is checked
+  // is what would be sent and the ramp down after it: the two replayed
+  // intervals end at x = 0.3, and from 0.4 m/s the ramp (0.3, 0.2, 0.1 m/s)
+  // takes it 0.15 m further, to x = 0.45.
+  OcpSettings limited = brake;
+  limited.accel = {0.4, 1.0};
+  const Command last{0.4, 0.0};
+  const std::vector<Obstacle> far{{0.6, 0.0, 0.1}};  // edge at 0.5: past the stop point
+  d = checked_fallback(plan, 0.25, pose, far, 2, limited, &last);
+  CHECK(d.replay);
+  const std::vector<Obstacle> near{{0.43, 0.0, 0.05}};  // edge at 0.38: inside the ramp-down
+  d = checked_fallback(plan, 0.25, pose, near, 2, limited, &last);
+  CHECK(!d.replay);
+  CHECK(d.command.v == Approx(0.3));  // braking as fast as allowed
+  // Without the limits the same obstacle is beyond the stop point: replayed.
+  CHECK(checked_fallback(plan, 0.25, pose, near, 2, brake, &last).replay);
+  // The dead time: the command in flight drives first (0.4 m/s for 0.5 s = 0.2 m).
+  const std::vector<Obstacle> lead_hit{{0.1 + 0.15, 0.0, 0.05}};
+  CHECK(checked_fallback(plan, 0.25, pose, lead_hit, 2, brake, &last, 0.5).reason ==
+        std::string("plan hits an obstacle"));
 }
 
 TEST_CASE("unicycle_arc is the exact solution of the unicycle for constant controls") {
