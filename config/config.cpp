@@ -130,10 +130,13 @@ TaskConfig read_task(const Obj& o, const std::string& base_dir) {
   std::string type;
   o.string("type", type, {"point", "circle", "trajectory"});
   if (type == "point") {
-    o.only({"type", "goal"});
+    o.only({"type", "goal", "tolerance"});
     o.required("goal");
     t.type = TaskConfig::Type::Point;
     o.numbers("goal", t.goal, -kBig, kBig);
+    o.numbers("tolerance", t.tolerance, 0.0, 10.0);
+    if ((t.tolerance[0] > 0.0) != (t.tolerance[1] > 0.0))
+      o.fail(o.key("tolerance"), o.at("tolerance"), "[m, rad] both > 0, or [0, 0] (never reached: keep regulating)");
   } else if (type == "circle") {
     o.only({"type", "center", "radius", "w0"});
     o.required("center");
@@ -296,8 +299,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("clearance")) {
     const Obj o(top.at("clearance"), "clearance", origin);
-    o.only({"between_nodes"});
+    o.only({"between_nodes", "soft_weight", "margin_m"});
     o.boolean("between_nodes", c.continuous_clearance);
+    o.number("soft_weight", c.soft_obstacle_weight, 0.0, 1e12);
+    o.number("margin_m", c.obstacle_margin_m, 0.0, 10.0);
   }
   if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
   if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);

@@ -57,6 +57,7 @@ struct ControlConfig : Endpoint {
 struct TaskConfig {
   enum class Type { Point, Circle, Trajectory } type = Type::Point;
   std::array<double, 3> goal{0, 0, 0};  // point: x, y, theta
+  std::array<double, 2> tolerance{0, 0};  // point: reached within m, rad (0, 0: never, keep regulating)
   std::array<double, 2> center{0, 0};   // circle
   double radius_m = 1.5;
   double w0_radps = 0.15;
@@ -97,6 +98,8 @@ struct Config {
   std::string stabilizer = "terminal_cost";  // terminal_cost | none
   double terminal_factor = 1e4;
   bool continuous_clearance = true;
+  double soft_obstacle_weight = 1e8;  // clearance.soft_weight: L1 penalty of obstacle-row slack (0: hard rows)
+  double obstacle_margin_m = 0.0;     // clearance.margin_m: added to every obstacle's r in the plan
   TaskConfig task;
   std::vector<ObstacleConfig> obstacles;
   double tol = 1e-8;

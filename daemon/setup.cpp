@@ -16,6 +16,8 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.ocp.stabilizer = c.stabilizer == "none" ? Stabilizer::None : Stabilizer::TerminalCost;
   s.ocp.terminal_factor = c.terminal_factor;
   s.ocp.continuous_clearance = c.continuous_clearance;
+  s.ocp.soft_obstacle_weight = c.soft_obstacle_weight;
+  s.ocp.obstacle_margin_m = c.obstacle_margin_m;
   constexpr double inf = std::numeric_limits<double>::infinity();
   s.ocp.accel = {c.accel_v_mps2 > 0 ? c.accel_v_mps2 : inf, c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : inf};
   s.model = c.model.type == "actuated" ? ModelType::Actuated : ModelType::Kinematic;
@@ -50,7 +52,9 @@ MpcSettings mpc_settings(const config::Config& c) {
 std::shared_ptr<const Reference> make_reference(const config::TaskConfig& t) {
   using T = config::TaskConfig::Type;
   switch (t.type) {
-    case T::Point: return std::make_shared<GoalReference>(t.goal[0], t.goal[1], t.goal[2]);
+    case T::Point:
+      return std::make_shared<GoalReference>(t.goal[0], t.goal[1], t.goal[2],
+                                             GoalTolerance{t.tolerance[0], t.tolerance[1]});
     case T::Circle:
       return std::make_shared<CircleReference>(t.center[0], t.center[1], t.radius_m, t.w0_radps);
     case T::Trajectory:

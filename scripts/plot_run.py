@@ -81,8 +81,10 @@ def score(run_dir, cfg):
     s["commands_in_bounds"] = robot["out_of_bounds"] == 0 and all(
         vlo <= float(r["cmd_v"]) <= vhi and wlo <= float(r["cmd_omega"]) <= whi for r in tel)
     s["fallbacks"] = sum(r["status"] in ("fallback", "failed") for r in tel)
-    ms = [float(r["solve_ms"]) for r in tel[1:]]
-    it = [int(r["iterations"]) for r in tel[1:]]
+    solved = [r for r in tel[1:] if r["status"] != "holding"] or tel[1:]  # holding ticks do not solve
+    ms = [float(r["solve_ms"]) for r in solved]
+    it = [int(r["iterations"]) for r in solved]
+    s["holding_ticks"] = sum(r["status"] == "holding" for r in tel)
     s.update(median_ms=percentile(ms, 0.5), p99_ms=percentile(ms, 0.99), max_ms=max(ms),
              iters_median=percentile(it, 0.5), iters_max=max(it))
     return s

@@ -71,7 +71,7 @@ TimingScore score_timing(const RunLog& log, int skip_first) {
   for (std::size_t i = 0; i < log.ticks.size(); ++i) {
     const TickResult& r = log.ticks[i].result;
     if (r.status == TickStatus::Fallback || r.status == TickStatus::Failed) ++fallbacks;
-    if (static_cast<int>(i) < skip_first) continue;
+    if (static_cast<int>(i) < skip_first || r.status == TickStatus::Holding) continue;  // no solve
     ms.push_back(1e3 * r.solve.time_s);
     it.push_back(r.solve.iterations);
     solve += r.solve.time_s;

@@ -36,7 +36,8 @@ void unicycle_arc(const double p[3], double v, double omega, double h, double ou
 
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  const OcpSettings& limits, const Command* last, double lead_s) {
+                                  const OcpSettings& limits, const Command* last, double lead_s,
+                                  FallbackModel m) {
   FallbackDecision d;
   d.command = rate_limit(limits, {0.0, 0.0}, last);
   if (plan.empty()) {
@@ -52,21 +53,31 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   constexpr int kSamples = 16;
   // Distance to each centre at the start, to tell "outside" from "inside".
   auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
-  double p[3] = {pose[0], pose[1], pose[2]};
+  // The simulated state: the pose (x, y, theta), then the model's further states.
+  const int nx = m.model ? m.model->nx() : 3;
+  double p[8] = {pose[0], pose[1], pose[2]};
+  if (m.model) std::copy(m.state, m.state + nx, p);
+  const double start[2] = {p[0], p[1]};
   // Drives u for h seconds from p; false if that comes too close.
   auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
-      double q[3];
-      unicycle_arc(p, u.v, u.omega, h / kSamples, q);
+      double q[8];
+      if (m.model) {
+        const double uu[2] = {u.v, u.omega};
+        m.model->advance(p, uu, h / kSamples, q);
+      } else {
+        unicycle_arc(p, u.v, u.omega, h / kSamples, q);
+      }
       for (const Obstacle& o : obstacles) {
-        const double d0 = dist(pose, o), dq = dist(q, o);
-        const bool inside = d0 < o.r;
-        if ((!inside && dq < o.r) || (inside && dq < d0 - 1e-9)) {
+        const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
+        const double d0 = dist(start, o), dq = dist(q, o);
+        const bool inside = d0 < r;
+        if ((!inside && dq < r) || (inside && dq < d0 - 1e-9)) {
           d.reason = inside ? "plan goes deeper into an obstacle" : "plan hits an obstacle";
           return false;
         }
       }
-      std::copy(q, q + 3, p);
+      std::copy(q, q + nx, p);
     }
     return true;
   };

@@ -53,9 +53,17 @@ Command rate_limit(const OcpSettings& s, Command c, const Command* last);
 // ramp down to zero that follows the last replayable interval. `last`: the
 // command already sent (nullptr: none), which drives the robot for `lead_s`
 // (the dead time) before a replayed control acts; simulated and checked first.
+// `model`, when given: the robot is simulated with it from `state` (its state
+// at t_s: pose first, then e.g. the lagging velocities) instead of with exact
+// unicycle arcs of the commands (which a drive with lag does not follow).
+struct FallbackModel {
+  const DiscreteModel* model = nullptr;
+  const double* state = nullptr;
+};
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
-                                  const OcpSettings& limits, const Command* last = nullptr, double lead_s = 0.0);
+                                  const OcpSettings& limits, const Command* last = nullptr, double lead_s = 0.0,
+                                  FallbackModel m = {});
 
 // Pose after driving (v, omega) for h seconds from pose (exact arc).
 void unicycle_arc(const double pose[3], double v, double omega, double h, double out[3]);

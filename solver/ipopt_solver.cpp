@@ -99,6 +99,7 @@ const char* to_string(SolveStatus s) {
     case SolveStatus::TinyStep: return "tiny_step";
     case SolveStatus::Infeasible: return "infeasible";
     case SolveStatus::Error: return "error";
+    case SolveStatus::NotRun: return "not_run";
   }
   return "?";
 }

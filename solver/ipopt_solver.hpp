@@ -33,6 +33,7 @@ enum class SolveStatus {
   TinyStep,       // Search_Direction_Becomes_Too_Small: stalled; usable if feasible
   Infeasible,     // locally infeasible, restoration failed, ...
   Error,          // invalid numbers, exceptions, internal errors
+  NotRun,         // no solve this tick (a reached goal is held)
 };
 const char* to_string(SolveStatus s);
 // Version of the Ipopt library this was built against, e.g. "3.11.9".

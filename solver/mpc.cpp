@@ -13,6 +13,7 @@ const char* to_string(TickStatus s) {
     case TickStatus::Truncated: return "truncated";
     case TickStatus::Fallback: return "fallback";
     case TickStatus::Failed: return "failed";
+    case TickStatus::Holding: return "holding";
   }
   return "?";
 }
@@ -43,8 +44,8 @@ MpcController::MpcController(const MpcSettings& settings,
   build(std::move(obstacles));
 }
 
-// Builds the problem for this obstacle count. A plan survives: the primal
-// layout does not depend on the obstacles, so its controls stay a valid
+// Builds the problem for this obstacle count. A plan survives: the states and
+// controls do not depend on the obstacles (only the slacks do), so its controls stay a valid
 // fallback (checked against the new obstacles when used); the multipliers of
 // the obstacle rows start at zero. Exception-safe: the new problem is built
 // before the old one is replaced.
@@ -54,13 +55,18 @@ void MpcController::build(std::vector<Obstacle> obstacles) {
   solver_ = std::move(solver);  // the old solver (which refers to the old Ocp) goes first
   ocp_ = std::move(ocp);
   const OcpLayout& L = ocp_->layout();
-  plan_.dt_s = s_.ocp.dt_s;
-  plan_.x.reserve(L.N + 1);
-  plan_.u.reserve(L.N);
-  if (!have_guess_) {
-    guess_z_.assign(L.n_vars(), 0.0);
-    guess_zl_.assign(L.n_vars(), 0.0);
-    guess_zu_.assign(L.n_vars(), 0.0);
+  for (Plan* p : {&plan_, &candidate_}) {
+    p->dt_s = s_.ocp.dt_s;
+    p->x.reserve(L.N + 1);
+    p->u.reserve(L.N);
+  }
+  // The states and controls of a kept iterate stay; its slacks (after them,
+  // one per obstacle row) start at zero with the new obstacles.
+  const std::size_t primal = static_cast<std::size_t>(L.n_vars() - L.n_slacks());
+  for (std::vector<double>* v : {&guess_z_, &guess_zl_, &guess_zu_}) {
+    if (!have_guess_) v->assign(L.n_vars(), 0.0);
+    v->resize(L.n_vars());
+    std::fill(v->begin() + primal, v->end(), 0.0);
   }
   guess_lambda_.resize(L.n_cons());
   std::fill(guess_lambda_.begin() + L.n_dyn(), guess_lambda_.end(), 0.0);
@@ -70,6 +76,7 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   if (!reference) throw std::invalid_argument("MpcController: no reference");
   reference_ = std::move(reference);
   task_started_ = false;
+  holding_ = false;
   plan_.u.clear();
   plan_.x.clear();
   have_guess_ = false;  // the command history stays: those commands are still acting
@@ -103,6 +110,7 @@ void MpcController::cold_start(const double* x0, const Command& last) {
     z[L.u(k)] = u.v;
     z[L.u(k) + 1] = u.omega;
   }
+  std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
 }
 
 // Shift the latest iterate by `shift` intervals; past its end, hold the last
@@ -135,7 +143,14 @@ void MpcController::warm_start(int shift, const double* x0) {
       std::copy(&guess_lambda_[L.g_dyn(usrc)], &guess_lambda_[L.g_dyn(usrc)] + nx, &lam[L.g_dyn(k)]);
     }
     if (k >= 1)
-      for (int j = 0; j < L.n_obstacles; ++j) lam[L.g_obs(k, j)] = guess_lambda_[L.g_obs(src, j)];
+      for (int j = 0; j < L.n_obstacles; ++j) {
+        lam[L.g_obs(k, j)] = guess_lambda_[L.g_obs(src, j)];
+        if (L.slacks) {
+          z[L.s(k, j)] = guess_z_[L.s(src, j)];
+          zl[L.s(k, j)] = guess_zl_[L.s(src, j)];
+          zu[L.s(k, j)] = guess_zu_[L.s(src, j)];
+        }
+      }
   }
   std::copy(x0, x0 + nx, &z[L.x(0)]);
 }
@@ -164,15 +179,56 @@ void describe_tick(const Reference& ref, double task_time_s, const double pose[3
     r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(pose[0] - o.x, pose[1] - o.y) - o.r);
 }
 
-void MpcController::keep_plan(double t_s) {
+// Where the robot comes to rest when braked from x0 (as fast as the limits
+// allow after `acting`, through the model's actuator lag): a few seconds of
+// braking intervals are enough for any drive this is meant for.
+void MpcController::rest_state(const double* x0, Command acting, double* out) const {
+  const int nx = model_->nx();
+  std::copy(x0, x0 + nx, out);
+  double next[8];
+  for (int k = 0; k < 20; ++k) {
+    acting = brake(&acting);
+    const double u[2] = {acting.v, acting.omega};
+    model_->step(out, u, next);
+    std::copy(next, next + nx, out);
+  }
+}
+
+bool MpcController::update_hold(const double* x0, const Command& acting) {
+  const GoalTolerance tol = reference_->tolerance();
+  if (!tol.active()) return holding_ = false;
+  const RefPoint g = reference_->at(0.0);
+  const int th = model_->heading_index();
+  auto within = [&](const double* x, double factor) {
+    return std::hypot(x[0] - g.x, x[1] - g.y) <= factor * tol.xy_m &&
+           std::fabs(wrap_angle(x[th] - g.theta)) <= factor * tol.theta_rad;
+  };
+  if (!holding_) {
+    // Enter when braking now ends within the tolerance, not beyond it.
+    double rest[8];
+    rest_state(x0, acting, rest);
+    holding_ = within(rest, 1.0);
+    outside_ = 0;
+  } else if (!within(x0, 2.0)) {
+    if (++outside_ >= kReleaseTicks) holding_ = false;
+  } else {
+    outside_ = 0;
+  }
+  return holding_;
+}
+
+void MpcController::fill_plan(Plan& plan, double t_s) const {
   const OcpLayout& L = ocp_->layout();
   const std::vector<double>& z = solver_->z();
-  plan_.t_s = t_s;
-  plan_.x.resize(L.N + 1);  // within the reserved capacity: no allocation
-  plan_.u.resize(L.N);
-  for (int k = 0; k <= L.N; ++k) std::copy(&z[L.x(k)], &z[L.x(k)] + 3, plan_.x[k].data());
-  for (int k = 0; k < L.N; ++k) plan_.u[k] = {z[L.u(k)], z[L.u(k) + 1]};
+  plan.t_s = t_s;
+  plan.dt_s = s_.ocp.dt_s;
+  plan.x.resize(L.N + 1);  // within the reserved capacity: no allocation
+  plan.u.resize(L.N);
+  for (int k = 0; k <= L.N; ++k) std::copy(&z[L.x(k)], &z[L.x(k)] + 3, plan.x[k].data());
+  for (int k = 0; k < L.N; ++k) plan.u[k] = {z[L.u(k)], z[L.u(k) + 1]};
 }
+
+void MpcController::keep_plan(double t_s) { fill_plan(plan_, t_s); }
 
 FallbackDecision MpcController::fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
                                          const Command* last) const {
@@ -237,6 +293,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   const OcpLayout& L = ocp_->layout();
   if (in.reset) {
     history_.clear();
+    holding_ = false;
     if (ekf_) ekf_->clear();
   }
   // The command sent for the previous STATUS (if told), then forget what can
@@ -285,6 +342,19 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
   describe_tick(*reference_, r.task_time_s, in.pose, ocp_->obstacles(), r);
 
+  if (update_hold(x0, last)) {
+    // At the goal: stop (as fast as allowed) and stay; the next solve after
+    // the hold starts cold, from wherever the robot is then.
+    r.status = TickStatus::Holding;
+    r.solve.status = SolveStatus::NotRun;
+    r.command = brake(&last);
+    plan_.u.clear();
+    plan_.x.clear();
+    have_guess_ = false;
+    record_sent(t_s, r.command);
+    return r;
+  }
+
   // Intervals elapsed since the latest iterate and since the accepted plan.
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
   const int shift = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
@@ -314,13 +384,30 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
                         (st == SolveStatus::TinyStep && usable_iterate);
   if (finite && progress) keep_iterate(t_s);
   else if (!progress) have_guess_ = false;
-  if (finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate)) {
+  bool apply = finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate);
+  const double slack = apply ? ocp_->max_slack(z.data()) : 0.0;
+  if (apply && slack > kSlackTolerance) {
+    // A soft solve that enters an obstacle's margin: the least-entering plan,
+    // but a local one (it may be heading through, to a goal behind). Applied
+    // only if it passes the fallback's check: from the measured pose, through
+    // what is in flight, its first intervals and the stop after them never
+    // enter an obstacle the robot is outside of, nor go deeper into one it is in.
+    fill_plan(candidate_, t_s);
+    apply = checked_fallback(candidate_, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp, &last, 0.0,
+                             {model_.get(), x0})
+                .replay;
+  }
+  if (apply) {
     r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);
+    r.plan_slack = slack;
     keep_plan(t_s);
   } else {
     // Never apply a failed solve: replay the accepted plan if that is safe.
-    const FallbackDecision d = fallback(t_s, in.pose, ocp_->obstacles(), &last);
+    // From x0 (the state when the command acts, through what is in flight),
+    // with the model: a lagging drive does not follow the commands' arcs.
+    const FallbackDecision d = checked_fallback(plan_, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp,
+                                                &last, 0.0, {model_.get(), x0});
     r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
     r.command = d.command;
     r.brake_reason = d.reason;

@@ -11,12 +11,17 @@
 //        the last command sent
 //     3. Ipopt solve within the wall-clock budget (none: +inf)
 //     4. accept a converged solve, or a budget/iteration-limited (or stalled)
-//        one whose constraint violation is small; otherwise the checked
+//        one whose constraint violation is small (one that enters an
+//        obstacle's margin only if it passes the fallback's check); otherwise the checked
 //        fallback (fallback.hpp): replay the last accepted plan if it is young
 //        and, re-simulated from the measured pose, clear of the obstacles;
 //        else brake
 //     5. clip the command to the bounds (and replace anything non-finite) and
 //        to accel dt of the last command sent (braking as fast as allowed)
+//   A point goal with a tolerance (GoalTolerance) is held instead of steps 2-4
+//   once braking from the predicted state would end within it; the
+//   hold ends when the state is outside twice the tolerance on kReleaseTicks
+//   ticks in a row (noise alone does not end it), or with a new task.
 //
 // t is the controller's clock (the daemon keeps it continuous across robot
 // reconnects). One thread at a time may call a controller; several controllers
@@ -63,6 +68,7 @@ enum class TickStatus {
   Truncated,  // stopped by budget, max_iter or a tiny step at a feasible point; first control applied
   Fallback,   // solve failed or late; the checked replay of the last accepted plan applied
   Failed,     // solve failed or late and no safe plan; braking command applied
+  Holding,    // point goal reached within its tolerance: stopped there, no solve
 };
 const char* to_string(TickStatus s);
 
@@ -96,6 +102,7 @@ struct TickResult {
   double initial_state[5] = {0, 0, 0, 0, 0};  // x_0 of the OCP: the state predicted at t + dead time
   bool estimator_reset = false;               // the measurement jumped: the EKF restarted from it
   const char* brake_reason = "";  // why a Failed tick brakes
+  double plan_slack = 0.0;        // largest obstacle-row slack of the applied plan (m^2; > 0: it enters a margin)
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -123,6 +130,12 @@ class MpcController {
   void abort() { abort_ = true; }
   // False until the first tick of the current task (whose solve is cold).
   bool task_started() const { return task_started_; }
+  // True while a reached point goal is held (TickStatus::Holding).
+  bool holding() const { return holding_; }
+  static constexpr int kReleaseTicks = 3;
+  // Obstacle-row slack (m^2) above which a plan counts as entering a margin
+  // (the interior point leaves ~1e-9 on inactive slacks).
+  static constexpr double kSlackTolerance = 1e-6;
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
@@ -152,10 +165,14 @@ class MpcController {
  private:
   void build(std::vector<Obstacle> obstacles);
   void fill_references(double tau, double theta);
+  // Enters or leaves the hold at a point goal from x0 and the command acting then.
+  bool update_hold(const double* x0, const Command& acting);
+  void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
   void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s);
   void keep_plan(double t_s);
+  void fill_plan(Plan& plan, double t_s) const;
   template <class F>
   void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
 
@@ -167,9 +184,12 @@ class MpcController {
 
   std::atomic<bool> abort_{false};
   bool task_started_ = false;
+  bool holding_ = false;  // at the point goal (see the top of this file)
+  int outside_ = 0;       // consecutive ticks outside twice the tolerance while holding
   double task_t0_ = 0.0;
   // Last accepted plan: the fallback, never a failed solve's output.
   Plan plan_;
+  Plan candidate_;  // a soft solve that enters a margin, checked before it becomes plan_
   // Latest finite primal-dual iterate, accepted or not: the next warm start,
   // so that a hard problem keeps making progress over ticks.
   bool have_guess_ = false;

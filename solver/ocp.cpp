@@ -52,6 +52,7 @@ Jet3 terminal_jet(const double* x, const RefPoint& r, const std::array<double, 3
 }  // namespace
 
 double obstacle_node_radius(double r, const OcpSettings& s) {
+  r += s.obstacle_margin_m;
   if (!s.continuous_clearance) return r;
   const double L = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0])) * s.dt_s;
   const double phi = std::max(std::fabs(s.u_min[1]), std::fabs(s.u_max[1])) * s.dt_s;
@@ -73,6 +74,9 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   L_.N = s_.steps;
   L_.n_obstacles = static_cast<int>(obstacles_.size());
   L_.rate_rows = s_.has_accel_limits() && L_.N > 1;
+  if (!(s_.soft_obstacle_weight >= 0.0) || !std::isfinite(s_.soft_obstacle_weight))
+    throw std::invalid_argument("Ocp: soft_obstacle_weight must be finite and >= 0");
+  L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
   for (int i = 0; i < 2; ++i)
     if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
   for (const Obstacle& o : obstacles_) {
@@ -109,6 +113,7 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
   std::fill(z_l, z_l + L_.n_vars(), -kInf);
   std::fill(z_u, z_u + L_.n_vars(), kInf);
   for (int i = 0; i < L_.nx; ++i) z_l[L_.x(0) + i] = z_u[L_.x(0) + i] = x0_[i];
+  std::fill(z_l + L_.n_vars() - L_.n_slacks(), z_l + L_.n_vars(), 0.0);  // slacks >= 0
   for (int k = 0; k < L_.N; ++k)
     for (int i = 0; i < L_.nu; ++i) {
       z_l[L_.u(k) + i] = s_.u_min[i];
@@ -147,7 +152,14 @@ double Ocp::terminal_cost(const double* x, const RefPoint& r) const {
 double Ocp::objective(const double* z) const {
   double J = 0.0;
   for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
+  for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) J += s_.soft_obstacle_weight * z[i];
   return J + terminal_cost(z + L_.x(L_.N), refs_[L_.N]);
+}
+
+double Ocp::max_slack(const double* z) const {
+  double m = 0.0;
+  for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) m = std::max(m, z[i]);
+  return m;
 }
 
 void Ocp::gradient(const double* z, double* grad) const {
@@ -159,6 +171,7 @@ void Ocp::gradient(const double* z, double* grad) const {
   }
   const Jet3 vf = terminal_jet(z + L_.x(L_.N), refs_[L_.N], P_);
   for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
+  std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight);
 }
 
 void Ocp::constraints(const double* z, double* g) const {
@@ -171,7 +184,7 @@ void Ocp::constraints(const double* z, double* g) const {
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
-      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j];
+      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j] + (L_.slacks ? z[L_.s(k, j)] : 0.0);
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
@@ -190,10 +203,16 @@ void Ocp::jacobian_structure(int* rows, int* cols) const {
     }
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j)
+    {
       for (int c = 0; c < 2; ++c) {  // d/dx_k, d/dy_k
         rows[n] = L_.g_obs(k, j);
         cols[n++] = L_.x(k) + c;
       }
+      if (L_.slacks) {  // d/ds_kj
+        rows[n] = L_.g_obs(k, j);
+        cols[n++] = L_.s(k, j);
+      }
+    }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {  // u_k,i - u_{k-1},i
       rows[n] = L_.g_rate(k) + i;
@@ -226,6 +245,7 @@ void Ocp::jacobian_values(const double* z, double* vals) {
     for (int j = 0; j < L_.n_obstacles; ++j) {
       vals[n++] = 2.0 * (z[L_.x(k)] - obstacles_[j].x);
       vals[n++] = 2.0 * (z[L_.x(k) + 1] - obstacles_[j].y);
+      if (L_.slacks) vals[n++] = 1.0;
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {
@@ -236,7 +256,8 @@ void Ocp::jacobian_values(const double* z, double* vals) {
 
 // The Hessian of the Lagrangian is block diagonal: one dense (nx+nu) block per
 // interval (stage cost, gap multipliers times model Hessians, obstacle rows of
-// node k) and an nx block for x_N. Only the lower triangles are filled, row by row.
+// node k) and an nx block for x_N; the slacks enter linearly (no entries).
+// Only the lower triangles are filled, row by row.
 void Ocp::hessian_structure(int* rows, int* cols) const {
   int n = 0;
   for (int k = 0; k <= L_.N; ++k) {

@@ -7,6 +7,15 @@
 // acceleration limits, the rate rows |u_k - u_{k-1}| <= accel dt (k = 1..N-1;
 // u_0 against the last command sent is a bound). All derivatives are exact;
 // every index comes from OcpLayout.
+//
+// Soft obstacles (soft_obstacle_weight > 0, the default): every obstacle row
+// has a slack s_kj >= 0 (after x_N in z), |p_k - o_j|^2 - R_j^2 + s_kj >= 0,
+// and the cost gains weight * sum s_kj. An exact (L1) penalty: when a plan
+// clear of every obstacle exists near the iterate and the weight exceeds the
+// rows' multipliers, the solution is the hard one; when none exists (the
+// plant drifted into a node's margin, an obstacle appeared close ahead, the
+// robot is inside one) the solve still succeeds, with the plan that enters
+// the obstacles least, instead of failing into a straight-line brake.
 #pragma once
 
 #include <array>
@@ -46,6 +55,11 @@ struct OcpSettings {
   bool continuous_clearance = true;
   // |u_k - u_{k-1}| <= accel * dt_s per control (m/s^2, rad/s^2); +inf: none.
   std::array<double, 2> accel{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
+  // L1 penalty per m^2 of obstacle-row slack (see the top); 0: hard rows.
+  double soft_obstacle_weight = 1e8;
+  // Added to every r_o in the plan: room for what the model does not know
+  // (the plant's path between ticks may differ from the predicted one).
+  double obstacle_margin_m = 0.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
 };
 
@@ -59,17 +73,20 @@ double obstacle_node_radius(double r, const OcpSettings& s);
 struct OcpLayout {
   int nx = 0, nu = 0, N = 0, n_obstacles = 0;
   bool rate_rows = false;  // acceleration limits: (N-1) nu rows after the obstacle rows
+  bool slacks = false;     // soft obstacle rows: N n_obstacles slacks after x_N
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
   int x(int k) const { return k * (nx + nu); }      // first index of x_k
   int u(int k) const { return k * (nx + nu) + nx; } // first index of u_k
-  int n_vars() const { return N * (nx + nu) + nx; }
+  int n_slacks() const { return slacks ? N * n_obstacles : 0; }
+  int s(int k, int j) const { return N * (nx + nu) + nx + (k - 1) * n_obstacles + j; }  // k = 1..N
+  int n_vars() const { return N * (nx + nu) + nx + n_slacks(); }
   int n_dyn() const { return N * nx; }
   int n_rate() const { return rate_rows ? (N - 1) * nu : 0; }
   int n_cons() const { return n_dyn() + N * n_obstacles + n_rate(); }
   int g_dyn(int k) const { return k * nx; }  // first gap row of interval k
   int g_obs(int k, int j) const { return n_dyn() + (k - 1) * n_obstacles + j; }  // k = 1..N
   int g_rate(int k) const { return n_dyn() + N * n_obstacles + (k - 1) * nu; }  // k = 1..N-1
-  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2 + 2 * n_rate(); }
+  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate(); }
   int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2; }
 };
 
@@ -96,6 +113,8 @@ class Ocp {
 
   void bounds(double* z_l, double* z_u, double* g_l, double* g_u) const;
   double objective(const double* z) const;
+  // Largest obstacle-row slack of z (m^2; 0 with hard rows): > 0, the plan enters an obstacle's node radius.
+  double max_slack(const double* z) const;
   void gradient(const double* z, double* grad) const;
   void constraints(const double* z, double* g) const;
   void jacobian_structure(int* rows, int* cols) const;

@@ -8,8 +8,12 @@
 namespace nmpc {
 
 std::string GoalReference::describe() const {
-  char buf[128];
-  std::snprintf(buf, sizeof buf, "point goal (%.4f, %.4f, %.4f)", goal_.x, goal_.y, goal_.theta);
+  char buf[160];
+  if (tolerance_.active())
+    std::snprintf(buf, sizeof buf, "point goal (%.4f, %.4f, %.4f), tolerance %.4g m / %.4g rad", goal_.x, goal_.y,
+                  goal_.theta, tolerance_.xy_m, tolerance_.theta_rad);
+  else
+    std::snprintf(buf, sizeof buf, "point goal (%.4f, %.4f, %.4f)", goal_.x, goal_.y, goal_.theta);
   return buf;
 }
 

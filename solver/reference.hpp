@@ -27,6 +27,13 @@ struct RefPoint {
   double x = 0, y = 0, theta = 0, v = 0, omega = 0;
 };
 
+// When a point goal counts as reached (nav2's goal checker): within xy_m of
+// the goal and theta_rad of its heading. Zero: never; keep regulating.
+struct GoalTolerance {
+  double xy_m = 0.0, theta_rad = 0.0;
+  bool active() const { return xy_m > 0.0 && theta_rad > 0.0; }
+};
+
 class Reference {
  public:
   virtual ~Reference() = default;
@@ -36,17 +43,22 @@ class Reference {
   virtual std::string describe() const = 0;
   // True when the reference is a fixed pose with zero velocity.
   virtual bool is_point() const { return false; }
+  // A point goal's tolerance (inactive for everything else).
+  virtual GoalTolerance tolerance() const { return {}; }
 };
 
 class GoalReference final : public Reference {
  public:
-  GoalReference(double x, double y, double theta) : goal_{x, y, theta, 0.0, 0.0} {}
+  GoalReference(double x, double y, double theta, GoalTolerance tolerance = {})
+      : goal_{x, y, theta, 0.0, 0.0}, tolerance_(tolerance) {}
   RefPoint at(double) const override { return goal_; }
   std::string describe() const override;
   bool is_point() const override { return true; }
+  GoalTolerance tolerance() const override { return tolerance_; }
 
  private:
   RefPoint goal_;
+  GoalTolerance tolerance_;
 };
 
 // Clockwise circle of the thesis (chapter 5):

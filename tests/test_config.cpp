@@ -75,6 +75,32 @@ TEST_CASE("Timing keys that cannot run together are refused, naming both keys") 
   CHECK_THROWS_WITH(text(R"({"solver": {"fallback_intervals": -1}})"), Catch::Contains("solver.fallback_intervals"));
 }
 
+TEST_CASE("Goal tolerance and obstacle margin keys reach the controller, bad values are named") {
+  const config::Config c = text(R"({"task": {"type": "point", "goal": [1, 2, 0], "tolerance": [0.01, 0.02]},
+                                     "obstacles": [{"x": 5, "y": 5, "r": 0.5}],
+                                     "clearance": {"margin_m": 0.03, "soft_weight": 1e6}})");
+  const GoalTolerance tol = make_reference(c.task)->tolerance();
+  CHECK(tol.xy_m == 0.01);
+  CHECK(tol.theta_rad == 0.02);
+  const MpcSettings s = mpc_settings(c);
+  CHECK(s.ocp.obstacle_margin_m == 0.03);
+  CHECK(s.ocp.soft_obstacle_weight == 1e6);
+  CHECK(make_controller(c)->ocp().node_radius(0) > 0.53);
+  // Defaults: no tolerance (keep regulating, as the thesis), soft rows, no margin.
+  const config::Config d = text(R"({"task": {"type": "point", "goal": [1, 2, 0]}})");
+  CHECK(!make_reference(d.task)->tolerance().active());
+  CHECK(mpc_settings(d).ocp.soft_obstacle_weight > 0.0);
+  CHECK(mpc_settings(d).ocp.obstacle_margin_m == 0.0);
+  CHECK_THROWS_WITH(text(R"({"task": {"type": "point", "goal": [1, 2, 0], "tolerance": [0.01, 0]}})"),
+                    Catch::Contains("task.tolerance") && Catch::Contains("both > 0"));
+  CHECK_THROWS_WITH(text(R"({"task": {"type": "point", "goal": [1, 2, 0], "tolerance": [-1, 0.1]}})"),
+                    Catch::Contains("task.tolerance"));
+  CHECK_THROWS_WITH(text(R"({"task": {"type": "circle", "center": [0, 0], "tolerance": [0.01, 0.02]}})"),
+                    Catch::Contains("tolerance"));
+  CHECK_THROWS_WITH(text(R"({"clearance": {"margin_m": -0.1}})"), Catch::Contains("clearance.margin_m"));
+  CHECK_THROWS_WITH(text(R"({"clearance": {"soft_weight": "big"}})"), Catch::Contains("clearance.soft_weight"));
+}
+
 TEST_CASE("Relative paths resolve against the config file's folder") {
   const config::Config c = text(R"({"task": {"type": "trajectory", "file": "ref.csv"}, "telemetry": {"csv": "run.csv"}})");
   CHECK(c.task.file == "/base/ref.csv");

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "config/config.hpp"
 #include "daemon/setup.hpp"
@@ -21,23 +22,34 @@ config::Config load(const std::string& id) {
   return c;
 }
 
-// The controller told what the plant is.
-config::Config matched(config::Config c, const std::string& plant, bool ekf = true) {
+// The goal tolerance of the lag runs: half of what issue #9 asks of the final
+// error, the other half left for the estimate's error and the stop.
+constexpr double kTolXy = 0.005, kTolTheta = 0.01;
+constexpr double kMargin = 0.04;  // clearance.margin_m of the lag runs (2 and 3 cm were not enough: README)
+
+// The controller told what the plant is; `wrong` scales the dead time, the
+// time constants and the acceleration limits it is told (1: the truth).
+config::Config matched(config::Config c, const std::string& plant, bool ekf = true, double wrong = 1.0) {
   c.sim.plant = plant;
   const sim::PlantSettings p = plant_settings(c.sim);
-  c.robot.dead_time_s = p.dead_time_s;
-  c.accel_v_mps2 = p.accel_v_mps2;
-  c.accel_omega_radps2 = p.accel_omega_radps2;
+  c.robot.dead_time_s = wrong * p.dead_time_s;
+  c.accel_v_mps2 = wrong * p.accel_v_mps2;
+  c.accel_omega_radps2 = wrong * p.accel_omega_radps2;
   if (ekf) {
     c.estimator.type = "ekf";
-    c.estimator.pose_sigma_m = p.noise_xy_m;
-    c.estimator.heading_sigma_rad = p.noise_theta_rad;
+    c.estimator.pose_sigma_m = std::max(p.noise_xy_m, 1e-3);
+    c.estimator.heading_sigma_rad = std::max(p.noise_theta_rad, 1e-3);
+    c.estimator.velocity_sigma = {0.01, 0.01};  // the fake robot reports v, omega (as encoders do)
   }
   if (p.tau_v_s > 0) {
     c.model.type = "actuated";
-    c.model.tau_v_s = p.tau_v_s;
-    c.model.tau_omega_s = p.tau_omega_s;
+    c.model.tau_v_s = wrong * p.tau_v_s;
+    c.model.tau_omega_s = wrong * p.tau_omega_s;
   }
+  if (c.task.type == config::TaskConfig::Type::Point) c.task.tolerance = {kTolXy, kTolTheta};
+  // Room for what the model does not know: the lagged plant also limits the
+  // acceleration of its lagging velocities, which the actuated model does not.
+  c.obstacle_margin_m = kMargin;
   return c;
 }
 
@@ -46,6 +58,7 @@ struct Outcome {
   double err_pos = 0, err_theta = 0;             // point
   sim::TrackScore track{};                        // circle
   bool accel_ok = true;
+  bool holding_at_end = false;                    // the last tick held the goal
 };
 
 Outcome run(const config::Config& c) {
@@ -57,6 +70,7 @@ Outcome run(const config::Config& c) {
     const sim::PointScore s = sim::score_point(o.log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
     o.err_pos = std::hypot(s.err_x, s.err_y);
     o.err_theta = s.err_theta;
+    o.holding_at_end = !o.log.ticks.empty() && o.log.ticks.back().result.status == TickStatus::Holding;
   } else {
     o.track = sim::score_tracking(o.log, *make_reference(c.task), 2.0 * kPi / std::fabs(c.task.w0_radps));
   }
@@ -74,21 +88,22 @@ Outcome run(const config::Config& c) {
   return o;
 }
 
-void check(const std::string& id, const std::string& plant) {
-  const config::Config c = matched(load(id), plant);
+void check(const std::string& id, const std::string& plant, unsigned seed = 1) {
+  config::Config c = matched(load(id), plant);
+  c.sim.seed = seed;
   const Outcome o = run(c);
-  INFO(id << " on " << plant << ": final " << o.err_pos << " m / " << o.err_theta << " rad; RMS " << o.track.rms_x
+  INFO(id << " on " << plant << ", noise seed " << seed << ": final " << o.err_pos << " m / " << o.err_theta
+          << " rad; RMS " << o.track.rms_x
           << " / " << o.track.rms_y << " / " << o.track.rms_theta << "; clearance " << o.log.min_clearance_m
           << "; fallbacks " << sim::score_timing(o.log).fallbacks);
   CHECK(o.log.commands_in_bounds);
   CHECK(o.accel_ok);
   CHECK(o.log.min_clearance_m >= 0.0);
   if (c.task.type == config::TaskConfig::Type::Point) {
-    // Issue #9 asks 10 mm / 0.02 rad. Seed 1 meets it (worst 9.2 mm); over
-    // seeds 1-4 the worst was 19 mm / 0.019 rad: noise-driven wander near the
-    // goal that the EKF shrinks but does not remove. Asserted: what holds.
-    CHECK(o.err_pos <= 0.025);
-    CHECK(o.err_theta <= 0.03);
+    // Issue #9: 10 mm / 0.02 rad, on the true pose, stopped at the goal.
+    CHECK(o.holding_at_end);
+    CHECK(o.err_pos <= 0.010);
+    CHECK(o.err_theta <= 0.020);
   } else if (id != "tt-obst") {  // tt-obst's second lap holds the detour
     CHECK(o.track.rms_x <= 0.010);
     CHECK(o.track.rms_y <= 0.012);
@@ -100,23 +115,104 @@ void check(const std::string& id, const std::string& plant) {
 
 // The sanitizer build runs the two obstacle scenarios (clearance is the hard
 // constraint); the Release build all eight.
+// Point stabilization ends where the noise happens to leave it: three noise
+// seeds each (one under the sanitizers).
 #ifdef NMPC_SANITIZED
 #define SCENARIOS {"ps-obst", "tt-obst"}
+constexpr unsigned kSeeds = 1;
+constexpr int kFields = 3;
 #else
 #define SCENARIOS {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}
+constexpr unsigned kSeeds = 3;
+constexpr int kFields = 50;
 #endif
+
+void check_seeds(const std::string& id, const std::string& plant) {
+  const unsigned seeds = id.rfind("ps-", 0) == 0 ? kSeeds : 1;
+  for (unsigned seed = 1; seed <= seeds; ++seed) check(id, plant, seed);
+}
 
 TEST_CASE("Lagging plant (mobilesim: dead time, acceleration limits, noise): the thesis scenarios") {
   for (const char* id : SCENARIOS) {
-    SECTION(id) { check(id, "mobilesim"); }
+    SECTION(id) { check_seeds(id, "mobilesim"); }
   }
 }
 
 TEST_CASE("Lagging plant (lagged: first-order lag, dead time, acceleration limits, noise): the thesis scenarios") {
   for (const char* id : SCENARIOS) {
-    SECTION(id) { check(id, "lagged"); }
+    SECTION(id) { check_seeds(id, "lagged"); }
   }
 }
+
+// Issue #9 item 6: the controller's dead time, time constants and acceleration
+// limits all off by -50 % or +50 % from the lagged plant's.
+TEST_CASE("Lagging plant, wrong model (lag, dead time, limits off by 50 %): clear of the obstacles, within 2 cm") {
+  for (const double wrong : {0.5, 1.5}) {
+    for (const char* id : {"ps-obst", "tt-obst"}) {
+      const config::Config c = matched(load(id), "lagged", true, wrong);
+      const Outcome o = run(c);
+      INFO(id << ", controller told x" << wrong << ": final " << o.err_pos << " m / " << o.err_theta
+              << " rad; clearance " << o.log.min_clearance_m << "; fallbacks " << sim::score_timing(o.log).fallbacks);
+      CHECK(o.log.commands_in_bounds);
+      CHECK(o.log.min_clearance_m >= 0.0);
+      if (c.task.type == config::TaskConfig::Type::Point) {
+        CHECK(o.err_pos <= 0.02);
+        CHECK(o.err_theta <= 0.04);
+      }
+    }
+  }
+}
+
+// Issue #9 item 5: fields of random obstacles across the route of ps-obst
+// (3-5 circles, r_o 0.3-0.6 m, centres within 0.6 m of the straight line from
+// start to goal, none within 0.3 m of the start or the goal), on the lagged
+// plant with the matched controller, with and without pose noise. Asserted:
+// clearance >= 0 on the true path at the plant's 1 ms steps, every command in
+// bounds and within the acceleration limits. Whether the goal is reached is
+// counted, not asserted (a field may close the way).
+std::vector<config::ObstacleConfig> random_field(const config::Config& c, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> along(0.2, 0.8), across(-0.6, 0.6), radius(0.3, 0.6);
+  const double sx = c.sim.start[0], sy = c.sim.start[1], gx = c.task.goal[0], gy = c.task.goal[1];
+  const double len = std::hypot(gx - sx, gy - sy), ux = (gx - sx) / len, uy = (gy - sy) / len;
+  const int count = 3 + static_cast<int>(seed % 3);
+  std::vector<config::ObstacleConfig> field;
+  while (static_cast<int>(field.size()) < count) {
+    const double a = along(rng) * len, b = across(rng), r = radius(rng);
+    const config::ObstacleConfig o{sx + a * ux - b * uy, sy + a * uy + b * ux, r};
+    if (std::hypot(o.x - sx, o.y - sy) < r + 0.3 || std::hypot(o.x - gx, o.y - gy) < r + 0.3) continue;
+    field.push_back(o);
+  }
+  return field;
+}
+
+void check_fields(bool noise) {
+  int reached = 0;
+  double worst = std::numeric_limits<double>::infinity();
+  for (int seed = 1; seed <= kFields; ++seed) {
+    config::Config c = load("ps-obst");
+    c.obstacles = random_field(c, static_cast<unsigned>(seed));
+    if (!noise) c.sim.noise_xy_m = c.sim.noise_theta_rad = 0.0;
+    c.sim.seed = static_cast<unsigned>(seed);
+    c.sim.duration_s = 40.0;
+    c = matched(c, "lagged");
+    const Outcome o = run(c);
+    INFO("field " << seed << (noise ? " with" : " without") << " noise: clearance " << o.log.min_clearance_m
+                  << " m, final " << o.err_pos << " m");
+    CHECK(o.log.min_clearance_m >= 0.0);
+    CHECK(o.log.commands_in_bounds);
+    CHECK(o.accel_ok);
+    worst = std::min(worst, o.log.min_clearance_m);
+    if (o.err_pos <= 0.01) ++reached;
+  }
+  std::printf("random fields %s noise: %d of %d reached the goal within 1 cm in 40 s; least clearance %.4f m\n",
+              noise ? "with" : "without", reached, kFields, worst);
+  CHECK(reached * 5 >= kFields * 4);  // and it drives: a robot that stood still would be "clear" too
+}
+
+// Two cases, so that ctest runs them side by side.
+TEST_CASE("Lagging plant: random obstacle fields across the route stay clear, with pose noise") { check_fields(true); }
+TEST_CASE("Lagging plant: random obstacle fields across the route stay clear, without noise") { check_fields(false); }
 
 TEST_CASE("Lagging plant: the lag model is what keeps tt-obst clear and the commands within the drive's limits") {
   config::Config c = load("tt-obst");

@@ -71,7 +71,11 @@ TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations") {
 }
 
 TEST_CASE("A failed solve is never applied: checked replay of the plan, else brake") {
-  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.0, 0.0, 0.0));
+  // Hard obstacle rows, so that a robot inside an obstacle makes the solve
+  // infeasible (with soft rows it is solved: see the next test).
+  MpcSettings s = mocap_settings();
+  s.ocp.soft_obstacle_weight = 0.0;
+  MpcController mpc(s, std::make_shared<GoalReference>(3.0, 0.0, 0.0));
   const double pose[3] = {0.0, 0.0, 0.0};
   REQUIRE(mpc.tick(0.0, pose).status == TickStatus::Solved);
   const Command planned = mpc.plan().u[1];
@@ -108,6 +112,88 @@ TEST_CASE("A failed solve is never applied: checked replay of the plan, else bra
   // same on any machine).
   mpc.set_obstacles({});
   CHECK(mpc.tick(1.0, pose).status == TickStatus::Solved);
+}
+
+TEST_CASE("Soft obstacle rows: from inside an obstacle the solve succeeds with a plan that leaves it") {
+  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.0, 0.0, 0.0));
+  mpc.set_obstacles({{-0.3, 0.0, 0.5}});  // the robot at the origin is 0.2 m inside its rim
+  const double pose[3] = {0.0, 0.0, 0.0};
+  const TickResult r = mpc.tick(0.0, pose);
+  REQUIRE(r.status == TickStatus::Solved);
+  CHECK(r.min_clearance_m < 0.0);
+  CHECK(r.plan_slack > 0.0);
+  // Out by the shortest way (ahead, the way to the goal), and clear after.
+  const Obstacle& o = mpc.obstacles()[0];
+  double last = -1.0;
+  for (int k = 1; k <= mpc.ocp().layout().N; ++k) {
+    const double d = std::hypot(mpc.plan_state(k)[0] - o.x, mpc.plan_state(k)[1] - o.y);
+    CHECK(d >= last);
+    last = d;
+  }
+  CHECK(last > mpc.ocp().node_radius(0));
+  CHECK(r.command.v > 0.0);
+
+  // With hard rows the same problem has no solution (and falls back).
+  MpcSettings hard = mocap_settings();
+  hard.ocp.soft_obstacle_weight = 0.0;
+  MpcController h(hard, std::make_shared<GoalReference>(3.0, 0.0, 0.0), {{-0.3, 0.0, 0.5}});
+  CHECK(h.tick(0.0, pose).solve.status == SolveStatus::Infeasible);
+}
+
+TEST_CASE("Goal tolerance: held once braking ends inside it, kept through noise, released by a push or a new task") {
+  MpcSettings s = mocap_settings();
+  s.ocp.accel = {0.3, 1.7};
+  const GoalTolerance tol{0.01, 0.02};
+  MpcController mpc(s, std::make_shared<GoalReference>(2.0, 0.0, 0.0, tol));
+  // Far from the goal: solved, and the robot is commanded to drive.
+  double pose[3] = {1.0, 0.0, 0.0};
+  TickResult r = mpc.tick(0.0, pose);
+  REQUIRE(r.status == TickStatus::Solved);
+  double t = 0.0;
+  for (int i = 0; i < 6; ++i) r = mpc.tick(t += 0.25, pose);
+  REQUIRE(r.command.v > 0.2);
+  // At the goal, but at this speed braking (0.3 m/s^2) would end beyond it: not held.
+  pose[0] = 2.0;
+  r = mpc.tick(t += 0.25, pose);
+  CHECK(r.status == TickStatus::Solved);
+  CHECK(!mpc.holding());
+  // Slowed down by the solves, inside the tolerance: held, braking.
+  pose[0] = 1.997;
+  pose[2] = 0.01;
+  int ticks = 0;
+  while (!mpc.holding() && ticks++ < 40) r = mpc.tick(t += 0.25, pose);
+  REQUIRE(mpc.holding());
+  CHECK(r.status == TickStatus::Holding);
+  CHECK(std::fabs(r.command.v) < 0.2);
+  for (int i = 0; i < 10; ++i) r = mpc.tick(t += 0.25, pose);
+  CHECK(r.command.v == 0.0);
+  CHECK(r.command.omega == 0.0);
+  // Noise within twice the tolerance, and single outliers beyond it: still held.
+  std::mt19937 rng(4);
+  std::normal_distribution<double> n(0.0, 0.004);
+  for (int i = 0; i < 50; ++i) {
+    double noisy[3] = {1.997 + n(rng), n(rng), 0.01 + n(rng)};
+    if (i % 10 == 5) noisy[0] += 0.05;  // one tick outside 2 x tol
+    r = mpc.tick(t += 0.25, noisy);
+    CHECK(r.status == TickStatus::Holding);
+  }
+  // Pushed 5 cm off: held for kReleaseTicks - 1 ticks, then solved again.
+  pose[0] = 1.95;
+  for (int i = 1; i < MpcController::kReleaseTicks; ++i) CHECK(mpc.tick(t += 0.25, pose).status == TickStatus::Holding);
+  r = mpc.tick(t += 0.25, pose);
+  CHECK(r.status == TickStatus::Solved);
+  CHECK(r.command.v > 0.0);
+  // Without a tolerance the goal is never held.
+  MpcController plain(s, std::make_shared<GoalReference>(2.0, 0.0, 0.0));
+  const double at_goal[3] = {2.0, 0.0, 0.0};
+  for (int i = 0; i < 5; ++i) CHECK(plain.tick(0.25 * i, at_goal).status == TickStatus::Solved);
+  // A new task ends the hold.
+  pose[0] = 1.997;
+  for (int i = 0; i < 5; ++i) mpc.tick(t += 0.25, pose);
+  REQUIRE(mpc.holding());
+  mpc.set_reference(std::make_shared<GoalReference>(0.0, 0.0, 0.0, tol));
+  CHECK(!mpc.holding());
+  CHECK(mpc.tick(t += 0.25, pose).status == TickStatus::Solved);
 }
 
 TEST_CASE("Checked fallback: replays only a young plan that keeps clear of the obstacles as they are now") {

@@ -21,6 +21,7 @@ OcpSettings small_settings() {
   s.Q = {3, 2, 0.5};
   s.R = {4, 5};
   s.terminal_factor = 10.0;  // moderate scale: the differences test the code, not the weights
+  s.soft_obstacle_weight = 3.0;
   return s;
 }
 
