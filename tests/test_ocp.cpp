@@ -22,6 +22,7 @@ OcpSettings small_settings() {
   s.R = {4, 5};
   s.terminal_factor = 10.0;  // moderate scale: the differences test the code, not the weights
   s.soft_obstacle_weight = 3.0;
+  s.soft_obstacle_weight = 3.0;
   return s;
 }
 
@@ -98,20 +99,33 @@ Eigen::VectorXd lagrangian_gradient(Ocp& ocp, const std::vector<double>& z, doub
 
 TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
   const bool actuated = GENERATE(false, true);
-  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
-  Ocp ocp = make_ocp(small_settings(), actuated);
+  // Also at the shipped weights (terminal factor 1e4, soft rows 1e8 per m^2),
+  // with the slacks at 0 so that f stays ~1e5; the tolerance is then the
+  // differences' rounding bound, 10 eps |f| / h.
+  const bool shipped = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model")
+       << (shipped ? ", shipped weights" : ", moderate weights"));
+  OcpSettings s = small_settings();
+  if (shipped) {
+    s.terminal_factor = OcpSettings{}.terminal_factor;
+    s.soft_obstacle_weight = OcpSettings{}.soft_obstacle_weight;
+  }
+  Ocp ocp = make_ocp(s, actuated);
   const OcpLayout& L = ocp.layout();
-  const std::vector<double> z = test_point(ocp, 7);
+  std::vector<double> z = test_point(ocp, 7);
+  if (shipped) std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
   std::vector<double> grad(L.n_vars());
   ocp.gradient(z.data(), grad.data());
   const Eigen::MatrixXd J = dense_jacobian(ocp, z);
   const double h = 1e-6;
+  const double tol = std::max(1e-6, 10.0 * 2.2e-16 * std::fabs(ocp.objective(z.data())) / h);
+  if (shipped) CHECK(tol < 1e-2);  // still a test: gradients here are O(1) to O(1e4)
   for (int c = 0; c < L.n_vars(); ++c) {
     std::vector<double> zp = z, zm = z;
     zp[c] += h;
     zm[c] -= h;
     INFO("variable " << c);
-    CHECK(grad[c] == Approx((ocp.objective(zp.data()) - ocp.objective(zm.data())) / (2 * h)).margin(1e-6));
+    CHECK(grad[c] == Approx((ocp.objective(zp.data()) - ocp.objective(zm.data())) / (2 * h)).margin(tol));
     std::vector<double> gp(L.n_cons()), gm(L.n_cons());
     ocp.constraints(zp.data(), gp.data());
     ocp.constraints(zm.data(), gm.data());
