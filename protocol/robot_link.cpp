@@ -1,5 +1,6 @@
 #include "protocol/robot_link.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -96,8 +97,13 @@ NmpcdMessage parse_nmpcd_line(std::string_view line) {
   const auto f = split(line);
   if (f.empty()) return Empty{};
   if (f[0] == "HELLO" && f.size() == 3) {
-    const auto ver = parse_number(f[2]);
-    if (ver) return Hello{std::string(f[1]), static_cast<int>(*ver)};
+    // The version is a whole number of at most 9 digits (no double cast: 1e300 is not a version).
+    const std::string_view ver = f[2];
+    if (!ver.empty() && ver.size() <= 9 && std::all_of(ver.begin(), ver.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+      int n = 0;
+      for (char c : ver) n = 10 * n + (c - '0');
+      return Hello{std::string(f[1]), n};
+    }
   } else if (f[0] == "CMD" && f.size() == 4) {
     const auto t = parse_number(f[1]), v = parse_number(f[2]), w = parse_number(f[3]);
     if (t && v && w) return Cmd{*t, *v, *w};

@@ -92,4 +92,8 @@ TEST_CASE("Replies are well-formed single lines") {
   CHECK(std::get<Cmd>(m).omega == -0.1);
   CHECK(std::holds_alternative<Stop>(parse_nmpcd_line("STOP bad_status")));
   CHECK(std::holds_alternative<Hello>(parse_nmpcd_line("HELLO nmpcd 1")));
+  CHECK(std::get<Hello>(parse_nmpcd_line("HELLO nmpcd 12")).version == 12);
+  // The version is a whole number: no double cast (1e300 to int is undefined behaviour).
+  for (const char* bad : {"HELLO nmpcd 1e300", "HELLO nmpcd 1.5", "HELLO nmpcd -1", "HELLO nmpcd 1234567890"})
+    CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line(bad)));
 }
