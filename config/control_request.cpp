@@ -4,6 +4,15 @@
 
 namespace nmpc::config {
 
+// Compares in time that depends only on the expected secret's length, not on
+// where the first difference is (no timing oracle for guessing it byte by byte).
+bool same_secret(const std::string& given, const std::string& expected) {
+  unsigned char diff = given.size() == expected.size() ? 0 : 1;
+  for (std::size_t i = 0; i < expected.size(); ++i)
+    diff |= static_cast<unsigned char>(expected[i] ^ (i < given.size() ? given[i] : 0));
+  return diff == 0;
+}
+
 ControlRequest parse_control_request(const std::string& line, const std::string& token,
                                      const std::string& base_dir) {
   using json = nlohmann::json;
@@ -15,7 +24,8 @@ ControlRequest parse_control_request(const std::string& line, const std::string&
   }
   if (!req.is_object() || !req.contains("cmd") || !req["cmd"].is_string())
     throw ConfigError("request must be a JSON object with a string \"cmd\"");
-  if (!token.empty() && (!req.contains("token") || req["token"] != token))
+  if (!token.empty() && !(req.contains("token") && req["token"].is_string() &&
+                           same_secret(req["token"].get_ref<const std::string&>(), token)))
     throw ConfigError("missing or wrong \"token\"");
   const std::string cmd = req["cmd"];
   ControlRequest r;

@@ -21,4 +21,7 @@ struct ControlRequest {
 ControlRequest parse_control_request(const std::string& line, const std::string& token,
                                      const std::string& base_dir);
 
+// True when given == expected, in time independent of where they differ.
+bool same_secret(const std::string& given, const std::string& expected);
+
 }  // namespace nmpc::config

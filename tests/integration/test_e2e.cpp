@@ -301,8 +301,16 @@ TEST_CASE("Control API token: requests without it are refused") {
   const json no = json::parse(*api.line(5s));
   CHECK(no["ok"] == false);
   CHECK(no["error"].get<std::string>().find("token") != std::string::npos);
+  // Wrong, a prefix, longer, or not a string: refused alike.
+  for (const char* bad : {R"("s3creT")", R"("s3cre")", R"("s3cret!")", R"("")", "7", "null"}) {
+    api.send(std::string(R"({"cmd": "stop", "token": )") + bad + "}\n");
+    INFO("token " << bad);
+    CHECK(json::parse(*api.line(5s))["ok"] == false);
+  }
   api.send(R"({"cmd": "state", "token": "s3cret"})" "\n");
-  CHECK(json::parse(*api.line(5s))["ok"] == true);
+  const json st = json::parse(*api.line(5s));
+  CHECK(st["ok"] == true);
+  CHECK(st["operator_stop"] == false);  // none of the refused stops acted
 }
 
 TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
