@@ -17,7 +17,9 @@ namespace {
 json task_to_json(const config::TaskConfig& t) {
   using T = config::TaskConfig::Type;
   switch (t.type) {
-    case T::Point: return {{"type", "point"}, {"goal", t.goal}};
+    case T::Point:
+      if (t.tolerance[0] > 0.0) return {{"type", "point"}, {"goal", t.goal}, {"tolerance", t.tolerance}};
+      return {{"type", "point"}, {"goal", t.goal}};
     case T::Circle: return {{"type", "circle"}, {"center", t.center}, {"radius", t.radius_m}, {"w0", t.w0_radps}};
     case T::Trajectory: return {{"type", "trajectory"}, {"file", t.file}};
   }

@@ -185,6 +185,30 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command and one log line,
   CHECK(log.find("clear of all obstacles again") != std::string::npos);
 }
 
+TEST_CASE("Goal tolerance over the control API: at the goal the bridge gets CMD 0 0 and state says holding") {
+  Scripted s(json::object());
+  expect_served(s.link, 1);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  // The goal 4 mm ahead of where the scripted robot stands, within 1 cm / 0.02 rad.
+  api.send(R"({"cmd": "set_task", "task": {"type": "point", "goal": [1.154, 1.55, 0.02], "tolerance": [0.01, 0.02]}})"
+           "\n");
+  const json set = json::parse(*api.line(5s));
+  REQUIRE(set["ok"] == true);
+  CHECK(set["task"]["tolerance"] == json::array({0.01, 0.02}));
+  for (int k = 2; k <= 4; ++k) {
+    s.link.send("STATUS " + std::to_string(k) + " 1.15 1.55 0.02 0 0\n");
+    const auto r = s.link.line(30s);
+    REQUIRE(r);
+    INFO("reply: " << *r);
+    CHECK(*r == "CMD " + std::to_string(k) + " 0 0");
+  }
+  api.send(R"({"cmd": "state"})" "\n");
+  const json st = json::parse(*api.line(5s));
+  CHECK(st["status"] == "holding");
+  CHECK(st["solver_status"] == "not_run");
+}
+
 TEST_CASE("Fault: a goal inside an obstacle: the robot stops short, stays clear, and no command is unsafe") {
   Scripted s(json{{"task", {{"type", "point"}, {"goal", {2.0, 0.0, 0.0}}}},
                   {"obstacles", json::array({{{"x", 2.0}, {"y", 0.0}, {"r", 0.4}}})}});
