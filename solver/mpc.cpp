@@ -110,7 +110,7 @@ void MpcController::cold_start(const double* x0, const Command& last) {
     z[L.u(k)] = u.v;
     z[L.u(k) + 1] = u.omega;
   }
-  std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
+  ocp_->init_slacks(z.data());
 }
 
 // Shift the latest iterate by `shift` intervals; past its end, hold the last
@@ -145,14 +145,14 @@ void MpcController::warm_start(int shift, const double* x0) {
     if (k >= 1)
       for (int j = 0; j < L.n_obstacles; ++j) {
         lam[L.g_obs(k, j)] = guess_lambda_[L.g_obs(src, j)];
-        if (L.slacks) {
-          z[L.s(k, j)] = guess_z_[L.s(src, j)];
+        if (L.slacks) {  // the slack values themselves: init_slacks() below
           zl[L.s(k, j)] = guess_zl_[L.s(src, j)];
           zu[L.s(k, j)] = guess_zu_[L.s(src, j)];
         }
       }
   }
   std::copy(x0, x0 + nx, &z[L.x(0)]);
+  ocp_->init_slacks(z.data());  // the shifted nodes' own need (x_0 does not enter a row)
 }
 
 void MpcController::keep_iterate(double t_s) {

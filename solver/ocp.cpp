@@ -77,6 +77,11 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   if (!(s_.soft_obstacle_weight >= 0.0) || !std::isfinite(s_.soft_obstacle_weight))
     throw std::invalid_argument("Ocp: soft_obstacle_weight must be finite and >= 0");
   L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
+  // Slack variables in m^2 (unit 1). Scaling them so that their cost gradient
+  // is ~1e2 (Ipopt then no longer scales the objective by 1e-6) cut ps-obst's
+  // median iterations from 13 to 8, but a robot deep inside an obstacle then
+  // hit max_iter or "infeasible" on every tick: kept unscaled, see README.
+  slack_unit_ = L_.slacks ? 1.0 : 0.0;
   for (int i = 0; i < 2; ++i)
     if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
   for (const Obstacle& o : obstacles_) {
@@ -152,14 +157,23 @@ double Ocp::terminal_cost(const double* x, const RefPoint& r) const {
 double Ocp::objective(const double* z) const {
   double J = 0.0;
   for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
-  for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) J += s_.soft_obstacle_weight * z[i];
+  for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) J += s_.soft_obstacle_weight * slack_unit_ * z[i];
   return J + terminal_cost(z + L_.x(L_.N), refs_[L_.N]);
+}
+
+void Ocp::init_slacks(double* z) const {
+  for (int k = 1; k <= L_.N && L_.slacks; ++k)
+    for (int j = 0; j < L_.n_obstacles; ++j) {
+      const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
+      const double need = node_radius_[j] * node_radius_[j] - dx * dx - dy * dy;
+      z[L_.s(k, j)] = need > 0.0 ? need / slack_unit_ : 0.0;
+    }
 }
 
 double Ocp::max_slack(const double* z) const {
   double m = 0.0;
   for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) m = std::max(m, z[i]);
-  return m;
+  return m * slack_unit_;
 }
 
 void Ocp::gradient(const double* z, double* grad) const {
@@ -171,7 +185,7 @@ void Ocp::gradient(const double* z, double* grad) const {
   }
   const Jet3 vf = terminal_jet(z + L_.x(L_.N), refs_[L_.N], P_);
   for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
-  std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight);
+  std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
 }
 
 void Ocp::constraints(const double* z, double* g) const {
@@ -184,7 +198,7 @@ void Ocp::constraints(const double* z, double* g) const {
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
-      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j] + (L_.slacks ? z[L_.s(k, j)] : 0.0);
+      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j] + (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
@@ -245,7 +259,7 @@ void Ocp::jacobian_values(const double* z, double* vals) {
     for (int j = 0; j < L_.n_obstacles; ++j) {
       vals[n++] = 2.0 * (z[L_.x(k)] - obstacles_[j].x);
       vals[n++] = 2.0 * (z[L_.x(k) + 1] - obstacles_[j].y);
-      if (L_.slacks) vals[n++] = 1.0;
+      if (L_.slacks) vals[n++] = slack_unit_;
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {

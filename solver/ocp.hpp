@@ -9,8 +9,8 @@
 // every index comes from OcpLayout.
 //
 // Soft obstacles (soft_obstacle_weight > 0, the default): every obstacle row
-// has a slack s_kj >= 0 (after x_N in z), |p_k - o_j|^2 - R_j^2 + s_kj >= 0,
-// and the cost gains weight * sum s_kj. An exact (L1) penalty: when a plan
+// has a slack s_kj >= 0 (after x_N in z; z holds s_kj / slack unit, unit 1),
+// |p_k - o_j|^2 - R_j^2 + s_kj >= 0, and the cost gains weight * sum s_kj. An exact (L1) penalty: when a plan
 // clear of every obstacle exists near the iterate and the weight exceeds the
 // rows' multipliers, the solution is the hard one; when none exists (the
 // plant drifted into a node's margin, an obstacle appeared close ahead, the
@@ -115,6 +115,9 @@ class Ocp {
   double objective(const double* z) const;
   // Largest obstacle-row slack of z (m^2; 0 with hard rows): > 0, the plan enters an obstacle's node radius.
   double max_slack(const double* z) const;
+  // Sets z's slacks to the least that makes its obstacle rows hold (a start
+  // that is feasible for them; 0 where a node is clear).
+  void init_slacks(double* z) const;
   void gradient(const double* z, double* grad) const;
   void constraints(const double* z, double* g) const;
   void jacobian_structure(int* rows, int* cols) const;
@@ -135,6 +138,7 @@ class Ocp {
   OcpSettings s_;
   std::vector<Obstacle> obstacles_;
   std::vector<double> node_radius_;
+  double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;
   std::array<double, 3> P_{};  // terminal weights (zero when no terminal cost)
 

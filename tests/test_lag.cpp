@@ -146,9 +146,17 @@ TEST_CASE("Lagging plant (lagged: first-order lag, dead time, acceleration limit
 
 // Issue #9 item 6: the controller's dead time, time constants and acceleration
 // limits all off by -50 % or +50 % from the lagged plant's.
+#ifdef NMPC_SANITIZED
+#define WRONG {0.5}
+#define WRONG_SCENARIOS {"ps-obst"}
+#else
+#define WRONG {0.5, 1.5}
+#define WRONG_SCENARIOS {"ps-obst", "tt-obst"}
+#endif
+
 TEST_CASE("Lagging plant, wrong model (lag, dead time, limits off by 50 %): clear of the obstacles, within 2 cm") {
-  for (const double wrong : {0.5, 1.5}) {
-    for (const char* id : {"ps-obst", "tt-obst"}) {
+  for (const double wrong : WRONG) {
+    for (const char* id : WRONG_SCENARIOS) {
       const config::Config c = matched(load(id), "lagged", true, wrong);
       const Outcome o = run(c);
       INFO(id << ", controller told x" << wrong << ": final " << o.err_pos << " m / " << o.err_theta

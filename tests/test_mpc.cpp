@@ -119,6 +119,7 @@ TEST_CASE("Soft obstacle rows: from inside an obstacle the solve succeeds with a
   mpc.set_obstacles({{-0.3, 0.0, 0.5}});  // the robot at the origin is 0.2 m inside its rim
   const double pose[3] = {0.0, 0.0, 0.0};
   const TickResult r = mpc.tick(0.0, pose);
+  INFO("solver " << to_string(r.solve.status) << " after " << r.solve.iterations << " iterations; " << r.brake_reason);
   REQUIRE(r.status == TickStatus::Solved);
   CHECK(r.min_clearance_m < 0.0);
   CHECK(r.plan_slack > 0.0);
