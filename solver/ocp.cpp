@@ -77,11 +77,13 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   if (!(s_.soft_obstacle_weight >= 0.0) || !std::isfinite(s_.soft_obstacle_weight))
     throw std::invalid_argument("Ocp: soft_obstacle_weight must be finite and >= 0");
   L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
-  // Slack variables in m^2 (unit 1). Scaling them so that their cost gradient
-  // is ~1e2 (Ipopt then no longer scales the objective by 1e-6) cut ps-obst's
-  // median iterations from 13 to 8, but a robot deep inside an obstacle then
-  // hit max_iter or "infeasible" on every tick: kept unscaled, see README.
-  slack_unit_ = L_.slacks ? 1.0 : 0.0;
+  // The slack variables are scaled so that their cost gradient is 100, not
+  // the weight: Ipopt scales the objective by 100 / its largest gradient, and
+  // a 1e8 entry shrank everything else by 1e-6 (ps-obst with noise: median 17
+  // iterations instead of 9; with scaling, the same as hard rows). The price:
+  // from deep inside an obstacle the solve may fail (the checked fallback then
+  // decides, as with hard rows), where unscaled it found a way out.
+  slack_unit_ = L_.slacks ? 100.0 / s_.soft_obstacle_weight : 0.0;
   for (int i = 0; i < 2; ++i)
     if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
   for (const Obstacle& o : obstacles_) {

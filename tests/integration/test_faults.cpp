@@ -159,18 +159,23 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command and one log line,
   api.send(R"({"cmd": "state"})" "\n");
   const json st = json::parse(*api.line(5s));
   CHECK(st["min_clearance_m"].get<double>() < 0.0);
-  // Soft obstacle rows: solved, with a plan that leaves the obstacle (each
-  // node farther from its centre than the one before).
-  CHECK(st["status"] == "solved");
-  const json& plan = st["plan"];
-  REQUIRE(plan.size() > 2);
-  double last = std::hypot(1.15 - 1.2, 1.55 - 1.5);
-  for (std::size_t k = 1; k < plan.size(); ++k) {
-    const double d = std::hypot(plan[k][0].get<double>() - 1.2, plan[k][1].get<double>() - 1.5);
-    CHECK(d >= last - 1e-6);
-    last = d;
+  // Deep inside (7 cm from the centre of a 0.5 m obstacle) the soft-row solve
+  // may fail, and then the command is the checked fallback's brake; if it is
+  // solved, the plan leaves the obstacle (each node farther from its centre).
+  if (st["status"] == "solved") {
+    const json& plan = st["plan"];
+    REQUIRE(plan.size() > 2);
+    double last = std::hypot(1.15 - 1.2, 1.55 - 1.5);
+    for (std::size_t k = 1; k < plan.size(); ++k) {
+      const double d = std::hypot(plan[k][0].get<double>() - 1.2, plan[k][1].get<double>() - 1.5);
+      CHECK(d >= last - 1e-6);
+      last = d;
+    }
+    CHECK(last > 0.5);
+  } else {
+    CHECK(st["status"] == "failed");
+    CHECK(st["last_sent"].get<std::string>().find(" 0 0") != std::string::npos);  // CMD t 0 0: braked
   }
-  CHECK(last > 0.5);
   api.send(R"({"cmd": "set_obstacles", "obstacles": []})" "\n");
   CHECK(json::parse(*api.line(5s))["ok"] == true);
   // Solved again at the first tick after the removal (lockstep: no budget, the
