@@ -3,10 +3,11 @@
 # talking protocol v1 over TCP on loopback; then scores each run exactly as
 # ../shared/SCENARIOS.md defines and plots it.
 #
-#   scripts/run_scenario.sh ID|all [--realtime] [--plant perfect|mobilesim|lagged] [--lag-model] [--ekf] [--hold]
+#   scripts/run_scenario.sh ID|all [--realtime] [--plant perfect|mobilesim|lagged] [--lag-model] [--kinematic] [--ekf] [--hold]
 #
 # --lag-model: the controller is told the plant's dead time, acceleration limits
-#              and (lagged) actuator lag, and keeps a 4 cm margin from obstacles;
+#              and (lagged) actuator lag, and keeps a 4 cm margin from obstacles
+#              (--kinematic: plan with the kinematic model even on the lagged plant);
 # --ekf: it estimates the state with the EKF (pose and reported v, omega);
 # --hold: point goals get a tolerance of 5 mm / 0.01 rad (stop and hold there).
 # Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,*.log,run.png,result.md};
@@ -14,16 +15,17 @@
 # (default 17272) and NMPC_CONTROL_PORT (default 17373).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID|all [--realtime] [--plant perfect|mobilesim|lagged] [--lag-model] [--ekf] [--hold]" >&2; exit 2; }
+usage() { echo "usage: $0 ID|all [--realtime] [--plant perfect|mobilesim|lagged] [--lag-model] [--kinematic] [--ekf] [--hold]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
 id=$1; shift
-clock=lockstep; plant=""; lagmodel=0; ekf=0; hold=0
+clock=lockstep; plant=""; lagmodel=0; kinematic=0; ekf=0; hold=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --realtime) clock=realtime ;;
     --lag-model) lagmodel=1 ;;
     --ekf) ekf=1 ;;
     --hold) hold=1 ;;
+    --kinematic) kinematic=1 ;;
     --plant) [ $# -ge 2 ] || usage; plant=$2; shift ;;
     *) usage ;;
   esac
@@ -40,9 +42,9 @@ for s in "${ids[@]}"; do
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/$s; rm -rf "$out"; mkdir -p "$out"
   # The run's own config: the scenario with this run's ports and telemetry file.
-  $py - "$src" "$out/config.json" "$rport" "$cport" "${plant}" "$clock" "$lagmodel" "$ekf" "$hold" <<'PY'
+  $py - "$src" "$out/config.json" "$rport" "$cport" "${plant}" "$clock" "$lagmodel" "$ekf" "$hold" "$kinematic" <<'PY'
 import json, math, os, sys
-src, dst, rport, cport, plant, clock, lagmodel, ekf, hold = sys.argv[1:10]
+src, dst, rport, cport, plant, clock, lagmodel, ekf, hold, kinematic = sys.argv[1:11]
 c = json.load(open(src))
 c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
 c["robot"]["clock"] = clock  # nmpcd and the fake robot read the same clock
@@ -54,7 +56,7 @@ profile = {"mobilesim": (0.25, None), "lagged": (0.2, (0.3, 0.2))}.get(p)
 if lagmodel == "1" and profile:
     c["robot"]["dead_time_s"] = profile[0]
     c.setdefault("limits", {}).update({"accel_v_mps2": 0.3, "accel_omega_radps2": 100 * math.pi / 180})
-    if profile[1]:
+    if profile[1] and kinematic != "1":
         c["model"] = {"type": "actuated", "tau_v_s": profile[1][0], "tau_omega_s": profile[1][1]}
     c.setdefault("clearance", {})["margin_m"] = 0.04
 if ekf == "1":
