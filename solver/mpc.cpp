@@ -230,9 +230,12 @@ void MpcController::fill_plan(Plan& plan, double t_s) const {
 
 void MpcController::keep_plan(double t_s) { fill_plan(plan_, t_s); }
 
-FallbackDecision MpcController::fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
-                                         const Command* last) const {
-  return checked_fallback(plan_, t_s, pose, obstacles, s_.fallback_intervals, s_.ocp, last, s_.dead_time_s);
+// The fallback's check of `plan` from x0 (the state when the command acts,
+// through what is in flight), with the model: a lagging drive does not follow
+// the commands' arcs.
+FallbackDecision MpcController::check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const {
+  return checked_fallback(plan, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp, &last, 0.0,
+                          {model_.get(), x0});
 }
 
 // The commands acting over [t_from, t_to): the one sent for the STATUS at t_i
@@ -393,9 +396,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
     // what is in flight, its first intervals and the stop after them never
     // enter an obstacle the robot is outside of, nor go deeper into one it is in.
     fill_plan(candidate_, t_s);
-    apply = checked_fallback(candidate_, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp, &last, 0.0,
-                             {model_.get(), x0})
-                .replay;
+    apply = check_plan(candidate_, t_s, x0, last).replay;
   }
   if (apply) {
     r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
@@ -404,10 +405,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
     keep_plan(t_s);
   } else {
     // Never apply a failed solve: replay the accepted plan if that is safe.
-    // From x0 (the state when the command acts, through what is in flight),
-    // with the model: a lagging drive does not follow the commands' arcs.
-    const FallbackDecision d = checked_fallback(plan_, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp,
-                                                &last, 0.0, {model_.get(), x0});
+    const FallbackDecision d = check_plan(plan_, t_s, x0, last);
     r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
     r.command = d.command;
     r.brake_reason = d.reason;

@@ -139,10 +139,6 @@ class MpcController {
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
-  // The checked fallback at time t_s from the measured pose, against
-  // `obstacles`, after `last` (the last command sent; it acts during the dead time).
-  FallbackDecision fallback(double t_s, const double pose[3], const std::vector<Obstacle>& obstacles,
-                            const Command* last) const;
   // The state at t + dead time from the measured state x (model size), through
   // the commands sent before t (history).
   void predict(double t_s, const double* x, double* out) const;
@@ -173,6 +169,7 @@ class MpcController {
   void keep_iterate(double t_s);
   void keep_plan(double t_s);
   void fill_plan(Plan& plan, double t_s) const;
+  FallbackDecision check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const;
   template <class F>
   void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
 
