@@ -43,13 +43,13 @@ add_library(nmpc_config config/config.cpp config/control_request.cpp)
 target_include_directories(nmpc_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(nmpc_config PUBLIC nlohmann_json::nlohmann_json)
 
-# sim: plant model and lockstep closed loop (no sockets).
-add_library(nmpc_sim sim/plant.cpp sim/closed_loop.cpp)
-target_link_libraries(nmpc_sim PUBLIC nmpc_solver)
+# app: config -> controller (shared by nmpcd, the fake robot, tests, bench).
+add_library(nmpc_app app/setup.cpp)
+target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver)
 
-# app: config -> controller and plant settings (shared by nmpcd, the fake robot, tests, bench).
-add_library(nmpc_app daemon/setup.cpp)
-target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_sim)
+# sim: plant model, lockstep closed loop (no sockets) and the one scorer.
+add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp)
+target_link_libraries(nmpc_sim PUBLIC nmpc_app)
 
 # protocol: robot-link line codec (depends on nothing else of ours).
 add_library(nmpc_protocol protocol/robot_link.cpp)
@@ -64,7 +64,11 @@ target_link_libraries(nmpcd PRIVATE nmpc_daemon)
 
 # Fake robot: a protocol-v1 robot bridge around the simulated plant.
 add_executable(nmpc-fake-robot sim/fake_robot.cpp)
-target_link_libraries(nmpc-fake-robot PRIVATE nmpc_app nmpc_protocol Boost::boost Threads::Threads)
+target_link_libraries(nmpc-fake-robot PRIVATE nmpc_sim nmpc_protocol Boost::boost Threads::Threads)
+
+# nmpc-score: scores a run from the files it left (scripts/run_scenario.sh).
+add_executable(nmpc-score sim/score_main.cpp)
+target_link_libraries(nmpc-score PRIVATE nmpc_sim)
 
 
 if(NMPC_BUILD_TESTS)

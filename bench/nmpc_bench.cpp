@@ -17,7 +17,9 @@
 #include <string>
 
 #include "config/config.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
+#include "sim/score.hpp"
+#include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
 
 using namespace nmpc;
@@ -40,7 +42,7 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
 sim::RunLog run(config::Config c, double duration_s) {
   c.robot.clock = "realtime";  // the scenario files are lockstep: measure with the budgets
   auto mpc = make_controller(c);
-  sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
 }
 
@@ -65,7 +67,7 @@ int main(int argc, char** argv) {
     for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
       if (std::string(id).find(g_only) == std::string::npos) continue;
       const config::Config c = config::load_file(dir + "/" + id + ".json");
-      const double d = scoring_duration_s(c);
+      const double d = sim::scoring_duration_s(c);
       report(id, c, run(c, quick ? std::min(d, 20.0) : d));
     }
     const config::Config base = config::load_file(dir + "/ps-obst.json");
@@ -94,7 +96,7 @@ int main(int argc, char** argv) {
       c.sim.plant = "lagged";
       c.sim.noise_xy_m = 0.002;
       c.sim.noise_theta_rad = 0.002;
-      const sim::PlantSettings p = plant_settings(c.sim);
+      const sim::PlantSettings p = sim::plant_settings(c.sim);
       c.robot.dead_time_s = p.dead_time_s;
       c.accel_v_mps2 = p.accel_v_mps2;
       c.accel_omega_radps2 = p.accel_omega_radps2;

@@ -9,7 +9,7 @@
 
 #include "config/config.hpp"
 #include "daemon/service.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
 
 namespace {
 

@@ -6,7 +6,7 @@
 #include <csignal>
 
 #include "config/control_request.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
 
 namespace nmpc {
 

@@ -1,13 +1,12 @@
 #!/usr/bin/python3
-"""Score and plot one end-to-end run -> RUN_DIR/summary.json, run.png, result.md.
+"""Plot one end-to-end run that nmpc-score has scored -> RUN_DIR/run.png, result.md.
 
-    plot_run.py RUN_DIR SCENARIO.json
+    plot_run.py RUN_DIR SCENARIO_ID
 
-Reads the fake robot's true trajectory (truth.csv, robot.json) and nmpcd's
-telemetry (telemetry.csv). Scores exactly as ../shared/SCENARIOS.md defines:
-point stabilization |final pose - goal| (theta wrapped); tracking RMS over the
-second lap of the robot-frame error and of v - v_r, omega - omega_r; minimum
-clearance over the fine simulated path; commands in bounds; compute time.
+Draws only: the scores come from RUN_DIR/summary.json and the reference from
+RUN_DIR/reference.csv, both written by build/nmpc-score (sim/score.cpp, the one
+scorer); the true path from truth.csv (the bridge), the ticks from telemetry.csv
+(nmpcd); the thesis's figures from config/thesis_results.json.
 
 Panels follow the thesis's figures: (a) trajectory with reference and obstacles to
 scale, (b) error state, (c) linear and (d) angular velocity commanded / actual /
@@ -24,77 +23,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-# Thesis results (SCENARIOS.md): point = |final - goal| x/y/theta; tracking = RMS x/y/theta (v/omega).
-THESIS = {
-    "ps-map": {"ACADO simulation": "0.0013 / 0.0064 / 0.0002", "MobileSim": "0.0090 / 0.0010 / 0.0", "real robot": "0.0040 / 0.0330 / 0.0175"},
-    "ps-mocap": {"ACADO simulation": "0.0401 / 0.0021 / 0.0006", "real robot": "0.0044 / 0.0002 / 0.0040"},
-    "ps-dgps": {"ACADO simulation": "0.0002 / 0.0047 / 0.0936", "real robot": "0.0800 / 0.1590 / 0.0698"},
-    "ps-obst": {"ACADO simulation": "0.0408 / 0.0021 / 0.0006", "real robot": "0.0332 / 0.0011 / 0.0216"},
-    "tt-map": {"ACADO simulation": "0.00020 / 0.00047 / 0.0016 (0.00052 / 0.00054)", "MobileSim": "0.0213 / 0.0254 / 0.0439 (0.0185 / 0.0234)", "real robot": "0.0370 / 0.0454 / 0.0574 (0.0182 / 0.0178)"},
-    "tt-mocap": {"ACADO simulation": "6.27e-5 / 6.49e-5 / 5.71e-5 (3.4e-6 / 3.05e-6)", "real robot": "0.0175 / 0.0182 / 0.0240 (0.0129 / 0.0121)"},
-    "tt-dgps": {"ACADO simulation": "0.0006 / 0.0007 / 0.0009 (0.0005 / 0.0004)", "real robot": "0.0315 / 0.0377 / 0.0277 (0.0098 / 0.0171)"},
-    "tt-obst": {"ACADO simulation": "converges after the obstacle (no figures)", "real robot": "converges after the obstacle (no figures)"},
-}
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+THESIS = json.load(open(os.path.join(ROOT, "config", "thesis_results.json")))["scenarios"]
 
 
-def wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def percentile(xs, p):
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(p * len(xs)))] if xs else float("nan")
-
-
-def score(run_dir, cfg):
-    truth = list(csv.DictReader(open(os.path.join(run_dir, "truth.csv"))))
-    tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
-    robot = json.load(open(os.path.join(run_dir, "robot.json")))
-    task = cfg["task"]
-    s = {"plant": cfg.get("sim", {}).get("plant", "perfect"), "ticks": len(tel),
-         "min_clearance_m": robot["min_clearance_m"]}
-    if task["type"] == "point":
-        gx, gy, gth = task["goal"]
-        s.update(kind="point", err_x=abs(robot["x"] - gx), err_y=abs(robot["y"] - gy),
-                 err_theta=abs(wrap(robot["theta"] - gth)))
-    else:
-        cx, cy = task["center"]
-        r, w0 = task.get("radius", 1.5), task.get("w0", 0.15)
-        lap = 2 * math.pi / abs(w0)
-        acc = [0.0] * 5
-        n = 0
-        for row in truth:
-            t = float(row["t"])
-            if t < lap - 1e-9:
-                continue
-            x, y, th, v, om = (float(row[k]) for k in ("x", "y", "theta", "v", "omega"))
-            xr, yr, thr = cx + r * math.sin(w0 * t), cy + r * math.cos(w0 * t), -w0 * t
-            dx, dy = xr - x, yr - y
-            e = (math.cos(th) * dx + math.sin(th) * dy, -math.sin(th) * dx + math.cos(th) * dy,
-                 wrap(thr - th), v - r * w0, om + w0)
-            acc = [a + b * b for a, b in zip(acc, e)]
-            n += 1
-        rms = [math.sqrt(a / n) if n else float("nan") for a in acc]
-        s.update(kind="tracking", rms_x=rms[0], rms_y=rms[1], rms_theta=rms[2], rms_v=rms[3], rms_omega=rms[4])
-    vlo, vhi = cfg["limits"]["v_mps"]
-    wlo, whi = cfg["limits"]["omega_radps"]
-    s["commands_in_bounds"] = robot["out_of_bounds"] == 0 and all(
-        vlo <= float(r["cmd_v"]) <= vhi and wlo <= float(r["cmd_omega"]) <= whi for r in tel)
-    s["fallbacks"] = sum(r["status"] in ("fallback", "failed") for r in tel)
-    solved = [r for r in tel[1:] if r["status"] != "holding"] or tel[1:]  # holding ticks do not solve
-    ms = [float(r["solve_ms"]) for r in solved]
-    it = [int(r["iterations"]) for r in solved]
-    s["holding_ticks"] = sum(r["status"] == "holding" for r in tel)
-    s.update(median_ms=percentile(ms, 0.5), p99_ms=percentile(ms, 0.99), max_ms=max(ms),
-             iters_median=percentile(it, 0.5), iters_max=max(it))
-    return s
+def fmt(vals):
+    """x / y / theta (v / omega), as the thesis's tables print them."""
+    if isinstance(vals, str):
+        return vals
+    s = " / ".join("{:.2g}".format(v) for v in vals[:3])
+    return s + (" ({})".format(" / ".join("{:.2g}".format(v) for v in vals[3:])) if len(vals) > 3 else "")
 
 
 def ours(summary):
     if summary["kind"] == "point":
-        return "{:.2g} / {:.2g} / {:.2g}".format(summary["err_x"], summary["err_y"], summary["err_theta"])
-    return "{:.2g} / {:.2g} / {:.2g} ({:.2g} / {:.2g})".format(
-        summary["rms_x"], summary["rms_y"], summary["rms_theta"], summary["rms_v"], summary["rms_omega"])
+        return fmt([summary["err_x"], summary["err_y"], summary["err_theta"]])
+    return fmt([summary[k] for k in ("rms_x", "rms_y", "rms_theta", "rms_v", "rms_omega")])
 
 
 def result_row(scenario, summary):
@@ -110,11 +54,10 @@ HEADER = ("| scenario | plant | ours: x / y / θ (v / ω) | min clearance m | in
 
 
 def main():
-    run_dir, cfg_path = sys.argv[1], sys.argv[2]
-    scenario = os.path.splitext(os.path.basename(cfg_path))[0]
+    run_dir, scenario = sys.argv[1], sys.argv[2]
     cfg = json.load(open(os.path.join(run_dir, "config.json")))
-    summary = score(run_dir, cfg)
-    json.dump(summary, open(os.path.join(run_dir, "summary.json"), "w"), indent=2)
+    summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    ref = list(csv.DictReader(open(os.path.join(run_dir, "reference.csv"))))
     truth = list(csv.DictReader(open(os.path.join(run_dir, "truth.csv"))))
     tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
     col = lambda k: [float(r[k]) for r in tel]  # noqa: E731
@@ -125,11 +68,8 @@ def main():
     gs = fig.add_gridspec(3, 3)
     ax = fig.add_subplot(gs[:, 0])
     task = cfg["task"]
-    if task["type"] == "circle":
-        cx, cy = task["center"]
-        r = task.get("radius", 1.5)
-        a = [i * 2 * math.pi / 400 for i in range(401)]
-        ax.plot([cx + r * math.sin(x) for x in a], [cy + r * math.cos(x) for x in a], "--", color="0.5", label="reference")
+    if task["type"] != "point":
+        ax.plot([float(r["x"]) for r in ref], [float(r["y"]) for r in ref], "--", color="0.5", label="reference")
     else:
         gx, gy, gth = task["goal"]
         ax.plot(gx, gy, "*", ms=14, color="tab:green", label="goal")
@@ -177,7 +117,7 @@ def main():
         f.write("Thesis ({}):\n\n| source | x / y / θ (v / ω) |\n|---|---|\n".format(
             "steady-state |final − goal|" if summary["kind"] == "point" else "second-lap RMS"))
         for src, val in THESIS.get(scenario, {}).items():
-            f.write("| {} | {} |\n".format(src, val))
+            f.write("| {} | {} |\n".format(src, fmt(val)))
     print("plot_run: {}/run.png, {}/result.md".format(run_dir, run_dir))
 
 

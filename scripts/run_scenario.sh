@@ -10,7 +10,8 @@
 #              (--kinematic: plan with the kinematic model even on the lagged plant);
 # --ekf: it estimates the state with the EKF (pose and reported v, omega);
 # --hold: point goals get a tolerance of 5 mm / 0.01 rad (stop and hold there).
-# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,*.log,run.png,result.md};
+# ID: a file config/scenarios/ID.json (the eight thesis scenarios, tt-figure8 a trajectory task).
+# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,summary.json,reference.csv,*.log,run.png,result.md};
 # for `all` also runs/summary.md and runs/thumbnails.png. Ports: NMPC_ROBOT_PORT
 # (default 17272) and NMPC_CONTROL_PORT (default 17373).
 set -euo pipefail
@@ -31,7 +32,10 @@ while [ $# -gt 0 ]; do
   esac
   shift
 done
-bash scripts/setup.sh  # idempotent: installs what is missing, builds what changed
+bash scripts/setup.sh --no-build  # idempotent: installs what is missing
+# Builds only what a run needs (the test suite and benchmarks are not built).
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
+cmake --build build -j2 --target nmpcd nmpc-fake-robot nmpc-score
 py=/usr/bin/python3  # Debian's, which has python3-matplotlib
 rport=${NMPC_ROBOT_PORT:-17272}; cport=${NMPC_CONTROL_PORT:-17373}
 
@@ -49,6 +53,8 @@ c = json.load(open(src))
 c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
 c["robot"]["clock"] = clock  # nmpcd and the fake robot read the same clock
 c["telemetry"] = {"csv": "telemetry.csv"}
+if c["task"]["type"] == "trajectory":  # the copy lives in runs/ID: keep the file where it is
+    c["task"]["file"] = os.path.abspath(os.path.join(os.path.dirname(src), c["task"]["file"]))
 if plant: c.setdefault("sim", {})["plant"] = plant
 p = c.get("sim", {}).get("plant", "perfect")
 # The fake robot's profiles (sim/plant.cpp), told to the controller.
@@ -80,7 +86,8 @@ PY
     echo "fake robot failed ($status); see $out/robot.log and $out/nmpcd.log" >&2
     exit 1
   fi
-  $py scripts/plot_run.py "$out" "$src"
+  build/nmpc-score "$out" > /dev/null  # the one scorer: runs/ID/summary.json, reference.csv
+  $py scripts/plot_run.py "$out" "$s"
 done
 if [ "$id" = all ]; then
   $py scripts/summarize.py runs "${ids[@]}"

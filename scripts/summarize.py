@@ -13,7 +13,7 @@ import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from plot_run import HEADER, THESIS, result_row  # noqa: E402
+from plot_run import HEADER, THESIS, fmt, result_row  # noqa: E402
 
 
 def main():
@@ -24,7 +24,8 @@ def main():
         lines.append(result_row(i, json.load(open(os.path.join(runs, i, "summary.json")))))
     lines += ["", "| scenario | thesis ACADO simulation | thesis real robot |", "|---|---|---|"]
     for i in ids:
-        lines.append("| {} | {} | {} |".format(i, THESIS[i].get("ACADO simulation", "—"), THESIS[i].get("real robot", "—")))
+        lines.append("| {} | {} | {} |".format(i, fmt(THESIS.get(i, {}).get("ACADO simulation", "—")),
+                                               fmt(THESIS.get(i, {}).get("real robot", "—"))))
     open(os.path.join(runs, "summary.md"), "w").write("\n".join(lines) + "\n")
 
     fig, axes = plt.subplots(2, 4, figsize=(20, 8), constrained_layout=True)

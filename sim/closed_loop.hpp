@@ -1,10 +1,10 @@
-// Lockstep closed loop of a controller and a simulated plant, and the scores
-// of ../shared/SCENARIOS.md ("How we score a run").
+// Lockstep closed loop of a controller and a simulated plant (scored by sim/score.hpp).
 #pragma once
 
 #include <vector>
 
 #include "sim/plant.hpp"
+#include "sim/score.hpp"
 #include "solver/mpc.hpp"
 
 namespace nmpc::sim {
@@ -26,24 +26,14 @@ struct RunLog {
 // ticks and its command is applied at once (lockstep).
 RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s);
 
-struct PointScore {
-  double err_x, err_y, err_theta;  // |final pose - goal|, theta wrapped
-};
-PointScore score_point(const RunLog& log, double gx, double gy, double gtheta);
+// The true path at every status time, and the ticks as telemetry would show them.
+std::vector<PathSample> true_path(const RunLog& log);
+std::vector<TickSample> tick_samples(const RunLog& log);
 
-struct TrackScore {
-  double rms_x, rms_y, rms_theta, rms_v, rms_omega;  // robot-frame error, v - v_r, w - w_r
-  int samples;
-};
+// The scores of sim/score.hpp on a lockstep run.
+PointScore score_point(const RunLog& log, double gx, double gy, double gtheta);
 // RMS over the ticks with task time >= from_s (the second lap).
 TrackScore score_tracking(const RunLog& log, const Reference& ref, double from_s);
-
-struct TimingScore {
-  double median_ms, p90_ms, p99_ms, max_ms;
-  int iters_median, iters_max;
-  double callback_share;  // time in our callbacks / solve time
-  int fallbacks;          // ticks that were not solved or truncated
-};
 TimingScore score_timing(const RunLog& log, int skip_first = 1);
 
 }  // namespace nmpc::sim

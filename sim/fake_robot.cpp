@@ -26,7 +26,9 @@
 #include <string>
 
 #include "config/config.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
+#include "sim/score.hpp"
+#include "sim/sim_setup.hpp"
 #include "protocol/robot_link.hpp"
 #include "sim/plant.hpp"
 
@@ -48,7 +50,7 @@ class FakeRobot {
       : io_(io),
         cfg_(cfg),
         opt_(opt),
-        plant_(plant_settings(cfg.sim), cfg.sim.start[0], cfg.sim.start[1], cfg.sim.start[2]),
+        plant_(sim::plant_settings(cfg.sim), cfg.sim.start[0], cfg.sim.start[1], cfg.sim.start[2]),
         acceptor_(io),
         socket_(io),
         timer_(io),
@@ -298,7 +300,7 @@ int main(int argc, char** argv) {
                    cfg.robot.clock);
     if (opt.host.empty()) opt.host = cfg.robot.host;
     if (opt.port == 0) opt.port = cfg.robot.port;
-    if (opt.duration_s <= 0) opt.duration_s = scoring_duration_s(cfg);
+    if (opt.duration_s <= 0) opt.duration_s = sim::scoring_duration_s(cfg);
     if (opt.trajectory_csv.empty()) opt.trajectory_csv = cfg.sim.trajectory_csv;
     asio::io_context io;
     asio::signal_set signals(io, SIGINT, SIGTERM);

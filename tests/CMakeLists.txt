@@ -11,20 +11,21 @@ add_executable(nmpc_unit_tests
   test_ocp.cpp
   test_mpc.cpp
   test_config.cpp
-  test_protocol.cpp)
-target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_app nmpc_protocol Eigen3::Eigen)
+  test_protocol.cpp
+  test_score.cpp)
+target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
 
 # Closed-loop scenario tests: the eight thesis experiments on a perfect plant.
 add_executable(nmpc_scenario_tests test_scenarios.cpp)
-target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_app)
+target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "scenario: ")
 
 # Closed loop on lagging plants: dead time, acceleration limits, actuator lag, noise.
 add_executable(nmpc_lag_tests test_lag.cpp)
-target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_app)
+target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(NMPC_SANITIZE)
   target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SANITIZED)
@@ -38,8 +39,16 @@ target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmp
 target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
-add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot)
+add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot nmpc-score)
 if(NMPC_SANITIZE)
   target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)
 endif()
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+
+# Structure: dependencies point one way (app/ <- daemon/, app/ <- sim/), and
+# nmpcd contains no simulator code.
+add_test(NAME structure.no_daemon_sim_includes
+         COMMAND sh -c "! grep -rn '#include \"sim/' daemon/ app/ && ! grep -rn '#include \"daemon/' sim/ app/ solver/"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+add_test(NAME structure.nmpcd_links_no_sim
+         COMMAND sh -c "nm -C '$<TARGET_FILE:nmpcd>' | grep -c 'nmpc::sim::' | grep -qx 0")

@@ -2,7 +2,7 @@
 #include <catch2/catch.hpp>
 
 #include "config/config.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
 
 using namespace nmpc;
 using config::ConfigError;

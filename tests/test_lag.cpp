@@ -9,7 +9,9 @@
 #include <random>
 
 #include "config/config.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
+#include "sim/score.hpp"
+#include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
 
 using namespace nmpc;
@@ -31,7 +33,7 @@ constexpr double kMargin = 0.04;  // clearance.margin_m of the lag runs (2 and 3
 // time constants and the acceleration limits it is told (1: the truth).
 config::Config matched(config::Config c, const std::string& plant, bool ekf = true, double wrong = 1.0) {
   c.sim.plant = plant;
-  const sim::PlantSettings p = plant_settings(c.sim);
+  const sim::PlantSettings p = sim::plant_settings(c.sim);
   c.robot.dead_time_s = wrong * p.dead_time_s;
   c.accel_v_mps2 = wrong * p.accel_v_mps2;
   c.accel_omega_radps2 = wrong * p.accel_omega_radps2;
@@ -63,9 +65,9 @@ struct Outcome {
 
 Outcome run(const config::Config& c) {
   auto mpc = make_controller(c);
-  sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   Outcome o;
-  o.log = sim::run_closed_loop(*mpc, plant, scoring_duration_s(c));
+  o.log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
   if (c.task.type == config::TaskConfig::Type::Point) {
     const sim::PointScore s = sim::score_point(o.log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
     o.err_pos = std::hypot(s.err_x, s.err_y);
@@ -76,7 +78,7 @@ Outcome run(const config::Config& c) {
   }
   // Every command within accel dt of the one before (1e-9 of rounding); the
   // plant's limits when the controller was not told them.
-  const sim::PlantSettings ps = plant_settings(c.sim);
+  const sim::PlantSettings ps = sim::plant_settings(c.sim);
   const double av = c.accel_v_mps2 > 0 ? c.accel_v_mps2 : ps.accel_v_mps2;
   const double aw = c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : ps.accel_omega_radps2;
   for (std::size_t i = 1; i < o.log.ticks.size(); ++i) {

@@ -5,7 +5,9 @@
 #include <cmath>
 
 #include "config/config.hpp"
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
+#include "sim/score.hpp"
+#include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
 
 using namespace nmpc;
@@ -19,8 +21,8 @@ struct Run {
 
 Run run(config::Config c) {
   auto mpc = make_controller(c);
-  sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
-  sim::RunLog log = sim::run_closed_loop(*mpc, plant, scoring_duration_s(c));
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  sim::RunLog log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
   return {std::move(c), std::move(log)};
 }
 

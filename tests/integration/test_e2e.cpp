@@ -42,38 +42,37 @@ TEST_CASE("End to end, lockstep: ps-obst reaches the goal and stays clear") {
   CHECK(nmpcd.wait(5s) == std::optional<int>(0));
 }
 
-TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m") {
+TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m, scored by nmpc-score") {
   TempDir dir;
   const int rp = free_port(), cp = free_port();
-  const std::string cfg = write_config(dir.path, "tt-mocap.json", "tt-mocap", rp, cp,
+  const std::string cfg = write_config(dir.path, "config.json", "tt-mocap", rp, cp,
                                        {{"telemetry", {{"csv", "telemetry.csv"}}}});
-  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv"},
+  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv",
+                 "--summary-json", dir.path + "/robot.json"},
                 dir.path + "/robot.log");
   std::this_thread::sleep_for(100ms);
   Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
   REQUIRE(robot.wait(120s) == std::optional<int>(0));
   nmpcd.signal(SIGTERM);
   REQUIRE(nmpcd.wait(5s) == std::optional<int>(0));
-
-  // Second lap, robot-frame error of the true pose at every status time.
-  const CircleReference ref(0.3301, -0.4489, 1.5, 0.15);
-  const double lap = 2 * kPi / 0.15;
-  double se = 0;
-  int n = 0;
-  for (const auto& r : read_csv(dir.path + "/truth.csv")) {
-    const double t = std::stod(r[0]);
-    if (t < lap) continue;
-    const RefPoint p = ref.at(t);
-    const double x = std::stod(r[1]), y = std::stod(r[2]);
-    se += (p.x - x) * (p.x - x) + (p.y - y) * (p.y - y);
-    ++n;
-  }
-  REQUIRE(n > 100);
-  const double rms = std::sqrt(se / n);
-  INFO("second-lap RMS position error " << rms << " m over " << n << " ticks");
-  CHECK(rms <= 1e-5);
   // nmpcd wrote one telemetry row per tick.
   CHECK(read_csv(dir.path + "/telemetry.csv").size() == read_csv(dir.path + "/truth.csv").size());
+
+  // The one scorer, as scripts/run_scenario.sh runs it.
+  Process score({binary("nmpc-score"), dir.path}, dir.path + "/score.log");
+  REQUIRE(score.wait(30s) == std::optional<int>(0));
+  const json s = json::parse(slurp(dir.path + "/summary.json"));
+  INFO(s.dump());
+  CHECK(s["kind"] == "tracking");
+  CHECK(s["samples"].get<int>() > 100);  // the second lap only: 2 laps of 2 pi / 0.15 s at 0.2 s
+  CHECK(s["samples"].get<int>() < 220);
+  CHECK(std::hypot(s["rms_x"].get<double>(), s["rms_y"].get<double>()) <= 1e-5);
+  CHECK(s["commands_in_bounds"] == true);
+  CHECK(s["fallbacks"] == 0);
+  // reference.csv: the circle at every true-path time (for the plots).
+  const auto ref = read_csv(dir.path + "/reference.csv");
+  REQUIRE(ref.size() == read_csv(dir.path + "/truth.csv").size());
+  CHECK(std::hypot(std::stod(ref[10][1]) - 0.3301, std::stod(ref[10][2]) + 0.4489) == Approx(1.5).epsilon(1e-6));
 }
 
 TEST_CASE("End to end: the fake robot is killed and restarted mid-run, nmpcd reconnects and resumes") {

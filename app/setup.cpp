@@ -1,4 +1,4 @@
-#include "daemon/setup.hpp"
+#include "app/setup.hpp"
 
 #include <cmath>
 #include <limits>
@@ -71,40 +71,6 @@ std::vector<Obstacle> make_obstacles(const std::vector<config::ObstacleConfig>& 
   std::vector<Obstacle> out;
   for (const auto& o : obs) out.push_back({o.x, o.y, o.r});
   return out;
-}
-
-sim::PlantSettings plant_settings(const config::SimConfig& s) {
-  sim::PlantSettings p = s.plant == "mobilesim" ? sim::mobilesim_profile()
-                         : s.plant == "lagged"  ? sim::lagged_profile()
-                                                : sim::PlantSettings{};
-  if (s.plant != "perfect") {
-    // Localization noise of the order the thesis saw indoors.
-    p.noise_xy_m = 0.005;
-    p.noise_theta_rad = 0.005;
-  }
-  auto set = [](double& field, double v) {
-    if (v >= 0) field = v;
-  };
-  set(p.noise_xy_m, s.noise_xy_m);
-  set(p.noise_theta_rad, s.noise_theta_rad);
-  set(p.dead_time_s, s.dead_time_s);
-  set(p.tau_v_s, s.tau_v_s);
-  set(p.tau_omega_s, s.tau_omega_s);
-  if (s.accel_v_mps2 > 0) p.accel_v_mps2 = s.accel_v_mps2;
-  if (s.accel_omega_radps2 > 0) p.accel_omega_radps2 = s.accel_omega_radps2;
-  p.seed = s.seed;
-  return p;
-}
-
-double scoring_duration_s(const config::Config& c) {
-  if (c.sim.duration_s > 0) return c.sim.duration_s;
-  using T = config::TaskConfig::Type;
-  switch (c.task.type) {
-    case T::Point: return 120.0;
-    case T::Circle: return 2.0 * 2.0 * kPi / std::fabs(c.task.w0_radps);
-    case T::Trajectory: return read_trajectory_csv(c.task.file).back().t + 10.0;
-  }
-  return 120.0;
 }
 
 std::unique_ptr<MpcController> make_controller(const config::Config& c) {
