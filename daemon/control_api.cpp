@@ -1,5 +1,7 @@
 #include "daemon/control_api.hpp"
 
+#include "protocol/robot_link.hpp"
+
 #include <spdlog/spdlog.h>
 
 namespace nmpc {
@@ -22,26 +24,12 @@ class ControlServer::Session : public std::enable_shared_from_this<ControlServer
     auto self = shared_from_this();
     socket_.async_read_some(asio::buffer(buf_), [this, self](boost::system::error_code ec, std::size_t n) {
       if (ec) return;  // closed: the session ends with its last handler
-      for (std::size_t i = 0; i < n; ++i) {
-        const char c = buf_[i];
-        if (c == '\n') {
-          if (discarding_) {
-            discarding_ = false;
-            reply_ += R"({"ok": false, "error": "request longer than 65536 bytes"})" "\n";
-          } else {
-            if (!line_.empty() && line_.back() == '\r') line_.pop_back();
-            if (!line_.empty()) reply_ += handler_(line_) + "\n";
-          }
-          line_.clear();
-        } else if (!discarding_) {
-          if (line_.size() >= kMaxLine) {
-            discarding_ = true;
-            line_.clear();
-          } else {
-            line_.push_back(c);
-          }
-        }
-      }
+      lines_.feed(buf_, n, [this](const protocol::LineBuffer::Line& l) {
+        if (l.too_long)
+          reply_ += R"({"ok": false, "error": "request longer than 65535 bytes"})" "\n";
+        else if (!l.text.empty())
+          reply_ += handler_(l.text) + "\n";
+      });
       if (reply_.empty()) {
         read();
         return;
@@ -60,8 +48,8 @@ class ControlServer::Session : public std::enable_shared_from_this<ControlServer
   Handler& handler_;
   std::shared_ptr<int> count_;
   char buf_[4096];
-  std::string line_, reply_, out_;
-  bool discarding_ = false;
+  protocol::LineBuffer lines_{kMaxLine};
+  std::string reply_, out_;
 };
 
 ControlServer::ControlServer(asio::io_context& io, const std::string& host, int port, Handler handler)

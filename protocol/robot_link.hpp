@@ -1,7 +1,7 @@
 // Robot-link protocol v1: the line codec, without sockets (README, "Protocol v1").
 //
 //   bridge -> nmpcd   STATUS <t> <x> <y> <theta> <v> <omega>
-//   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | STOP <reason> | ERR <reason> <text>
+//   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | SKIP <t> | STOP <reason> | ERR <reason> <text>
 //
 // ASCII lines ending in LF (a CR before it is dropped), at most 256 bytes with
 // the LF, fields separated by spaces, C-locale numbers (no NaN, Inf, hex, junk).
@@ -25,6 +25,11 @@ struct Status {
 struct Cmd {
   double t, v, omega;
 };
+// The reply to a STATUS overtaken by a newer one before it was answered: no new
+// command for it (keep the last one under the bridge's own deadline); not a stop.
+struct Skip {
+  double t;
+};
 struct Stop {
   std::string reason;
 };
@@ -39,7 +44,7 @@ struct Invalid {
 struct Empty {};
 
 using BridgeMessage = std::variant<Empty, Status, Invalid>;
-using NmpcdMessage = std::variant<Empty, Hello, Cmd, Stop, Invalid>;
+using NmpcdMessage = std::variant<Empty, Hello, Cmd, Skip, Stop, Invalid>;
 
 // A line as read (without LF, CR dropped), bridge -> nmpcd.
 BridgeMessage parse_bridge_line(std::string_view line);
@@ -52,13 +57,19 @@ std::optional<double> parse_number(std::string_view field);
 std::string format_status(const Status& s);
 // CMD echoing the STATUS's t exactly as it was sent.
 std::string format_cmd(std::string_view t_text, double v, double omega);
+// SKIP echoing the overtaken STATUS's t exactly as it was sent.
+std::string format_skip(std::string_view t_text);
 std::string format_stop(std::string_view reason);
 std::string format_err(std::string_view reason, std::string_view text);
 
-// Splits a byte stream into lines, never holding more than kMaxLine bytes.
-// A line longer than that is reported once as too long and skipped up to its LF.
+// Splits a byte stream into lines, never holding more than max_line bytes
+// (the LF included). A line longer than that is reported once as too long and
+// skipped up to its LF. The one line splitter: the robot link (kMaxLine) and
+// the control API (64 KiB) both use it.
 class LineBuffer {
  public:
+  explicit LineBuffer(std::size_t max_line = kMaxLine) : max_line_(max_line) {}
+  std::size_t max_line() const { return max_line_; }
   struct Line {
     std::string text;       // without LF / CR
     bool too_long = false;  // the line exceeded kMaxLine; text is empty
@@ -79,7 +90,7 @@ class LineBuffer {
         }
         buf_.clear();
       } else if (!discarding_) {
-        if (buf_.size() + 1 >= kMaxLine) {  // no room for this byte and the LF
+        if (buf_.size() + 1 >= max_line_) {  // no room for this byte and the LF
           discarding_ = true;
           buf_.clear();
           line_.text.clear();
@@ -98,6 +109,7 @@ class LineBuffer {
   }
 
  private:
+  std::size_t max_line_;
   std::string buf_;
   Line line_;
   bool discarding_ = false;
