@@ -99,7 +99,7 @@ void RobotLink::read() {
     }
     lines_.feed(read_buf_, n, [this](const protocol::LineBuffer::Line& l) { on_line(l); });
     // Solve only for the newest STATUS of what arrived together: the older
-    // ones were answered "STOP superseded" as they were overtaken.
+    // ones were answered "SKIP <t>" as they were overtaken.
     if (pending_ && connected_) {
       pending_ = false;
       on_status_(pending_status_);
@@ -135,7 +135,8 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   last_t_ = s.t;
   stale_sent_ = false;
   if (!lockstep_) arm_watchdog();  // lockstep: nmpcd owes the reply; armed again when it is sent
-  if (pending_) send(protocol::format_stop("superseded"));
+  if (on_arrival_) on_arrival_();  // the owner's older STATUS is answered first
+  if (pending_) send(protocol::format_skip(pending_status_.t_text));
   pending_status_ = s;
   pending_ = true;
 }

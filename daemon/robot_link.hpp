@@ -4,7 +4,7 @@
 //      └─fail──> backoff (0.2 s doubling to 5 s) ──> connect
 //   read loop: bytes -> LineBuffer -> on_line -> on_status (the newest valid
 //              STATUS of what was read together; each older one is answered
-//              "STOP superseded"); the owner answers it later with reply()
+//              "SKIP <t>"); the owner answers it later with reply()
 //   writes:    bounded write queue
 //   watchdog:  realtime: no valid STATUS for status_timeout_s -> "STOP stale"
 //              once; lockstep: the time runs from nmpcd's last reply, since
@@ -33,8 +33,13 @@ class RobotLink {
   RobotLink(boost::asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
             StatusHandler on_status);
 
+  // Called for every valid STATUS as it arrives, before anything is sent for
+  // it: the owner answers a STATUS it still holds (SKIP), so replies keep the
+  // order of the STATUS lines.
+  void on_arrival(std::function<void()> f) { on_arrival_ = std::move(f); }
+
   void start();
-  // The answer to the last STATUS handed out (a CMD or STOP line).
+  // The answer to the last STATUS handed out (a CMD, SKIP or STOP line).
   void reply(std::string line);
   // A line nmpcd sends of its own accord (e.g. STOP operator).
   void send(std::string line);
@@ -65,6 +70,7 @@ class RobotLink {
   double status_timeout_s_;
   bool lockstep_;
   StatusHandler on_status_;
+  std::function<void()> on_arrival_;
 
   boost::asio::ip::tcp::socket socket_;
   boost::asio::ip::tcp::resolver resolver_;

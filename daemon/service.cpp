@@ -61,6 +61,10 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
       signals_(io, SIGINT, SIGTERM),
       deadline_timer_(io) {
+  // One reply per STATUS, in order: one still unanswered is overtaken by a newer one.
+  link_.on_arrival([this] {
+    if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
+  });
   warn_if_goal_blocked();
 }
 
@@ -133,8 +137,8 @@ void Service::on_status(const protocol::Status& s) {
   const bool new_connection = link_.connections() != clock_connection_;
   if (new_connection) have_sent_ = false;  // the robot may have stopped or been moved
   const double t = controller_time(s);
-  // One reply per STATUS: one still unanswered is overtaken by this one.
-  if (outstanding_) answer(protocol::format_stop("superseded"));
+  // Answered on arrival (above); kept for a STATUS handed over without one.
+  if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
   Outstanding o;
   o.seq = ++seq_;
   o.connection = link_.connections();
@@ -341,9 +345,10 @@ void Service::operator_stop() {
   }
 }
 
-std::string Service::on_control(const std::string& request) {
+ControlServer::Reply Service::on_control(const std::string& request) {
   using Kind = config::ControlRequest::Kind;
   json reply = {{"ok", true}};
+  bool refused = false;
   try {
     const config::ControlRequest r = config::parse_control_request(request, cfg_.control.token, base_dir_);
     switch (r.kind) {
@@ -371,10 +376,13 @@ std::string Service::on_control(const std::string& request) {
         spdlog::info("control: resume");
         break;
     }
+  } catch (const config::TokenError& e) {
+    refused = true;
+    reply = error(e.what());
   } catch (const std::exception& e) {
     reply = error(e.what());
   }
-  return reply.dump();
+  return {reply.dump(), refused};
 }
 
 }  // namespace nmpc

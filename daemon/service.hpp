@@ -53,7 +53,7 @@ class Service {
   void answer_cmd(const Outstanding& o, const Command& c);
   double controller_time(const protocol::Status& s);
   void watch_period(double period_s);
-  std::string on_control(const std::string& request);
+  ControlServer::Reply on_control(const std::string& request);
   void operator_stop();
   nlohmann::json state() const;
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);

@@ -107,6 +107,8 @@ NmpcdMessage parse_nmpcd_line(std::string_view line) {
   } else if (f[0] == "CMD" && f.size() == 4) {
     const auto t = parse_number(f[1]), v = parse_number(f[2]), w = parse_number(f[3]);
     if (t && v && w) return Cmd{*t, *v, *w};
+  } else if (f[0] == "SKIP" && f.size() == 2) {
+    if (const auto t = parse_number(f[1])) return Skip{*t};
   } else if (f[0] == "STOP" && f.size() == 2 && is_word(f[1])) {
     return Stop{std::string(f[1])};
   } else if (f[0] == "ERR" && f.size() >= 2) {
@@ -126,6 +128,8 @@ std::string format_cmd(std::string_view t_text, double v, double omega) {
   std::snprintf(buf, sizeof buf, "CMD %.*s %.9g %.9g\n", static_cast<int>(t_text.size()), t_text.data(), v, omega);
   return buf;
 }
+
+std::string format_skip(std::string_view t_text) { return "SKIP " + std::string(t_text) + "\n"; }
 
 std::string format_stop(std::string_view reason) { return "STOP " + std::string(reason) + "\n"; }
 

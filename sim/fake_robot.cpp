@@ -128,6 +128,9 @@ class FakeRobot {
       }
       ++cmds_;
       apply(c->v, c->omega, "cmd");
+    } else if (std::holds_alternative<protocol::Skip>(m)) {
+      ++skips_;
+      apply(cmd_v_, cmd_omega_, "skip");  // answered, no new command: the last one stays
     } else if (const auto* s = std::get_if<protocol::Stop>(&m)) {
       spdlog::info("fake robot: STOP {}", s->reason);
       ++stops_;
@@ -219,11 +222,11 @@ class FakeRobot {
     char b[512];
     std::snprintf(b, sizeof b,
                   "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
-                  "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"statuses\": %ld, "
-                  "\"cmds\": %ld}\n",
+                  "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"skips\": %d, "
+                  "\"statuses\": %ld, \"cmds\": %ld}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
-                  stops_, statuses_, cmds_);
+                  stops_, skips_, statuses_, cmds_);
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
@@ -246,7 +249,7 @@ class FakeRobot {
   long ticks_total_, ticks_ = 0;
   bool realtime_;
   bool done_ = false, awaiting_answer_ = false;
-  int session_ = 0, out_of_bounds_ = 0, stops_ = 0;
+  int session_ = 0, out_of_bounds_ = 0, stops_ = 0, skips_ = 0;
   long statuses_ = 0, cmds_ = 0;  // STATUS lines sent, CMD lines received
   double cmd_v_ = 0, cmd_omega_ = 0, last_cmd_t_ = 0;
   double min_clearance_;

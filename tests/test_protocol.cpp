@@ -80,6 +80,28 @@ TEST_CASE("LineBuffer splits lines, drops CR, and bounds line length") {
   CHECK(b.pending() == 0);
 }
 
+TEST_CASE("One line splitter, any bound: the control API's 64 KiB and a tiny one hold at most their bound") {
+  for (const std::size_t bound : {std::size_t{8}, std::size_t{64 * 1024}}) {
+    LineBuffer b(bound);
+    CHECK(b.max_line() == bound);
+    std::vector<LineBuffer::Line> got;
+    const std::string ok(bound - 2, 'a'), too(bound, 'b');  // ok + CR + LF is bound bytes
+    const std::string s = ok + "\r\n" + too + "\n" + too + too + "\nend\n";
+    std::size_t most = 0;
+    for (char c : s) {  // byte by byte: the worst segmentation
+      b.feed(&c, 1, [&](const LineBuffer::Line& l) { got.push_back(l); });
+      most = std::max(most, b.pending());
+    }
+    INFO("bound " << bound);
+    CHECK(most < bound);
+    REQUIRE(got.size() == 4);
+    CHECK(got[0].text == ok);  // CR dropped
+    CHECK(got[1].too_long);
+    CHECK(got[2].too_long);
+    CHECK(got[3].text == "end");
+  }
+}
+
 TEST_CASE("Replies are well-formed single lines") {
   CHECK(format_stop("stale") == "STOP stale\n");
   const std::string e = format_err("number", std::string(500, 'x') + "\x01");
@@ -91,6 +113,13 @@ TEST_CASE("Replies are well-formed single lines") {
   REQUIRE(std::holds_alternative<Cmd>(m));
   CHECK(std::get<Cmd>(m).omega == -0.1);
   CHECK(std::holds_alternative<Stop>(parse_nmpcd_line("STOP bad_status")));
+  // SKIP answers an overtaken STATUS: its t echoed verbatim, and it is not a Stop.
+  CHECK(format_skip("12.50") == "SKIP 12.50\n");
+  const NmpcdMessage skip = parse_nmpcd_line("SKIP 12.50");
+  REQUIRE(std::holds_alternative<Skip>(skip));
+  CHECK(std::get<Skip>(skip).t == 12.5);
+  CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line("SKIP")));
+  CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line("SKIP nan")));
   CHECK(std::holds_alternative<Hello>(parse_nmpcd_line("HELLO nmpcd 1")));
   CHECK(std::get<Hello>(parse_nmpcd_line("HELLO nmpcd 12")).version == 12);
   // The version is a whole number: no double cast (1e300 to int is undefined behaviour).

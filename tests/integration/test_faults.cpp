@@ -94,21 +94,25 @@ TEST_CASE("Fault: 1000 STATUS lines in one write: one reply each, in order, only
   for (int i = 1; i <= 1000; ++i) burst += "STATUS " + std::to_string(i) + " 1.15 1.55 0.02 0 0\n";
   const auto t0 = Clock::now();
   s.link.send(burst);
-  int n = 0, cmds = 0, superseded = 0, wrong = 0;
+  int n = 0, cmds = 0, skips = 0, wrong = 0;
   std::string last;
   for (int i = 1; i <= 1000; ++i) {
     const auto r = s.link.line(10s);
     if (!r) break;
     ++n;
     last = *r;
-    if (*r == "STOP superseded") ++superseded;
+    if (*r == "SKIP " + std::to_string(i)) ++skips;  // overtaken: answered, not a stop
     else if (r->rfind("CMD " + std::to_string(i) + " ", 0) == 0 && safe_cmd(*r)) ++cmds;
-    else ++wrong;
+    else {
+      ++wrong;
+      if (wrong < 4) WARN("reply " << i << ": " << *r);
+    }
   }
   const double ms = ms_since(t0);
-  INFO("1000 replies in " << ms << " ms: " << cmds << " CMD, " << superseded << " STOP superseded");
+  INFO("1000 replies in " << ms << " ms: " << cmds << " CMD, " << skips << " SKIP");
   CHECK(n == 1000);
   CHECK(wrong == 0);
+  CHECK(cmds + skips == 1000);
   CHECK(last.rfind("CMD 1000 ", 0) == 0);  // the newest STATUS is always solved
   CHECK(cmds < 100);                       // and the overtaken ones are not
   CHECK(ms < 3000);
