@@ -26,7 +26,7 @@ ControlRequest parse_control_request(const std::string& line, const std::string&
     throw ConfigError("request must be a JSON object with a string \"cmd\"");
   if (!token.empty() && !(req.contains("token") && req["token"].is_string() &&
                            same_secret(req["token"].get_ref<const std::string&>(), token)))
-    throw ConfigError("missing or wrong \"token\"");
+    throw TokenError("missing or wrong \"token\"");
   const std::string cmd = req["cmd"];
   ControlRequest r;
   if (cmd == "state") {

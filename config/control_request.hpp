@@ -15,8 +15,13 @@ struct ControlRequest {
   std::vector<ObstacleConfig> obstacles; // SetObstacles
 };
 
+// A request without the right token (the control server slows such a client down).
+struct TokenError : ConfigError {
+  using ConfigError::ConfigError;
+};
+
 // Throws ConfigError with the text for the error reply: bad JSON, no "cmd",
-// wrong or missing token (when `token` is not empty), unknown cmd, bad task
+// wrong or missing token (TokenError, when `token` is not empty), unknown cmd, bad task
 // or obstacles. Relative trajectory files resolve against base_dir.
 ControlRequest parse_control_request(const std::string& line, const std::string& token,
                                      const std::string& base_dir);

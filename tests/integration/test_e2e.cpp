@@ -9,6 +9,7 @@
 #include <sstream>
 #include <thread>
 
+#include "daemon/control_api.hpp"
 #include "protocol/robot_link.hpp"
 #include "sim/plant.hpp"
 #include "solver/reference.hpp"
@@ -292,7 +293,7 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   CHECK(is_cmd_for(s.link.line(5s), "601"));
 }
 
-TEST_CASE("Control API token: requests without it are refused") {
+TEST_CASE("Control API token: requests without it are refused, guesses slowed, the operator not") {
   Scripted s(json{{"control", {{"token", "s3cret"}}}});
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
@@ -300,16 +301,38 @@ TEST_CASE("Control API token: requests without it are refused") {
   const json no = json::parse(*api.line(5s));
   CHECK(no["ok"] == false);
   CHECK(no["error"].get<std::string>().find("token") != std::string::npos);
-  // Wrong, a prefix, longer, or not a string: refused alike.
-  for (const char* bad : {R"("s3creT")", R"("s3cre")", R"("s3cret!")", R"("")", "7", "null"}) {
+  // Wrong, a prefix, longer, or not a string: refused alike, each later than the one before.
+  double last_ms = 0;
+  int k = 1;
+  for (const char* bad : {R"("s3creT")", R"("s3cre")", R"("s3cret!")", R"("")", "7"}) {
+    ++k;
+    const auto t0 = Clock::now();
     api.send(std::string(R"({"cmd": "stop", "token": )") + bad + "}\n");
     INFO("token " << bad);
-    CHECK(json::parse(*api.line(5s))["ok"] == false);
+    const auto r = api.line(5s);
+    REQUIRE(r);
+    CHECK(json::parse(*r)["ok"] == false);
+    const double ms = ms_since(t0);
+    CHECK(ms >= 1e3 * ControlServer::refusal_delay_s(k) * 0.95);  // a lower bound: a slow machine only adds
+    last_ms = ms;
   }
-  api.send(R"({"cmd": "state", "token": "s3cret"})" "\n");
-  const json st = json::parse(*api.line(5s));
+  INFO("last refused reply after " << last_ms << " ms");
+  // While a guess waits (2 s now), the operator's stop on its own connection acts at once.
+  Conn op = Conn::connect(s.control_port, 5s);
+  REQUIRE(op.ok());
+  api.send(R"({"cmd": "stop", "token": null})" "\n");
+  op.send(R"({"cmd": "state", "token": "s3cret"})" "\n");
+  const json st = json::parse(op.line(5s).value_or("{}"));
   CHECK(st["ok"] == true);
   CHECK(st["operator_stop"] == false);  // none of the refused stops acted
+  CHECK_FALSE(api.line(0ms));            // the guess is still waiting for its answer
+  CHECK(api.line(5s));
+  // The 8th refusal on one connection closes it.
+  api.send(R"({"cmd": "state", "token": "x"})" "\n");
+  CHECK(api.line(5s));
+  CHECK_FALSE(api.line(3s));  // closed, nothing more
+  op.send(R"({"cmd": "stop", "token": "s3cret"})" "\n");
+  CHECK(json::parse(op.line(5s).value_or("{}"))["ok"] == true);
 }
 
 TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
