@@ -59,7 +59,14 @@ target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp)
 target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
+# The git revision, refreshed at every build (nmpcd --version).
+add_custom_target(nmpc_git_rev
+  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${PROJECT_BINARY_DIR}/generated/git_rev.hpp
+          -P ${PROJECT_SOURCE_DIR}/scripts/git_rev.cmake
+  BYPRODUCTS ${PROJECT_BINARY_DIR}/generated/git_rev.hpp)
 add_executable(nmpcd daemon/main.cpp)
+add_dependencies(nmpcd nmpc_git_rev)
+target_include_directories(nmpcd PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(nmpcd PRIVATE nmpc_daemon)
 
 # Fake robot: a protocol-v1 robot bridge around the simulated plant.

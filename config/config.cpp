@@ -328,8 +328,9 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("telemetry")) {
     const Obj o(top.at("telemetry"), "telemetry", origin);
-    o.only({"csv"});
+    o.only({"csv", "max_bytes"});
     o.string("csv", c.telemetry_csv);
+    o.number("max_bytes", c.telemetry_max_bytes, 0.0, 1e12);
     c.telemetry_csv = resolve(base_dir, c.telemetry_csv);
   }
   if (top.has("log")) {

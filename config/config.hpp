@@ -110,6 +110,7 @@ struct Config {
   int fallback_intervals = 2;
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
+  double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)
   std::string log_level = "info";
   SimConfig sim;
 };

@@ -10,6 +10,7 @@
 #include "config/config.hpp"
 #include "daemon/service.hpp"
 #include "app/setup.hpp"
+#include "git_rev.hpp"
 
 namespace {
 
@@ -34,7 +35,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (argc == 2 && !std::strcmp(argv[1], "--version")) {
-    std::printf("nmpcd %s (Ipopt %s)\n", NMPCD_VERSION, nmpc::ipopt_version());
+    std::printf("nmpcd %s (git %s, Ipopt %s)\n", NMPCD_VERSION, NMPCD_GIT_REV, nmpc::ipopt_version());
     return 0;
   }
   if (argc != 3 || (std::strcmp(argv[1], "--config") && std::strcmp(argv[1], "--check-config"))) {

@@ -53,13 +53,14 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       task_(cfg_.task),
       reference_(make_reference(cfg_.task)),
       obstacles_(make_obstacles(cfg_.obstacles)),
-      telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv)),
+      telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes)),
       worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, obstacles_),
               [this](long seq, const TickResult& r) { on_solved(seq, r); }),
       link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s, lockstep_,
             [this](const protocol::Status& s) { on_status(s); }),
       control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
       signals_(io, SIGINT, SIGTERM),
+      hup_(io, SIGHUP),
       deadline_timer_(io) {
   // One reply per STATUS, in order: one still unanswered is overtaken by a newer one.
   link_.on_arrival([this] {
@@ -80,7 +81,84 @@ void Service::start() {
   signals_.async_wait([this](boost::system::error_code ec, int sig) {
     if (!ec) shutdown(sig);
   });
+  wait_for_hup();
   link_.start();
+}
+
+void Service::wait_for_hup() {
+  hup_.async_wait([this](boost::system::error_code ec, int) {
+    if (ec) return;
+    reload();
+    wait_for_hup();
+  });
+}
+
+// SIGHUP: read the config file again. A file that does not load is logged and
+// ignored. What cannot change without a restart (the endpoints, the clock, the
+// watchdog, the telemetry file) keeps its running value, logged. Task and
+// obstacles: the file's take effect only where they changed in the file (a task
+// or obstacle set given over the control API survives a reload that did not
+// touch them). The new controller is built on the worker thread and takes over
+// between two ticks; the robot link stays up.
+void Service::reload() {
+  config::Config c;
+  try {
+    c = config::load_file(cfg_.file);
+  } catch (const std::exception& e) {
+    reload_error_ = e.what();
+    spdlog::error("reload: {}; the running config stays", reload_error_);
+    return;
+  }
+  auto keep = [](auto& field, const auto& running, const char* key) {
+    if (field == running) return;
+    spdlog::warn("reload: {} changed in the file: it takes a restart; running with the old value", key);
+    field = running;
+  };
+  keep(c.robot.host, cfg_.robot.host, "robot.host");
+  keep(c.robot.port, cfg_.robot.port, "robot.port");
+  keep(c.robot.clock, cfg_.robot.clock, "robot.clock");
+  keep(c.robot.status_timeout_s, cfg_.robot.status_timeout_s, "robot.status_timeout_s");
+  keep(c.control.host, cfg_.control.host, "control.host");
+  keep(c.control.port, cfg_.control.port, "control.port");
+  keep(c.telemetry_csv, cfg_.telemetry_csv, "telemetry.csv");
+  keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
+  const bool task_changed = task_to_json(c.task) != task_to_json(cfg_.task);
+  const bool obstacles_changed = obstacles_to_json(make_obstacles(c.obstacles)) != obstacles_to_json(make_obstacles(cfg_.obstacles));
+  std::shared_ptr<const Reference> reference;
+  MpcSettings settings;
+  try {
+    reference = task_changed ? make_reference(c.task) : reference_;
+    settings = mpc_settings(c);
+  } catch (const std::exception& e) {
+    reload_error_ = e.what();
+    spdlog::error("reload: {}; the running config stays", reload_error_);
+    return;
+  }
+  std::vector<Obstacle> obstacles = obstacles_changed ? make_obstacles(c.obstacles) : obstacles_;
+  worker_.reconfigure(settings, reference, obstacles, !task_changed,
+                      [this, c, reference, obstacles, task_changed](const std::string& error) {
+                        if (!error.empty()) {
+                          reload_error_ = error;
+                          spdlog::error("reload: the controller refused the new config: {}; the running one stays",
+                                        error);
+                          return;
+                        }
+                        const config::TaskConfig task = task_changed ? c.task : task_;
+                        cfg_ = c;
+                        task_ = task;
+                        reference_ = reference;
+                        obstacles_ = obstacles;
+                        if (task_changed) {
+                          have_task_t0_ = false;
+                          task_seq_ = seq_;
+                        }
+                        ++reloads_;
+                        reload_error_.clear();
+                        spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
+                                     task_changed ? "from the file: " + reference_->describe() : "kept",
+                                     obstacles_.size());
+                        warn_if_goal_blocked();
+                      });
 }
 
 void Service::shutdown(int sig) {
@@ -300,7 +378,9 @@ json Service::state() const {
             {"solving", worker_.busy()},
             {"controller_t", last_ctrl_t_},
             {"status_period_s", period_s_ > 0.0 ? json(period_s_) : json(nullptr)},
-            {"status_period_ok", !period_off_}};
+            {"status_period_ok", !period_off_},
+            {"reloads", reloads_},
+            {"reload_error", reload_error_.empty() ? json(nullptr) : json(reload_error_)}};
   const protocol::Status& s = last_status_;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {

@@ -59,6 +59,8 @@ class Service {
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);
   void warn_if_goal_blocked() const;
   void shutdown(int signal);
+  void wait_for_hup();
+  void reload();
 
   boost::asio::io_context& io_;
   config::Config cfg_;
@@ -72,6 +74,7 @@ class Service {
   RobotLink link_;
   ControlServer control_;
   boost::asio::signal_set signals_;
+  boost::asio::signal_set hup_;  // SIGHUP: reload the config
   boost::asio::steady_timer deadline_timer_;
 
   std::optional<Outstanding> outstanding_;
@@ -102,6 +105,8 @@ class Service {
   protocol::Status last_status_{};
   TickResult last_;
   std::string last_sent_ = "none";
+  long reloads_ = 0;         // reloads (SIGHUP) that took effect
+  std::string reload_error_;                // why the last reload did not (empty: it did)
 };
 
 }  // namespace nmpc

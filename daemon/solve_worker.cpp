@@ -58,6 +58,15 @@ void SolveWorker::stop() {
   if (thread_.joinable()) thread_.join();
 }
 
+void SolveWorker::reconfigure(const MpcSettings& settings, std::shared_ptr<const Reference> reference,
+                              std::vector<Obstacle> obstacles, bool same_task, Reconfigured done) {
+  {
+    std::lock_guard<std::mutex> lock(m_);
+    reconfigure_ = Reconfigure{settings, std::move(reference), std::move(obstacles), same_task, std::move(done)};
+  }
+  cv_.notify_one();
+}
+
 Plan SolveWorker::plan() const {
   std::lock_guard<std::mutex> lock(m_);
   return plan_;
@@ -71,8 +80,29 @@ bool SolveWorker::busy() const {
 void SolveWorker::run() {
   for (;;) {
     std::unique_lock<std::mutex> lock(m_);
-    cv_.wait(lock, [&] { return stop_ || job_ || new_reference_ || obstacles_changed_; });
+    cv_.wait(lock, [&] { return stop_ || job_ || new_reference_ || obstacles_changed_ || reconfigure_; });
     if (stop_) return;
+    if (reconfigure_) {
+      Reconfigure rc = std::move(*reconfigure_);
+      reconfigure_.reset();
+      lock.unlock();
+      std::string error;
+      try {
+        auto fresh = std::make_unique<MpcController>(rc.settings, rc.reference, std::move(rc.obstacles));
+        fresh->inherit(*mpc_, rc.same_task);
+        mpc_ = std::move(fresh);
+      } catch (const std::exception& e) {  // e.g. an Ipopt option it refuses: the old controller stays
+        error = e.what();
+      }
+      lock.lock();
+      if (error.empty()) plan_ = Plan{};  // the old plan was for the old problem
+      lock.unlock();
+      boost::asio::post(io_, [this, error, settings = rc.settings, done = std::move(rc.done)] {
+        if (error.empty()) settings_ = settings;
+        done(error);
+      });
+      continue;
+    }
     std::shared_ptr<const Reference> reference = std::move(new_reference_);
     new_reference_.reset();
     const bool obstacles_changed = obstacles_changed_;

@@ -21,6 +21,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -49,11 +50,20 @@ class SolveWorker {
   // drops the plan shown by plan() (it was for the old task).
   void set_task(std::shared_ptr<const Reference> reference);
   void set_obstacles(std::vector<Obstacle> obstacles);
+  // Replaces the controller (config reload): built on the worker thread
+  // between solves (never blocking the I/O thread on Ipopt), it inherits the
+  // old one's command history and, with same_task, its task time. done is
+  // posted to the I/O thread with "" once it took over, or with the error that
+  // kept the old controller in place.
+  using Reconfigured = std::function<void(const std::string& error)>;
+  void reconfigure(const MpcSettings& settings, std::shared_ptr<const Reference> reference,
+                   std::vector<Obstacle> obstacles, bool same_task, Reconfigured done);
   // Ends a running solve at its next Ipopt iteration and joins the thread.
   void stop();
 
   Plan plan() const;   // the last accepted plan (copy)
   bool busy() const;   // a solve is running or waiting
+  // The controller's settings (I/O thread only; replaced when a reconfigure took over).
   const MpcSettings& settings() const { return settings_; }
 
  private:
@@ -61,7 +71,7 @@ class SolveWorker {
 
   boost::asio::io_context& io_;
   std::unique_ptr<MpcController> mpc_;
-  const MpcSettings settings_;
+  MpcSettings settings_;
   Done done_;
   mutable std::mutex m_;
   std::condition_variable cv_;
@@ -71,6 +81,14 @@ class SolveWorker {
   std::shared_ptr<const Reference> new_reference_;
   bool obstacles_changed_ = false;
   std::vector<Obstacle> new_obstacles_;
+  struct Reconfigure {
+    MpcSettings settings;
+    std::shared_ptr<const Reference> reference;
+    std::vector<Obstacle> obstacles;
+    bool same_task;
+    Reconfigured done;
+  };
+  std::optional<Reconfigure> reconfigure_;
   Plan plan_;
   std::thread thread_;  // last: starts once everything above exists
 };

@@ -55,13 +55,13 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
   // The simulated state: the pose (x, y, theta), then the model's further states.
   const int nx = m.model ? m.model->nx() : 3;
-  double p[8] = {pose[0], pose[1], pose[2]};
+  double p[kMaxStates] = {pose[kPoseX], pose[kPoseY], pose[kPoseTheta]};
   if (m.model) std::copy(m.state, m.state + nx, p);
   const double start[2] = {p[0], p[1]};
   // Drives u for h seconds from p; false if that comes too close.
   auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
-      double q[8];
+      double q[kMaxStates];
       if (m.model) {
         const double uu[2] = {u.v, u.omega};
         m.model->advance(p, uu, h / kSamples, q);

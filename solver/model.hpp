@@ -19,14 +19,21 @@
 
 namespace nmpc {
 
+// The state always starts with the pose (x, y, theta): the names of its indices.
+constexpr int kPoseX = 0, kPoseY = 1, kPoseTheta = 2, kPoseSize = 3;
+// The largest state a model may have: the controller's and the fallback
+// check's stack workspaces are this big (MpcController refuses bigger models;
+// the transcription's workspaces are sized from the model).
+constexpr int kMaxStates = 8;
+
 class DiscreteModel {
  public:
   virtual ~DiscreteModel() = default;
   virtual int nx() const = 0;
   virtual int nu() const = 0;
   virtual std::string name() const = 0;
-  // Index of the heading in the state; x and y are always states 0 and 1.
-  virtual int heading_index() const { return 2; }
+  // Index of the heading in the state (kPoseTheta: the pose comes first).
+  virtual int heading_index() const { return kPoseTheta; }
 
   // x_next = F(x, u) over one interval.
   virtual void step(const double* x, const double* u, double* x_next) const = 0;

@@ -38,6 +38,9 @@ MpcController::MpcController(const MpcSettings& settings,
   } else {
     model_ = std::make_shared<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
   }
+  if (model_->nx() > kMaxStates)
+    throw std::invalid_argument("MpcController: a model of at most kMaxStates = " + std::to_string(kMaxStates) +
+                                " states (the stack workspaces)");
   history_cap_ = static_cast<std::size_t>(std::ceil(s_.dead_time_s / s_.ocp.dt_s)) + 8;
   history_.reserve(history_cap_);
   if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
@@ -168,15 +171,15 @@ void describe_tick(const Reference& ref, double task_time_s, const double pose[3
                    const std::vector<Obstacle>& obstacles, TickResult& r) {
   r.task_time_s = task_time_s;
   r.reference = ref.at(task_time_s);
-  r.reference.theta += unwrap_offset(r.reference.theta, pose[2]);
-  const double dx = r.reference.x - pose[0], dy = r.reference.y - pose[1];
-  const double c = std::cos(pose[2]), s = std::sin(pose[2]);
+  r.reference.theta += unwrap_offset(r.reference.theta, pose[kPoseTheta]);
+  const double dx = r.reference.x - pose[kPoseX], dy = r.reference.y - pose[kPoseY];
+  const double c = std::cos(pose[kPoseTheta]), s = std::sin(pose[kPoseTheta]);
   r.error[0] = c * dx + s * dy;
   r.error[1] = -s * dx + c * dy;
-  r.error[2] = r.reference.theta - pose[2];
+  r.error[2] = r.reference.theta - pose[kPoseTheta];
   r.min_clearance_m = std::numeric_limits<double>::infinity();
   for (const Obstacle& o : obstacles)
-    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(pose[0] - o.x, pose[1] - o.y) - o.r);
+    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(pose[kPoseX] - o.x, pose[kPoseY] - o.y) - o.r);
 }
 
 // Where the robot comes to rest when braked from x0 (as fast as the limits
@@ -185,7 +188,7 @@ void describe_tick(const Reference& ref, double task_time_s, const double pose[3
 void MpcController::rest_state(const double* x0, Command acting, double* out) const {
   const int nx = model_->nx();
   std::copy(x0, x0 + nx, out);
-  double next[8];
+  double next[kMaxStates];
   for (int k = 0; k < 20; ++k) {
     acting = brake(&acting);
     const double u[2] = {acting.v, acting.omega};
@@ -205,7 +208,7 @@ bool MpcController::update_hold(const double* x0, const Command& acting) {
   };
   if (!holding_) {
     // Enter when braking now ends within the tolerance, not beyond it.
-    double rest[8];
+    double rest[kMaxStates];
     rest_state(x0, acting, rest);
     holding_ = within(rest, 1.0);
     outside_ = 0;
@@ -262,7 +265,7 @@ void MpcController::for_each_acting(double t_from, double t_to, Command before, 
 void MpcController::predict(double t_s, const double* x, double* out) const {
   const int nx = model_->nx();
   std::copy(x, x + nx, out);
-  double next[8];
+  double next[kMaxStates];
   for_each_acting(t_s, t_s + s_.dead_time_s, Command{x[nx], x[nx + 1]}, [&](const double* u, double h) {
     model_->advance(out, u, h, next);
     std::copy(next, next + nx, out);
@@ -279,6 +282,16 @@ void MpcController::record_sent(double t_s, const Command& u) {
   history_.push_back({t_s, u});
 }
 
+void MpcController::inherit(const MpcController& old, bool same_task) {
+  history_.clear();
+  const std::size_t skip = old.history_.size() > history_cap_ ? old.history_.size() - history_cap_ : 0;
+  history_.insert(history_.end(), old.history_.begin() + static_cast<long>(skip), old.history_.end());
+  if (same_task && old.task_started_) {
+    task_started_ = true;
+    task_t0_ = old.task_t0_;
+  }
+}
+
 TickResult MpcController::tick(double t_s, const double pose[3], double max_budget_s) {
   TickInput in;
   in.t_s = t_s;
@@ -291,6 +304,18 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
 }
 
 TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
+  TickResult r = step(in, max_budget_s);
+  // The figures reported beside the tick (telemetry, state): not part of the algorithm.
+  describe_tick(*reference_, r.task_time_s, in.pose, ocp_->obstacles(), r);
+  return r;
+}
+
+// The algorithm: (1) record what was sent and forget what no longer acts,
+// (2) estimate the state now, (3) predict it to when the new command acts,
+// (4) hold at a reached goal, or warm/cold start and solve, (5) apply the plan
+// if it is usable (and, if it enters a margin, passes the fallback's check),
+// else replay the accepted plan if that is safe, else brake.
+TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   TickResult r;
   const double t_s = in.t_s;
   const OcpLayout& L = ocp_->layout();
@@ -318,7 +343,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   // The measured state (pose, then actuator states), and after it the measured
   // velocities for the prediction; x0 is the state when the new command acts.
   const int nx = L.nx;
-  double measured[8] = {in.pose[0], in.pose[1], in.pose[2], in.v, in.omega, 0, 0, 0};
+  double measured[kMaxStates + 2] = {in.pose[kPoseX], in.pose[kPoseY], in.pose[kPoseTheta], in.v, in.omega};
   if (nx == 3) {
     measured[3] = in.v;
     measured[4] = in.omega;
@@ -338,12 +363,11 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
     std::copy(ekf_->state(), ekf_->state() + nx, measured);
   }
   std::copy(measured, measured + std::min(nx, 5), r.estimate);
-  double x0[8];
+  double x0[kMaxStates];
   predict(t_s, measured, x0);
   std::copy(x0, x0 + std::min(nx, 5), r.initial_state);
 
   fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
-  describe_tick(*reference_, r.task_time_s, in.pose, ocp_->obstacles(), r);
 
   if (update_hold(x0, last)) {
     // At the goal: stop (as fast as allowed) and stay; the next solve after

@@ -125,6 +125,10 @@ class MpcController {
   // The same for a pose alone (velocities as last commanded).
   TickResult tick(double t_s, const double pose[3],
                   double max_budget_s = std::numeric_limits<double>::infinity());
+  // Takes over what a controller being replaced (config reload) knows of the
+  // robot: the commands sent (dead-time prediction) and, for the same task, the
+  // task time (a circle keeps its phase). Its plan is not taken: the problem may differ.
+  void inherit(const MpcController& old, bool same_task);
   // Ends a running solve at its next iteration, and every later one (shutdown).
   // The only member that may be called from another thread.
   void abort() { abort_ = true; }
@@ -159,6 +163,7 @@ class MpcController {
   Command brake(const Command* last = nullptr) const { return rate_limit(s_.ocp, {0.0, 0.0}, last); }
 
  private:
+  TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
   void build(std::vector<Obstacle> obstacles);
   void fill_references(double tau, double theta);
   // Enters or leaves the hold at a point goal from x0 and the command acting then.

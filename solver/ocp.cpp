@@ -40,13 +40,13 @@ using Jet5 = Jet<5>;
 using Jet3 = Jet<3>;
 
 Jet5 stage_jet(const double* x, const double* u, const RefPoint& r, const OcpSettings& s) {
-  return stage_cost_t(Jet5::variable(x[0], 0), Jet5::variable(x[1], 1), Jet5::variable(x[2], 2),
+  return stage_cost_t(Jet5::variable(x[kPoseX], 0), Jet5::variable(x[kPoseY], 1), Jet5::variable(x[kPoseTheta], 2),
                       Jet5::variable(u[0], 3), Jet5::variable(u[1], 4), r, s.Q, s.R);
 }
 
 Jet3 terminal_jet(const double* x, const RefPoint& r, const std::array<double, 3>& P) {
-  return terminal_cost_t(Jet3::variable(x[0], 0), Jet3::variable(x[1], 1),
-                         Jet3::variable(x[2], 2), r, P);
+  return terminal_cost_t(Jet3::variable(x[kPoseX], 0), Jet3::variable(x[kPoseY], 1),
+                         Jet3::variable(x[kPoseTheta], 2), r, P);
 }
 
 }  // namespace
@@ -64,13 +64,13 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
          std::vector<Obstacle> obstacles)
     : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
   if (!model_) throw std::invalid_argument("Ocp: no model");
-  if (model_->nx() < 3 || model_->nu() != 2)
+  if (model_->nx() < kPoseSize || model_->nu() != 2 || model_->heading_index() != kPoseTheta)
     throw std::invalid_argument("Ocp: model must have pose states (x, y, theta) first and 2 controls");
-  if (model_->nx() + model_->nu() > 16)
-    throw std::invalid_argument("Ocp: at most 16 states + controls (fixed-size workspace)");
   if (s_.steps < 1) throw std::invalid_argument("Ocp: steps must be >= 1");
   L_.nx = model_->nx();
   L_.nu = model_->nu();
+  work_next_.resize(L_.nx);
+  work_hess_.resize((L_.nx + L_.nu) * (L_.nx + L_.nu));
   L_.N = s_.steps;
   L_.n_obstacles = static_cast<int>(obstacles_.size());
   L_.rate_rows = s_.has_accel_limits() && L_.N > 1;
@@ -149,11 +149,11 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
 }
 
 double Ocp::stage_cost(const double* x, const double* u, const RefPoint& r) const {
-  return stage_cost_t(x[0], x[1], x[2], u[0], u[1], r, s_.Q, s_.R);
+  return stage_cost_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], r, s_.Q, s_.R);
 }
 
 double Ocp::terminal_cost(const double* x, const RefPoint& r) const {
-  return terminal_cost_t(x[0], x[1], x[2], r, P_);
+  return terminal_cost_t(x[kPoseX], x[kPoseY], x[kPoseTheta], r, P_);
 }
 
 double Ocp::objective(const double* z) const {
@@ -192,7 +192,7 @@ void Ocp::gradient(const double* z, double* grad) const {
 
 void Ocp::constraints(const double* z, double* g) const {
   const int nx = L_.nx;
-  double next[16];
+  double* next = work_next_.data();
   for (int k = 0; k < L_.N; ++k) {
     model_->step(z + L_.x(k), z + L_.u(k), next);
     for (int i = 0; i < nx; ++i) g[L_.g_dyn(k) + i] = next[i] - z[L_.x(k + 1) + i];
@@ -290,7 +290,7 @@ void Ocp::hessian_structure(int* rows, int* cols) const {
 void Ocp::hessian_values(const double* z, double obj_factor, const double* lambda, double* vals) {
   ensure_derivatives(z);
   const int nx = L_.nx, nz = L_.nz();
-  double H[16 * 16];
+  double* H = work_hess_.data();
   int n = 0;
   for (int k = 0; k <= L_.N; ++k) {
     const int size = k < L_.N ? nz : nx;

@@ -150,6 +150,9 @@ class Ocp {
   // Workspace, sized once: model value, Jacobian and output Hessians per interval.
   bool derivs_valid_ = false;
   std::vector<double> dyn_next_, dyn_jac_, dyn_hess_;
+  // Workspaces sized from the model: one state, one (nx+nu)^2 block.
+  mutable std::vector<double> work_next_;
+  std::vector<double> work_hess_;
 };
 
 }  // namespace nmpc
