@@ -37,8 +37,11 @@ add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_
   integration/test_realtime.cpp integration/harness.cpp)
 target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
 target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
+# The Ipopt version pkg-config reports for the library nmpcd links (ipopt.pc),
+# and nmpcd's own version: what `nmpcd --version` must print.
 target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-                           NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+                           NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}" NMPC_TEST_IPOPT_VERSION="${IPOPT_VERSION}"
+                           NMPC_TEST_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot nmpc-score)
 if(NMPC_SANITIZE)
   target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)

@@ -367,5 +367,11 @@ TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
   }
   Process v({binary("nmpcd"), "--version"}, dir.path + "/v.log");
   CHECK(v.wait(10s) == std::optional<int>(0));
-  CHECK(slurp(dir.path + "/v.log").find("Ipopt 3.11.9") != std::string::npos);
+  // The versions of the build, not a literal: pkg-config's Ipopt version
+  // (tests/CMakeLists.txt) is that of the library nmpcd was built against.
+  const std::string version = slurp(dir.path + "/v.log");
+  INFO("nmpcd --version printed: " << version);
+  REQUIRE(std::string(NMPC_TEST_IPOPT_VERSION).size() >= 3);
+  CHECK(version.find("Ipopt " NMPC_TEST_IPOPT_VERSION) != std::string::npos);
+  CHECK(version.find("nmpcd " NMPC_TEST_PROJECT_VERSION) != std::string::npos);
 }
