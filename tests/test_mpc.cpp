@@ -3,6 +3,9 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
 #include <cstdio>
 #include <fstream>
 #include <limits>
@@ -311,36 +314,89 @@ TEST_CASE("The wall-clock budget stops a long solve near the budget and the comm
   CHECK(f.solve.iterations > r.solve.iterations);
 }
 
-TEST_CASE("Controllers built, rebuilt, solved and destroyed in two threads agree with one thread") {
-  // Every Ipopt object is made, used and freed under the solver mutex (MUMPS
-  // keeps global state); two controllers in two threads must give exactly
-  // what each gives alone.
-  auto run = [](double gx, Command& out) {
-    for (int life = 0; life < 3; ++life) {  // construction and destruction, concurrently
-      MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(gx, -2.0, -1.5));
-      double pose[3] = {1.15, 1.55, 0.02};
-      for (int k = 0; k < 12; ++k) {
-        if (k == 4) mpc.set_obstacles({{2.5, 0.0, 0.3}});                     // rebuild
-        if (k == 8) mpc.set_obstacles({{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}});  // rebuild again
-        const TickResult r = mpc.tick(0.25 * k, pose);
-        const double* x1 = mpc.plan_state(1);
-        pose[0] = x1[0] + 0.01;  // off the prediction: real work every tick
-        pose[1] = x1[1];
-        pose[2] = x1[2];
-        out = r.command;
-      }
+namespace {
+// All threads wait at each phase until every one is there: constructions,
+// solves and destructions of the workers' controllers overlap.
+class Barrier {
+ public:
+  explicit Barrier(int n) : n_(n) {}
+  void wait() {
+    std::unique_lock<std::mutex> lock(m_);
+    const int gen = gen_;
+    if (++count_ == n_) {
+      count_ = 0;
+      ++gen_;
+      cv_.notify_all();
+    } else {
+      cv_.wait(lock, [&] { return gen != gen_; });
     }
+  }
+
+ private:
+  std::mutex m_;
+  std::condition_variable cv_;
+  int n_, count_ = 0, gen_ = 0;
+};
+
+// One worker's script: four lives of a controller (built, ticked off the
+// prediction with two rebuilds of the problem, destroyed). Returns every
+// command, iteration count and cost, in order. With a barrier, the workers
+// build their controllers together and solve together; lives of different
+// lengths (by worker and life) make one worker's destruction and next
+// construction fall during the others' solves.
+std::vector<double> worker_trace(int worker, Barrier* barrier) {
+  auto sync = [&] {
+    if (barrier) barrier->wait();
   };
-  Command seq_a, seq_b, par_a, par_b;
-  run(3.8, seq_a);
-  run(2.5, seq_b);
-  std::thread ta(run, 3.8, std::ref(par_a)), tb(run, 2.5, std::ref(par_b));
-  ta.join();
-  tb.join();
-  CHECK(par_a.v == Approx(seq_a.v).margin(1e-9));
-  CHECK(par_a.omega == Approx(seq_a.omega).margin(1e-9));
-  CHECK(par_b.v == Approx(seq_b.v).margin(1e-9));
-  CHECK(par_b.omega == Approx(seq_b.omega).margin(1e-9));
+  std::vector<double> trace;
+  const double gx = 2.0 + 0.6 * worker, gy = -2.0 + 0.3 * worker;
+  for (int life = 0; life < 4; ++life) {
+    sync();  // construction, concurrently
+    auto mpc = std::make_unique<MpcController>(mocap_settings(), std::make_shared<GoalReference>(gx, gy, -1.5));
+    sync();
+    double pose[3] = {1.15 - 0.1 * worker, 1.55, 0.02 + 0.1 * life};
+    const int ticks = 9 + 3 * ((worker + life) % 4);
+    for (int k = 0; k < ticks; ++k) {
+      if (k == 4) mpc->set_obstacles({{2.5, 0.0, 0.3}});                     // rebuild
+      if (k == 8) mpc->set_obstacles({{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}});  // rebuild again
+      const TickResult r = mpc->tick(0.25 * k, pose);
+      trace.insert(trace.end(), {r.command.v, r.command.omega, static_cast<double>(r.solve.iterations),
+                                 r.solve.cost, static_cast<double>(r.status)});
+      const double* x1 = mpc->plan_state(1);
+      pose[0] = x1[0] + 0.01;  // off the prediction: real work every tick
+      pose[1] = x1[1];
+      pose[2] = x1[2];
+    }
+    mpc.reset();  // destruction, while others solve or are destroyed
+  }
+  return trace;
+}
+}  // namespace
+
+TEST_CASE("Controllers built, rebuilt, solved and destroyed in four threads at once give bitwise what each gives alone") {
+  // Every Ipopt object is made, used and freed under the solver mutex (MUMPS
+  // keeps global state): four controllers in four threads, whose
+  // constructions, solves and destructions start together, must give exactly
+  // (bitwise) what each gives alone, tick by tick.
+  constexpr int kWorkers = 4;
+  std::vector<std::vector<double>> serial(kWorkers), parallel(kWorkers);
+  for (int w = 0; w < kWorkers; ++w) serial[w] = worker_trace(w, nullptr);
+  for (int round = 0; round < 3; ++round) {
+    Barrier barrier(kWorkers);
+    std::vector<std::thread> threads;
+    for (int w = 0; w < kWorkers; ++w)
+      threads.emplace_back([&, w] { parallel[w] = worker_trace(w, &barrier); });
+    for (std::thread& t : threads) t.join();
+    for (int w = 0; w < kWorkers; ++w) {
+      INFO("round " << round << ", worker " << w);
+      REQUIRE(parallel[w].size() == serial[w].size());
+      int differ = 0;
+      for (std::size_t i = 0; i < serial[w].size(); ++i) differ += !(parallel[w][i] == serial[w][i]);
+      CHECK(differ == 0);
+    }
+  }
+  // The workers' scripts do differ: the comparison is not between equal runs.
+  CHECK(serial[0] != serial[1]);
 }
 
 TEST_CASE("Unknown Ipopt options, hessian_approximation and per-solve options are rejected at construction") {
