@@ -58,19 +58,121 @@ TEST_CASE("Goal heading is unwrapped against the measured heading") {
   CHECK(r2.command.v == Approx(r.command.v).margin(1e-6));
 }
 
-TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations") {
-  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5));
+TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations from a disturbed pose") {
+  // The robot is not where the plan predicted (3 cm, 2 cm and 0.05 rad off,
+  // a pose the plan never contained): the shifted plan is a start to repair,
+  // not a solution. The warm-started second tick must still need far fewer
+  // Ipopt iterations than a cold solve of the very same problem.
+  const std::vector<Obstacle> obs{{2.5, 0.0, 0.3}};
+  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   double pose[3] = {1.15, 1.55, 0.02};
   const TickResult first = mpc.tick(0.0, pose);
   REQUIRE(first.status == TickStatus::Solved);
-  // Move the robot to where the plan predicted and tick one interval later.
   const double* x1 = mpc.plan_state(1);
-  pose[0] = x1[0];
-  pose[1] = x1[1];
-  pose[2] = x1[2];
-  const TickResult second = mpc.tick(0.25, pose);
-  REQUIRE(second.status == TickStatus::Solved);
-  CHECK(second.solve.iterations * 2 <= first.solve.iterations);
+  pose[0] = x1[0] + 0.03;
+  pose[1] = x1[1] - 0.02;
+  pose[2] = x1[2] + 0.05;
+  const TickResult warm = mpc.tick(0.25, pose);
+  REQUIRE(warm.status == TickStatus::Solved);
+  // The same problem (pose, goal, obstacles; a point goal does not depend on
+  // task time), solved cold by a controller that has no plan.
+  MpcController fresh(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  const TickResult cold = fresh.tick(0.25, pose);
+  REQUIRE(cold.status == TickStatus::Solved);
+  INFO("iterations: first " << first.solve.iterations << ", warm " << warm.solve.iterations << ", cold "
+                            << cold.solve.iterations);
+  CHECK(warm.solve.cost == Approx(cold.solve.cost).epsilon(1e-6));  // one optimum, two starts
+  CHECK(warm.command.v == Approx(cold.command.v).margin(1e-5));
+  CHECK(warm.command.omega == Approx(cold.command.omega).margin(1e-5));
+  CHECK(warm.solve.iterations * 2 <= cold.solve.iterations);
+}
+
+TEST_CASE("From a disturbed pose primal-dual warm start beats primal-only and cold start by Ipopt iterations") {
+  // The solver interface the controller uses: solve(budget, warm) takes z as
+  // the primal start always; warm = true also starts from the multipliers
+  // (and a small barrier), warm = false lets Ipopt initialize them. Solve at
+  // one pose, shift the solution by one interval as the controller does,
+  // then solve from a disturbed pose three ways.
+  const MpcSettings s = mocap_settings();
+  const std::vector<Obstacle> obs{{2.5, 0.0, 0.3}};
+  const GoalReference goal(3.8, -2.0, -1.5);
+  auto model = std::make_shared<UnicycleModel>(s.ocp.dt_s, s.substeps);
+  struct Start {
+    std::vector<double> z, lambda, zl, zu;
+  };
+  Ocp ocp(model, s.ocp, obs);
+  const OcpLayout& L = ocp.layout();
+  for (int k = 0; k <= L.N; ++k) ocp.refs()[k] = goal.at(0.25 * k);
+  auto cold_z = [&](const double* x0) {
+    std::vector<double> z(L.n_vars(), 0.0);
+    for (int k = 0; k <= L.N; ++k) std::copy(x0, x0 + L.nx, &z[L.x(k)]);
+    ocp.init_slacks(z.data());
+    return z;
+  };
+  const double p0[3] = {1.15, 1.55, 0.02};
+  Start solved;
+  {
+    IpoptSolver solver(ocp, s.solver);
+    ocp.set_initial_state(p0);
+    solver.z() = cold_z(p0);
+    REQUIRE(solver.solve(std::numeric_limits<double>::infinity(), false).status == SolveStatus::Converged);
+    solved = {solver.z(), solver.lambda(), solver.z_lower(), solver.z_upper()};
+  }
+  // Shift by one interval (as MpcController::warm_start does, which is
+  // private): node k <- node k+1 (the last node propagated with
+  // the last control), multipliers with their rows.
+  Start shifted = solved;
+  for (int k = 0; k < L.N; ++k) {
+    const int src = k + 1;
+    std::copy(&solved.z[L.x(src)], &solved.z[L.x(src)] + L.nx, &shifted.z[L.x(k)]);
+    std::copy(&solved.zl[L.x(src)], &solved.zl[L.x(src)] + L.nx, &shifted.zl[L.x(k)]);
+    std::copy(&solved.zu[L.x(src)], &solved.zu[L.x(src)] + L.nx, &shifted.zu[L.x(k)]);
+    const int usrc = std::min(src, L.N - 1);
+    std::copy(&solved.z[L.u(usrc)], &solved.z[L.u(usrc)] + L.nu, &shifted.z[L.u(k)]);
+    std::copy(&solved.zl[L.u(usrc)], &solved.zl[L.u(usrc)] + L.nu, &shifted.zl[L.u(k)]);
+    std::copy(&solved.zu[L.u(usrc)], &solved.zu[L.u(usrc)] + L.nu, &shifted.zu[L.u(k)]);
+    std::copy(&solved.lambda[L.g_dyn(usrc)], &solved.lambda[L.g_dyn(usrc)] + L.nx, &shifted.lambda[L.g_dyn(k)]);
+    if (k >= 1)
+      for (int j = 0; j < L.n_obstacles; ++j) {
+        shifted.lambda[L.g_obs(k, j)] = solved.lambda[L.g_obs(src, j)];
+        if (L.slacks) {
+          shifted.zl[L.s(k, j)] = solved.zl[L.s(src, j)];
+          shifted.zu[L.s(k, j)] = solved.zu[L.s(src, j)];
+        }
+      }
+  }
+  model->step(&shifted.z[L.x(L.N - 1)], &shifted.z[L.u(L.N - 1)], &shifted.z[L.x(L.N)]);
+  // Disturbed: 3 cm, 2 cm and 0.05 rad off where the plan put the robot.
+  const double p1[3] = {solved.z[L.x(1)] + 0.03, solved.z[L.x(1) + 1] - 0.02, solved.z[L.x(1) + 2] + 0.05};
+  std::copy(p1, p1 + 3, &shifted.z[L.x(0)]);
+  ocp.init_slacks(shifted.z.data());
+
+  auto solve_from = [&](const Start& start, bool warm) {
+    IpoptSolver solver(ocp, s.solver);
+    ocp.set_initial_state(p1);
+    solver.z() = start.z;
+    if (warm) {
+      solver.lambda() = start.lambda;
+      solver.z_lower() = start.zl;
+      solver.z_upper() = start.zu;
+    }
+    return solver.solve(std::numeric_limits<double>::infinity(), warm);
+  };
+  const Start cold{cold_z(p1), {}, {}, {}};
+  const SolveReport c = solve_from(cold, false), primal = solve_from(shifted, false), dual = solve_from(shifted, true);
+  INFO("iterations: cold " << c.iterations << ", primal-only " << primal.iterations << ", primal-dual "
+                           << dual.iterations);
+  REQUIRE(c.status == SolveStatus::Converged);
+  REQUIRE(primal.status == SolveStatus::Converged);
+  REQUIRE(dual.status == SolveStatus::Converged);
+  CHECK(primal.cost == Approx(c.cost).epsilon(1e-6));
+  CHECK(dual.cost == Approx(c.cost).epsilon(1e-6));
+  // Measured: cold 29, primal-only 13, primal-dual 9 (no budget: the same on
+  // any machine). The multipliers are worth something beyond the primal point,
+  // and the primal point beyond a cold start.
+  CHECK(dual.iterations < primal.iterations);
+  CHECK(primal.iterations < c.iterations);
+  CHECK(dual.iterations * 2 <= c.iterations);
 }
 
 TEST_CASE("A failed solve is never applied: checked replay of the plan, else brake") {
