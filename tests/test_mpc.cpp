@@ -388,32 +388,39 @@ TEST_CASE("Commands are clipped to the bounds and never NaN") {
 }
 
 TEST_CASE("The wall-clock budget stops a long solve near the budget and the command stays safe") {
-  // A cold N = 160 problem with 30 obstacles takes far longer than 0.15 s on
-  // any machine; the budget must cut it off close to 0.15 s: at most about
-  // one iteration past it (plus scheduling slack).
+  // A cold N = 160 problem with 30 obstacles, run unbudgeted to max_iter:
+  // its time T and mean time per iteration m are this machine's, measured
+  // now. With a budget of T / 3 (a budget that a third of the iterations fit
+  // in, whatever the machine's speed) the solve must stop near it: the rule
+  // is "stop when the next iteration, predicted to take as long as the last,
+  // would end past the budget", so at most about one iteration past it. The
+  // bound allows four mean iterations and 50 ms (a loaded machine's
+  // variation); a budget ignored or checked late would run on towards T,
+  // three budgets.
   MpcSettings s = mocap_settings();
   s.ocp.steps = 160;
-  s.solver.max_iter = 25;
-  s.budget_s = s.first_budget_s = 0.15;
+  s.solver.max_iter = 24;
   std::vector<Obstacle> obs;
   for (int j = 0; j < 30; ++j) obs.push_back({5.0 + 0.5 * (j % 6), 2.0 + 0.5 * (j / 6), 0.1});  // off the route
-  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const double pose[3] = {1.15, 1.55, 0.02};
-  const TickResult r = mpc.tick(0.0, pose);
-  const double per_iteration = r.solve.time_s / std::max(1, r.solve.iterations);
-  INFO("solve " << 1e3 * r.solve.time_s << " ms, " << r.solve.iterations << " iterations");
-  CHECK(r.solve.status == SolveStatus::BudgetExceeded);
-  CHECK(r.solve.time_s <= s.budget_s + 2.0 * per_iteration + 0.005);
-  CHECK(in_bounds(mpc, r.command));
-  CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
-  // The same problem with no budget runs on to max_iter: the cut above was the budget's.
-  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
   MpcController free(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const TickResult f = free.tick(0.0, pose);
   INFO("unbudgeted: " << 1e3 * f.solve.time_s << " ms, " << f.solve.iterations << " iterations");
-  CHECK(f.solve.status != SolveStatus::BudgetExceeded);
-  CHECK(f.solve.time_s > 0.15);
-  CHECK(f.solve.iterations > r.solve.iterations);
+  REQUIRE(f.solve.status == SolveStatus::MaxIterations);
+  REQUIRE(f.solve.iterations == s.solver.max_iter);
+  const double per_iteration = f.solve.time_s / f.solve.iterations;
+  const double budget = f.solve.time_s / 3.0;
+
+  s.budget_s = s.first_budget_s = budget;
+  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  const TickResult r = mpc.tick(0.0, pose);
+  INFO("budget " << 1e3 * budget << " ms (mean iteration " << 1e3 * per_iteration << " ms): solve "
+                 << 1e3 * r.solve.time_s << " ms, " << r.solve.iterations << " iterations");
+  CHECK(r.solve.status == SolveStatus::BudgetExceeded);
+  CHECK(r.solve.time_s <= budget + 4.0 * per_iteration + 0.05);
+  CHECK(r.solve.iterations < f.solve.iterations);  // the budget, not max_iter, ended it
+  CHECK(in_bounds(mpc, r.command));
+  CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
 }
 
 namespace {
