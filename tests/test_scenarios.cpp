@@ -2,6 +2,8 @@
 // perfect plant integrated every millisecond, scored as SCENARIOS.md defines.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "config/config.hpp"
@@ -68,10 +70,15 @@ void check_track(const std::string& id) {
   CHECK(sim::score_timing(r.log).fallbacks == 0);
 }
 
+// Where the goal (point task) or the centre (circle) of a scenario is.
+std::array<double, 2> task_origin(const config::Config& c) {
+  if (c.task.type == config::TaskConfig::Type::Point) return {c.task.goal[0], c.task.goal[1]};
+  return {c.task.center[0], c.task.center[1]};
+}
+
 // The same scenario moved so that its goal or centre sits at the origin.
 config::Config shifted_to_origin(config::Config c) {
-  const double ox = c.task.type == config::TaskConfig::Type::Point ? c.task.goal[0] : c.task.center[0];
-  const double oy = c.task.type == config::TaskConfig::Type::Point ? c.task.goal[1] : c.task.center[1];
+  const auto [ox, oy] = task_origin(c);
   c.task.goal[0] -= ox;
   c.task.goal[1] -= oy;
   c.task.center[0] -= ox;
@@ -83,6 +90,27 @@ config::Config shifted_to_origin(config::Config c) {
     o.y -= oy;
   }
   return c;
+}
+
+// Largest difference over a run between two runs' true paths (b moved by
+// (ox, oy)) and their commands, tick by tick.
+struct RunDiff {
+  double pos = 0, theta = 0, cmd = 0;
+  std::size_t ticks = 0;
+};
+RunDiff compare(const Run& a, const Run& b, double ox, double oy) {
+  RunDiff d;
+  d.ticks = std::min(a.log.ticks.size(), b.log.ticks.size());
+  REQUIRE(a.log.ticks.size() == b.log.ticks.size());
+  for (std::size_t i = 0; i < d.ticks; ++i) {
+    const auto& ta = a.log.ticks[i];
+    const auto& tb = b.log.ticks[i];
+    d.pos = std::max(d.pos, std::hypot(ta.truth.x - (tb.truth.x + ox), ta.truth.y - (tb.truth.y + oy)));
+    d.theta = std::max(d.theta, std::fabs(wrap_angle(ta.truth.theta - tb.truth.theta)));
+    d.cmd = std::max({d.cmd, std::fabs(ta.result.command.v - tb.result.command.v),
+                      std::fabs(ta.result.command.omega - tb.result.command.omega)});
+  }
+  return d;
 }
 
 }  // namespace
@@ -121,18 +149,45 @@ TEST_CASE("Plain thesis cost (no stabilizer) stalls on ps-obst, as the thesis's 
 }
 
 TEST_CASE("DGPS scenarios give the same result at real coordinates and at the origin") {
+  // Translation invariance: moved so that its goal (centre) is at the origin,
+  // a scenario must drive the same path, tick by tick, to well below the
+  // figures it is scored on (the final error, ~5e-5 m; the second-lap RMS,
+  // ~4e-10 m): every tolerance here is below 1 % of the figure it guards.
+  // Measured: paths within 1e-11 m (ps-dgps) and 6e-13 m (tt-dgps), RMS
+  // within 4e-14.
   {
     const config::Config c = load("ps-dgps");
-    const sim::PointScore a = point(run(c)), b = point(run(shifted_to_origin(c)));
-    CHECK(a.err_x == Approx(b.err_x).margin(2e-4));
-    CHECK(a.err_y == Approx(b.err_y).margin(2e-4));
-    CHECK(a.err_theta == Approx(b.err_theta).margin(2e-4));
+    const auto [ox, oy] = task_origin(c);
+    const Run ra = run(c), rb = run(shifted_to_origin(c));
+    const sim::PointScore a = point(ra), b = point(rb);
+    const RunDiff d = compare(ra, rb, ox, oy);
+    INFO("ps-dgps final error x " << a.err_x << " / " << b.err_x << ", y " << a.err_y << " / " << b.err_y
+                                  << ", theta " << a.err_theta << " / " << b.err_theta << "; largest path difference "
+                                  << d.pos << " m, " << d.theta << " rad, command " << d.cmd << " over " << d.ticks
+                                  << " ticks");
+    CHECK(d.ticks > 100);
+    CHECK(d.pos <= 1e-9);
+    CHECK(d.theta <= 1e-9);
+    CHECK(d.cmd <= 1e-9);
+    CHECK(std::fabs(a.err_x - b.err_x) <= 1e-9);
+    CHECK(std::fabs(a.err_y - b.err_y) <= 1e-9);
+    CHECK(std::fabs(a.err_theta - b.err_theta) <= 1e-12);
   }
   {
     const config::Config c = load("tt-dgps");
-    const sim::TrackScore a = track(run(c)), b = track(run(shifted_to_origin(c)));
-    CHECK(std::hypot(a.rms_x, a.rms_y) <= 1e-5);
-    CHECK(std::hypot(b.rms_x, b.rms_y) <= 1e-5);
-    CHECK(a.rms_theta == Approx(b.rms_theta).margin(1e-5));
+    const auto [ox, oy] = task_origin(c);
+    const Run ra = run(c), rb = run(shifted_to_origin(c));
+    const sim::TrackScore a = track(ra), b = track(rb);
+    const RunDiff d = compare(ra, rb, ox, oy);
+    INFO("tt-dgps RMS x " << a.rms_x << " / " << b.rms_x << ", y " << a.rms_y << " / " << b.rms_y << ", theta "
+                          << a.rms_theta << " / " << b.rms_theta << "; largest path difference " << d.pos << " m, "
+                          << d.theta << " rad, command " << d.cmd << " over " << d.ticks << " ticks");
+    CHECK(d.ticks > 100);
+    CHECK(d.pos <= 1e-9);
+    CHECK(d.theta <= 1e-9);
+    CHECK(d.cmd <= 1e-9);
+    CHECK(std::fabs(a.rms_x - b.rms_x) <= 1e-12);
+    CHECK(std::fabs(a.rms_y - b.rms_y) <= 1e-12);
+    CHECK(std::fabs(a.rms_theta - b.rms_theta) <= 1e-12);
   }
 }
