@@ -141,11 +141,44 @@ TEST_CASE("tt-obst leaves the circle for the obstacle, stays clear and rejoins")
 }
 
 TEST_CASE("Plain thesis cost (no stabilizer) stalls on ps-obst, as the thesis's did") {
+  // Brockett's obstruction with the plain cost (README, "Stabilizing
+  // ingredient"): the robot drives most of the way, turns to the goal's
+  // heading and stops beside the goal, at a purely lateral offset, where a
+  // turn to correct it would cost more than it gains. Measured (lockstep,
+  // the same on any machine): 0.4376 m across the goal heading, 1e-9 m
+  // along it, heading error 1e-9 rad, at rest. A robot that never moved, one
+  // still creeping on, one that reached the goal or stopped short of it fails.
   config::Config c = load("ps-obst");
   c.stabilizer = "none";
-  const sim::PointScore s = point(run(c));
-  INFO("plain-cost final error x " << s.err_x << " y " << s.err_y);
-  CHECK(std::hypot(s.err_x, s.err_y) > 0.05);
+  const Run r = run(c);
+  const auto& g = r.cfg.task.goal;
+  const double start_dist = std::hypot(c.sim.start[0] - g[0], c.sim.start[1] - g[1]);
+  const sim::PlantState& f = r.log.final_state;
+  const double ex = f.x - g[0], ey = f.y - g[1];
+  // The offset in the goal's frame: along its heading and across it.
+  const double along = std::cos(g[2]) * ex + std::sin(g[2]) * ey;
+  const double across = -std::sin(g[2]) * ex + std::cos(g[2]) * ey;
+  // Stalled: over the last 20 s of the run the robot did not move.
+  REQUIRE(r.log.ticks.size() > 100);
+  const double t_end = r.log.ticks.back().truth.t;
+  double moved_late = 0.0;
+  const sim::PlantState* ref = nullptr;
+  for (const auto& row : r.log.ticks) {
+    if (row.truth.t < t_end - 20.0) continue;
+    if (!ref) ref = &row.truth;
+    moved_late = std::max(moved_late, std::hypot(row.truth.x - ref->x, row.truth.y - ref->y));
+  }
+  INFO("start " << start_dist << " m from the goal, final offset along " << along << " across " << across
+                << " theta " << wrap_angle(f.theta - g[2]) << "; moved " << moved_late
+                << " m in the last 20 s, final v " << f.v << " omega " << f.omega);
+  CHECK(std::hypot(ex, ey) < 0.2 * start_dist);           // it drove most of the way (4.6 m)
+  CHECK(std::fabs(across) == Approx(0.4376).margin(0.005)); // and stopped beside the goal, where measured
+  CHECK(std::fabs(along) < 1e-3);                          // not short of it, nor past it
+  CHECK(std::fabs(wrap_angle(f.theta - g[2])) < 1e-3);     // facing the goal's way
+  CHECK(moved_late < 1e-6);                                // at rest: a stall, not a slow approach
+  CHECK(std::fabs(f.v) < 1e-6);
+  CHECK(std::fabs(f.omega) < 1e-6);
+  CHECK(r.log.commands_in_bounds);
 }
 
 TEST_CASE("DGPS scenarios give the same result at real coordinates and at the origin") {
