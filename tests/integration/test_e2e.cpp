@@ -4,6 +4,7 @@
 
 #include <signal.h>
 
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -76,34 +77,40 @@ TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m, scored by
   CHECK(std::hypot(std::stod(ref[10][1]) - 0.3301, std::stod(ref[10][2]) + 0.4489) == Approx(1.5).epsilon(1e-6));
 }
 
-TEST_CASE("End to end: the fake robot is killed and restarted mid-run, nmpcd reconnects and resumes") {
+TEST_CASE("End to end: the fake robot is killed and restarted mid-run on a circle, task time goes on") {
+  // tt-mocap: a circle, whose reference depends on task time. The bridge is
+  // killed after 100 ticks (20 s) and a new one starts with its clock at 0 and
+  // the robot back at the start pose. nmpcd's controller time must go on
+  // across the reconnect: the reference continues from where it was (a task
+  // time restarted at 0 would put it back at the circle's start point, 3 rad
+  // behind), and the robot is driven onto it.
   TempDir dir;
   const int rp = free_port(), cp = free_port();
-  const std::string cfg = write_config(dir.path, "ps-mocap.json", "ps-mocap", rp, cp);
+  const std::string cfg = write_config(dir.path, "tt-mocap.json", "tt-mocap", rp, cp,
+                                       {{"telemetry", {{"csv", "telemetry.csv"}}}});
   auto robot = std::make_unique<Process>(
       std::vector<std::string>{binary("nmpc-fake-robot"), "--config", cfg, "--duration", "100000",
                                "--trajectory-csv", dir.path + "/truth1.csv"},
       dir.path + "/robot1.log");
   std::this_thread::sleep_for(100ms);
   Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
-  // Let it drive for 50 ticks (however long this machine takes), then kill the bridge hard.
+  // Let it drive for 100 ticks (however long this machine takes), then kill the bridge hard.
   const auto w0 = Clock::now();
-  while (read_csv(dir.path + "/truth1.csv").size() < 50 && ms_since(w0) < 60000) std::this_thread::sleep_for(10ms);
-  INFO("waited " << ms_since(w0) << " ms for 50 rows of the true path");
-  REQUIRE(read_csv(dir.path + "/truth1.csv").size() >= 50);
+  while (read_csv(dir.path + "/truth1.csv").size() < 100 && ms_since(w0) < 60000) std::this_thread::sleep_for(10ms);
+  INFO("waited " << ms_since(w0) << " ms for 100 rows of the true path");
+  REQUIRE(read_csv(dir.path + "/truth1.csv").size() >= 100);
   robot->signal(SIGKILL);
   robot->wait(5s);
   robot.reset();
   std::this_thread::sleep_for(300ms);
-  // A new bridge on the same port: nmpcd must reconnect and drive it to the end.
-  const auto t0 = Clock::now();
-  Process robot2({binary("nmpc-fake-robot"), "--config", cfg, "--duration", "20", "--summary-json",
-                  dir.path + "/summary2.json"},
+  // A new bridge on the same port, 60 s of robot time (300 ticks).
+  Process robot2({binary("nmpc-fake-robot"), "--config", cfg, "--duration", "60", "--summary-json",
+                  dir.path + "/summary2.json", "--trajectory-csv", dir.path + "/truth2.csv"},
                  dir.path + "/robot2.log");
   REQUIRE(robot2.wait(120s) == std::optional<int>(0));
-  INFO("restart to end of an 80-tick run: " << ms_since(t0) << " ms");
   const json s = json::parse(slurp(dir.path + "/summary2.json"));
-  CHECK(s["ticks"] == 80);
+  INFO(s.dump());
+  CHECK(s["ticks"] == 300);
   CHECK(s["out_of_bounds"] == 0);
   CHECK(s["stops"] == 0);
   CHECK(nmpcd.running());
@@ -113,6 +120,41 @@ TEST_CASE("End to end: the fake robot is killed and restarted mid-run, nmpcd rec
   api.send(R"({"cmd": "state"})" "\n");
   const json st = json::parse(api.line(5s).value_or("{}"));
   CHECK(st["connections"] == 2);
+  nmpcd.signal(SIGTERM);
+  REQUIRE(nmpcd.wait(5s) == std::optional<int>(0));
+
+  // Telemetry rows: robot time t (column 0) goes back to 0 at the restart.
+  const auto rows = read_csv(dir.path + "/telemetry.csv");
+  std::size_t restart = 0;
+  for (std::size_t i = 1; i < rows.size(); ++i)
+    if (std::stod(rows[i][0]) < std::stod(rows[i - 1][0])) restart = i;
+  REQUIRE(restart >= 100);
+  REQUIRE(rows.size() - restart == 300);
+  auto ref_of = [&](std::size_t i) { return std::array<double, 2>{std::stod(rows[i][6]), std::stod(rows[i][7])}; };
+  const auto before = ref_of(restart - 1), after = ref_of(restart);
+  const double ref_jump = std::hypot(after[0] - before[0], after[1] - before[1]);
+  // The circle's own reference at the controller time nmpcd should be at:
+  // robot 1's clock from 0, then on from its last tick by one dt.
+  const CircleReference ref(0.3301, -0.4489, 1.5, 0.15);
+  const double dt = 0.2, t_kill = std::stod(rows[restart - 1][0]);
+  const std::size_t last = rows.size() - 1;
+  const double t_last = t_kill + dt + (std::stod(rows[last][0]) - std::stod(rows[restart][0]));
+  const RefPoint want = ref.at(t_last);
+  const auto got = ref_of(last);
+  // Tracking after the restart: the true pose at the end against the reference.
+  const auto truth = read_csv(dir.path + "/truth2.csv");
+  REQUIRE(!truth.empty());
+  const double x = std::stod(truth.back()[1]), y = std::stod(truth.back()[2]);
+  const auto& end_row = rows[last];
+  INFO("reference moved " << ref_jump << " m across the restart; at the end, controller t " << t_last
+                          << ": reference (" << got[0] << ", " << got[1] << ") vs the circle's (" << want.x << ", "
+                          << want.y << "), robot-frame error " << end_row[11] << ", " << end_row[12]);
+  CHECK(ref_jump <= 1.5 * 0.15 * dt + 1e-3);  // one dt of the circle: 4.5 cm
+  CHECK(std::hypot(got[0] - want.x, got[1] - want.y) <= 1e-6);
+  CHECK(std::hypot(std::stod(end_row[11]), std::stod(end_row[12])) <= 1e-3);
+  // truth2's last row: the true state at the last STATUS's time.
+  CHECK(std::stod(truth.back()[0]) == Approx(std::stod(rows[last][0])).margin(1e-3));
+  CHECK(std::hypot(x - want.x, y - want.y) <= 1e-3);
 }
 
 TEST_CASE("End to end, real-time clock: a STATUS every dt of wall time, each answered") {
