@@ -172,14 +172,14 @@ TEST_CASE("End to end, real-time clock: a STATUS every dt of wall time, each ans
   const json s = json::parse(slurp(dir.path + "/summary.json"));
   INFO(s.dump() << " in " << wall_ms << " ms");
   CHECK(s["ticks"] == 15);  // 3 s at dt = 0.2 s
-  CHECK(wall_ms > 2500);     // it really ran against the wall clock
-  CHECK(wall_ms < 6000);
+  CHECK(wall_ms > 2500);     // it really ran against the wall clock (no upper bound: that is the machine's speed)
   CHECK(s["out_of_bounds"] == 0);
   CHECK(s["stops"] == 0);
-  // Every STATUS got exactly one reply: a CMD (no STOP), counted at both ends.
-  // (At most 14, at t = 0.2 ... 2.8 s; fewer when nmpcd connects late on a slow machine.)
-  CHECK(s["statuses"].get<int>() >= 10);
-  CHECK(s["cmds"] == s["statuses"]);
+  // Every STATUS got exactly one reply, counted at both ends: the robot's
+  // replies (CMD + STOP) equal its STATUS lines, and nmpcd ticked once for each.
+  // (How many were sent depends on when nmpcd connected: at most 14.)
+  CHECK(s["statuses"].get<int>() >= 1);
+  CHECK(s["cmds"].get<int>() + s["stops"].get<int>() == s["statuses"].get<int>());
   Conn api = Conn::connect(cp, 5s);
   REQUIRE(api.ok());
   api.send(R"({"cmd": "state"})" "\n");
@@ -187,6 +187,51 @@ TEST_CASE("End to end, real-time clock: a STATUS every dt of wall time, each ans
   CHECK(st["ticks"] == s["statuses"]);
   // (Whether the robot got far in 3 s depends on how fast this machine solves:
   // a sanitizer build under load answers most ticks by the deadline.)
+}
+
+TEST_CASE("End to end, real-time clock, scripted bridge: every STATUS gets exactly one reply, its own, in order") {
+  // A STATUS every dt of wall time, as a robot sends them; every line nmpcd
+  // sends is read and matched to the STATUS it answers (the echoed t). The
+  // reply deadline (0.12 s) is well inside dt, so no STATUS is overtaken.
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"reply_deadline_s", 0.12}, {"status_timeout_s", 30.0}}},
+                  {"solver", {{"budget_s", 0.05}}}},
+             "tt-mocap");
+  sim::Plant plant({}, 0.3301, -0.4489, 0.0);
+  const double dt = 0.2;
+  const int n = 15;
+  std::vector<std::string> replies;
+  auto take = [&](const std::optional<std::string>& l) {
+    if (!l) return;
+    replies.push_back(*l);
+    const auto m = protocol::parse_nmpcd_line(*l);
+    if (const auto* c = std::get_if<protocol::Cmd>(&m)) plant.command(c->v, c->omega);
+  };
+  const auto start = Clock::now();
+  for (int k = 0; k < n; ++k) {
+    const auto send_at = start + std::chrono::milliseconds(static_cast<int>(1000 * dt * k));
+    while (Clock::now() < send_at)
+      take(s.link.line(std::chrono::duration_cast<std::chrono::milliseconds>(send_at - Clock::now()) + 1ms));
+    if (k > 0) plant.advance(dt);
+    const sim::PlantState m = plant.truth();
+    char line[160];
+    std::snprintf(line, sizeof line, "STATUS %.1f %.9f %.9f %.9f %.6f %.6f\n", 1 + k * dt, m.x, m.y, m.theta, m.v,
+                  m.omega);
+    s.link.send(line);
+  }
+  while (auto l = s.link.line(1s)) take(l);  // the last reply, and anything extra
+  INFO(replies.size() << " lines from nmpcd for " << n << " STATUS lines");
+  CHECK(replies.size() == static_cast<std::size_t>(n));
+  for (std::size_t k = 0; k < replies.size(); ++k) {
+    char head[32];
+    std::snprintf(head, sizeof head, "CMD %.1f ", 1 + k * dt);
+    INFO("reply " << k << ": " << replies[k]);
+    CHECK(replies[k].rfind(head, 0) == 0);
+  }
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const json st = json::parse(api.line(5s).value_or("{}"));
+  CHECK(st["ticks"] == n);
 }
 
 TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a CMD") {
