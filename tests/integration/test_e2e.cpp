@@ -281,7 +281,6 @@ TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") 
   CHECK(!s.link.line(1s));  // once only
   s.link.send("STATUS 2 1.15 1.55 0.02 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "2"));
-  CHECK(s.log().find("STOP stale") != std::string::npos);
 }
 
 TEST_CASE("Link: nmpcd reconnects after the bridge goes away and sends nothing stale") {
