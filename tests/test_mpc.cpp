@@ -3,6 +3,9 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
 #include <cstdio>
 #include <fstream>
 #include <limits>
@@ -55,19 +58,121 @@ TEST_CASE("Goal heading is unwrapped against the measured heading") {
   CHECK(r2.command.v == Approx(r.command.v).margin(1e-6));
 }
 
-TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations") {
-  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5));
+TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations from a disturbed pose") {
+  // The robot is not where the plan predicted (3 cm, 2 cm and 0.05 rad off,
+  // a pose the plan never contained): the shifted plan is a start to repair,
+  // not a solution. The warm-started second tick must still need far fewer
+  // Ipopt iterations than a cold solve of the very same problem.
+  const std::vector<Obstacle> obs{{2.5, 0.0, 0.3}};
+  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   double pose[3] = {1.15, 1.55, 0.02};
   const TickResult first = mpc.tick(0.0, pose);
   REQUIRE(first.status == TickStatus::Solved);
-  // Move the robot to where the plan predicted and tick one interval later.
   const double* x1 = mpc.plan_state(1);
-  pose[0] = x1[0];
-  pose[1] = x1[1];
-  pose[2] = x1[2];
-  const TickResult second = mpc.tick(0.25, pose);
-  REQUIRE(second.status == TickStatus::Solved);
-  CHECK(second.solve.iterations * 2 <= first.solve.iterations);
+  pose[0] = x1[0] + 0.03;
+  pose[1] = x1[1] - 0.02;
+  pose[2] = x1[2] + 0.05;
+  const TickResult warm = mpc.tick(0.25, pose);
+  REQUIRE(warm.status == TickStatus::Solved);
+  // The same problem (pose, goal, obstacles; a point goal does not depend on
+  // task time), solved cold by a controller that has no plan.
+  MpcController fresh(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  const TickResult cold = fresh.tick(0.25, pose);
+  REQUIRE(cold.status == TickStatus::Solved);
+  INFO("iterations: first " << first.solve.iterations << ", warm " << warm.solve.iterations << ", cold "
+                            << cold.solve.iterations);
+  CHECK(warm.solve.cost == Approx(cold.solve.cost).epsilon(1e-6));  // one optimum, two starts
+  CHECK(warm.command.v == Approx(cold.command.v).margin(1e-5));
+  CHECK(warm.command.omega == Approx(cold.command.omega).margin(1e-5));
+  CHECK(warm.solve.iterations * 2 <= cold.solve.iterations);
+}
+
+TEST_CASE("From a disturbed pose primal-dual warm start beats primal-only and cold start by Ipopt iterations") {
+  // The solver interface the controller uses: solve(budget, warm) takes z as
+  // the primal start always; warm = true also starts from the multipliers
+  // (and a small barrier), warm = false lets Ipopt initialize them. Solve at
+  // one pose, shift the solution by one interval as the controller does,
+  // then solve from a disturbed pose three ways.
+  const MpcSettings s = mocap_settings();
+  const std::vector<Obstacle> obs{{2.5, 0.0, 0.3}};
+  const GoalReference goal(3.8, -2.0, -1.5);
+  auto model = std::make_shared<UnicycleModel>(s.ocp.dt_s, s.substeps);
+  struct Start {
+    std::vector<double> z, lambda, zl, zu;
+  };
+  Ocp ocp(model, s.ocp, obs);
+  const OcpLayout& L = ocp.layout();
+  for (int k = 0; k <= L.N; ++k) ocp.refs()[k] = goal.at(0.25 * k);
+  auto cold_z = [&](const double* x0) {
+    std::vector<double> z(L.n_vars(), 0.0);
+    for (int k = 0; k <= L.N; ++k) std::copy(x0, x0 + L.nx, &z[L.x(k)]);
+    ocp.init_slacks(z.data());
+    return z;
+  };
+  const double p0[3] = {1.15, 1.55, 0.02};
+  Start solved;
+  {
+    IpoptSolver solver(ocp, s.solver);
+    ocp.set_initial_state(p0);
+    solver.z() = cold_z(p0);
+    REQUIRE(solver.solve(std::numeric_limits<double>::infinity(), false).status == SolveStatus::Converged);
+    solved = {solver.z(), solver.lambda(), solver.z_lower(), solver.z_upper()};
+  }
+  // Shift by one interval (as MpcController::warm_start does, which is
+  // private): node k <- node k+1 (the last node propagated with
+  // the last control), multipliers with their rows.
+  Start shifted = solved;
+  for (int k = 0; k < L.N; ++k) {
+    const int src = k + 1;
+    std::copy(&solved.z[L.x(src)], &solved.z[L.x(src)] + L.nx, &shifted.z[L.x(k)]);
+    std::copy(&solved.zl[L.x(src)], &solved.zl[L.x(src)] + L.nx, &shifted.zl[L.x(k)]);
+    std::copy(&solved.zu[L.x(src)], &solved.zu[L.x(src)] + L.nx, &shifted.zu[L.x(k)]);
+    const int usrc = std::min(src, L.N - 1);
+    std::copy(&solved.z[L.u(usrc)], &solved.z[L.u(usrc)] + L.nu, &shifted.z[L.u(k)]);
+    std::copy(&solved.zl[L.u(usrc)], &solved.zl[L.u(usrc)] + L.nu, &shifted.zl[L.u(k)]);
+    std::copy(&solved.zu[L.u(usrc)], &solved.zu[L.u(usrc)] + L.nu, &shifted.zu[L.u(k)]);
+    std::copy(&solved.lambda[L.g_dyn(usrc)], &solved.lambda[L.g_dyn(usrc)] + L.nx, &shifted.lambda[L.g_dyn(k)]);
+    if (k >= 1)
+      for (int j = 0; j < L.n_obstacles; ++j) {
+        shifted.lambda[L.g_obs(k, j)] = solved.lambda[L.g_obs(src, j)];
+        if (L.slacks) {
+          shifted.zl[L.s(k, j)] = solved.zl[L.s(src, j)];
+          shifted.zu[L.s(k, j)] = solved.zu[L.s(src, j)];
+        }
+      }
+  }
+  model->step(&shifted.z[L.x(L.N - 1)], &shifted.z[L.u(L.N - 1)], &shifted.z[L.x(L.N)]);
+  // Disturbed: 3 cm, 2 cm and 0.05 rad off where the plan put the robot.
+  const double p1[3] = {solved.z[L.x(1)] + 0.03, solved.z[L.x(1) + 1] - 0.02, solved.z[L.x(1) + 2] + 0.05};
+  std::copy(p1, p1 + 3, &shifted.z[L.x(0)]);
+  ocp.init_slacks(shifted.z.data());
+
+  auto solve_from = [&](const Start& start, bool warm) {
+    IpoptSolver solver(ocp, s.solver);
+    ocp.set_initial_state(p1);
+    solver.z() = start.z;
+    if (warm) {
+      solver.lambda() = start.lambda;
+      solver.z_lower() = start.zl;
+      solver.z_upper() = start.zu;
+    }
+    return solver.solve(std::numeric_limits<double>::infinity(), warm);
+  };
+  const Start cold{cold_z(p1), {}, {}, {}};
+  const SolveReport c = solve_from(cold, false), primal = solve_from(shifted, false), dual = solve_from(shifted, true);
+  INFO("iterations: cold " << c.iterations << ", primal-only " << primal.iterations << ", primal-dual "
+                           << dual.iterations);
+  REQUIRE(c.status == SolveStatus::Converged);
+  REQUIRE(primal.status == SolveStatus::Converged);
+  REQUIRE(dual.status == SolveStatus::Converged);
+  CHECK(primal.cost == Approx(c.cost).epsilon(1e-6));
+  CHECK(dual.cost == Approx(c.cost).epsilon(1e-6));
+  // Measured: cold 29, primal-only 13, primal-dual 9 (no budget: the same on
+  // any machine). The multipliers are worth something beyond the primal point,
+  // and the primal point beyond a cold start.
+  CHECK(dual.iterations < primal.iterations);
+  CHECK(primal.iterations < c.iterations);
+  CHECK(dual.iterations * 2 <= c.iterations);
 }
 
 TEST_CASE("A failed solve is never applied: checked replay of the plan, else brake") {
@@ -283,64 +388,124 @@ TEST_CASE("Commands are clipped to the bounds and never NaN") {
 }
 
 TEST_CASE("The wall-clock budget stops a long solve near the budget and the command stays safe") {
-  // A cold N = 160 problem with 30 obstacles takes far longer than 0.15 s on
-  // any machine; the budget must cut it off close to 0.15 s: at most about
-  // one iteration past it (plus scheduling slack).
+  // A cold N = 160 problem with 30 obstacles, run unbudgeted to max_iter:
+  // its time T and mean time per iteration m are this machine's, measured
+  // now. With a budget of T / 3 (a budget that a third of the iterations fit
+  // in, whatever the machine's speed) the solve must stop near it: the rule
+  // is "stop when the next iteration, predicted to take as long as the last,
+  // would end past the budget", so at most about one iteration past it. The
+  // bound allows four mean iterations and 50 ms (a loaded machine's
+  // variation); a budget ignored or checked late would run on towards T,
+  // three budgets.
   MpcSettings s = mocap_settings();
   s.ocp.steps = 160;
-  s.solver.max_iter = 25;
-  s.budget_s = s.first_budget_s = 0.15;
+  s.solver.max_iter = 24;
   std::vector<Obstacle> obs;
   for (int j = 0; j < 30; ++j) obs.push_back({5.0 + 0.5 * (j % 6), 2.0 + 0.5 * (j / 6), 0.1});  // off the route
-  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const double pose[3] = {1.15, 1.55, 0.02};
-  const TickResult r = mpc.tick(0.0, pose);
-  const double per_iteration = r.solve.time_s / std::max(1, r.solve.iterations);
-  INFO("solve " << 1e3 * r.solve.time_s << " ms, " << r.solve.iterations << " iterations");
-  CHECK(r.solve.status == SolveStatus::BudgetExceeded);
-  CHECK(r.solve.time_s <= s.budget_s + 2.0 * per_iteration + 0.005);
-  CHECK(in_bounds(mpc, r.command));
-  CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
-  // The same problem with no budget runs on to max_iter: the cut above was the budget's.
-  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
   MpcController free(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const TickResult f = free.tick(0.0, pose);
   INFO("unbudgeted: " << 1e3 * f.solve.time_s << " ms, " << f.solve.iterations << " iterations");
-  CHECK(f.solve.status != SolveStatus::BudgetExceeded);
-  CHECK(f.solve.time_s > 0.15);
-  CHECK(f.solve.iterations > r.solve.iterations);
+  REQUIRE(f.solve.status == SolveStatus::MaxIterations);
+  REQUIRE(f.solve.iterations == s.solver.max_iter);
+  const double per_iteration = f.solve.time_s / f.solve.iterations;
+  const double budget = f.solve.time_s / 3.0;
+
+  s.budget_s = s.first_budget_s = budget;
+  MpcController mpc(s, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  const TickResult r = mpc.tick(0.0, pose);
+  INFO("budget " << 1e3 * budget << " ms (mean iteration " << 1e3 * per_iteration << " ms): solve "
+                 << 1e3 * r.solve.time_s << " ms, " << r.solve.iterations << " iterations");
+  CHECK(r.solve.status == SolveStatus::BudgetExceeded);
+  CHECK(r.solve.time_s <= budget + 4.0 * per_iteration + 0.05);
+  CHECK(r.solve.iterations < f.solve.iterations);  // the budget, not max_iter, ended it
+  CHECK(in_bounds(mpc, r.command));
+  CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
 }
 
-TEST_CASE("Controllers built, rebuilt, solved and destroyed in two threads agree with one thread") {
-  // Every Ipopt object is made, used and freed under the solver mutex (MUMPS
-  // keeps global state); two controllers in two threads must give exactly
-  // what each gives alone.
-  auto run = [](double gx, Command& out) {
-    for (int life = 0; life < 3; ++life) {  // construction and destruction, concurrently
-      MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(gx, -2.0, -1.5));
-      double pose[3] = {1.15, 1.55, 0.02};
-      for (int k = 0; k < 12; ++k) {
-        if (k == 4) mpc.set_obstacles({{2.5, 0.0, 0.3}});                     // rebuild
-        if (k == 8) mpc.set_obstacles({{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}});  // rebuild again
-        const TickResult r = mpc.tick(0.25 * k, pose);
-        const double* x1 = mpc.plan_state(1);
-        pose[0] = x1[0] + 0.01;  // off the prediction: real work every tick
-        pose[1] = x1[1];
-        pose[2] = x1[2];
-        out = r.command;
-      }
+namespace {
+// All threads wait at each phase until every one is there: constructions,
+// solves and destructions of the workers' controllers overlap.
+class Barrier {
+ public:
+  explicit Barrier(int n) : n_(n) {}
+  void wait() {
+    std::unique_lock<std::mutex> lock(m_);
+    const int gen = gen_;
+    if (++count_ == n_) {
+      count_ = 0;
+      ++gen_;
+      cv_.notify_all();
+    } else {
+      cv_.wait(lock, [&] { return gen != gen_; });
     }
+  }
+
+ private:
+  std::mutex m_;
+  std::condition_variable cv_;
+  int n_, count_ = 0, gen_ = 0;
+};
+
+// One worker's script: four lives of a controller (built, ticked off the
+// prediction with two rebuilds of the problem, destroyed). Returns every
+// command, iteration count and cost, in order. With a barrier, the workers
+// build their controllers together and solve together; lives of different
+// lengths (by worker and life) make one worker's destruction and next
+// construction fall during the others' solves.
+std::vector<double> worker_trace(int worker, Barrier* barrier) {
+  auto sync = [&] {
+    if (barrier) barrier->wait();
   };
-  Command seq_a, seq_b, par_a, par_b;
-  run(3.8, seq_a);
-  run(2.5, seq_b);
-  std::thread ta(run, 3.8, std::ref(par_a)), tb(run, 2.5, std::ref(par_b));
-  ta.join();
-  tb.join();
-  CHECK(par_a.v == Approx(seq_a.v).margin(1e-9));
-  CHECK(par_a.omega == Approx(seq_a.omega).margin(1e-9));
-  CHECK(par_b.v == Approx(seq_b.v).margin(1e-9));
-  CHECK(par_b.omega == Approx(seq_b.omega).margin(1e-9));
+  std::vector<double> trace;
+  const double gx = 2.0 + 0.6 * worker, gy = -2.0 + 0.3 * worker;
+  for (int life = 0; life < 4; ++life) {
+    sync();  // construction, concurrently
+    auto mpc = std::make_unique<MpcController>(mocap_settings(), std::make_shared<GoalReference>(gx, gy, -1.5));
+    sync();
+    double pose[3] = {1.15 - 0.1 * worker, 1.55, 0.02 + 0.1 * life};
+    const int ticks = 9 + 3 * ((worker + life) % 4);
+    for (int k = 0; k < ticks; ++k) {
+      if (k == 4) mpc->set_obstacles({{2.5, 0.0, 0.3}});                     // rebuild
+      if (k == 8) mpc->set_obstacles({{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}});  // rebuild again
+      const TickResult r = mpc->tick(0.25 * k, pose);
+      trace.insert(trace.end(), {r.command.v, r.command.omega, static_cast<double>(r.solve.iterations),
+                                 r.solve.cost, static_cast<double>(r.status)});
+      const double* x1 = mpc->plan_state(1);
+      pose[0] = x1[0] + 0.01;  // off the prediction: real work every tick
+      pose[1] = x1[1];
+      pose[2] = x1[2];
+    }
+    mpc.reset();  // destruction, while others solve or are destroyed
+  }
+  return trace;
+}
+}  // namespace
+
+TEST_CASE("Controllers built, rebuilt, solved and destroyed in four threads at once give bitwise what each gives alone") {
+  // Every Ipopt object is made, used and freed under the solver mutex (MUMPS
+  // keeps global state): four controllers in four threads, whose
+  // constructions, solves and destructions start together, must give exactly
+  // (bitwise) what each gives alone, tick by tick.
+  constexpr int kWorkers = 4;
+  std::vector<std::vector<double>> serial(kWorkers), parallel(kWorkers);
+  for (int w = 0; w < kWorkers; ++w) serial[w] = worker_trace(w, nullptr);
+  for (int round = 0; round < 3; ++round) {
+    Barrier barrier(kWorkers);
+    std::vector<std::thread> threads;
+    for (int w = 0; w < kWorkers; ++w)
+      threads.emplace_back([&, w] { parallel[w] = worker_trace(w, &barrier); });
+    for (std::thread& t : threads) t.join();
+    for (int w = 0; w < kWorkers; ++w) {
+      INFO("round " << round << ", worker " << w);
+      REQUIRE(parallel[w].size() == serial[w].size());
+      int differ = 0;
+      for (std::size_t i = 0; i < serial[w].size(); ++i) differ += !(parallel[w][i] == serial[w][i]);
+      CHECK(differ == 0);
+    }
+  }
+  // The workers' scripts do differ: the comparison is not between equal runs.
+  CHECK(serial[0] != serial[1]);
 }
 
 TEST_CASE("Unknown Ipopt options, hessian_approximation and per-solve options are rejected at construction") {
