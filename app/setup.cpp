@@ -46,6 +46,8 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.first_budget_s = lockstep ? std::numeric_limits<double>::infinity() : c.first_budget_s;
   s.accept_violation = c.accept_violation;
   s.fallback_intervals = c.fallback_intervals;
+  s.obstacle_capacity = c.obstacles_capacity;
+  s.prune_obstacles = c.prune_obstacles;
   return s;
 }
 

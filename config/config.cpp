@@ -308,13 +308,16 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
-    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "fallback_intervals", "ipopt"});
+    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "fallback_intervals",
+            "obstacles_capacity", "prune_obstacles", "ipopt"});
     o.number("tol", c.tol, 0.0, 1.0, true);
     o.integer("max_iter", c.max_iter, 1, 100000);
     o.number("budget_s", c.budget_s, 0.0, 60.0, true);
     o.number("first_budget_s", c.first_budget_s, 0.0, 600.0, true);
     o.number("accept_violation", c.accept_violation, 0.0, 1.0, true);
     o.integer("fallback_intervals", c.fallback_intervals, 0, 1000);
+    o.integer("obstacles_capacity", c.obstacles_capacity, 0, 10000);
+    o.boolean("prune_obstacles", c.prune_obstacles);
     if (o.has("ipopt")) {
       const Obj ip(o.at("ipopt"), "solver.ipopt", origin);
       for (auto it = o.at("ipopt").begin(); it != o.at("ipopt").end(); ++it) {

@@ -108,6 +108,8 @@ struct Config {
   double first_budget_s = 1.0;
   double accept_violation = 1e-5;
   int fallback_intervals = 2;
+  int obstacles_capacity = 0;   // obstacle slots to start with (grown when more are reachable)
+  bool prune_obstacles = true;  // only obstacles the horizon can reach become rows
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)

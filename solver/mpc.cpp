@@ -44,16 +44,26 @@ MpcController::MpcController(const MpcSettings& settings,
   history_cap_ = static_cast<std::size_t>(std::ceil(s_.dead_time_s / s_.ocp.dt_s)) + 8;
   history_.reserve(history_cap_);
   if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
-  build(std::move(obstacles));
+  if (s_.obstacle_capacity < 0) throw std::invalid_argument("MpcController: obstacle_capacity must be >= 0");
+  for (const Obstacle& o : obstacles)
+    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
+      throw std::invalid_argument("MpcController: obstacle needs finite centre and r >= 0");
+  obstacles_ = std::move(obstacles);
+  slot_of_.assign(obstacles_.size(), -1);
+  reachable_.assign(obstacles_.size(), 0);
+  build(std::max<int>(s_.obstacle_capacity, s_.prune_obstacles ? 0 : static_cast<int>(obstacles_.size())));
+  if (!s_.prune_obstacles) assign_slots(nullptr);
 }
 
-// Builds the problem for this obstacle count. A plan survives: the states and
-// controls do not depend on the obstacles (only the slacks do), so its controls stay a valid
-// fallback (checked against the new obstacles when used); the multipliers of
-// the obstacle rows start at zero. Exception-safe: the new problem is built
-// before the old one is replaced.
-void MpcController::build(std::vector<Obstacle> obstacles) {
-  auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::move(obstacles));
+// Builds the problem with `capacity` obstacle slots, all empty (the next
+// assign_slots() fills them). Only a reachable set larger than the slots
+// rebuilds it. A plan survives: the states and controls do not depend on the
+// obstacles (only the slacks do), so its controls stay a valid fallback
+// (checked against the obstacles when used); the multipliers of the obstacle
+// rows start at zero. Exception-safe: the new problem is built before the old
+// one is replaced.
+void MpcController::build(int capacity) {
+  auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::vector<Obstacle>{}, capacity);
   auto solver = std::make_unique<IpoptSolver>(*ocp, s_.solver, &abort_);
   solver_ = std::move(solver);  // the old solver (which refers to the old Ocp) goes first
   ocp_ = std::move(ocp);
@@ -73,6 +83,50 @@ void MpcController::build(std::vector<Obstacle> obstacles) {
   }
   guess_lambda_.resize(L.n_cons());
   std::fill(guess_lambda_.begin() + L.n_dyn(), guess_lambda_.end(), 0.0);
+  std::fill(slot_of_.begin(), slot_of_.end(), -1);
+  ++builds_;
+}
+
+// A slot's rows now hold another obstacle (or none): its iterate starts afresh.
+void MpcController::forget_slot(int j) {
+  const OcpLayout& L = ocp_->layout();
+  for (int k = 1; k <= L.N; ++k) {
+    guess_lambda_[L.g_obs(k, j)] = 0.0;
+    if (L.slacks) guess_z_[L.s(k, j)] = guess_zl_[L.s(k, j)] = guess_zu_[L.s(k, j)] = 0.0;
+  }
+}
+
+// Pruning: only the obstacles a node of the horizon can reach from x0 take a
+// slot (their distance minus the node radius within max|v| (N + 1) dt); an
+// obstacle keeps its slot while it stays reachable, so its multipliers shift
+// with it. More reachable obstacles than slots rebuild the problem with
+// twice the slots (or as many as needed). x0 null: every obstacle (no pruning).
+void MpcController::assign_slots(const double* x0) {
+  const OcpLayout& L0 = ocp_->layout();
+  const double vmax = std::max(std::fabs(s_.ocp.u_min[0]), std::fabs(s_.ocp.u_max[0]));
+  const double reach = vmax * (L0.N + 1) * s_.ocp.dt_s;
+  int needed = 0;
+  for (std::size_t i = 0; i < obstacles_.size(); ++i) {
+    const Obstacle& o = obstacles_[i];
+    reachable_[i] = !x0 || !s_.prune_obstacles ||
+                    std::hypot(x0[kPoseX] - o.x, x0[kPoseY] - o.y) - obstacle_node_radius(o.r, s_.ocp) <= reach;
+    needed += reachable_[i];
+  }
+  if (needed > ocp_->capacity()) build(std::max(needed, 2 * ocp_->capacity()));
+  for (std::size_t i = 0; i < obstacles_.size(); ++i)
+    if (slot_of_[i] >= 0 && !reachable_[i]) {
+      ocp_->clear_slot(slot_of_[i]);
+      forget_slot(slot_of_[i]);
+      slot_of_[i] = -1;
+    }
+  int free_slot = 0;
+  for (std::size_t i = 0; i < obstacles_.size(); ++i) {
+    if (!reachable_[i] || slot_of_[i] >= 0) continue;
+    while (ocp_->active(free_slot)) ++free_slot;  // exists: needed <= capacity
+    ocp_->set_slot(free_slot, obstacles_[i]);
+    forget_slot(free_slot);
+    slot_of_[i] = free_slot;
+  }
 }
 
 void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
@@ -86,10 +140,26 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
 }
 
 void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
-  if (static_cast<int>(obstacles.size()) == ocp_->layout().n_obstacles)
-    ocp_->set_obstacles(obstacles);  // same structure: keep the plan as a warm start
-  else
-    build(std::move(obstacles));
+  for (const Obstacle& o : obstacles)
+    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
+      throw std::invalid_argument("MpcController: obstacle needs finite centre and r >= 0");
+  if (obstacles.size() == obstacles_.size()) {
+    // The same obstacles moved: each keeps its slot and its multipliers.
+    obstacles_ = std::move(obstacles);
+    for (std::size_t i = 0; i < obstacles_.size(); ++i)
+      if (slot_of_[i] >= 0) ocp_->set_slot(slot_of_[i], obstacles_[i]);
+  } else {
+    // Another set: every slot starts empty; the next tick assigns them (the
+    // problem is rebuilt only if more are reachable than there are slots).
+    obstacles_ = std::move(obstacles);
+    slot_of_.assign(obstacles_.size(), -1);
+    reachable_.assign(obstacles_.size(), 0);
+    for (int j = 0; j < ocp_->capacity(); ++j) {
+      if (ocp_->active(j)) forget_slot(j);
+      ocp_->clear_slot(j);
+    }
+  }
+  if (!s_.prune_obstacles) assign_slots(nullptr);
 }
 
 void MpcController::fill_references(double tau, double theta) {
@@ -237,7 +307,7 @@ void MpcController::keep_plan(double t_s) { fill_plan(plan_, t_s); }
 // through what is in flight), with the model: a lagging drive does not follow
 // the commands' arcs.
 FallbackDecision MpcController::check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const {
-  return checked_fallback(plan, t_s, x0, ocp_->obstacles(), s_.fallback_intervals, s_.ocp, &last, 0.0,
+  return checked_fallback(plan, t_s, x0, obstacles_, s_.fallback_intervals, s_.ocp, &last, 0.0,
                           {model_.get(), x0});
 }
 
@@ -306,7 +376,7 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
 TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r = step(in, max_budget_s);
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
-  describe_tick(*reference_, r.task_time_s, in.pose, ocp_->obstacles(), r);
+  describe_tick(*reference_, r.task_time_s, in.pose, obstacles_, r);
   return r;
 }
 
@@ -318,7 +388,6 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
 TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   TickResult r;
   const double t_s = in.t_s;
-  const OcpLayout& L = ocp_->layout();
   if (in.reset) {
     history_.clear();
     holding_ = false;
@@ -342,7 +411,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   r.task_time_s = t_s - task_t0_;
   // The measured state (pose, then actuator states), and after it the measured
   // velocities for the prediction; x0 is the state when the new command acts.
-  const int nx = L.nx;
+  const int nx = model_->nx();
   double measured[kMaxStates + 2] = {in.pose[kPoseX], in.pose[kPoseY], in.pose[kPoseTheta], in.v, in.omega};
   if (nx == 3) {
     measured[3] = in.v;
@@ -367,6 +436,9 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   predict(t_s, measured, x0);
   std::copy(x0, x0 + std::min(nx, 5), r.initial_state);
 
+  // Obstacles the horizon can reach take slots (this may rebuild the problem:
+  // everything the problem holds is set after it).
+  assign_slots(x0);
   fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
 
   if (update_hold(x0, last)) {
@@ -384,6 +456,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
 
   // Intervals elapsed since the latest iterate and since the accepted plan.
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
+  const OcpLayout& L = ocp_->layout();
   const int shift = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N;
   if (warm)

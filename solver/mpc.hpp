@@ -61,6 +61,10 @@ struct MpcSettings {
   double first_budget_s = 1.0;    // budget of the first solve of a task (cold start)
   double accept_violation = 1e-5; // max constraint violation to apply a truncated solve
   int fallback_intervals = 2;     // a plan is replayed for at most this many intervals
+  // Obstacle slots the problem starts with (it grows, by rebuilding, only when
+  // more obstacles are reachable at once); prune: only reachable ones take one.
+  int obstacle_capacity = 0;
+  bool prune_obstacles = true;
 };
 
 enum class TickStatus {
@@ -117,8 +121,12 @@ class MpcController {
 
   // New task: task time restarts at the next tick, which is solved cold.
   void set_reference(std::shared_ptr<const Reference> reference);
-  // New obstacle set; same count keeps the problem, another count rebuilds it.
+  // New obstacle set (the same count: the same obstacles moved). Never
+  // rebuilds the problem by itself: obstacles take slots at the next tick.
   void set_obstacles(std::vector<Obstacle> obstacles);
+  // Times the Ipopt problem was built (the first included): a growth of the
+  // obstacle slots beyond capacity.
+  long builds() const { return builds_; }
 
   // One control step; the solve's budget is at most max_budget_s.
   TickResult tick(const TickInput& in, double max_budget_s = std::numeric_limits<double>::infinity());
@@ -150,7 +158,7 @@ class MpcController {
 
   const MpcSettings& settings() const { return s_; }
   const Reference& reference() const { return *reference_; }
-  const std::vector<Obstacle>& obstacles() const { return ocp_->obstacles(); }
+  const std::vector<Obstacle>& obstacles() const { return obstacles_; }  // all of them, pruned or not
   const Ocp& ocp() const { return *ocp_; }
   // Last accepted plan (empty when there is none for this task).
   const Plan& plan() const { return plan_; }
@@ -164,7 +172,9 @@ class MpcController {
 
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
-  void build(std::vector<Obstacle> obstacles);
+  void build(int capacity);
+  void assign_slots(const double* x0);
+  void forget_slot(int j);
   void fill_references(double tau, double theta);
   // Enters or leaves the hold at a point goal from x0 and the command acting then.
   bool update_hold(const double* x0, const Command& acting);
@@ -206,6 +216,11 @@ class MpcController {
   std::vector<Sent> history_;
   std::size_t history_cap_ = 0;  // from the dead time: no allocation on the tick path
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
+  // Every obstacle, and the slot each holds in the problem (-1: pruned).
+  std::vector<Obstacle> obstacles_;
+  std::vector<int> slot_of_;
+  std::vector<char> reachable_;  // assign_slots()'s workspace
+  long builds_ = 0;
 };
 
 }  // namespace nmpc

@@ -61,8 +61,14 @@ double obstacle_node_radius(double r, const OcpSettings& s) {
 }
 
 Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
-         std::vector<Obstacle> obstacles)
+         std::vector<Obstacle> obstacles, int capacity)
     : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
+  if (capacity < 0) throw std::invalid_argument("Ocp: capacity must be >= 0");
+  active_.assign(obstacles_.size(), 1);
+  if (capacity > static_cast<int>(obstacles_.size())) {
+    obstacles_.resize(capacity, Obstacle{0.0, 0.0, 0.0});
+    active_.resize(capacity, 0);
+  }
   if (!model_) throw std::invalid_argument("Ocp: no model");
   if (model_->nx() < kPoseSize || model_->nu() != 2 || model_->heading_index() != kPoseTheta)
     throw std::invalid_argument("Ocp: model must have pose states (x, y, theta) first and 2 controls");
@@ -86,30 +92,69 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   slack_unit_ = L_.slacks ? 100.0 / s_.soft_obstacle_weight : 0.0;
   for (int i = 0; i < 2; ++i)
     if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
-  for (const Obstacle& o : obstacles_) {
+  for (std::size_t j = 0; j < obstacles_.size(); ++j) {
+    const Obstacle& o = obstacles_[j];
     if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
       throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
-    node_radius_.push_back(obstacle_node_radius(o.r, s_));
+    node_radius_.push_back(active_[j] ? obstacle_node_radius(o.r, s_) : 0.0);
   }
   if (s_.stabilizer == Stabilizer::TerminalCost)
     for (int i = 0; i < 3; ++i) P_[i] = s_.terminal_factor * s_.Q[i];
 
   x0_.assign(L_.nx, 0.0);
+  for (int j = 0; j < L_.n_obstacles; ++j)
+    if (!active_[j]) park(j);
   refs_.assign(L_.N + 1, RefPoint{});
   dyn_next_.assign(L_.N * L_.nx, 0.0);
   dyn_jac_.assign(L_.N * L_.nx * L_.nz(), 0.0);
   dyn_hess_.assign(L_.N * L_.nx * L_.nz() * L_.nz(), 0.0);
 }
 
-void Ocp::set_obstacles(const std::vector<Obstacle>& obstacles) {
-  if (obstacles.size() != obstacles_.size())
-    throw std::invalid_argument("Ocp::set_obstacles: count differs; build a new Ocp");
-  std::copy(obstacles.begin(), obstacles.end(), obstacles_.begin());
-  for (std::size_t j = 0; j < obstacles_.size(); ++j)
-    node_radius_[j] = obstacle_node_radius(obstacles_[j].r, s_);
+void Ocp::set_slot(int j, const Obstacle& o) {
+  if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
+    throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
+  obstacles_.at(j) = o;
+  active_[j] = 1;
+  node_radius_[j] = obstacle_node_radius(o.r, s_);
 }
 
-void Ocp::set_initial_state(const double* x0) { std::copy(x0, x0 + L_.nx, x0_.begin()); }
+// An inactive slot's row keeps its bounds (Ipopt, warm_start_same_structure,
+// fixes which rows have finite bounds at the first solve: a row made free and
+// later bounded again would be silently ignored) and its Jacobian entries, but
+// its value is the constant kParkedRow (plus its slack): it always holds, with
+// zero gradient and curvature. (A far-away point obstacle instead, 50 m off,
+// made a cold solve that converges in 22 iterations without it hit max_iter.)
+void Ocp::park(int j) {
+  obstacles_[j] = {x0_[kPoseX], x0_[kPoseY], 0.0};
+  node_radius_[j] = 0.0;
+}
+
+void Ocp::clear_slot(int j) {
+  active_.at(j) = 0;
+  park(j);
+}
+
+std::vector<Obstacle> Ocp::obstacles() const {
+  std::vector<Obstacle> out;
+  for (std::size_t j = 0; j < obstacles_.size(); ++j)
+    if (active_[j]) out.push_back(obstacles_[j]);
+  return out;
+}
+
+void Ocp::set_obstacles(const std::vector<Obstacle>& obstacles) {
+  if (static_cast<int>(obstacles.size()) > capacity())
+    throw std::invalid_argument("Ocp::set_obstacles: more obstacles than slots; build a new Ocp");
+  for (int j = 0; j < capacity(); ++j) {
+    if (j < static_cast<int>(obstacles.size())) set_slot(j, obstacles[j]);
+    else clear_slot(j);
+  }
+}
+
+void Ocp::set_initial_state(const double* x0) {
+  std::copy(x0, x0 + L_.nx, x0_.begin());
+  for (int j = 0; j < capacity(); ++j)
+    if (!active_[j]) park(j);
+}
 
 void Ocp::set_previous_control(const double* u_prev) {
   have_u_prev_ = u_prev != nullptr;
@@ -138,7 +183,7 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
   std::fill(g_l, g_l + L_.n_dyn(), 0.0);
   std::fill(g_u, g_u + L_.n_dyn(), 0.0);
   const int obs_end = L_.n_dyn() + L_.N * L_.n_obstacles;
-  std::fill(g_l + L_.n_dyn(), g_l + obs_end, 0.0);
+  std::fill(g_l + L_.n_dyn(), g_l + obs_end, 0.0);  // inactive slots too (see park())
   std::fill(g_u + L_.n_dyn(), g_u + obs_end, kInf);
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {
@@ -166,6 +211,10 @@ double Ocp::objective(const double* z) const {
 void Ocp::init_slacks(double* z) const {
   for (int k = 1; k <= L_.N && L_.slacks; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
+      if (!active_[j]) {
+        z[L_.s(k, j)] = 0.0;
+        continue;
+      }
       const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
       const double need = node_radius_[j] * node_radius_[j] - dx * dx - dy * dy;
       z[L_.s(k, j)] = need > 0.0 ? need / slack_unit_ : 0.0;
@@ -174,7 +223,9 @@ void Ocp::init_slacks(double* z) const {
 
 double Ocp::max_slack(const double* z) const {
   double m = 0.0;
-  for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) m = std::max(m, z[i]);
+  for (int k = 1; k <= L_.N && L_.slacks; ++k)
+    for (int j = 0; j < L_.n_obstacles; ++j)
+      if (active_[j]) m = std::max(m, z[L_.s(k, j)]);
   return m * slack_unit_;
 }
 
@@ -200,7 +251,9 @@ void Ocp::constraints(const double* z, double* g) const {
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
-      g[L_.g_obs(k, j)] = dx * dx + dy * dy - node_radius_[j] * node_radius_[j] + (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
+      g[L_.g_obs(k, j)] = !active_[j] ? kParkedRow
+                          : dx * dx + dy * dy - node_radius_[j] * node_radius_[j] +
+                                (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
@@ -259,9 +312,10 @@ void Ocp::jacobian_values(const double* z, double* vals) {
     }
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
-      vals[n++] = 2.0 * (z[L_.x(k)] - obstacles_[j].x);
-      vals[n++] = 2.0 * (z[L_.x(k) + 1] - obstacles_[j].y);
-      if (L_.slacks) vals[n++] = slack_unit_;
+      const double a = active_[j] ? 2.0 : 0.0;  // an inactive slot's row is constant
+      vals[n++] = a * (z[L_.x(k)] - obstacles_[j].x);
+      vals[n++] = a * (z[L_.x(k) + 1] - obstacles_[j].y);
+      if (L_.slacks) vals[n++] = active_[j] ? slack_unit_ : 0.0;  // an inactive slack is decoupled
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {
@@ -313,6 +367,7 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
     }
     if (k >= 1)
       for (int j = 0; j < L_.n_obstacles; ++j) {
+        if (!active_[j]) continue;  // a constant row
         const double lam = lambda[L_.g_obs(k, j)];
         H[0] += 2.0 * lam;
         H[size + 1] += 2.0 * lam;

@@ -71,7 +71,8 @@ struct OcpSettings {
 double obstacle_node_radius(double r, const OcpSettings& s);
 
 struct OcpLayout {
-  int nx = 0, nu = 0, N = 0, n_obstacles = 0;
+  int nx = 0, nu = 0, N = 0;
+  int n_obstacles = 0;     // obstacle slots (rows per node); an inactive slot's rows are free
   bool rate_rows = false;  // acceleration limits: (N-1) nu rows after the obstacle rows
   bool slacks = false;     // soft obstacle rows: N n_obstacles slacks after x_N
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
@@ -92,14 +93,25 @@ struct OcpLayout {
 
 class Ocp {
  public:
+  // capacity: obstacle slots (at least obstacles.size()); the first
+  // obstacles.size() slots hold the obstacles, the others are inactive.
   Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
-      std::vector<Obstacle> obstacles);
+      std::vector<Obstacle> obstacles, int capacity = 0);
 
   const OcpLayout& layout() const { return L_; }
   const OcpSettings& settings() const { return s_; }
   const DiscreteModel& model() const { return *model_; }
-  const std::vector<Obstacle>& obstacles() const { return obstacles_; }
-  // Move the obstacles without changing their count (the problem structure).
+  // Obstacle slots: the structure is fixed; an inactive slot's rows are the
+  // constant kParkedRow >= 0 (they always hold: multipliers 0, slacks 0).
+  static constexpr double kParkedRow = 1.0;
+  int capacity() const { return L_.n_obstacles; }
+  bool active(int j) const { return active_[j] != 0; }
+  const Obstacle& slot(int j) const { return obstacles_[j]; }
+  void set_slot(int j, const Obstacle& o);
+  void clear_slot(int j);
+  // The active slots' obstacles (for tests and telemetry).
+  std::vector<Obstacle> obstacles() const;
+  // Puts obstacles in the first slots and clears the others (no more than capacity()).
   void set_obstacles(const std::vector<Obstacle>& obstacles);
   double node_radius(int j) const { return node_radius_[j]; }
 
@@ -133,10 +145,12 @@ class Ocp {
 
  private:
   void ensure_derivatives(const double* z);
+  void park(int j);  // an inactive slot's obstacle, out of reach of x0
 
   std::shared_ptr<const DiscreteModel> model_;
   OcpSettings s_;
-  std::vector<Obstacle> obstacles_;
+  std::vector<Obstacle> obstacles_;  // one per slot (an inactive one parked out of reach)
+  std::vector<char> active_;
   std::vector<double> node_radius_;
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;

@@ -73,6 +73,11 @@ TEST_CASE("Timing keys that cannot run together are refused, naming both keys") 
   CHECK_NOTHROW(text(R"({"horizon": {"dt_s": 0.1}, "solver": {"budget_s": 0.05}})"));
   CHECK_THROWS_WITH(text(R"({"robot": {"clock": "sundial"}})"), Catch::Contains("robot.clock") && Catch::Contains("realtime | lockstep"));
   CHECK_THROWS_WITH(text(R"({"solver": {"fallback_intervals": -1}})"), Catch::Contains("solver.fallback_intervals"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"obstacles_capacity": -1}})"), Catch::Contains("solver.obstacles_capacity"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"prune_obstacles": 1}})"), Catch::Contains("solver.prune_obstacles"));
+  const config::Config slots = text(R"({"solver": {"obstacles_capacity": 12, "prune_obstacles": false}})");
+  CHECK(mpc_settings(slots).obstacle_capacity == 12);
+  CHECK_FALSE(mpc_settings(slots).prune_obstacles);
 }
 
 TEST_CASE("Goal tolerance and obstacle margin keys reach the controller, bad values are named") {
@@ -85,7 +90,7 @@ TEST_CASE("Goal tolerance and obstacle margin keys reach the controller, bad val
   const MpcSettings s = mpc_settings(c);
   CHECK(s.ocp.obstacle_margin_m == 0.03);
   CHECK(s.ocp.soft_obstacle_weight == 1e6);
-  CHECK(make_controller(c)->ocp().node_radius(0) > 0.53);
+  CHECK(obstacle_node_radius(0.5, make_controller(c)->settings().ocp) > 0.53);  // margin in the plan
   // Defaults: no tolerance (keep regulating, as the thesis), soft rows, no margin.
   const config::Config d = text(R"({"task": {"type": "point", "goal": [1, 2, 0]}})");
   CHECK(!make_reference(d.task)->tolerance().active());

@@ -216,7 +216,9 @@ TEST_CASE("A failed solve is never applied: checked replay of the plan, else bra
   // Once the obstacle is gone the very next tick is solved (no budget: the
   // same on any machine).
   mpc.set_obstacles({});
-  CHECK(mpc.tick(1.0, pose).status == TickStatus::Solved);
+  const TickResult gone = mpc.tick(1.0, pose);
+  INFO("solver " << to_string(gone.solve.status) << " after " << gone.solve.iterations << " iterations");
+  CHECK(gone.status == TickStatus::Solved);
 }
 
 TEST_CASE("Soft obstacle rows: from inside an obstacle the solve succeeds with a plan that leaves it") {

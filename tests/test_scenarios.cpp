@@ -224,3 +224,67 @@ TEST_CASE("DGPS scenarios give the same result at real coordinates and at the or
     CHECK(std::fabs(a.rms_theta - b.rms_theta) <= 1e-12);
   }
 }
+
+// Obstacle pruning and slots (#11): obstacles the horizon cannot reach take
+// no row, and so cannot change a single command; a changing obstacle count
+// does not rebuild the problem.
+TEST_CASE("Pruning: 60 unreachable obstacles beside ps-obst change no command, bit for bit") {
+  config::Config plain = load("ps-obst");
+  config::Config crowded = plain;
+  // A ring of obstacles 20-30 m from every point of the route (which lies
+  // within 5 m of the origin): never within max|v| (N + 1) dt = 0.6 x 21 x 0.25 m.
+  for (int i = 0; i < 60; ++i) {
+    const double a = 2 * kPi * i / 60, rho = 20.0 + 10.0 * (i % 7) / 7.0;
+    crowded.obstacles.push_back({rho * std::cos(a), rho * std::sin(a), 0.3 + 0.1 * (i % 3)});
+  }
+  const Run a = run(plain), b = run(crowded);
+  REQUIRE(a.log.ticks.size() == b.log.ticks.size());
+  int differ = 0;
+  for (std::size_t i = 0; i < a.log.ticks.size(); ++i) {
+    const Command& ca = a.log.ticks[i].result.command;
+    const Command& cb = b.log.ticks[i].result.command;
+    if (ca.v != cb.v || ca.omega != cb.omega || a.log.ticks[i].result.solve.iterations != b.log.ticks[i].result.solve.iterations)
+      ++differ;
+  }
+  CHECK(differ == 0);
+  CHECK(b.log.min_clearance_m == a.log.min_clearance_m);  // the ring is far; the route's three decide
+}
+
+TEST_CASE("Obstacle slots: changing the count never rebuilds the problem until the slots are exceeded") {
+  config::Config c = load("ps-obst");
+  c.obstacles_capacity = 8;
+  std::unique_ptr<MpcController> mpc = make_controller(c);
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  auto tick = [&](int k) {
+    const sim::PlantState m = plant.measured();
+    const double pose[3] = {m.x, m.y, m.theta};
+    const TickResult r = mpc->tick(k * c.dt_s, pose);
+    plant.command(r.command.v, r.command.omega);
+    plant.advance(c.dt_s, [](const sim::PlantState&) {});
+    return r;
+  };
+  REQUIRE(tick(0).status == TickStatus::Solved);
+  const long builds = mpc->builds();
+  CHECK(mpc->ocp().capacity() == 8);
+  // 1, 3, 5, 8, 2, 0 obstacles around the robot's way, a new set every tick.
+  int k = 1;
+  for (const int n : {1, 3, 5, 8, 2, 0}) {
+    std::vector<Obstacle> obs;
+    const sim::PlantState p = plant.truth();
+    for (int i = 0; i < n; ++i)
+      obs.push_back({p.x + 0.8 + 0.25 * i, p.y + (i % 2 ? 1.0 : -1.0) * (0.8 + 0.1 * i), 0.2});  // within reach
+    mpc->set_obstacles(obs);
+    const TickResult r = tick(k++);
+    INFO(n << " obstacles: " << to_string(r.status) << ", " << to_string(r.solve.status));
+    CHECK(r.status == TickStatus::Solved);
+    CHECK(mpc->builds() == builds);
+    CHECK(mpc->ocp().obstacles().size() == static_cast<std::size_t>(n));  // all reachable: all have a slot
+  }
+  // Nine reachable obstacles do not fit in eight slots: one rebuild, to twice the slots.
+  std::vector<Obstacle> nine;
+  for (int i = 0; i < 9; ++i) nine.push_back({plant.truth().x + 2.0, plant.truth().y - 2.0 + 0.5 * i, 0.1});
+  mpc->set_obstacles(nine);
+  CHECK(tick(k++).status != TickStatus::Failed);
+  CHECK(mpc->builds() == builds + 1);
+  CHECK(mpc->ocp().capacity() == 16);
+}
