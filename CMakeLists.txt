@@ -20,6 +20,9 @@ find_package(spdlog REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Boost 1.74 REQUIRED)
 find_package(Threads REQUIRED)
+# SuiteSparse AMD (libsuitesparse-dev): the fill-reducing order of nmpcd's KKT factorization.
+find_path(AMD_INCLUDE_DIR suitesparse/amd.h REQUIRED)
+find_library(AMD_LIBRARY amd REQUIRED)
 
 add_compile_options(-Wall -Wextra)
 if(NMPC_SANITIZE)
@@ -31,12 +34,14 @@ endif()
 add_library(nmpc_solver
   solver/reference.cpp
   solver/ocp.cpp
+  solver/kkt_ldl.cpp
   solver/ipopt_solver.cpp
   solver/fallback.cpp
   solver/estimator.cpp
   solver/mpc.cpp)
 target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog Eigen3::Eigen PRIVATE PkgConfig::IPOPT)
+target_include_directories(nmpc_solver PRIVATE ${AMD_INCLUDE_DIR})
+target_link_libraries(nmpc_solver PUBLIC spdlog::spdlog Eigen3::Eigen PRIVATE PkgConfig::IPOPT ${AMD_LIBRARY})
 
 # config: JSON loading and validation (depends on nothing else of ours).
 add_library(nmpc_config config/config.cpp config/control_request.cpp)

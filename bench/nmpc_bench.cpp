@@ -1,7 +1,11 @@
 // nmpc-bench: per-tick solve time of the controller, closed loop on the
 // simulated plant, one JSON line per case.
 //
-//   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]
+//   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
+//
+// Every case runs with each linear solver asked for (default both: MUMPS, then
+// nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
+// line with the ratio of the medians (mumps / nmpc).
 //
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
@@ -15,6 +19,7 @@
 #include <cstring>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "config/config.hpp"
 #include "daemon/setup.hpp"
@@ -25,23 +30,40 @@ using namespace nmpc;
 namespace {
 
 std::string g_only;  // run only the cases whose name contains this
+std::vector<std::string> g_solvers = {"mumps", "nmpc"};
 
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
   std::printf(
-      "{\"case\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, \"median_ms\": %.3f, "
-      "\"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
+      "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
+      "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
       "\"iters_max\": %d, \"callback_share\": %.3f, \"fallbacks\": %d}\n",
-      name.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms, t.p90_ms, t.p99_ms,
-      t.max_ms, t.iters_median, t.iters_max, t.callback_share, t.fallbacks);
+      name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
+      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, t.fallbacks);
   std::fflush(stdout);
 }
 
-sim::RunLog run(config::Config c, double duration_s) {
+sim::RunLog run_one(config::Config c, double duration_s) {
   c.robot.clock = "realtime";  // the scenario files are lockstep: measure with the budgets
   auto mpc = make_controller(c);
   sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
+}
+
+// The case with every linear solver asked for; reports each, and the ratio.
+// Returns the last solver's log.
+sim::RunLog run(const std::string& name, config::Config c, double duration_s) {
+  sim::RunLog log;
+  double median[2] = {0, 0};
+  for (const std::string& ls : g_solvers) {
+    c.linear_solver = ls;
+    log = run_one(c, duration_s);
+    report(name, c, log);
+    median[ls == "nmpc"] = sim::score_timing(log).median_ms;
+  }
+  if (median[0] > 0 && median[1] > 0)
+    std::printf("{\"case\": \"%s\", \"mumps_over_nmpc_median\": %.2f}\n", name.c_str(), median[0] / median[1]);
+  return log;
 }
 
 }  // namespace
@@ -56,8 +78,15 @@ int main(int argc, char** argv) {
       g_only = argv[++i];
     } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
       dir = argv[++i];
+    } else if (!std::strcmp(argv[i], "--linear-solver") && i + 1 < argc &&
+               (!std::strcmp(argv[i + 1], "mumps") || !std::strcmp(argv[i + 1], "nmpc") ||
+                !std::strcmp(argv[i + 1], "both"))) {
+      const std::string v = argv[++i];
+      g_solvers = v == "both" ? std::vector<std::string>{"mumps", "nmpc"} : std::vector<std::string>{v};
     } else {
-      std::fprintf(stderr, "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]\n");
+      std::fprintf(stderr,
+                   "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
+                   "[--linear-solver mumps|nmpc|both]\n");
       return 2;
     }
   }
@@ -66,7 +95,7 @@ int main(int argc, char** argv) {
       if (std::string(id).find(g_only) == std::string::npos) continue;
       const config::Config c = config::load_file(dir + "/" + id + ".json");
       const double d = scoring_duration_s(c);
-      report(id, c, run(c, quick ? std::min(d, 20.0) : d));
+      run(id, c, quick ? std::min(d, 20.0) : d);
     }
     const config::Config base = config::load_file(dir + "/ps-obst.json");
     for (int N : {10, 20, 40, 80, 160}) {
@@ -83,7 +112,7 @@ int main(int argc, char** argv) {
         std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
         std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
         while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
-        report(name, c, run(c, quick ? 10.0 : 60.0));
+        run(name, c, quick ? 10.0 : 60.0);
       }
     }
     double median[2] = {0, 0};
@@ -101,8 +130,7 @@ int main(int argc, char** argv) {
       c.model.type = model;
       c.model.tau_v_s = p.tau_v_s;
       c.model.tau_omega_s = p.tau_omega_s;
-      const sim::RunLog log = run(c, quick ? 20.0 : 60.0);
-      report(name, c, log);
+      const sim::RunLog log = run(name, c, quick ? 20.0 : 60.0);
       median[name == "lag-model-actuated"] = sim::score_timing(log).median_ms;
     }
     if (median[0] > 0 && median[1] > 0)

@@ -308,9 +308,11 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
-    o.only({"tol", "max_iter", "budget_s", "first_budget_s", "accept_violation", "fallback_intervals", "ipopt"});
+    o.only({"tol", "max_iter", "linear_solver", "budget_s", "first_budget_s", "accept_violation",
+            "fallback_intervals", "ipopt"});
     o.number("tol", c.tol, 0.0, 1.0, true);
     o.integer("max_iter", c.max_iter, 1, 100000);
+    o.string("linear_solver", c.linear_solver, {"mumps", "nmpc"});
     o.number("budget_s", c.budget_s, 0.0, 60.0, true);
     o.number("first_budget_s", c.first_budget_s, 0.0, 600.0, true);
     o.number("accept_violation", c.accept_violation, 0.0, 1.0, true);

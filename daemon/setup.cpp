@@ -38,6 +38,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.substeps = c.substeps;
   s.solver.tol = c.tol;
   s.solver.max_iter = c.max_iter;
+  s.solver.linear_solver = c.linear_solver == "nmpc" ? LinearSolver::Nmpc : LinearSolver::Mumps;
   for (const auto& [name, value] : c.ipopt) s.solver.options.push_back({name, value});
   // Lockstep: the simulator waits, so no wall-clock budget; max_iter bounds
   // each solve and the result is the same on any machine.

@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 packages=(build-essential cmake pkg-config coinor-libipopt-dev libeigen3-dev libboost-dev
-          libboost-system-dev libspdlog-dev nlohmann-json3-dev catch2 python3 python3-matplotlib)
+          libboost-system-dev libspdlog-dev nlohmann-json3-dev libsuitesparse-dev catch2 python3 python3-matplotlib)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,5 +1,7 @@
 #include "solver/ipopt_solver.hpp"
 
+#include "solver/kkt_ldl.hpp"
+
 #include <IpIpoptApplication.hpp>
 #include <IpoptConfig.h>
 #include <IpSolveStatistics.hpp>
@@ -30,6 +32,12 @@ namespace {
 std::mutex& solve_mutex() {
   static std::mutex m;
   return m;
+}
+
+// The lock a solve with this linear solver needs: MUMPS's, or none.
+std::unique_lock<std::mutex> solver_lock(LinearSolver ls) {
+  if (ls == LinearSolver::Mumps) return std::unique_lock<std::mutex>(solve_mutex());
+  return std::unique_lock<std::mutex>();
 }
 
 double seconds_since(Clock::time_point t0) {
@@ -89,6 +97,14 @@ void set_option(Ipopt::IpoptApplication& app, const IpoptOption& o) {
 }  // namespace
 
 const char* ipopt_version() { return IPOPT_VERSION; }
+
+const char* to_string(LinearSolver s) {
+  switch (s) {
+    case LinearSolver::Mumps: return "mumps";
+    case LinearSolver::Nmpc: return "nmpc";
+  }
+  return "?";
+}
 
 const char* to_string(SolveStatus s) {
   switch (s) {
@@ -244,7 +260,8 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   lambda_.assign(L.n_cons(), 0.0);
 
   impl_->settings = settings;
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  if (settings.linear_solver == LinearSolver::Nmpc) kkt::register_with_ipopt();
+  const std::unique_lock<std::mutex> lock = solver_lock(settings.linear_solver);
   impl_->app = IpoptApplicationFactory();
   impl_->nlp = new Nlp(ocp, *this);
   impl_->nlp->abort = abort;
@@ -268,21 +285,26 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   // MUMPS's analysis runs on every solve, so its ordering cost matters.
   o.SetIntegerValue("mumps_pivot_order", 0);
   o.SetIntegerValue("min_refinement_steps", 0);
+  // nmpcd's LDL' is registered as Ipopt's MA27 (kkt_ldl.hpp).
+  o.SetStringValue("linear_solver", settings.linear_solver == LinearSolver::Nmpc ? "ma27" : "mumps");
   for (const IpoptOption& opt : settings.options) {
     if (opt.name == "hessian_approximation")
       throw std::invalid_argument(
           "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
+    if (opt.name == "linear_solver")
+      throw std::invalid_argument(
+          "Ipopt option 'linear_solver' cannot be set: use solver.linear_solver (mumps | nmpc)");
     set_option(*impl_->app, opt);
   }
 }
 
 IpoptSolver::~IpoptSolver() {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   impl_.reset();
 }
 
 SolveReport IpoptSolver::solve(double budget_s, bool warm) {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   Nlp& nlp = *impl_->nlp;
   Ipopt::OptionsList& o = *impl_->app->Options();
   o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
@@ -327,7 +349,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
 }
 
 std::string IpoptSolver::derivative_test(double perturbation, double tol) {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  std::lock_guard<std::mutex> lock(solve_mutex());  // a fresh application with MUMPS
   char path[] = "/tmp/nmpc-derivtest-XXXXXX";
   const int fd = mkstemp(path);
   if (fd < 0) throw std::runtime_error("derivative_test: cannot create temporary file");

@@ -3,10 +3,13 @@
 // intermediate_callback (Ipopt 3.11 has no max_wall_time, and max_cpu_time
 // counts process CPU time).
 //
-// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every solve,
-// and the construction and destruction of every Ipopt object (which set up and
-// free MUMPS state), take one process-wide mutex, so two controllers in two
-// threads are safe.
+// Two linear solvers for Ipopt's KKT systems (SolverSettings::linear_solver):
+// Debian's sequential MUMPS, which is not thread-safe, so every solve, and the
+// construction and destruction of every Ipopt object (which set up and free
+// MUMPS state), take one process-wide mutex; or nmpcd's own LDL'
+// (solver/kkt_ldl.hpp, under Ipopt's MA27 interface), which keeps all its state
+// in the arrays of its Ipopt instance, so solves with it take no mutex and two
+// controllers in two threads solve in parallel.
 //
 // The budget is checked between Ipopt iterations, acados-style: a solve stops
 // when the next iteration, predicted to take as long as the last one, would
@@ -44,12 +47,20 @@ struct IpoptOption {
   std::variant<std::string, int, double> value;
 };
 
+enum class LinearSolver {
+  Mumps,  // Debian's MUMPS (sequential): solves serialised process-wide
+  Nmpc,   // nmpcd's LDL' (kkt_ldl.hpp) as Ipopt's ma27: no mutex
+};
+const char* to_string(LinearSolver s);
+
 struct SolverSettings {
   double tol = 1e-8;
+  LinearSolver linear_solver = LinearSolver::Mumps;
   int max_iter = 100;
   // Extra Ipopt options, applied last; an unknown name or a bad value is an
   // error at construction. hessian_approximation cannot be changed (the
-  // product always uses the exact Hessian), nor the options nmpcd sets on
+  // product always uses the exact Hessian), nor linear_solver (use the
+  // linear_solver field: it decides the locking), nor the options nmpcd sets on
   // every solve (mu_init, warm_start_init_point, warm_start_same_structure).
   // An integer value is accepted for a Number-valued option.
   std::vector<IpoptOption> options;
@@ -71,7 +82,7 @@ class IpoptSolver {
   // its next iteration and every later one at once (shutdown).
   IpoptSolver(Ocp& ocp, const SolverSettings& settings,
               const std::atomic<bool>* abort = nullptr);  // throws std::invalid_argument
-  ~IpoptSolver();  // under the process-wide solver mutex
+  ~IpoptSolver();  // under the process-wide solver mutex (with MUMPS)
   IpoptSolver(const IpoptSolver&) = delete;
   IpoptSolver& operator=(const IpoptSolver&) = delete;
 

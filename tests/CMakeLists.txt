@@ -16,6 +16,11 @@ target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_app nmpc_proto
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
 
+# nmpcd's KKT factorization: against dense eigenvalues, and under Ipopt against MUMPS.
+add_executable(nmpc_kkt_tests test_kkt.cpp)
+target_link_libraries(nmpc_kkt_tests PRIVATE nmpc_test_main nmpc_solver Eigen3::Eigen Threads::Threads)
+catch_discover_tests(nmpc_kkt_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "kkt: ")
+
 # Closed-loop scenario tests: the eight thesis experiments on a perfect plant.
 add_executable(nmpc_scenario_tests test_scenarios.cpp)
 target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_app)

@@ -1,0 +1,341 @@
+// nmpcd's sparse LDL' behind the MA27 interface (see kkt_ldl.hpp for the
+// algorithm and the thread-safety argument).
+#include "solver/kkt_ldl.hpp"
+
+#include <coin/HSLLoader.h>
+#include <suitesparse/amd.h>
+
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstdint>
+#include <mutex>
+#include <vector>
+
+namespace nmpc::kkt {
+
+namespace {
+
+// IW layout written by ma27bd and read by ma27cd (0-based offsets into IW / A).
+constexpr int kMagic = 0x4e4d5043;  // "NMPC": IW really holds our factors
+enum Header { hMagic, hN, hLnz, hLx, hD, hP, hLp, hLi, kHeader };
+
+// Everything ma27bd needs, as sizes in doubles and ints.
+struct Sizes {
+  std::int64_t reals = 0, ints = 0;
+  // A: [input values NZ | Lx lnz | D N | Y N | Cx NZ]
+  std::int64_t lx(int nz) const { return nz; }
+  static Sizes of(int n, int nz, std::int64_t lnz) {
+    Sizes s;
+    s.reals = 2 * std::int64_t(nz) + lnz + 2 * std::int64_t(n);
+    // IW: [header | P N | Lp N+1 | Li lnz | Cp N+1 | Ci NZ | Lnz N]
+    s.ints = kHeader + 4 * std::int64_t(n) + 2 + lnz + nz;
+    return s;
+  }
+};
+
+std::int64_t lnz_of(int n, const int* counts) {
+  std::int64_t s = 0;
+  for (int k = 0; k < n; ++k) s += counts[k];
+  return s;
+}
+
+}  // namespace
+
+Stats& stats() {
+  static Stats s;
+  return s;
+}
+
+void ma27id(int* ICNTL, double* CNTL) {
+  // MA27's defaults; Ipopt overwrites ICNTL(1..2) and CNTL(1) (pivtol).
+  for (int i = 0; i < 30; ++i) ICNTL[i] = 0;
+  ICNTL[0] = 6;
+  ICNTL[1] = 6;
+  CNTL[0] = 0.1;
+  CNTL[1] = 1.0;
+  CNTL[2] = 0.0;
+  CNTL[3] = 0.0;
+  CNTL[4] = 0.0;
+}
+
+void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /*LIW*/, int* IKEEP,
+            int* /*IW1*/, int* NSTEPS, int* /*IFLAG*/, int* /*ICNTL*/, double* /*CNTL*/, int* INFO,
+            double* OPS) {
+  stats().analyses.fetch_add(1, std::memory_order_relaxed);
+  for (int i = 0; i < 20; ++i) INFO[i] = 0;
+  const int n = *N, nz = *NZ;
+  if (n < 1) {
+    INFO[0] = -1;
+    return;
+  }
+  if (nz < 0) {
+    INFO[0] = -2;
+    return;
+  }
+  // Pattern of A + A' without the diagonal, as CSC with both triangles
+  // (duplicates are harmless for AMD and for the symbolic pass below).
+  std::vector<int> cnt(n + 1, 0);
+  int bad = 0;
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i < 0 || i >= n || j < 0 || j >= n) {
+      ++bad;
+      continue;
+    }
+    if (i == j) continue;
+    ++cnt[i + 1];
+    ++cnt[j + 1];
+  }
+  if (bad > 0) {  // MA27's warning +1 ("indices out of range"): Ipopt treats it as fatal
+    INFO[0] = 1;
+    INFO[1] = bad;
+    return;
+  }
+  for (int k = 0; k < n; ++k) cnt[k + 1] += cnt[k];
+  std::vector<int> Ap(cnt), Ai(std::max(cnt[n], 1));
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    Ai[cnt[j]++] = i;
+    Ai[cnt[i]++] = j;
+  }
+
+  // Fill-reducing order.
+  std::vector<int> amd(n);
+  double control[AMD_CONTROL], info[AMD_INFO];
+  amd_defaults(control);
+  const int st = amd_order(n, Ap.data(), Ai.data(), amd.data(), control, info);
+  if (st != AMD_OK && st != AMD_OK_BUT_JUMBLED) {
+    INFO[0] = -1;  // out of memory / invalid: fatal for Ipopt either way
+    return;
+  }
+
+  // The duals: the longest trailing range [p, n) with no edge inside it.
+  int p = 0;
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i != j) p = std::max(p, std::min(i, j) + 1);
+  }
+  // Delay each dual until every column it touches is eliminated (its
+  // neighbours are all primal: the dual block has no edges).
+  std::vector<int> pending(n, 0), perm;
+  std::vector<char> waiting(n, 0);
+  perm.reserve(n);
+  for (int d = p; d < n; ++d) pending[d] = Ap[d + 1] - Ap[d];  // duplicates counted as often as decremented
+  for (int k = 0; k < n; ++k) {
+    const int v = amd[k];
+    if (v >= p) {
+      if (pending[v] == 0) perm.push_back(v);
+      else waiting[v] = 1;
+      continue;
+    }
+    perm.push_back(v);
+    for (int q = Ap[v]; q < Ap[v + 1]; ++q) {
+      const int d = Ai[q];
+      if (d >= p && --pending[d] == 0 && waiting[d]) {
+        waiting[d] = 0;
+        perm.push_back(d);
+      }
+    }
+  }
+
+  // Elimination tree and column counts of L (Davis, LDL: ldl_symbolic).
+  int* P = IKEEP;
+  int* parent = IKEEP + n;
+  int* counts = IKEEP + 2 * n;
+  std::vector<int> pinv(n), flag(n);
+  for (int k = 0; k < n; ++k) {
+    P[k] = perm[k];
+    pinv[perm[k]] = k;
+  }
+  double ops = 0;
+  for (int k = 0; k < n; ++k) {
+    parent[k] = -1;
+    flag[k] = k;
+    counts[k] = 0;
+    const int kk = P[k];
+    for (int q = Ap[kk]; q < Ap[kk + 1]; ++q) {
+      for (int i = pinv[Ai[q]]; i < k && flag[i] != k; i = parent[i]) {
+        if (parent[i] == -1) parent[i] = k;
+        ++counts[i];
+        flag[i] = k;
+      }
+    }
+  }
+  for (int k = 0; k < n; ++k) ops += double(counts[k]) * counts[k];
+  const std::int64_t lnz = lnz_of(n, counts);
+  const Sizes s = Sizes::of(n, nz, lnz);
+  if (s.reals > INT_MAX || s.ints > INT_MAX) {
+    INFO[0] = -1;
+    return;
+  }
+  *NSTEPS = 1;
+  INFO[4] = static_cast<int>(s.reals);  // NRLNEC
+  INFO[5] = static_cast<int>(s.ints);   // NIRNEC
+  INFO[6] = INFO[4];                    // NRLADU (MA27: reals for the factors)
+  INFO[7] = INFO[5];
+  INFO[8] = INFO[4];
+  INFO[9] = INFO[5];
+  *OPS = ops;
+}
+
+void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+            int* IKEEP, int* /*NSTEPS*/, int* MAXFRT, int* IW1, int* /*ICNTL*/, double* CNTL,
+            int* INFO) {
+  Stats& st = stats();
+  st.factorizations.fetch_add(1, std::memory_order_relaxed);
+  for (int i = 0; i < 20; ++i) INFO[i] = 0;
+  const int n = *N, nz = *NZ;
+  const int* P = IKEEP;
+  const int* parent = IKEEP + n;
+  const int* counts = IKEEP + 2 * n;
+  const std::int64_t lnz64 = lnz_of(n, counts);
+  const Sizes need = Sizes::of(n, nz, lnz64);
+  *MAXFRT = n;  // ma27cd's W: one permuted right-hand side
+  if (*LIW < need.ints) {
+    st.short_arrays.fetch_add(1, std::memory_order_relaxed);
+    INFO[0] = -3;
+    INFO[1] = static_cast<int>(need.ints);
+    return;
+  }
+  if (*LA < need.reals) {
+    st.short_arrays.fetch_add(1, std::memory_order_relaxed);
+    INFO[0] = -4;
+    INFO[1] = static_cast<int>(need.reals);
+    return;
+  }
+  const int lnz = static_cast<int>(lnz64);
+  // A: [input | Lx | D | Y | Cx]; IW: [header | P | Lp | Li | Cp | Ci | Lnz]
+  double* Lx = A + nz;
+  double* D = Lx + lnz;
+  double* Y = D + n;
+  double* Cx = Y + n;
+  int* h = IW;
+  int* Pk = IW + kHeader;
+  int* Lp = Pk + n;
+  int* Li = Lp + n + 1;
+  int* Cp = Li + lnz;
+  int* Ci = Cp + n + 1;
+  int* Lnz = Ci + nz;
+  int* flag = IW1;  // IW1 is Ipopt's 2N scratch
+  int* pattern = IW1 + n;
+
+  h[hMagic] = kMagic;
+  h[hN] = n;
+  h[hLnz] = lnz;
+  h[hLx] = nz;
+  h[hD] = nz + lnz;
+  h[hP] = kHeader;
+  h[hLp] = kHeader + n;
+  h[hLi] = kHeader + 2 * n + 1;
+  std::copy(P, P + n, Pk);
+  Lp[0] = 0;
+  for (int k = 0; k < n; ++k) Lp[k + 1] = Lp[k] + counts[k];
+
+  // Permuted upper triangle by a counting sort on the column (pinv in flag).
+  int* pinv = flag;
+  for (int k = 0; k < n; ++k) pinv[P[k]] = k;
+  std::fill(Lnz, Lnz + n, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
+    ++Lnz[std::max(i, j)];
+  }
+  Cp[0] = 0;
+  for (int k = 0; k < n; ++k) {
+    Cp[k + 1] = Cp[k] + Lnz[k];
+    Lnz[k] = Cp[k];
+  }
+  for (int t = 0; t < nz; ++t) {
+    const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
+    const int q = Lnz[std::max(i, j)]++;
+    Ci[q] = std::min(i, j);
+    Cx[q] = A[t];
+  }
+
+  // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.
+  const double u = std::clamp(CNTL[0], 1e-14, 0.5);
+  const double growth_max = 1.0 / u;
+  int negative = 0;
+  std::fill(Y, Y + n, 0.0);
+  for (int k = 0; k < n; ++k) {
+    int top = n;
+    flag[k] = k;
+    Lnz[k] = 0;
+    for (int q = Cp[k]; q < Cp[k + 1]; ++q) {
+      int i = Ci[q];
+      Y[i] += Cx[q];
+      int len = 0;
+      for (; flag[i] != k; i = parent[i]) {
+        pattern[len++] = i;
+        flag[i] = k;
+      }
+      while (len > 0) pattern[--top] = pattern[--len];
+    }
+    double dk = Y[k];
+    double sk = std::fabs(dk);
+    Y[k] = 0.0;
+    for (; top < n; ++top) {
+      const int i = pattern[top];
+      const double yi = Y[i];
+      Y[i] = 0.0;
+      const int q2 = Lp[i] + Lnz[i];
+      for (int q = Lp[i]; q < q2; ++q) Y[Li[q]] -= Lx[q] * yi;
+      const double lki = yi / D[i];
+      if (!(std::fabs(lki) <= growth_max)) {  // pivot i was too small for its column (or NaN)
+        st.singular_growth.fetch_add(1, std::memory_order_relaxed);
+        INFO[0] = -5;
+        INFO[1] = i + 1;
+        return;
+      }
+      dk -= lki * yi;
+      sk += std::fabs(lki * yi);
+      Li[q2] = k;
+      Lx[q2] = lki;
+      ++Lnz[i];
+    }
+    if (!(std::fabs(dk) > u * sk)) {  // zero up to rounding, or NaN
+      st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
+      INFO[0] = -5;
+      INFO[1] = k + 1;
+      return;
+    }
+    D[k] = dk;
+    if (dk < 0) ++negative;
+  }
+  INFO[14] = negative;  // INFO(15): negative eigenvalues
+  INFO[8] = lnz + n;    // NRLADU
+  INFO[9] = lnz + 2 * n + 1;
+}
+
+void ma27cd(int* N, double* A, int* /*LA*/, int* IW, int* /*LIW*/, double* W, int* /*MAXFRT*/,
+            double* RHS, int* /*IW1*/, int* /*NSTEPS*/, int* /*ICNTL*/, double* /*CNTL*/) {
+  stats().solves.fetch_add(1, std::memory_order_relaxed);
+  const int n = *N;
+  if (IW[hMagic] != kMagic || IW[hN] != n) return;  // no factors: Ipopt never does this
+  const double* Lx = A + IW[hLx];
+  const double* D = A + IW[hD];
+  const int* P = IW + IW[hP];
+  const int* Lp = IW + IW[hLp];
+  const int* Li = IW + IW[hLi];
+  double* y = W;  // MAXFRT = N doubles
+  for (int k = 0; k < n; ++k) y[k] = RHS[P[k]];
+  for (int j = 0; j < n; ++j) {  // L y = b (L stored by columns)
+    const double yj = y[j];
+    for (int q = Lp[j]; q < Lp[j + 1]; ++q) y[Li[q]] -= Lx[q] * yj;
+  }
+  for (int j = 0; j < n; ++j) y[j] /= D[j];
+  for (int j = n - 1; j >= 0; --j) {  // L' x = y
+    double yj = y[j];
+    for (int q = Lp[j]; q < Lp[j + 1]; ++q) yj -= Lx[q] * y[Li[q]];
+    y[j] = yj;
+  }
+  for (int k = 0; k < n; ++k) RHS[P[k]] = y[k];
+}
+
+void register_with_ipopt() {
+  static std::once_flag once;
+  std::call_once(once, [] { LSL_setMA27(&ma27ad, &ma27bd, &ma27cd, &ma27id); });
+}
+
+}  // namespace nmpc::kkt

@@ -1,0 +1,64 @@
+// nmpcd's own sparse symmetric indefinite LDL' factorization of Ipopt's KKT
+// matrices, behind the HSL MA27 calling convention (ma27id/ad/bd/cd), so that
+// Ipopt 3.11 calls it with linear_solver=ma27 once register_with_ipopt() has
+// handed the four functions to LSL_setMA27 (coin/HSLLoader.h).
+//
+// How it works (issue 11; ANCHORS-REALTIME.md D has Ipopt's exact contract):
+//  - ma27ad (once per structure): a fill-reducing order (SuiteSparse AMD on the
+//    pattern of A + A'), then a pass that delays every "dual" row until all the
+//    columns it touches are eliminated (the duals are the trailing independent
+//    set: Ipopt orders the unknowns [x, s, y_c, y_d] and the y-block is
+//    diagonal, so a multiplier row with its structurally zero diagonal is never
+//    pivoted on before its primal neighbours), then the elimination tree and
+//    the column counts of L. All of it is written to IKEEP (perm, parent,
+//    column counts: 3N ints) -- the only analysis output Ipopt keeps.
+//  - ma27bd (every matrix): rebuilds the permuted upper-triangular CSC from the
+//    triplets by a counting sort (O(NZ + N), duplicates are summed because the
+//    numeric phase scatter-adds), then an up-looking LDL' with 1x1 pivots in
+//    that static order (T. Davis's LDL algorithm). L's structure, L, D and the
+//    permutation stay in IW and A for ma27cd. By Sylvester's law of inertia the
+//    signs of D are the exact inertia of the matrix factored, so INFO(15) is
+//    the number of negative d_k. A pivot that a threshold-pivoting code would
+//    refuse is reported as singular (INFO(1) = -5, INFO(2) = step), so that
+//    Ipopt regularises (delta_c, then delta_w) instead of us reporting a sign
+//    that rounding decided: with u = CNTL(1) (Ipopt's ma27_pivtol),
+//      (a) |d_k| <= u * s_k, s_k = |a_kk| + sum_j |l_kj y_j| (d_k lost all but
+//          -log10(u) digits to cancellation, or is an exact zero), or
+//      (b) |l_jk| > 1/u for an entry of L (the pivot is small against its
+//          column: MA27's own threshold test |d_k| >= u max_j |s_jk|).
+//  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
+//
+// Thread safety: the four functions keep no state between calls except in the
+// arrays Ipopt passes (IKEEP, IW, A), so two Ipopt instances in two threads
+// factor in parallel. The only process-wide state is the registration (four
+// function pointers in libipopt, set once) and the diagnostic counters below.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+
+namespace nmpc::kkt {
+
+// The HSL MA27 interface as Ipopt 3.11 calls it (HSLLoader.h's ma27*_t).
+// Arrays are 1-based in the Fortran sense; INFO has 20 entries.
+void ma27id(int* ICNTL, double* CNTL);
+void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* IW, int* LIW, int* IKEEP,
+            int* IW1, int* NSTEPS, int* IFLAG, int* ICNTL, double* CNTL, int* INFO, double* OPS);
+void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+            int* IKEEP, int* NSTEPS, int* MAXFRT, int* IW1, int* ICNTL, double* CNTL, int* INFO);
+// The 12th argument is Ipopt 3.11's CNTL (HSL's MA27CD takes INFO there): read nothing, write nothing.
+void ma27cd(int* N, double* A, int* LA, int* IW, int* LIW, double* W, int* MAXFRT, double* RHS,
+            int* IW1, int* NSTEPS, int* ICNTL, double* CNTL);
+
+// Hands the four functions to Ipopt (LSL_setMA27), once per process; safe to
+// call from any thread, any number of times.
+void register_with_ipopt();
+
+// Diagnostics only (relaxed atomics, never read by the factorization).
+struct Stats {
+  std::atomic<std::int64_t> analyses{0}, factorizations{0}, singular_cancel{0}, singular_growth{0},
+      short_arrays{0}, solves{0};
+};
+Stats& stats();
+
+}  // namespace nmpc::kkt
