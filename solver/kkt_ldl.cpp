@@ -246,16 +246,18 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
     Cp[k + 1] = Cp[k] + Lnz[k];
     Lnz[k] = Cp[k];
   }
+  double amax = 0.0;  // max |a_ij|: the scale of the backward-error bound
   for (int t = 0; t < nz; ++t) {
     const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
     const int q = Lnz[std::max(i, j)]++;
     Ci[q] = std::min(i, j);
     Cx[q] = A[t];
+    amax = std::max(amax, std::fabs(A[t]));
   }
 
   // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.
   const double u = std::clamp(CNTL[0], 1e-14, 0.5);
-  const double growth_max = 1.0 / u;
+  const double growth_max = amax / u;  // bound on diag(|L||D||L'|)
   int negative = 0;
   std::fill(Y, Y + n, 0.0);
   for (int k = 0; k < n; ++k) {
@@ -282,19 +284,19 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
       const int q2 = Lp[i] + Lnz[i];
       for (int q = Lp[i]; q < q2; ++q) Y[Li[q]] -= Lx[q] * yi;
       const double lki = yi / D[i];
-      if (!(std::fabs(lki) <= growth_max)) {  // pivot i was too small for its column (or NaN)
-        st.singular_growth.fetch_add(1, std::memory_order_relaxed);
-        INFO[0] = -5;
-        INFO[1] = i + 1;
-        return;
-      }
       dk -= lki * yi;
       sk += std::fabs(lki * yi);
       Li[q2] = k;
       Lx[q2] = lki;
       ++Lnz[i];
     }
-    if (!(std::fabs(dk) > u * sk)) {  // zero up to rounding, or NaN
+    if (!(sk <= growth_max)) {  // an earlier pivot was too small (or NaN): (b) in the header
+      st.singular_growth.fetch_add(1, std::memory_order_relaxed);
+      INFO[0] = -5;
+      INFO[1] = k + 1;
+      return;
+    }
+    if (!(std::fabs(dk) > u * sk)) {  // zero up to rounding: (a) in the header
       st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
       INFO[0] = -5;
       INFO[1] = k + 1;

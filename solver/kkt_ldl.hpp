@@ -24,8 +24,15 @@
 //    that rounding decided: with u = CNTL(1) (Ipopt's ma27_pivtol),
 //      (a) |d_k| <= u * s_k, s_k = |a_kk| + sum_j |l_kj y_j| (d_k lost all but
 //          -log10(u) digits to cancellation, or is an exact zero), or
-//      (b) |l_jk| > 1/u for an entry of L (the pivot is small against its
-//          column: MA27's own threshold test |d_k| >= u max_j |s_jk|).
+//      (b) s_k > max|a_ij| / u: s_k is also the diagonal of |L||D||L'|,
+//          which bounds every entry of it (Cauchy-Schwarz), so the backward
+//          error of the factorization stays below ~n eps/u relative to
+//          max|a_ij| (Higham, ch. 11). Not MA27's test on |l_jk| <= 1/u:
+//          an inactive inequality's slack has Sigma_s ~ 1e-10 and gives
+//          |l| ~ 1e10 that only feeds its own multiplier's diagonal, harmless
+//          against the 1e8..1e10 barrier entries of active bounds, while
+//          bounding |l| by 1/u made a third of nmpcd's factorizations
+//          "singular" and changed Ipopt's path (measured, issue 11).
 //  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
 //
 // Thread safety: the four functions keep no state between calls except in the

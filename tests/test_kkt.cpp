@@ -284,6 +284,25 @@ TEST_CASE("KKT LDL': a singular primal block is reported, not given a sign") {
   CHECK(f.factor(b.val) == -5);
 }
 
+TEST_CASE("KKT LDL': a pivot too small for static pivoting is reported singular, delta_w repairs it") {
+  // [eps 1; 1 0] is well conditioned (eigenvalues ~ +-1) but a 1x1 LDL' in
+  // the order primal, dual makes d_1 = -1/eps: growth 1/eps over max|a_ij|.
+  // Reported singular (Ipopt then raises delta_c, then delta_w), never a count.
+  Triplets t;
+  t.n = 2;
+  t.add(0, 0, 1e-12);
+  t.add(1, 0, 1.0);
+  t.add(1, 1, 0.0);
+  Ma27 f;
+  REQUIRE(f.analyse(t) == 0);
+  CHECK(f.factor(t.val, 1e-8) == -5);
+  // With Ipopt's delta_w = 1e-4 the growth is 1e4 < 1/pivtol: factored, inertia (1, 1).
+  REQUIRE(f.factor({1e-4, 1.0, 0.0}, 1e-8) == 0);
+  CHECK(f.info[14] == 1);
+  // A raised pivtol (Ipopt's IncreaseQuality, up to 1e-4) makes the test stricter.
+  CHECK(f.factor({1e-4, 1.0, 0.0}, 1e-3) == -5);
+}
+
 TEST_CASE("KKT LDL': short arrays get -3 / -4 with the size needed, then succeed") {
   KktShape sh;
   sh.N = 8;
