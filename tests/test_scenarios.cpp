@@ -3,6 +3,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
+#include <string>
 
 #include "config/config.hpp"
 #include "daemon/setup.hpp"
@@ -133,4 +135,50 @@ TEST_CASE("DGPS scenarios give the same result at real coordinates and at the or
     CHECK(std::hypot(b.rms_x, b.rms_y) <= 1e-5);
     CHECK(a.rms_theta == Approx(b.rms_theta).margin(1e-5));
   }
+}
+
+TEST_CASE("Every thesis scenario gives the same result with nmpcd's LDL' as with MUMPS") {
+  const std::string id =
+      GENERATE(as<std::string>{}, "ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst");
+  config::Config cm = load(id), cn = load(id);
+  cm.linear_solver = "mumps";
+  cn.linear_solver = "nmpc";
+  const Run m = run(cm), n = run(cn);
+  REQUIRE(m.log.ticks.size() == n.log.ticks.size());
+  const std::size_t ticks = m.log.ticks.size();
+  std::size_t within_one = 0, same = 0;
+  for (std::size_t k = 0; k < ticks; ++k) {
+    const int d = std::abs(m.log.ticks[k].result.solve.iterations - n.log.ticks[k].result.solve.iterations);
+    within_one += d <= 1;
+    same += d == 0;
+  }
+  const sim::TimingScore tm = sim::score_timing(m.log), tn = sim::score_timing(n.log);
+  // 1e-6 relative, with a 1e-9 floor (m, rad): below it an error is zero.
+  auto close = [](double a, double b) { return std::fabs(a - b) <= 1e-6 * std::max(std::fabs(a), std::fabs(b)) + 1e-9; };
+  auto g = [](double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.9g", v);
+    return std::string(buf);
+  };
+  bool results_equal = false;
+  std::string what;
+  if (m.cfg.task.type == config::TaskConfig::Type::Point) {
+    const sim::PointScore a = point(m), b = point(n);
+    results_equal = close(a.err_x, b.err_x) && close(a.err_y, b.err_y) && close(a.err_theta, b.err_theta);
+    what = "final error x, y, theta " + g(a.err_x) + " " + g(a.err_y) + " " + g(a.err_theta) + " (mumps) " +
+           g(b.err_x) + " " + g(b.err_y) + " " + g(b.err_theta) + " (nmpc)";
+  } else {
+    const sim::TrackScore a = track(m), b = track(n);
+    results_equal = close(a.rms_x, b.rms_x) && close(a.rms_y, b.rms_y) && close(a.rms_theta, b.rms_theta) &&
+                    close(a.rms_v, b.rms_v) && close(a.rms_omega, b.rms_omega);
+    what = "RMS x, y, theta " + g(a.rms_x) + " " + g(a.rms_y) + " " + g(a.rms_theta) + " (mumps) " +
+           g(b.rms_x) + " " + g(b.rms_y) + " " + g(b.rms_theta) + " (nmpc)";
+  }
+  INFO(id << ": " << what << "; ticks with the same iterations " << same << ", within +-1 " << within_one << " / "
+          << ticks << "; fallbacks " << tm.fallbacks << " / " << tn.fallbacks);
+  CHECK(results_equal);
+  CHECK(tm.fallbacks == tn.fallbacks);
+  CHECK(within_one >= 0.95 * ticks);
+  WARN(id << ": " << what << "; iterations equal on " << same << ", within +-1 on " << within_one << " of "
+          << ticks << " ticks; iteration median " << tm.iters_median << " / " << tn.iters_median);
 }
