@@ -291,9 +291,10 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
     if (opt.name == "hessian_approximation")
       throw std::invalid_argument(
           "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
-    if (opt.name == "linear_solver")
+    // With nmpc no mutex is taken: another Ipopt linear solver (MUMPS) would run unserialised.
+    if (opt.name == "linear_solver" && settings.linear_solver == LinearSolver::Nmpc)
       throw std::invalid_argument(
-          "Ipopt option 'linear_solver' cannot be set: use solver.linear_solver (mumps | nmpc)");
+          "Ipopt option 'linear_solver' cannot be set with solver.linear_solver nmpc (it takes no solver mutex)");
     set_option(*impl_->app, opt);
   }
 }

@@ -59,8 +59,8 @@ struct SolverSettings {
   int max_iter = 100;
   // Extra Ipopt options, applied last; an unknown name or a bad value is an
   // error at construction. hessian_approximation cannot be changed (the
-  // product always uses the exact Hessian), nor linear_solver (use the
-  // linear_solver field: it decides the locking), nor the options nmpcd sets on
+  // product always uses the exact Hessian), nor linear_solver with
+  // LinearSolver::Nmpc (no mutex is taken then), nor the options nmpcd sets on
   // every solve (mu_init, warm_start_init_point, warm_start_same_structure).
   // An integer value is accepted for a Number-valued option.
   std::vector<IpoptOption> options;

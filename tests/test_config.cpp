@@ -54,6 +54,8 @@ TEST_CASE("Config errors name the file, the key path, the value and what is allo
   // Found by fuzz_config: a number too large for a double is an out_of_range, not a parse_error.
   CHECK_THROWS_AS(text("8000000000000044168516685e321046"), ConfigError);
   CHECK_THROWS_WITH(text(R"({"solver": {"ipopt": {"mu_init": [1]}}})"), Catch::Contains("solver.ipopt.mu_init"));
+  CHECK_THROWS_WITH(text(R"({"solver": {"linear_solver": "ma27"}})"),
+                    Catch::Contains("solver.linear_solver") && Catch::Contains("mumps | nmpc"));
   CHECK_THROWS_WITH(config::load_file("/nonexistent/x.json"), Catch::Contains("/nonexistent/x.json: cannot open"));
 }
 
@@ -113,6 +115,9 @@ TEST_CASE("Ipopt options from the config reach the solver and are checked there"
   CHECK_THROWS_WITH(make_controller(c), Catch::Contains("bogus_option"));
   c.ipopt.clear();
   CHECK(check_one_solve(c).empty());
+  c.linear_solver = "nmpc";  // nmpcd's LDL' under Ipopt's ma27
+  CHECK(check_one_solve(c).empty());
+  c.linear_solver = "mumps";
   // A linear solver this Ipopt does not have: the controller builds, every
   // solve fails; the one test solve of --check-config says so.
   c.ipopt = {{"linear_solver", std::string("ma57")}};

@@ -351,6 +351,12 @@ TEST_CASE("Unknown Ipopt options, hessian_approximation and per-solve options ar
   s.solver.options = {{"hessian_approximation", std::string("limited-memory")}};
   CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
                     Catch::Contains("exact Hessian"));
+  // With nmpcd's LDL' no solver mutex is taken: another Ipopt linear solver is refused.
+  s.solver.linear_solver = LinearSolver::Nmpc;
+  s.solver.options = {{"linear_solver", std::string("mumps")}};
+  CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
+                    Catch::Contains("linear_solver") && Catch::Contains("nmpc"));
+  s.solver.linear_solver = LinearSolver::Mumps;
   // Options nmpcd sets before every solve would be overwritten: refused.
   s.solver.options = {{"mu_init", 0.01}};
   CHECK_THROWS_WITH(MpcController(s, std::make_shared<GoalReference>(0, 0, 0)),
