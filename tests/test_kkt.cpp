@@ -413,7 +413,18 @@ Trace closed_loop(LinearSolver ls, double gx, int ticks) {
 
 TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum in the same iterations") {
   const Trace m = closed_loop(LinearSolver::Mumps, 3.8, 40);
+  kkt::Stats& st = kkt::stats();
+  const std::int64_t an0 = st.analyses, fa0 = st.factorizations, sg0 = st.singular_cancel + st.singular_growth,
+                     sh0 = st.short_arrays, so0 = st.solves;
   const Trace n = closed_loop(LinearSolver::Nmpc, 3.8, 40);
+  int iterations = 0;
+  for (int it : n.iterations) iterations += it;
+  WARN("nmpc over 40 ticks, " << iterations << " iterations: " << st.analyses - an0 << " analyses, "
+                              << st.factorizations - fa0 << " factorizations, "
+                              << st.singular_cancel + st.singular_growth - sg0 << " reported singular, "
+                              << st.short_arrays - sh0 << " short-array retries, " << st.solves - so0
+                              << " solves");
+  CHECK(st.singular_cancel + st.singular_growth - sg0 == 0);  // measured: none on this loop
   int same_iters = 0, worst_iter_diff = 0;
   double worst_cmd = 0, worst_cost = 0;
   for (std::size_t k = 0; k < m.v.size(); ++k) {
