@@ -2,10 +2,14 @@
 // simulated plant, one JSON line per case.
 //
 //   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
+//              [--lockstep]
 //
 // Every case runs with each linear solver asked for (default both: MUMPS, then
 // nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
-// line with the ratio of the medians (mumps / nmpc).
+// line with the ratio of the medians (mumps / nmpc). --lockstep drops the
+// wall-clock budgets (every solve runs to convergence or max_iter), so that
+// callgrind's instruction counts compare the same work:
+//   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only sweep-N20-obs3 --linear-solver nmpc
 //
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
@@ -31,6 +35,7 @@ namespace {
 
 std::string g_only;  // run only the cases whose name contains this
 std::vector<std::string> g_solvers = {"mumps", "nmpc"};
+bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
 
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
@@ -44,7 +49,7 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
 }
 
 sim::RunLog run_one(config::Config c, double duration_s) {
-  c.robot.clock = "realtime";  // the scenario files are lockstep: measure with the budgets
+  c.robot.clock = g_lockstep ? "lockstep" : "realtime";  // the scenario files are lockstep: measure with the budgets
   auto mpc = make_controller(c);
   sim::Plant plant(plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
@@ -76,6 +81,8 @@ int main(int argc, char** argv) {
       quick = true;
     } else if (!std::strcmp(argv[i], "--only") && i + 1 < argc) {
       g_only = argv[++i];
+    } else if (!std::strcmp(argv[i], "--lockstep")) {
+      g_lockstep = true;
     } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
       dir = argv[++i];
     } else if (!std::strcmp(argv[i], "--linear-solver") && i + 1 < argc &&
@@ -86,7 +93,7 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
-                   "[--linear-solver mumps|nmpc|both]\n");
+                   "[--linear-solver mumps|nmpc|both] [--lockstep]\n");
       return 2;
     }
   }

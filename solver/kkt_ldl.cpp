@@ -118,7 +118,18 @@ void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /
     if (i != j) p = std::max(p, std::min(i, j) + 1);
   }
   // Delay each dual until every column it touches is eliminated (its
-  // neighbours are all primal: the dual block has no edges).
+  // neighbours are all primal: the dual block has no edges). Then its pivot
+  // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
+  // eliminated so far have a Schur complement of full rank.
+  //
+  // Measured and rejected (issue 11): letting an inequality row go right
+  // after its private slacks (Ipopt's s, the soft-row slack), which no other
+  // row shares, cuts the fill at N = 20 with 30 obstacles from lnz 17319 to
+  // 3369 (the obstacle rows of a node no longer form a clique through the
+  // node's position), but an active row then puts Sigma_s a a' (~1e10) into
+  // the position block: 19 factorizations reported singular on the 40-tick
+  // test loop, iterations off MUMPS's by 2, and one N = 20 / 3-obstacle
+  // solve ran into max_iter. With this rule: 0 singular, same iterations.
   std::vector<int> pending(n, 0), perm;
   std::vector<char> waiting(n, 0);
   perm.reserve(n);
