@@ -9,7 +9,7 @@
 // line with the ratio of the medians (mumps / nmpc). --lockstep drops the
 // wall-clock budgets (every solve runs to convergence or max_iter), so that
 // callgrind's instruction counts compare the same work:
-//   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only sweep-N20-obs3 --linear-solver nmpc
+//   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only 'sweep-N20-obs3$' --linear-solver nmpc
 //
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
@@ -33,7 +33,15 @@ using namespace nmpc;
 
 namespace {
 
-std::string g_only;  // run only the cases whose name contains this
+std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it)
+
+bool selected(const std::string& name) {
+  if (!g_only.empty() && g_only.back() == '$') {
+    const std::string tail = g_only.substr(0, g_only.size() - 1);
+    return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
+  }
+  return name.find(g_only) != std::string::npos;
+}
 std::vector<std::string> g_solvers = {"mumps", "nmpc"};
 bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
 
@@ -99,7 +107,7 @@ int main(int argc, char** argv) {
   }
   try {
     for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
-      if (std::string(id).find(g_only) == std::string::npos) continue;
+      if (!selected(id)) continue;
       const config::Config c = config::load_file(dir + "/" + id + ".json");
       const double d = scoring_duration_s(c);
       run(id, c, quick ? std::min(d, 20.0) : d);
@@ -108,7 +116,7 @@ int main(int argc, char** argv) {
     for (int N : {10, 20, 40, 80, 160}) {
       for (int n_obs : {0, 3, 10, 30}) {
         const std::string name = "sweep-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
-        if (name.find(g_only) == std::string::npos) continue;
+        if (!selected(name)) continue;
         config::Config c = base;
         c.steps = N;
         c.sim.noise_xy_m = 0.002;
@@ -125,7 +133,7 @@ int main(int argc, char** argv) {
     double median[2] = {0, 0};
     for (const char* model : {"kinematic", "actuated"}) {
       const std::string name = std::string("lag-model-") + model;
-      if (name.find(g_only) == std::string::npos) continue;
+      if (!selected(name)) continue;
       config::Config c = base;
       c.sim.plant = "lagged";
       c.sim.noise_xy_m = 0.002;
