@@ -1,5 +1,5 @@
 add_executable(nmpc-bench nmpc_bench.cpp)
-target_link_libraries(nmpc-bench PRIVATE nmpc_app)
+target_link_libraries(nmpc-bench PRIVATE nmpc_app Threads::Threads)
 target_compile_definitions(nmpc-bench PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # Soak: the real nmpcd for a day of robot time (uses the integration harness).

@@ -14,8 +14,10 @@
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
 // small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal,
-// then the cost of the lag model: ps-obst on the lagged plant (2 mm noise) with
-// dead time and acceleration limits, kinematic vs actuated model (and their ratio).
+// then two controllers solving at once in two threads (threads2-*, N = 20, 3
+// obstacles), then the cost of the lag model: ps-obst on the lagged plant (2 mm
+// noise) with dead time and acceleration limits, kinematic vs actuated model
+// (and their ratio).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <cmath>
@@ -23,6 +25,7 @@
 #include <cstring>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "config/config.hpp"
@@ -128,6 +131,24 @@ int main(int argc, char** argv) {
         std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
         while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
         run(name, c, quick ? 10.0 : 60.0);
+      }
+    }
+    // Two controllers ticking at once in two threads (ps-obst, N = 20, 3
+    // obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
+    // takes none. Each controller's ticks are reported.
+    if (selected("threads2-N20-obs3")) {
+      config::Config c = base;
+      c.sim.noise_xy_m = 0.002;
+      c.sim.noise_theta_rad = 0.002;
+      for (const std::string& ls : g_solvers) {
+        c.linear_solver = ls;
+        sim::RunLog logs[2];
+        std::thread t0([&] { logs[0] = run_one(c, quick ? 10.0 : 60.0); });
+        std::thread t1([&] { logs[1] = run_one(c, quick ? 10.0 : 60.0); });
+        t0.join();
+        t1.join();
+        report("threads2-N20-obs3-a", c, logs[0]);
+        report("threads2-N20-obs3-b", c, logs[1]);
       }
     }
     double median[2] = {0, 0};

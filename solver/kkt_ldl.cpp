@@ -59,12 +59,25 @@ void ma27id(int* ICNTL, double* CNTL) {
   CNTL[4] = 0.0;
 }
 
+namespace {
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS);
+}
+
 void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /*LIW*/, int* IKEEP,
             int* /*IW1*/, int* NSTEPS, int* /*IFLAG*/, int* /*ICNTL*/, double* /*CNTL*/, int* INFO,
             double* OPS) {
   stats().analyses.fetch_add(1, std::memory_order_relaxed);
   for (int i = 0; i < 20; ++i) INFO[i] = 0;
-  const int n = *N, nz = *NZ;
+  // No exception may unwind into Ipopt's C loader: out of memory is a fatal code.
+  try {
+    analyse(*N, *NZ, IRN, ICN, IKEEP, NSTEPS, INFO, OPS);
+  } catch (...) {
+    INFO[0] = -1;
+  }
+}
+
+namespace {
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS) {
   if (n < 1) {
     INFO[0] = -1;
     return;
@@ -190,6 +203,7 @@ void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /
   INFO[9] = INFO[5];
   *OPS = ops;
 }
+}  // namespace
 
 void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
             int* IKEEP, int* /*NSTEPS*/, int* MAXFRT, int* IW1, int* /*ICNTL*/, double* CNTL,
@@ -258,12 +272,19 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
     Lnz[k] = Cp[k];
   }
   double amax = 0.0;  // max |a_ij|: the scale of the backward-error bound
+  bool finite = true;
   for (int t = 0; t < nz; ++t) {
     const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
     const int q = Lnz[std::max(i, j)]++;
     Ci[q] = std::min(i, j);
     Cx[q] = A[t];
     amax = std::max(amax, std::fabs(A[t]));
+    finite = finite && std::isfinite(A[t]);
+  }
+
+  if (!finite) {  // Inf / NaN from the callbacks: fatal, not "singular" (Ipopt would perturb on)
+    INFO[0] = -1;
+    return;
   }
 
   // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.

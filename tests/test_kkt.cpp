@@ -303,6 +303,24 @@ TEST_CASE("KKT LDL': a pivot too small for static pivoting is reported singular,
   CHECK(f.factor({1e-4, 1.0, 0.0}, 1e-3) == -5);
 }
 
+TEST_CASE("KKT LDL': bad input gets a code Ipopt treats as fatal, not as singular") {
+  Triplets t;  // an index out of range: MA27's +1
+  t.n = 2;
+  t.add(0, 0, 1.0);
+  t.add(2, 0, 1.0);
+  Ma27 f;
+  CHECK(f.analyse(t) == 1);
+  Triplets u;  // a NaN value (a callback gone wrong): fatal, else Ipopt would perturb on and on
+  u.n = 2;
+  u.add(0, 0, 1.0);
+  u.add(1, 0, 1.0);
+  u.add(1, 1, 1.0);
+  REQUIRE(f.analyse(u) == 0);
+  CHECK(f.factor({1.0, std::nan(""), 1.0}) == -1);
+  CHECK(f.factor({1.0, 2.0, 1.0}) == 0);  // [1 2; 2 1]: eigenvalues 3, -1
+  CHECK(f.info[14] == 1);
+}
+
 TEST_CASE("KKT LDL': short arrays get -3 / -4 with the size needed, then succeed") {
   KktShape sh;
   sh.N = 8;
