@@ -25,7 +25,8 @@
 //
 // t is the controller's clock (the daemon keeps it continuous across robot
 // reconnects). One thread at a time may call a controller; several controllers
-// may live in several threads (the solver serializes MUMPS).
+// may live in several threads (the solver serializes MUMPS; with
+// solver.linear_solver nmpc they solve in parallel).
 // Nothing is allocated by tick() once the controller is built; set_obstacles()
 // with a different count rebuilds the problem and allocates.
 #pragma once
