@@ -6,7 +6,10 @@
 //
 // Every case runs with each linear solver asked for (default both: MUMPS, then
 // nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
-// line with the ratio of the medians (mumps / nmpc). --lockstep drops the
+// line with the ratio of the medians (mumps / nmpc). callback_share and
+// linear_solver_share split the solve time (the rest is Ipopt itself);
+// linear_solver_share is null for MUMPS, whose numeric factorization Ipopt
+// 3.11 does not time. --lockstep drops the
 // wall-clock budgets (every solve runs to convergence or max_iter), so that
 // callgrind's instruction counts compare the same work:
 //   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only 'sweep-N20-obs3$' --linear-solver nmpc
@@ -50,12 +53,15 @@ bool g_lockstep = false;  // no budgets: the same work on any machine (for callg
 
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
+  // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
+  char ls_share[16] = "null";
+  if (c.linear_solver != "mumps") std::snprintf(ls_share, sizeof ls_share, "%.3f", t.linear_solver_share);
   std::printf(
       "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
       "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
-      "\"iters_max\": %d, \"callback_share\": %.3f, \"fallbacks\": %d}\n",
+      "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
-      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, t.fallbacks);
+      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
   std::fflush(stdout);
 }
 

@@ -66,7 +66,7 @@ TrackScore score_tracking(const RunLog& log, const Reference& ref, double from_s
 TimingScore score_timing(const RunLog& log, int skip_first) {
   std::vector<double> ms;
   std::vector<int> it;
-  double solve = 0, cb = 0;
+  double solve = 0, cb = 0, ls = 0;
   int fallbacks = 0;
   for (std::size_t i = 0; i < log.ticks.size(); ++i) {
     const TickResult& r = log.ticks[i].result;
@@ -76,6 +76,7 @@ TimingScore score_timing(const RunLog& log, int skip_first) {
     it.push_back(r.solve.iterations);
     solve += r.solve.time_s;
     cb += r.solve.callback_time_s;
+    ls += r.solve.linear_solver_time_s;
   }
   TimingScore t{};
   t.fallbacks = fallbacks;
@@ -90,6 +91,7 @@ TimingScore score_timing(const RunLog& log, int skip_first) {
   t.iters_median = it[it.size() / 2];
   t.iters_max = it.back();
   t.callback_share = solve > 0 ? cb / solve : 0.0;
+  t.linear_solver_share = solve > 0 ? ls / solve : 0.0;
   return t;
 }
 

@@ -42,6 +42,7 @@ struct TimingScore {
   double median_ms, p90_ms, p99_ms, max_ms;
   int iters_median, iters_max;
   double callback_share;  // time in our callbacks / solve time
+  double linear_solver_share;  // time in the KKT solver / solve time (Ipopt's own timing)
   int fallbacks;          // ticks that were not solved or truncated
 };
 TimingScore score_timing(const RunLog& log, int skip_first = 1);

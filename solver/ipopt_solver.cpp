@@ -4,7 +4,9 @@
 
 #include <IpIpoptApplication.hpp>
 #include <IpoptConfig.h>
+#include <IpIpoptData.hpp>
 #include <IpSolveStatistics.hpp>
+#include <IpTimingStatistics.hpp>
 #include <IpTNLP.hpp>
 #include <spdlog/spdlog.h>
 
@@ -133,6 +135,7 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
   double callback_s = 0.0;
   double final_cost = 0.0;
   double max_violation = 0.0;
+  double linear_solver_s = 0.0;  // Ipopt's total for this solve, read at its end
 
   bool get_nlp_info(Index& n, Index& m, Index& nnz_jac, Index& nnz_h,
                     IndexStyleEnum& style) override {
@@ -188,8 +191,16 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
 
   void finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, const Number* z_l,
                          const Number* z_u, Index m, const Number* g, const Number* lambda,
-                         Number obj, const Ipopt::IpoptData*,
+                         Number obj, const Ipopt::IpoptData* data,
                          Ipopt::IpoptCalculatedQuantities*) override {
+    if (data != nullptr) {
+      // Ipopt times every linear-solver call itself (wall clock, summed over
+      // this solve: measured, the totals restart with every (Re)OptimizeTNLP).
+      Ipopt::TimingStatistics& t = const_cast<Ipopt::IpoptData*>(data)->TimingStats();
+      linear_solver_s = t.LinearSystemSymbolicFactorization().TotalWallclockTime() +
+                        t.LinearSystemFactorization().TotalWallclockTime() +
+                        t.LinearSystemBackSolve().TotalWallclockTime();
+    }
     std::copy(x, x + n, o_.z_.begin());
     std::copy(z_l, z_l + n, o_.zl_.begin());
     std::copy(z_u, z_u + n, o_.zu_.begin());
@@ -322,6 +333,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   nlp.callback_s = 0.0;
   nlp.max_violation = 0.0;
   nlp.final_cost = 0.0;
+  nlp.linear_solver_s = 0.0;
   Ipopt::ApplicationReturnStatus code;
   try {
     // Re-optimizing the same TNLP keeps Ipopt's structures and MUMPS's symbolic
@@ -344,6 +356,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   r.iterations = nlp.iterations;
   r.time_s = seconds_since(t0);
   r.callback_time_s = nlp.callback_s;
+  r.linear_solver_time_s = nlp.linear_solver_s;
   r.cost = nlp.final_cost;
   r.max_violation = nlp.max_violation;
   return r;

@@ -72,6 +72,10 @@ struct SolveReport {
   int iterations = 0;
   double time_s = 0.0;        // wall clock of the solve
   double callback_time_s = 0.0;  // wall clock spent in our NLP callbacks
+  // Wall clock in the KKT solver, as Ipopt times it (analysis, factorization,
+  // solves). Complete for nmpc (Ipopt's MA27 interface times all three); for
+  // MUMPS Ipopt 3.11 does not time the numeric factorization, so it is short.
+  double linear_solver_time_s = 0.0;
   double cost = 0.0;
   double max_violation = 0.0; // largest constraint violation at the returned point
 };
