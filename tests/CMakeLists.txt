@@ -18,7 +18,8 @@ catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit
 
 # nmpcd's KKT factorization: against dense eigenvalues, and under Ipopt against MUMPS.
 add_executable(nmpc_kkt_tests test_kkt.cpp)
-target_link_libraries(nmpc_kkt_tests PRIVATE nmpc_test_main nmpc_solver Eigen3::Eigen Threads::Threads)
+# Ipopt too: one test registers a checking wrapper with LSL_setMA27.
+target_link_libraries(nmpc_kkt_tests PRIVATE nmpc_test_main nmpc_solver Eigen3::Eigen Threads::Threads PkgConfig::IPOPT)
 catch_discover_tests(nmpc_kkt_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "kkt: ")
 
 # Closed-loop scenario tests: the eight thesis experiments on a perfect plant.

@@ -12,6 +12,8 @@
 #include <thread>
 #include <vector>
 
+#include <coin/HSLLoader.h>
+
 #include "solver/kkt_ldl.hpp"
 #include "solver/mpc.hpp"
 
@@ -460,6 +462,80 @@ TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum in the same iterations
   WARN("nmpc vs mumps: worst |du| " << worst_cmd << ", worst relative cost " << worst_cost
                                     << ", ticks with iterations within +-1: " << same_iters << " / "
                                     << m.v.size() << " (worst difference " << worst_iter_diff << ")");
+}
+
+namespace {
+// Every matrix Ipopt sends, checked against the dense eigenvalue count: a
+// wrapper registered in place of ma27bd for one closed loop.
+struct Sent {
+  int factorizations = 0, checked = 0, wrong = 0, ambiguous = 0, singular = 0;
+  int n = 0, nz = 0, duplicates = 0, upper = 0, lower = 0, diagonal = 0, zero_diagonal_rows = 0;
+  double min_gap = std::numeric_limits<double>::infinity();  // min |eigenvalue| / max |eigenvalue|, scaled
+};
+Sent g_sent;  // test only; the wrapper runs in this thread
+void checking_ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+                     int* IKEEP, int* NSTEPS, int* MAXFRT, int* IW1, int* ICNTL, double* CNTL, int* INFO) {
+  Triplets t;
+  t.n = *N;
+  t.irn.assign(IRN, IRN + *NZ);
+  t.icn.assign(ICN, ICN + *NZ);
+  t.val.assign(A, A + *NZ);
+  kkt::ma27bd(N, NZ, IRN, ICN, A, LA, IW, LIW, IKEEP, NSTEPS, MAXFRT, IW1, ICNTL, CNTL, INFO);
+  ++g_sent.factorizations;
+  if (g_sent.factorizations == 1) {  // what the structure looks like
+    g_sent.n = *N;
+    g_sent.nz = *NZ;
+    std::vector<std::pair<int, int>> e;
+    for (int k = 0; k < *NZ; ++k) {
+      const int i = IRN[k], j = ICN[k];
+      g_sent.upper += i < j;
+      g_sent.lower += i > j;
+      g_sent.diagonal += i == j;
+      e.emplace_back(std::min(i, j), std::max(i, j));
+    }
+    std::sort(e.begin(), e.end());
+    g_sent.duplicates = static_cast<int>(e.size() - (std::unique(e.begin(), e.end()) - e.begin()));
+    std::vector<char> has_diag(*N, 0);
+    for (int k = 0; k < *NZ; ++k)
+      if (IRN[k] == ICN[k]) has_diag[IRN[k] - 1] = 1;
+    g_sent.zero_diagonal_rows = static_cast<int>(std::count(has_diag.begin(), has_diag.end(), 0));
+  }
+  if (INFO[0] == -5) ++g_sent.singular;
+  if (INFO[0] != 0 || g_sent.checked >= 60) return;  // the dense oracle is slow: the first 60
+  // Barrier terms spread the eigenvalues over ~13 decades, beyond what a
+  // dense eigensolver resolves (n eps max|ev|). S M S with S = diag(1 /
+  // sqrt(max_j |m_ij|)) has the same inertia (Sylvester) and far less spread.
+  const Eigen::MatrixXd M = t.dense();
+  const Eigen::VectorXd S = M.cwiseAbs().rowwise().maxCoeff().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  const Oracle o = eigen_inertia(S.asDiagonal() * M * S.asDiagonal());
+  g_sent.min_gap = std::min(g_sent.min_gap, o.min_abs / o.max_abs);
+  if (o.zero > 0) {
+    ++g_sent.ambiguous;
+    return;
+  }
+  ++g_sent.checked;
+  g_sent.wrong += INFO[14] != o.negative;
+}
+}  // namespace
+
+TEST_CASE("On every KKT matrix Ipopt sends in a closed loop, INFO(15) is the dense negative count") {
+  kkt::register_with_ipopt();
+  g_sent = Sent{};
+  LSL_setMA27(&kkt::ma27ad, &checking_ma27bd, &kkt::ma27cd, &kkt::ma27id);
+  const Trace n = closed_loop(LinearSolver::Nmpc, 3.8, 8);
+  LSL_setMA27(&kkt::ma27ad, &kkt::ma27bd, &kkt::ma27cd, &kkt::ma27id);
+  INFO("n " << g_sent.n << ", NZ " << g_sent.nz << " (" << g_sent.lower << " below, " << g_sent.upper
+            << " above, " << g_sent.diagonal << " on the diagonal, " << g_sent.duplicates << " duplicates, "
+            << g_sent.zero_diagonal_rows << " rows without a diagonal entry)");
+  CHECK(g_sent.checked >= 50);
+  CHECK(g_sent.wrong == 0);
+  CHECK(g_sent.ambiguous == 0);
+  WARN("Ipopt's KKT: n " << g_sent.n << ", NZ " << g_sent.nz << " (" << g_sent.lower << " below, " << g_sent.upper
+                         << " above, " << g_sent.diagonal << " diagonal, " << g_sent.duplicates << " duplicates, "
+                         << g_sent.zero_diagonal_rows << " rows without a diagonal entry); " << g_sent.factorizations
+                         << " factorizations, " << g_sent.checked << " checked against eigenvalues, "
+                         << g_sent.wrong << " wrong, " << g_sent.singular << " reported singular, min |ev|/max |ev| (scaled) "
+                         << g_sent.min_gap);
 }
 
 TEST_CASE("Two controllers with nmpc's LDL' solve in parallel threads exactly as alone") {
