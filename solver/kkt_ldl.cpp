@@ -9,6 +9,7 @@
 #include <climits>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <mutex>
 #include <vector>
 
@@ -290,6 +291,11 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
   // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.
   const double u = std::clamp(CNTL[0], 1e-14, 0.5);
   const double growth_max = amax / u;  // bound on diag(|L||D||L'|)
+  // d_k carries an absolute rounding error of about m eps s_k (m terms): below
+  // 16 m eps s_k its value is noise. A raised pivtol (IncreaseQuality)
+  // tightens the test to u^2 s_k.
+  const double eps16 = 16.0 * std::numeric_limits<double>::epsilon();
+  const double zero_u = u * u;
   int negative = 0;
   std::fill(Y, Y + n, 0.0);
   for (int k = 0; k < n; ++k) {
@@ -308,6 +314,7 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
     }
     double dk = Y[k];
     double sk = std::fabs(dk);
+    const int top_k = top;  // n - top_k terms are subtracted from a_kk
     Y[k] = 0.0;
     for (; top < n; ++top) {
       const int i = pattern[top];
@@ -328,7 +335,8 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
       INFO[1] = k + 1;
       return;
     }
-    if (!(std::fabs(dk) > u * sk)) {  // zero up to rounding: (a) in the header
+    const double zero_rel = std::max(eps16 * (n - top_k + 1), zero_u);
+    if (!(std::fabs(dk) > zero_rel * sk)) {  // zero up to rounding: (a) in the header
       st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
       INFO[0] = -5;
       INFO[1] = k + 1;

@@ -22,8 +22,13 @@
 //    refuse is reported as singular (INFO(1) = -5, INFO(2) = step), so that
 //    Ipopt regularises (delta_c, then delta_w) instead of us reporting a sign
 //    that rounding decided: with u = CNTL(1) (Ipopt's ma27_pivtol),
-//      (a) |d_k| <= u * s_k, s_k = |a_kk| + sum_j |l_kj y_j| (d_k lost all but
-//          -log10(u) digits to cancellation, or is an exact zero), or
+//      (a) |d_k| <= max(16 (m+1) eps, u^2) s_k, s_k = |a_kk| + sum_j
+//          |l_kj y_j| over the m terms subtracted: d_k is zero up to its
+//          rounding error (~ m eps s_k), or an exact zero. Not u s_k: with
+//          u = 1e-8 that refused pivots with |d_k| / s_k = 3e-10 (5 correct
+//          digits) and 1e-12 (3 digits) on every solve of the lagged-plant
+//          model with acceleration rows (1176 singular reports, max_iter
+//          reached, measured), where MUMPS needed no regularisation; or
 //      (b) s_k > max|a_ij| / u: s_k is also the diagonal of |L||D||L'|,
 //          which bounds every entry of it (Cauchy-Schwarz), so the backward
 //          error of the factorization stays below ~n eps/u relative to
