@@ -61,7 +61,19 @@ void ma27id(int* ICNTL, double* CNTL) {
 }
 
 namespace {
-void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS);
+// zero_diag (optional, from ma27bd): primals whose diagonal value is exactly
+// zero, to be delayed like the duals (see the delay pass).
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
+             const std::vector<char>* zero_diag = nullptr);
+// The first index of the trailing independent set (the duals).
+int dual_start(int nz, const int* IRN, const int* ICN) {
+  int p = 0;
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i != j) p = std::max(p, std::min(i, j) + 1);
+  }
+  return p;
+}
 }
 
 void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /*LIW*/, int* IKEEP,
@@ -78,7 +90,8 @@ void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /
 }
 
 namespace {
-void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS) {
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
+             const std::vector<char>* zero_diag) {
   if (n < 1) {
     INFO[0] = -1;
     return;
@@ -126,11 +139,7 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   }
 
   // The duals: the longest trailing range [p, n) with no edge inside it.
-  int p = 0;
-  for (int t = 0; t < nz; ++t) {
-    const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i != j) p = std::max(p, std::min(i, j) + 1);
-  }
+  const int p = dual_start(nz, IRN, ICN);
   // Delay each dual until every column it touches is eliminated (its
   // neighbours are all primal: the dual block has no edges). Then its pivot
   // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
@@ -144,26 +153,49 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   // the position block: 19 factorizations reported singular on the 40-tick
   // test loop, iterations off MUMPS's by 2, and one N = 20 / 3-obstacle
   // solve ran into max_iter. With this rule: 0 singular, same iterations.
-  std::vector<int> pending(n, 0), perm;
-  std::vector<char> waiting(n, 0);
+  //
+  // A primal with an exactly zero diagonal (a terminal state no cost
+  // weighs, seen by ma27bd) is a second kind that waits: for every
+  // neighbour that is not of its kind, duals included, so that its dual has
+  // formed a nonzero pivot first. Duals wait for the free primals only; no
+  // cycle is possible.
+  enum Kind : char { kFree, kDual, kZero };
+  std::vector<char> kind(n, kFree);
+  for (int v = 0; v < n; ++v)
+    if (v >= p) kind[v] = kDual;
+    else if (zero_diag != nullptr && (*zero_diag)[v]) kind[v] = kZero;
+  auto waits_on = [&](int w, int v) {
+    return (kind[w] == kDual && kind[v] == kFree) || (kind[w] == kZero && kind[v] != kZero);
+  };
+  std::vector<int> pending(n, 0), perm, ready;
+  std::vector<char> waiting(n, 0), emitted(n, 0);
   perm.reserve(n);
-  for (int d = p; d < n; ++d) pending[d] = Ap[d + 1] - Ap[d];  // duplicates counted as often as decremented
-  for (int k = 0; k < n; ++k) {
-    const int v = amd[k];
-    if (v >= p) {
-      if (pending[v] == 0) perm.push_back(v);
-      else waiting[v] = 1;
-      continue;
-    }
-    perm.push_back(v);
-    for (int q = Ap[v]; q < Ap[v + 1]; ++q) {
-      const int d = Ai[q];
-      if (d >= p && --pending[d] == 0 && waiting[d]) {
-        waiting[d] = 0;
-        perm.push_back(d);
+  for (int w = 0; w < n; ++w)  // duplicates are counted as often as they are decremented
+    for (int q = Ap[w]; q < Ap[w + 1]; ++q) pending[w] += waits_on(w, Ai[q]);
+  auto emit = [&](int v0) {
+    ready.push_back(v0);
+    while (!ready.empty()) {
+      const int v = ready.back();
+      ready.pop_back();
+      emitted[v] = 1;
+      perm.push_back(v);
+      for (int q = Ap[v]; q < Ap[v + 1]; ++q) {
+        const int w = Ai[q];
+        if (waits_on(w, v) && --pending[w] == 0 && waiting[w]) {
+          waiting[w] = 0;
+          ready.push_back(w);
+        }
       }
     }
+  };
+  for (int k = 0; k < n; ++k) {
+    const int v = amd[k];
+    if (emitted[v] || waiting[v]) continue;
+    if (pending[v] == 0) emit(v);
+    else waiting[v] = 1;
   }
+  for (int k = 0; k < n; ++k)  // not reached (no cycles), but the order must be complete
+    if (!emitted[amd[k]]) emit(amd[k]);
 
   // Elimination tree and column counts of L (Davis, LDL: ldl_symbolic).
   int* P = IKEEP;
@@ -206,13 +238,14 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
 }
 }  // namespace
 
-void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
-            int* IKEEP, int* /*NSTEPS*/, int* MAXFRT, int* IW1, int* /*ICNTL*/, double* CNTL,
-            int* INFO) {
+namespace {
+// One factorization in the order IKEEP holds. Returns true when it stopped at
+// an exact zero pivot that nothing was summed into (d_k = s_k = 0): a zero
+// diagonal that an order delaying it could have filled.
+bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+                 const int* IKEEP, int* MAXFRT, int* IW1, const double* CNTL, int* INFO, int* zero_at) {
   Stats& st = stats();
-  st.factorizations.fetch_add(1, std::memory_order_relaxed);
   for (int i = 0; i < 20; ++i) INFO[i] = 0;
-  const int n = *N, nz = *NZ;
   const int* P = IKEEP;
   const int* parent = IKEEP + n;
   const int* counts = IKEEP + 2 * n;
@@ -223,13 +256,13 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
     st.short_arrays.fetch_add(1, std::memory_order_relaxed);
     INFO[0] = -3;
     INFO[1] = static_cast<int>(need.ints);
-    return;
+    return false;
   }
   if (*LA < need.reals) {
     st.short_arrays.fetch_add(1, std::memory_order_relaxed);
     INFO[0] = -4;
     INFO[1] = static_cast<int>(need.reals);
-    return;
+    return false;
   }
   const int lnz = static_cast<int>(lnz64);
   // A: [input | Lx | D | Y | Cx]; IW: [header | P | Lp | Li | Cp | Ci | Lnz]
@@ -285,7 +318,7 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
 
   if (!finite) {  // Inf / NaN from the callbacks: fatal, not "singular" (Ipopt would perturb on)
     INFO[0] = -1;
-    return;
+    return false;
   }
 
   // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.
@@ -333,14 +366,16 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
       st.singular_growth.fetch_add(1, std::memory_order_relaxed);
       INFO[0] = -5;
       INFO[1] = k + 1;
-      return;
+      return false;
     }
     const double zero_rel = std::max(eps16 * (n - top_k + 1), zero_u);
     if (!(std::fabs(dk) > zero_rel * sk)) {  // zero up to rounding: (a) in the header
-      st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
       INFO[0] = -5;
       INFO[1] = k + 1;
-      return;
+      *zero_at = P[k];
+      if (dk == 0.0 && sk == 0.0) return true;
+      st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
+      return false;
     }
     D[k] = dk;
     if (dk < 0) ++negative;
@@ -348,6 +383,55 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
   INFO[14] = negative;  // INFO(15): negative eigenvalues
   INFO[8] = lnz + n;    // NRLADU
   INFO[9] = lnz + 2 * n + 1;
+  return false;
+}
+
+// A primal pivot was an exact zero: analyse again with the primals whose
+// diagonal is exactly zero in this matrix delayed (written to IKEEP, which
+// Ipopt keeps for every later ma27bd). False: nothing to gain (a dual, whose
+// row is empty: the matrix is singular), or out of memory.
+bool reanalyse(int n, int nz, const int* IRN, const int* ICN, const double* A, int* IKEEP, int zero_at) {
+  const int p = dual_start(nz, IRN, ICN);
+  if (zero_at >= p) return false;
+  try {
+    std::vector<double> diag(n, 0.0);
+    std::vector<char> has(n, 0);
+    for (int t = 0; t < nz; ++t)
+      if (IRN[t] == ICN[t]) {
+        diag[IRN[t] - 1] += A[t];
+        has[IRN[t] - 1] = 1;
+      }
+    std::vector<char> zero(n, 0);
+    for (int v = 0; v < p; ++v) zero[v] = diag[v] == 0.0;
+    if (!zero[zero_at]) return false;
+    int info[20] = {}, nsteps = 1;
+    double ops = 0;
+    std::vector<int> ikeep(IKEEP, IKEEP + 3 * n);
+    analyse(n, nz, IRN, ICN, ikeep.data(), &nsteps, info, &ops, &zero);
+    if (info[0] != 0) return false;
+    std::copy(ikeep.begin(), ikeep.end(), IKEEP);
+    stats().reanalyses.fetch_add(1, std::memory_order_relaxed);
+    return true;
+  } catch (...) {
+    return false;
+  }
+}
+}  // namespace
+
+void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+            int* IKEEP, int* /*NSTEPS*/, int* MAXFRT, int* IW1, int* /*ICNTL*/, double* CNTL,
+            int* INFO) {
+  stats().factorizations.fetch_add(1, std::memory_order_relaxed);
+  int zero_at = -1;
+  if (!factor_once(*N, *NZ, IRN, ICN, A, LA, IW, LIW, IKEEP, MAXFRT, IW1, CNTL, INFO, &zero_at)) return;
+  // Once per call: a new order, then the factorization again (which may ask
+  // for bigger arrays with -3 / -4: Ipopt then calls again, with this IKEEP).
+  if (!reanalyse(*N, *NZ, IRN, ICN, A, IKEEP, zero_at)) {
+    stats().singular_cancel.fetch_add(1, std::memory_order_relaxed);
+    return;  // INFO(1) = -5 from factor_once
+  }
+  if (factor_once(*N, *NZ, IRN, ICN, A, LA, IW, LIW, IKEEP, MAXFRT, IW1, CNTL, INFO, &zero_at))
+    stats().singular_cancel.fetch_add(1, std::memory_order_relaxed);
 }
 
 void ma27cd(int* N, double* A, int* /*LA*/, int* IW, int* /*LIW*/, double* W, int* /*MAXFRT*/,

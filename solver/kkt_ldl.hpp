@@ -38,6 +38,13 @@
 //          against the 1e8..1e10 barrier entries of active bounds, while
 //          bounding |l| by 1/u made a third of nmpcd's factorizations
 //          "singular" and changed Ipopt's path (measured, issue 11).
+//    One exception to "the order is fixed in ma27ad": a primal pivot that is
+//    an exact zero with nothing summed into it (a terminal state that no cost
+//    weighs, in the actuated model) makes ma27bd analyse once more, with the
+//    primals whose diagonal is exactly zero delayed like duals (until their
+//    dual has formed a pivot), and write that order to IKEEP, which Ipopt
+//    keeps for every later ma27bd (measured: 1 such re-analysis per problem;
+//    before, ~950 singular reports and max_iter on the lag-model bench).
 //  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
 //
 // Thread safety: the four functions keep no state between calls except in the
@@ -69,7 +76,7 @@ void register_with_ipopt();
 // Diagnostics only (relaxed atomics, never read by the factorization).
 struct Stats {
   std::atomic<std::int64_t> analyses{0}, factorizations{0}, singular_cancel{0}, singular_growth{0},
-      short_arrays{0}, solves{0};
+      short_arrays{0}, solves{0}, reanalyses{0};
 };
 Stats& stats();
 

@@ -268,6 +268,54 @@ TEST_CASE("KKT LDL': a rank-deficient Jacobian is reported singular, and delta_c
   CHECK(rel_residual(M, f.solve(b), b) < 1e-10);
 }
 
+TEST_CASE("KKT LDL': a primal with a zero diagonal gets a new order once, then factors") {
+  // Like a terminal state that no cost weighs: zero Hessian diagonal, coupled
+  // (structurally) to the other terminal states, with values only in its
+  // dynamics row (-1). AMD may pivot on it before its row has formed a
+  // pivot; ma27bd then orders again with it delayed, keeps that in IKEEP.
+  KktShape sh;
+  sh.N = 6;
+  Kkt K = make_kkt(sh, 5);
+  const int last_state = sh.N * (sh.nx + sh.nu) + sh.nx - 1;  // x_N's last component
+  int zeroed = 0;
+  for (std::size_t t = 0; t < K.T.val.size(); ++t) {
+    const int i = K.T.irn[t] - 1, j = K.T.icn[t] - 1;
+    if ((i == last_state || j == last_state) && i < K.n_primal && j < K.n_primal) {
+      K.T.val[t] = 0.0;  // its whole Hessian row and column
+      ++zeroed;
+    }
+  }
+  REQUIRE(zeroed >= 3);
+  const Eigen::MatrixXd M = K.T.dense();
+  const Oracle o = eigen_inertia(M);
+  REQUIRE(o.zero == 0);  // nonsingular: the dynamics row pins it
+  Ma27 f;
+  REQUIRE(f.analyse(K.T) == 0);
+  const std::vector<int> ikeep0 = f.ikeep;
+  const std::int64_t re0 = kkt::stats().reanalyses;
+  REQUIRE(f.factor(K.T.val) == 0);
+  CHECK(f.info[14] == o.negative);
+  CHECK(f.info[14] == K.n_dual);
+  const Eigen::VectorXd b = Eigen::VectorXd::LinSpaced(K.T.n, -2.0, 1.0);
+  CHECK(rel_residual(M, f.solve(b), b) < 1e-12);
+  INFO("reanalyses: " << kkt::stats().reanalyses - re0);
+  // With this seed AMD does put it before its row: one new order, and the next matrix needs none.
+  REQUIRE(f.ikeep != ikeep0);
+  CHECK(kkt::stats().reanalyses - re0 == 1);
+  REQUIRE(f.factor(K.T.val) == 0);
+  CHECK(kkt::stats().reanalyses - re0 == 1);
+  // A dual with an empty row is not helped by any order: singular, IKEEP unchanged.
+  KktShape sd;
+  sd.N = 4;
+  sd.zero_rows = 1;
+  const Kkt D = make_kkt(sd, 9);
+  Ma27 g;
+  REQUIRE(g.analyse(D.T) == 0);
+  const std::vector<int> keep = g.ikeep;
+  CHECK(g.factor(D.T.val) == -5);
+  CHECK(g.ikeep == keep);
+}
+
 TEST_CASE("KKT LDL': a singular primal block is reported, not given a sign") {
   // A 2x2 [0 0; 0 1] and a 3x3 of rank 2: both must come back singular.
   Triplets a;
