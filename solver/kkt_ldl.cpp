@@ -25,7 +25,6 @@ enum Header { hMagic, hN, hLnz, hLx, hD, hP, hLp, hLi, kHeader };
 struct Sizes {
   std::int64_t reals = 0, ints = 0;
   // A: [input values NZ | Lx lnz | D N | Y N | Cx NZ]
-  std::int64_t lx(int nz) const { return nz; }
   static Sizes of(int n, int nz, std::int64_t lnz) {
     Sizes s;
     s.reals = 2 * std::int64_t(nz) + lnz + 2 * std::int64_t(n);
