@@ -1,13 +1,26 @@
 // nmpc-bench: per-tick solve time of the controller, closed loop on the
 // simulated plant, one JSON line per case.
 //
-//   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]
+//   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
+//              [--lockstep]
+//
+// Every case runs with each linear solver asked for (default both: MUMPS, then
+// nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
+// line with the ratio of the medians (mumps / nmpc). callback_share and
+// linear_solver_share split the solve time (the rest is Ipopt itself);
+// linear_solver_share is null for MUMPS, whose numeric factorization Ipopt
+// 3.11 does not time. --lockstep drops the
+// wall-clock budgets (every solve runs to convergence or max_iter), so that
+// callgrind's instruction counts compare the same work:
+//   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only 'sweep-N20-obs3$' --linear-solver nmpc
 //
 // Cases: every thesis scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
 // small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal,
-// then the cost of the lag model: ps-obst on the lagged plant (2 mm noise) with
-// dead time and acceleration limits, kinematic vs actuated model (and their ratio).
+// then two controllers solving at once in two threads (threads2-*, N = 20, 3
+// obstacles), then the cost of the lag model: ps-obst on the lagged plant (2 mm
+// noise) with dead time and acceleration limits, kinematic vs actuated model
+// (and their ratio).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <cmath>
@@ -15,6 +28,8 @@
 #include <cstring>
 #include <random>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "config/config.hpp"
 #include "app/setup.hpp"
@@ -26,24 +41,53 @@ using namespace nmpc;
 
 namespace {
 
-std::string g_only;  // run only the cases whose name contains this
+std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it)
+
+bool selected(const std::string& name) {
+  if (!g_only.empty() && g_only.back() == '$') {
+    const std::string tail = g_only.substr(0, g_only.size() - 1);
+    return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
+  }
+  return name.find(g_only) != std::string::npos;
+}
+std::vector<std::string> g_solvers = {"mumps", "nmpc"};
+bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
 
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
+  // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
+  char ls_share[16] = "null";
+  if (c.linear_solver != "mumps") std::snprintf(ls_share, sizeof ls_share, "%.3f", t.linear_solver_share);
   std::printf(
-      "{\"case\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, \"median_ms\": %.3f, "
-      "\"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
-      "\"iters_max\": %d, \"callback_share\": %.3f, \"fallbacks\": %d}\n",
-      name.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms, t.p90_ms, t.p99_ms,
-      t.max_ms, t.iters_median, t.iters_max, t.callback_share, t.fallbacks);
+      "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
+      "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
+      "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
+      name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
+      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
   std::fflush(stdout);
 }
 
-sim::RunLog run(config::Config c, double duration_s) {
-  c.robot.clock = "realtime";  // the scenario files are lockstep: measure with the budgets
+sim::RunLog run_one(config::Config c, double duration_s) {
+  c.robot.clock = g_lockstep ? "lockstep" : "realtime";  // the scenario files are lockstep: measure with the budgets
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
+}
+
+// The case with every linear solver asked for; reports each, and the ratio.
+// Returns the last solver's log.
+sim::RunLog run(const std::string& name, config::Config c, double duration_s) {
+  sim::RunLog log;
+  double median[2] = {0, 0};
+  for (const std::string& ls : g_solvers) {
+    c.linear_solver = ls;
+    log = run_one(c, duration_s);
+    report(name, c, log);
+    median[ls == "nmpc"] = sim::score_timing(log).median_ms;
+  }
+  if (median[0] > 0 && median[1] > 0)
+    std::printf("{\"case\": \"%s\", \"mumps_over_nmpc_median\": %.2f}\n", name.c_str(), median[0] / median[1]);
+  return log;
 }
 
 }  // namespace
@@ -56,25 +100,34 @@ int main(int argc, char** argv) {
       quick = true;
     } else if (!std::strcmp(argv[i], "--only") && i + 1 < argc) {
       g_only = argv[++i];
+    } else if (!std::strcmp(argv[i], "--lockstep")) {
+      g_lockstep = true;
     } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
       dir = argv[++i];
+    } else if (!std::strcmp(argv[i], "--linear-solver") && i + 1 < argc &&
+               (!std::strcmp(argv[i + 1], "mumps") || !std::strcmp(argv[i + 1], "nmpc") ||
+                !std::strcmp(argv[i + 1], "both"))) {
+      const std::string v = argv[++i];
+      g_solvers = v == "both" ? std::vector<std::string>{"mumps", "nmpc"} : std::vector<std::string>{v};
     } else {
-      std::fprintf(stderr, "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR]\n");
+      std::fprintf(stderr,
+                   "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
+                   "[--linear-solver mumps|nmpc|both] [--lockstep]\n");
       return 2;
     }
   }
   try {
     for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
-      if (std::string(id).find(g_only) == std::string::npos) continue;
+      if (!selected(id)) continue;
       const config::Config c = config::load_file(dir + "/" + id + ".json");
       const double d = sim::scoring_duration_s(c);
-      report(id, c, run(c, quick ? std::min(d, 20.0) : d));
+      run(id, c, quick ? std::min(d, 20.0) : d);
     }
     const config::Config base = config::load_file(dir + "/ps-obst.json");
     for (int N : {10, 20, 40, 80, 160}) {
       for (int n_obs : {0, 3, 10, 30}) {
         const std::string name = "sweep-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
-        if (name.find(g_only) == std::string::npos) continue;
+        if (!selected(name)) continue;
         config::Config c = base;
         c.steps = N;
         c.sim.noise_xy_m = 0.002;
@@ -85,13 +138,31 @@ int main(int argc, char** argv) {
         std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
         std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
         while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
-        report(name, c, run(c, quick ? 10.0 : 60.0));
+        run(name, c, quick ? 10.0 : 60.0);
+      }
+    }
+    // Two controllers ticking at once in two threads (ps-obst, N = 20, 3
+    // obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
+    // takes none. Each controller's ticks are reported.
+    if (selected("threads2-N20-obs3")) {
+      config::Config c = base;
+      c.sim.noise_xy_m = 0.002;
+      c.sim.noise_theta_rad = 0.002;
+      for (const std::string& ls : g_solvers) {
+        c.linear_solver = ls;
+        sim::RunLog logs[2];
+        std::thread t0([&] { logs[0] = run_one(c, quick ? 10.0 : 60.0); });
+        std::thread t1([&] { logs[1] = run_one(c, quick ? 10.0 : 60.0); });
+        t0.join();
+        t1.join();
+        report("threads2-N20-obs3-a", c, logs[0]);
+        report("threads2-N20-obs3-b", c, logs[1]);
       }
     }
     double median[2] = {0, 0};
     for (const char* model : {"kinematic", "actuated"}) {
       const std::string name = std::string("lag-model-") + model;
-      if (name.find(g_only) == std::string::npos) continue;
+      if (!selected(name)) continue;
       config::Config c = base;
       c.sim.plant = "lagged";
       c.sim.noise_xy_m = 0.002;
@@ -103,8 +174,7 @@ int main(int argc, char** argv) {
       c.model.type = model;
       c.model.tau_v_s = p.tau_v_s;
       c.model.tau_omega_s = p.tau_omega_s;
-      const sim::RunLog log = run(c, quick ? 20.0 : 60.0);
-      report(name, c, log);
+      const sim::RunLog log = run(name, c, quick ? 20.0 : 60.0);
       median[name == "lag-model-actuated"] = sim::score_timing(log).median_ms;
     }
     if (median[0] > 0 && median[1] > 0)

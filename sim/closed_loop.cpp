@@ -51,7 +51,7 @@ std::vector<TickSample> tick_samples(const RunLog& log) {
   for (const TickRow& r : log.ticks) {
     const TickResult& k = r.result;
     out.push_back({r.measured.t, k.command.v, k.command.omega, to_string(k.status), 1e3 * k.solve.time_s,
-                   1e3 * k.solve.callback_time_s, k.solve.iterations});
+                   1e3 * k.solve.callback_time_s, 1e3 * k.solve.linear_solver_time_s, k.solve.iterations});
   }
   return out;
 }

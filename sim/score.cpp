@@ -52,7 +52,7 @@ TrackScore score_tracking(const std::vector<PathSample>& path, const Reference& 
 TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first) {
   std::vector<double> ms;
   std::vector<int> it;
-  double solve = 0, cb = 0;
+  double solve = 0, cb = 0, ls = 0;
   TimingScore t;
   for (std::size_t i = 0; i < ticks.size(); ++i) {
     const TickSample& k = ticks[i];
@@ -63,6 +63,7 @@ TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first) {
     it.push_back(k.iterations);
     solve += k.solve_ms;
     cb += k.callback_ms;
+    ls += k.linear_solver_ms;
   }
   if (ms.empty()) return t;
   std::sort(ms.begin(), ms.end());
@@ -75,6 +76,7 @@ TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first) {
   t.iters_median = it[it.size() / 2];
   t.iters_max = it.back();
   t.callback_share = solve > 0 ? cb / solve : 0.0;
+  t.linear_solver_share = solve > 0 ? ls / solve : 0.0;
   return t;
 }
 

@@ -22,7 +22,7 @@ struct PathSample {
 struct TickSample {
   double t = 0, cmd_v = 0, cmd_omega = 0;
   std::string status;  // TickStatus: "solved", "fallback", "holding", ...
-  double solve_ms = 0, callback_ms = 0;
+  double solve_ms = 0, callback_ms = 0, linear_solver_ms = 0;
   int iterations = 0;
 };
 
@@ -36,7 +36,8 @@ struct TrackScore {
 struct TimingScore {
   double median_ms = 0, p90_ms = 0, p99_ms = 0, max_ms = 0;
   int iters_median = 0, iters_max = 0;
-  double callback_share = 0;  // time in our callbacks / solve time
+  double callback_share = 0;       // time in our callbacks / solve time
+  double linear_solver_share = 0;  // time in the KKT solver / solve time (Ipopt's own timing)
   int fallbacks = 0;          // ticks that were not solved or truncated
   int holding_ticks = 0;      // ticks held at a goal (no solve: left out of the times)
 };

@@ -1,8 +1,12 @@
 #include "solver/ipopt_solver.hpp"
 
+#include "solver/kkt_ldl.hpp"
+
 #include <IpIpoptApplication.hpp>
 #include <IpoptConfig.h>
+#include <IpIpoptData.hpp>
 #include <IpSolveStatistics.hpp>
+#include <IpTimingStatistics.hpp>
 #include <IpTNLP.hpp>
 #include <spdlog/spdlog.h>
 
@@ -30,6 +34,12 @@ namespace {
 std::mutex& solve_mutex() {
   static std::mutex m;
   return m;
+}
+
+// The lock a solve with this linear solver needs: MUMPS's, or none.
+std::unique_lock<std::mutex> solver_lock(LinearSolver ls) {
+  if (ls == LinearSolver::Mumps) return std::unique_lock<std::mutex>(solve_mutex());
+  return std::unique_lock<std::mutex>();
 }
 
 double seconds_since(Clock::time_point t0) {
@@ -90,6 +100,14 @@ void set_option(Ipopt::IpoptApplication& app, const IpoptOption& o) {
 
 const char* ipopt_version() { return IPOPT_VERSION; }
 
+const char* to_string(LinearSolver s) {
+  switch (s) {
+    case LinearSolver::Mumps: return "mumps";
+    case LinearSolver::Nmpc: return "nmpc";
+  }
+  return "?";
+}
+
 const char* to_string(SolveStatus s) {
   switch (s) {
     case SolveStatus::Converged: return "converged";
@@ -117,6 +135,7 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
   double callback_s = 0.0;
   double final_cost = 0.0;
   double max_violation = 0.0;
+  double linear_solver_s = 0.0;  // Ipopt's total for this solve, read at its end
 
   bool get_nlp_info(Index& n, Index& m, Index& nnz_jac, Index& nnz_h,
                     IndexStyleEnum& style) override {
@@ -172,8 +191,16 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
 
   void finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, const Number* z_l,
                          const Number* z_u, Index m, const Number* g, const Number* lambda,
-                         Number obj, const Ipopt::IpoptData*,
+                         Number obj, const Ipopt::IpoptData* data,
                          Ipopt::IpoptCalculatedQuantities*) override {
+    if (data != nullptr) {
+      // Ipopt times every linear-solver call itself (wall clock, summed over
+      // this solve: measured, the totals restart with every (Re)OptimizeTNLP).
+      Ipopt::TimingStatistics& t = const_cast<Ipopt::IpoptData*>(data)->TimingStats();
+      linear_solver_s = t.LinearSystemSymbolicFactorization().TotalWallclockTime() +
+                        t.LinearSystemFactorization().TotalWallclockTime() +
+                        t.LinearSystemBackSolve().TotalWallclockTime();
+    }
     std::copy(x, x + n, o_.z_.begin());
     std::copy(z_l, z_l + n, o_.zl_.begin());
     std::copy(z_u, z_u + n, o_.zu_.begin());
@@ -244,7 +271,8 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   lambda_.assign(L.n_cons(), 0.0);
 
   impl_->settings = settings;
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  if (settings.linear_solver == LinearSolver::Nmpc) kkt::register_with_ipopt();
+  const std::unique_lock<std::mutex> lock = solver_lock(settings.linear_solver);
   impl_->app = IpoptApplicationFactory();
   impl_->nlp = new Nlp(ocp, *this);
   impl_->nlp->abort = abort;
@@ -268,21 +296,27 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   // MUMPS's analysis runs on every solve, so its ordering cost matters.
   o.SetIntegerValue("mumps_pivot_order", 0);
   o.SetIntegerValue("min_refinement_steps", 0);
+  // nmpcd's LDL' is registered as Ipopt's MA27 (kkt_ldl.hpp).
+  o.SetStringValue("linear_solver", settings.linear_solver == LinearSolver::Nmpc ? "ma27" : "mumps");
   for (const IpoptOption& opt : settings.options) {
     if (opt.name == "hessian_approximation")
       throw std::invalid_argument(
           "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
+    // With nmpc no mutex is taken: another Ipopt linear solver (MUMPS) would run unserialised.
+    if (opt.name == "linear_solver" && settings.linear_solver == LinearSolver::Nmpc)
+      throw std::invalid_argument(
+          "Ipopt option 'linear_solver' cannot be set with solver.linear_solver nmpc (it takes no solver mutex)");
     set_option(*impl_->app, opt);
   }
 }
 
 IpoptSolver::~IpoptSolver() {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   impl_.reset();
 }
 
 SolveReport IpoptSolver::solve(double budget_s, bool warm) {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   Nlp& nlp = *impl_->nlp;
   Ipopt::OptionsList& o = *impl_->app->Options();
   o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
@@ -299,6 +333,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   nlp.callback_s = 0.0;
   nlp.max_violation = 0.0;
   nlp.final_cost = 0.0;
+  nlp.linear_solver_s = 0.0;
   Ipopt::ApplicationReturnStatus code;
   try {
     // Re-optimizing the same TNLP keeps Ipopt's structures and MUMPS's symbolic
@@ -321,13 +356,14 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   r.iterations = nlp.iterations;
   r.time_s = seconds_since(t0);
   r.callback_time_s = nlp.callback_s;
+  r.linear_solver_time_s = nlp.linear_solver_s;
   r.cost = nlp.final_cost;
   r.max_violation = nlp.max_violation;
   return r;
 }
 
 std::string IpoptSolver::derivative_test(double perturbation, double tol) {
-  std::lock_guard<std::mutex> lock(solve_mutex());
+  std::lock_guard<std::mutex> lock(solve_mutex());  // a fresh application with MUMPS
   char path[] = "/tmp/nmpc-derivtest-XXXXXX";
   const int fd = mkstemp(path);
   if (fd < 0) throw std::runtime_error("derivative_test: cannot create temporary file");

@@ -56,7 +56,7 @@ TEST_CASE("Scorer: a run is point or tracking by its task, commands out of bound
           "obstacles": [{"x": 5, "y": 5, "r": 0.5}]})",
       "test", ".");
   std::vector<sim::TickSample> ticks(5);
-  for (int i = 0; i < 5; ++i) ticks[i] = {0.2 * i, 0.1, 0.1, "solved", 10.0 + i, 0.0, 4 + i};
+  for (int i = 0; i < 5; ++i) ticks[i] = {0.2 * i, 0.1, 0.1, "solved", 10.0 + i, 0.0, 0.0, 4 + i};
   ticks[4].status = "holding";
   const sim::PathSample final_state{1, 1.001, 2.002, -3.1, 0, 0};
   sim::RunScore s = sim::score_run(c, {}, final_state, ticks, 0.25);

@@ -1,0 +1,83 @@
+// nmpcd's own sparse symmetric indefinite LDL' factorization of Ipopt's KKT
+// matrices, behind the HSL MA27 calling convention (ma27id/ad/bd/cd), so that
+// Ipopt 3.11 calls it with linear_solver=ma27 once register_with_ipopt() has
+// handed the four functions to LSL_setMA27 (coin/HSLLoader.h).
+//
+// How it works (issue 11; ANCHORS-REALTIME.md D has Ipopt's exact contract):
+//  - ma27ad (once per structure): a fill-reducing order (SuiteSparse AMD on the
+//    pattern of A + A'), then a pass that delays every "dual" row until all the
+//    columns it touches are eliminated (the duals are the trailing independent
+//    set: Ipopt orders the unknowns [x, s, y_c, y_d] and the y-block is
+//    diagonal, so a multiplier row with its structurally zero diagonal is never
+//    pivoted on before its primal neighbours), then the elimination tree and
+//    the column counts of L. All of it is written to IKEEP (perm, parent,
+//    column counts: 3N ints) -- the only analysis output Ipopt keeps.
+//  - ma27bd (every matrix): rebuilds the permuted upper-triangular CSC from the
+//    triplets by a counting sort (O(NZ + N), duplicates are summed because the
+//    numeric phase scatter-adds), then an up-looking LDL' with 1x1 pivots in
+//    that static order (T. Davis's LDL algorithm). L's structure, L, D and the
+//    permutation stay in IW and A for ma27cd. By Sylvester's law of inertia the
+//    signs of D are the exact inertia of the matrix factored, so INFO(15) is
+//    the number of negative d_k. A pivot that a threshold-pivoting code would
+//    refuse is reported as singular (INFO(1) = -5, INFO(2) = step), so that
+//    Ipopt regularises (delta_c, then delta_w) instead of us reporting a sign
+//    that rounding decided: with u = CNTL(1) (Ipopt's ma27_pivtol),
+//      (a) |d_k| <= max(16 (m+1) eps, u^2) s_k, s_k = |a_kk| + sum_j
+//          |l_kj y_j| over the m terms subtracted: d_k is zero up to its
+//          rounding error (~ m eps s_k), or an exact zero. Not u s_k: with
+//          u = 1e-8 that refused pivots with |d_k| / s_k = 3e-10 (5 correct
+//          digits) and 1e-12 (3 digits) on every solve of the lagged-plant
+//          model with acceleration rows (1176 singular reports, max_iter
+//          reached, measured), where MUMPS needed no regularisation; or
+//      (b) s_k > max|a_ij| / u: s_k is also the diagonal of |L||D||L'|,
+//          which bounds every entry of it (Cauchy-Schwarz), so the backward
+//          error of the factorization stays below ~n eps/u relative to
+//          max|a_ij| (Higham, ch. 11). Not MA27's test on |l_jk| <= 1/u:
+//          an inactive inequality's slack has Sigma_s ~ 1e-10 and gives
+//          |l| ~ 1e10 that only feeds its own multiplier's diagonal, harmless
+//          against the 1e8..1e10 barrier entries of active bounds, while
+//          bounding |l| by 1/u made a third of nmpcd's factorizations
+//          "singular" and changed Ipopt's path (measured, issue 11).
+//    One exception to "the order is fixed in ma27ad": a primal pivot that is
+//    an exact zero with nothing summed into it (a terminal state that no cost
+//    weighs, in the actuated model) makes ma27bd analyse once more, with the
+//    primals whose diagonal is exactly zero delayed like duals (until their
+//    dual has formed a pivot), and write that order to IKEEP, which Ipopt
+//    keeps for every later ma27bd (measured: 1 such re-analysis per problem;
+//    before, ~950 singular reports and max_iter on the lag-model bench).
+//  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
+//
+// Thread safety: the four functions keep no state between calls except in the
+// arrays Ipopt passes (IKEEP, IW, A), so two Ipopt instances in two threads
+// factor in parallel. The only process-wide state is the registration (four
+// function pointers in libipopt, set once) and the diagnostic counters below.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+
+namespace nmpc::kkt {
+
+// The HSL MA27 interface as Ipopt 3.11 calls it (HSLLoader.h's ma27*_t).
+// Arrays are 1-based in the Fortran sense; INFO has 20 entries.
+void ma27id(int* ICNTL, double* CNTL);
+void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* IW, int* LIW, int* IKEEP,
+            int* IW1, int* NSTEPS, int* IFLAG, int* ICNTL, double* CNTL, int* INFO, double* OPS);
+void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+            int* IKEEP, int* NSTEPS, int* MAXFRT, int* IW1, int* ICNTL, double* CNTL, int* INFO);
+// The 12th argument is Ipopt 3.11's CNTL (HSL's MA27CD takes INFO there): read nothing, write nothing.
+void ma27cd(int* N, double* A, int* LA, int* IW, int* LIW, double* W, int* MAXFRT, double* RHS,
+            int* IW1, int* NSTEPS, int* ICNTL, double* CNTL);
+
+// Hands the four functions to Ipopt (LSL_setMA27), once per process; safe to
+// call from any thread, any number of times.
+void register_with_ipopt();
+
+// Diagnostics only (relaxed atomics, never read by the factorization).
+struct Stats {
+  std::atomic<std::int64_t> analyses{0}, factorizations{0}, singular_cancel{0}, singular_growth{0},
+      short_arrays{0}, solves{0}, reanalyses{0};
+};
+Stats& stats();
+
+}  // namespace nmpc::kkt
