@@ -12,6 +12,9 @@ option(NMPC_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(NMPC_BUILD_BENCH "Build the benchmarks" ON)
 option(NMPC_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(NMPC_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+# nmpc-aria-bridge: AUTO builds it when libAria is found (ARIA_ROOT, or /usr/local/Aria).
+set(NMPC_BUILD_ARIA_BRIDGE AUTO CACHE STRING "Build nmpc-aria-bridge: AUTO (if libAria is found), ON, OFF")
+set(ARIA_ROOT "$ENV{ARIA_ROOT}" CACHE PATH "AriaCoda / ARIA folder (include/Aria/Aria.h, lib/libAria)")
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
@@ -66,6 +69,23 @@ target_link_libraries(nmpcd PRIVATE nmpc_daemon)
 add_executable(nmpc-fake-robot sim/fake_robot.cpp)
 target_link_libraries(nmpc-fake-robot PRIVATE nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 
+# bridge: the protocol side of a robot bridge (TCP server, STATUS out, CMD/SKIP/STOP in), no ARIA.
+add_library(nmpc_bridge bridge/link.cpp)
+target_link_libraries(nmpc_bridge PUBLIC nmpc_protocol spdlog::spdlog Boost::boost Threads::Threads)
+
+# The ARIA bridge itself is optional: nothing else depends on it.
+if(NOT NMPC_BUILD_ARIA_BRIDGE STREQUAL "OFF")
+  find_path(ARIA_INCLUDE_DIR Aria/Aria.h HINTS ${ARIA_ROOT}/include /usr/local/Aria/include NO_DEFAULT_PATH)
+  find_library(ARIA_LIBRARY NAMES Aria HINTS ${ARIA_ROOT}/lib /usr/local/Aria/lib NO_DEFAULT_PATH)
+  if(ARIA_INCLUDE_DIR AND ARIA_LIBRARY)
+    message(STATUS "nmpc-aria-bridge: libAria at ${ARIA_LIBRARY}")
+    add_subdirectory(bridge)
+  elseif(NMPC_BUILD_ARIA_BRIDGE STREQUAL "ON")
+    message(FATAL_ERROR "NMPC_BUILD_ARIA_BRIDGE=ON but no libAria under ARIA_ROOT='${ARIA_ROOT}' (include/Aria/Aria.h, lib/libAria.*)")
+  else()
+    message(STATUS "nmpc-aria-bridge: libAria not found (set ARIA_ROOT), not built")
+  endif()
+endif()
 
 if(NMPC_BUILD_TESTS)
   enable_testing()

@@ -43,3 +43,11 @@ if(NMPC_SANITIZE)
   target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)
 endif()
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+
+# The robot bridge's protocol side against a scripted nmpcd over TCP (no ARIA needed).
+add_executable(nmpc_bridge_tests test_bridge_link.cpp integration/harness.cpp)
+target_link_libraries(nmpc_bridge_tests PRIVATE nmpc_test_main nmpc_bridge nlohmann_json::nlohmann_json)
+target_include_directories(nmpc_bridge_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(nmpc_bridge_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                           NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+catch_discover_tests(nmpc_bridge_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "bridge: ")

@@ -1,0 +1,222 @@
+// The bridge's protocol side (bridge/link.*) against a scripted nmpcd over real TCP:
+// STATUS out, CMD / SKIP / STOP in, the reply timeout, the hold time, disconnects.
+// No ARIA: the drive is a recorder.
+#include <catch2/catch.hpp>
+
+#include <boost/asio.hpp>
+
+#include <future>
+#include <mutex>
+#include <thread>
+
+#include "bridge/link.hpp"
+#include "tests/integration/harness.hpp"
+
+using namespace nmpc;
+using namespace std::chrono_literals;
+using it::Conn;
+
+namespace {
+
+struct Recorder : bridge::Drive {
+  std::mutex m;
+  std::vector<std::string> log;  // "cmd v w" / "stop why"
+  double v = 0, w = 0;
+  void command(double v_mps, double omega) override {
+    std::lock_guard<std::mutex> l(m);
+    v = v_mps, w = omega;
+    log.push_back("cmd " + std::to_string(v_mps) + " " + std::to_string(omega));
+  }
+  void stop(const std::string& why) override {
+    std::lock_guard<std::mutex> l(m);
+    v = w = 0;
+    log.push_back("stop " + why);
+  }
+  std::string last() {
+    std::lock_guard<std::mutex> l(m);
+    return log.empty() ? "" : log.back();
+  }
+  std::size_t size() {
+    std::lock_guard<std::mutex> l(m);
+    return log.size();
+  }
+  // Waits until the log has more than n entries; returns the newest.
+  std::string after(std::size_t n, std::chrono::milliseconds timeout = 2s) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (size() <= n && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(2ms);
+    return last();
+  }
+};
+
+// The link on its own io thread, a recorder as drive, and nmpcd's side as a scripted client.
+struct Rig {
+  boost::asio::io_context io;
+  Recorder drive;
+  std::unique_ptr<bridge::Link> link;
+  std::thread thread;
+  Conn nmpcd;
+
+  explicit Rig(double reply_timeout_s = 0.2, double hold_s = 0.6) {
+    bridge::LinkSettings s;
+    s.port = 0;
+    s.reply_timeout_s = reply_timeout_s;
+    s.hold_s = hold_s;
+    link = std::make_unique<bridge::Link>(io, s, drive);
+    thread = std::thread([this] {
+      auto guard = boost::asio::make_work_guard(io);
+      io.run();
+    });
+    nmpcd = Conn::connect(link->port(), 2s);
+    REQUIRE(nmpcd.ok());
+    nmpcd.send("HELLO nmpcd 1\n");
+    wait_connected();
+  }
+  ~Rig() {
+    boost::asio::post(io, [this] { link->close("test over"); });
+    io.stop();
+    thread.join();
+  }
+  void wait_connected() {
+    for (int i = 0; i < 500 && counters().connections == 0; ++i) std::this_thread::sleep_for(2ms);
+  }
+  bridge::LinkCounters counters() {
+    std::promise<bridge::LinkCounters> p;
+    boost::asio::post(io, [&] { p.set_value(link->counters()); });
+    return p.get_future().get();
+  }
+  // Publishes a sample and returns the STATUS line nmpcd read.
+  std::optional<std::string> status(double t, double x = 1, double v = 0.1) {
+    link->publish({t, x, 2, 0.5, v, -0.2});
+    return nmpcd.line(1s);
+  }
+};
+
+}  // namespace
+
+TEST_CASE("Bridge link: STATUS goes out, CMD comes back and drives the robot") {
+  Rig r;
+  const auto l = r.status(0.1, 1.25, 0.3);
+  REQUIRE(l);
+  const auto msg = protocol::parse_bridge_line(*l);
+  const auto* s = std::get_if<protocol::Status>(&msg);
+  REQUIRE(s);
+  CHECK(s->t == Approx(0.1));
+  CHECK(s->x == Approx(1.25));
+  CHECK(s->y == Approx(2));
+  CHECK(s->theta == Approx(0.5));
+  CHECK(s->v == Approx(0.3));
+  CHECK(s->omega == Approx(-0.2));
+  r.nmpcd.send("CMD " + s->t_text + " 0.25 -0.5\n");
+  CHECK(r.drive.after(0) == "cmd 0.250000 -0.500000");
+  // A CMD for a STATUS never sent is not applied.
+  r.nmpcd.send("CMD 99 0.5 0.5\n");
+  REQUIRE(r.status(0.2));
+  r.nmpcd.send("CMD 0.2 0.1 0\n");
+  CHECK(r.drive.after(1) == "cmd 0.100000 0.000000");
+  const auto c = r.counters();
+  CHECK(c.statuses == 2);
+  CHECK(c.cmds == 2);
+  CHECK(c.late_or_unknown == 1);
+  CHECK(c.missed_replies == 0);
+  CHECK(c.out_of_bounds == 0);
+}
+
+TEST_CASE("Bridge link: a command outside the bounds is clipped and counted") {
+  Rig r;
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 5 -3\n");
+  CHECK(r.drive.after(0) == "cmd 0.600000 -0.700000");
+  CHECK(r.counters().out_of_bounds == 1);
+}
+
+TEST_CASE("Bridge link: STOP stops the robot; the next CMD drives again") {
+  Rig r;
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0\n");
+  r.drive.after(0);
+  REQUIRE(r.status(2));
+  r.nmpcd.send("STOP operator\n");
+  CHECK(r.drive.after(1) == "stop STOP operator");
+  REQUIRE(r.status(3));
+  r.nmpcd.send("CMD 3 0.2 0\n");
+  CHECK(r.drive.after(2) == "cmd 0.200000 0.000000");
+  // Unsolicited STOP (stale, shutdown): stop at once too.
+  r.nmpcd.send("STOP stale\n");
+  CHECK(r.drive.after(3) == "stop STOP stale");
+  const auto c = r.counters();
+  CHECK(c.stops == 2);
+  CHECK(c.last_stop_reason == "stale");
+  CHECK(c.missed_replies == 0);
+}
+
+TEST_CASE("Bridge link: SKIP and the old STOP superseded keep the last command, within the hold time") {
+  Rig r(0.2, 0.5);
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0.1\n");
+  r.drive.after(0);
+  REQUIRE(r.status(2));
+  r.nmpcd.send("SKIP 2\n");
+  REQUIRE(r.status(3));
+  r.nmpcd.send("STOP superseded\n");
+  std::this_thread::sleep_for(250ms);  // past the reply timeout of both: they were answered
+  CHECK(r.drive.size() == 1);
+  CHECK(r.drive.v == 0.3);
+  auto c = r.counters();
+  CHECK(c.skips == 2);
+  CHECK(c.stops == 0);
+  CHECK(c.missed_replies == 0);
+  // No new CMD: the last one ends after the hold time.
+  CHECK(r.drive.after(1, 1s) == "stop command expired");
+  CHECK(r.counters().hold_expired == 1);
+}
+
+TEST_CASE("Bridge link: a STATUS not answered by the reply timeout stops the robot") {
+  Rig r(0.15, 5.0);
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0\n");
+  r.drive.after(0);
+  const auto t0 = std::chrono::steady_clock::now();
+  REQUIRE(r.status(2));  // nmpcd says nothing
+  CHECK(r.drive.after(1, 1s) == "stop missed reply");
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  CHECK(ms >= 140);
+  CHECK(ms < 400);
+  CHECK(r.counters().missed_replies == 1);
+  // The late CMD is not applied; the next STATUS is served normally.
+  r.nmpcd.send("CMD 2 0.3 0\n");
+  REQUIRE(r.status(3));
+  r.nmpcd.send("CMD 3 0.1 0\n");
+  CHECK(r.drive.after(2) == "cmd 0.100000 0.000000");
+  CHECK(r.counters().late_or_unknown == 1);
+}
+
+TEST_CASE("Bridge link: nmpcd disconnecting stops the robot; a reconnect is served") {
+  Rig r;
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0\n");
+  r.drive.after(0);
+  r.nmpcd.close();
+  CHECK(r.drive.after(1) == "stop nmpcd disconnected");
+  // While nobody is connected, no STATUS is sent.
+  r.link->publish({1.5, 0, 0, 0, 0, 0});
+  r.nmpcd = Conn::connect(r.link->port(), 2s);
+  REQUIRE(r.nmpcd.ok());
+  for (int i = 0; i < 500 && r.counters().connections < 2; ++i) std::this_thread::sleep_for(2ms);
+  const auto l = r.status(2);
+  REQUIRE(l);
+  CHECK(l->rfind("STATUS 2 ", 0) == 0);
+  r.nmpcd.send("CMD 2 0.2 0\n");
+  CHECK(r.drive.after(2) == "cmd 0.200000 0.000000");
+  const auto c = r.counters();
+  CHECK(c.disconnects == 1);
+  CHECK(c.statuses == 2);
+}
+
+TEST_CASE("Bridge link: garbage from nmpcd is ignored and counted") {
+  Rig r;
+  r.nmpcd.send("ERR number bad\n" + std::string(600, 'x') + "\nCMD\nSKIP a\n");
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.2 0\n");
+  CHECK(r.drive.after(0) == "cmd 0.200000 0.000000");
+  CHECK(r.counters().bad_lines == 4);
+}
