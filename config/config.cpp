@@ -222,7 +222,8 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "log", "sim", "description"});
+            "obstacles", "solver", "telemetry", "log", "sim", "bridge", "description"});
+  // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
     o.only({"dt_s", "steps", "substeps"});

@@ -119,3 +119,13 @@ TEST_CASE("Ipopt options from the config reach the solver and are checked there"
   CHECK_NOTHROW(make_controller(c));
   CHECK_THAT(check_one_solve(c), Catch::Contains("one test solve failed") && Catch::Contains("linear_solver"));
 }
+
+TEST_CASE("A bridge section is the robot bridge's: nmpcd accepts it and ignores its contents") {
+  const config::Config plain = text(R"({"horizon": {"dt_s": 0.2}})");
+  const config::Config c =
+      text(R"({"horizon": {"dt_s": 0.2}, "bridge": {"listen_port": 7272, "robotPort": "/dev/ttyS0", "anything": [1, {}]}})");
+  CHECK(c.dt_s == plain.dt_s);
+  CHECK(c.robot.port == plain.robot.port);
+  // Still strict everywhere else, and a misspelt section is still refused.
+  CHECK_THROWS_WITH(text(R"({"bridgE": {}})"), Catch::Contains("bridgE") && Catch::Contains("bridge"));
+}
