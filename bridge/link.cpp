@@ -77,6 +77,7 @@ void Link::accept() {
     open_.clear();
     ++session_;
     ++n_.connections;
+    connected_ = true;
     spdlog::info("bridge: nmpcd connected from {}", socket_.remote_endpoint(ec).address().to_string());
     read(session_);
     accept();
@@ -235,6 +236,7 @@ void Link::disconnect(const std::string& why) {
   spdlog::warn("bridge: nmpcd disconnected ({}): stopping the robot", why);
   boost::system::error_code ec;
   socket_.close(ec);
+  connected_ = false;
   ++session_;  // handlers of the old connection see a foreign session and return
   open_.clear();
   reply_timer_.cancel();
@@ -249,6 +251,7 @@ void Link::close(const std::string& why) {
   reply_timer_.cancel();
   hold_timer_.cancel();
   socket_.close(ec);
+  connected_ = false;
   acceptor_.close(ec);
   moving_ = false;
   drive_.stop(why);

@@ -19,6 +19,7 @@
 #include <boost/asio.hpp>
 
 #include <array>
+#include <atomic>
 #include <deque>
 #include <functional>
 #include <string>
@@ -64,7 +65,7 @@ class Link {
   ~Link();
 
   int port() const { return port_; }
-  bool connected() const { return socket_.is_open(); }
+  bool connected() const { return connected_; }  // any thread
   const LinkCounters& counters() const { return n_; }
 
   // Thread-safe: sends STATUS for this sample if nmpcd is connected (t must increase).
@@ -94,6 +95,7 @@ class Link {
   boost::asio::steady_timer reply_timer_, hold_timer_;
   int port_ = 0, session_ = 0;
   bool closed_ = false, moving_ = false;
+  std::atomic<bool> connected_{false};
   struct Open {
     double t;
     boost::asio::steady_timer::time_point sent;

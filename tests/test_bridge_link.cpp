@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "bridge/link.hpp"
+#include "bridge/period.hpp"
 #include "tests/integration/harness.hpp"
 
 using namespace nmpc;
@@ -219,4 +220,37 @@ TEST_CASE("Bridge link: garbage from nmpcd is ignored and counted") {
   r.nmpcd.send("CMD 1 0.2 0\n");
   CHECK(r.drive.after(0) == "cmd 0.200000 0.000000");
   CHECK(r.counters().bad_lines == 4);
+}
+
+TEST_CASE("Bridge STATUS schedule: every k-th SIP where dt is a multiple, the right mean otherwise") {
+  auto gaps = [](double period, double sip, int sips) {
+    bridge::StatusSchedule s(period, sip);
+    std::vector<double> out;
+    double last = -1;
+    for (int i = 0; i < sips; ++i) {
+      const double t = i * sip;
+      if (s.due(t)) {
+        if (last >= 0) out.push_back(t - last);
+        last = t;
+      }
+    }
+    return out;
+  };
+  for (double g : gaps(0.2, 0.1, 100)) CHECK(g == Approx(0.2));
+  for (double g : gaps(0.3, 0.1, 100)) CHECK(g == Approx(0.3));
+  for (double period : {0.25, 0.22}) {
+    const auto g = gaps(period, 0.1, 1001);
+    double sum = 0;
+    for (double x : g) {
+      CHECK((x == Approx(0.2) || x == Approx(0.3)));
+      sum += x;
+    }
+    CHECK(sum / g.size() == Approx(period).epsilon(0.01));
+  }
+  // A stall restarts the schedule: one STATUS, not a burst.
+  bridge::StatusSchedule s(0.2, 0.1);
+  CHECK(s.due(0.0));
+  CHECK(s.due(2.0));
+  CHECK_FALSE(s.due(2.1));
+  CHECK(s.due(2.2));
 }
