@@ -51,7 +51,7 @@ def score(run_dir, cfg):
     tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
     robot = json.load(open(os.path.join(run_dir, "robot.json")))
     task = cfg["task"]
-    s = {"plant": cfg.get("sim", {}).get("plant", "perfect"), "ticks": len(tel),
+    s = {"plant": os.environ.get("NMPC_PLANT_LABEL") or cfg.get("sim", {}).get("plant", "perfect"), "ticks": len(tel),
          "min_clearance_m": robot["min_clearance_m"]}
     if task["type"] == "point":
         gx, gy, gth = task["goal"]

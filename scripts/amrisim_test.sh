@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# CI stage: nmpcd on AMRISim through nmpc-aria-bridge, end to end, in real time.
+# Builds AriaCoda + AMRISim from the tarballs (cached per tarball hash, see
+# scripts/build_third_party.sh), the bridge, the bridge's protocol tests (no ARIA needed), and
+# runs tt-map and ps-obst, asserting on the simulator's TRUE pose:
+#   tt-map second-lap RMS x / y / θ ≤ 0.010 / 0.012 / 0.020; ps-obst clearance ≥ 0;
+#   every command in bounds; no STOP, no missed reply and no expired command before the end.
+#   scripts/amrisim_test.sh [extra run_amrisim.sh flags]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+start=$(date +%s)
+bash scripts/run_amrisim.sh tt-map ps-obst "$@"
+cmake --build build -j2 --target nmpc_bridge_tests > /dev/null
+build/tests/nmpc_bridge_tests
+/usr/bin/python3 - runs/amrisim <<'PY'
+import json, os, sys
+runs = sys.argv[1]
+fails = []
+def load(i, *p): return json.load(open(os.path.join(runs, i, *p)))
+for i in ("tt-map", "ps-obst"):
+    s, r = load(i, "summary.json"), load(i, "robot.json")
+    if not s["commands_in_bounds"] or r["out_of_bounds"]:
+        fails.append(f"{i}: a command out of bounds")
+    for k in ("stops", "missed_replies", "hold_expired", "disconnects"):
+        if r[k]:
+            fails.append(f"{i}: {k} = {r[k]} (last STOP reason '{r['last_stop_reason']}')")
+    if r["end"] != "duration":
+        fails.append(f"{i}: the bridge ended by '{r['end']}', not at the end of the run")
+t = load("tt-map", "summary.json")
+for k, lim in (("rms_x", 0.010), ("rms_y", 0.012), ("rms_theta", 0.020)):
+    print(f"tt-map true-pose {k} = {t[k]:.4f} (limit {lim})")
+    if not t[k] <= lim:
+        fails.append(f"tt-map: second-lap {k} {t[k]:.4f} > {lim}")
+c = load("ps-obst", "summary.json")["min_clearance_m"]
+print(f"ps-obst true-pose min clearance = {c:.4f} m (limit 0)")
+if c is None or not c >= 0:
+    fails.append(f"ps-obst: clearance {c} < 0")
+if fails:
+    print("amrisim_test: FAILED\n  " + "\n  ".join(fails))
+    sys.exit(1)
+print("amrisim_test: all checks passed")
+PY
+echo "amrisim_test: $(( $(date +%s) - start )) s"

@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# Runs thesis scenarios on AMRISim (MobileSim's successor, a real ARIA robot simulator) in real
+# time: AMRISim headless on a virtual display, nmpc-aria-bridge (ARIA client of the simulator,
+# protocol-v1 server) and nmpcd; then scores each run on the simulator's true pose and on the
+# odometry the controller saw, as ../shared/SCENARIOS.md defines, and plots both.
+#
+#   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model]
+#
+# --pose-source simulator: nmpcd is given the simulator's true pose (a perfect localization,
+#   1 mm / 1 degree) instead of the drifting odometry.
+# --lag-model: nmpcd is told AMRISim's Seekur Jr. acceleration limits (0.5 m/s², 2 rad/s²).
+# Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
+#   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
+#   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
+#   scripts/build_third_party.sh). Ports: NMPC_ROBOT_PORT (27272), NMPC_CONTROL_PORT (27373),
+#   NMPC_SIM_PORT (28101).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model]" >&2; exit 2; }
+[ $# -ge 1 ] || usage
+ids=(); pose=odometry; lagmodel=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
+    --lag-model) lagmodel=1 ;;
+    all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
+    -*) usage ;;
+    *) ids+=("$1") ;;
+  esac
+  shift
+done
+[ ${#ids[@]} -ge 1 ] || usage
+py=/usr/bin/python3
+rport=${NMPC_ROBOT_PORT:-27272}; cport=${NMPC_CONTROL_PORT:-27373}; sport=${NMPC_SIM_PORT:-28101}
+
+tp=$(bash scripts/build_third_party.sh)
+sim_dir="$tp/AMRISim"
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
+cmake --build build -j2 --target nmpcd nmpc-aria-bridge > /dev/null
+
+pids=(); xvfb=""
+cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done
+  [ -n "$xvfb" ] && kill -TERM "$xvfb" 2>/dev/null || true  # TERM: Xvfb removes its lock file
+  pids=(); xvfb=""
+}
+trap cleanup EXIT
+
+listening() { ss -ltn "sport = :$1" | grep -q LISTEN; }
+wait_listen() {  # port seconds what
+  for _ in $(seq 1 $(( $2 * 10 ))); do listening "$1" && return 0; sleep 0.1; done
+  echo "$3 did not listen on port $1 within $2 s" >&2; return 1
+}
+
+for s in "${ids[@]}"; do
+  src=config/scenarios/$s.json
+  [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
+  out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
+  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" <<'PY'
+import json, math, sys
+src, dst, rport, cport, lagmodel = sys.argv[1:6]
+c = json.load(open(src))
+c["robot"].update(port=int(rport), clock="realtime")  # a real simulator: the wall clock
+c["control"]["port"] = int(cport)
+c["telemetry"] = {"csv": "telemetry.csv"}
+if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
+    c.setdefault("limits", {}).update({"accel_v_mps2": 0.5, "accel_omega_radps2": 2.0})
+json.dump(c, open(dst, "w"), indent=2)
+t = c["task"]  # SCENARIOS.md: point 120 s, tracking two laps
+print(120.0 if t["type"] == "point" else 2 * 2 * math.pi / abs(t.get("w0", 0.15)))
+PY
+)
+  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose)"
+  # A fresh simulator per run: after a client leaves, AMRISim offers the robot on the next port.
+  Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
+  xvfb=$!
+  for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
+  [ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
+  display=":$(head -1 "$out/display")"
+  (cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
+      -r seekurjr:robot1 -p "$sport") > "$out/amrisim.log" 2>&1 &
+  sim=$!; pids+=($sim)
+  wait_listen "$sport" 30 AMRISim
+  build/bridge/nmpc-aria-bridge --config "$out/config.json" --sim-start --sim-truth --pose-source "$pose" \
+      --duration "$duration" --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" \
+      --summary-json "$out/robot.json" -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport" > "$out/bridge.log" 2>&1 &
+  bridge=$!; pids+=($bridge)
+  wait_listen "$rport" 30 nmpc-aria-bridge
+  build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
+  nmpcd=$!; pids+=($nmpcd)
+  status=0
+  wait "$bridge" || status=$?
+  kill -TERM "$nmpcd" 2>/dev/null || true
+  wait "$nmpcd" 2>/dev/null || true
+  cleanup
+  wait 2>/dev/null || true
+  if [ "$status" -ne 0 ]; then
+    echo "nmpc-aria-bridge failed ($status); see $out/bridge.log, $out/nmpcd.log, $out/amrisim.log" >&2
+    exit 1
+  fi
+  # Scored twice by the fake robot's scorer: on the true pose, and on the odometry.
+  mkdir -p "$out/odom"
+  cp "$out/config.json" "$out/telemetry.csv" "$out/odom/"
+  cp "$out/odom.csv" "$out/odom/truth.csv"
+  $py -c 'import json,sys; r=json.load(open(sys.argv[1])); r.update(r.pop("odom")); json.dump(r, open(sys.argv[2], "w"), indent=2)' \
+      "$out/robot.json" "$out/odom/robot.json"
+  NMPC_PLANT_LABEL="AMRISim, true pose" $py scripts/plot_run.py "$out" "$src" > /dev/null
+  NMPC_PLANT_LABEL="AMRISim, odometry" $py scripts/plot_run.py "$out/odom" "$src" > /dev/null
+  $py scripts/amrisim_summary.py runs/amrisim "$s"
+done
+[ ${#ids[@]} -gt 1 ] && $py scripts/amrisim_summary.py runs/amrisim "${ids[@]}" > runs/amrisim/summary.md
+[ ${#ids[@]} -gt 1 ] && cat runs/amrisim/summary.md
+exit 0
