@@ -9,6 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
+bash scripts/setup.sh --amrisim --no-build
 bash scripts/run_amrisim.sh tt-map ps-obst "$@"
 cmake --build build -j2 --target nmpc_bridge_tests > /dev/null
 build/tests/nmpc_bridge_tests

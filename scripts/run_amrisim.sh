@@ -14,6 +14,7 @@
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
 #   scripts/build_third_party.sh). Ports: NMPC_ROBOT_PORT (27272), NMPC_CONTROL_PORT (27373),
 #   NMPC_SIM_PORT (28101).
+{  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model]" >&2; exit 2; }
@@ -111,3 +112,4 @@ done
 [ ${#ids[@]} -gt 1 ] && $py scripts/amrisim_summary.py runs/amrisim "${ids[@]}" > runs/amrisim/summary.md
 [ ${#ids[@]} -gt 1 ] && cat runs/amrisim/summary.md
 exit 0
+}
