@@ -39,7 +39,7 @@ def thumbnails(runs, ids, path):
     for ax, i in zip(axes.flat, ids):
         ax.imshow(mpimg.imread(os.path.join(runs, i, "run.png")))
         ax.set_title(i + " (AMRISim, true pose)", fontsize=8)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=80)
 
 
 def main():
