@@ -130,7 +130,7 @@ TEST_CASE("Bridge link: a command outside the bounds is clipped and counted") {
   CHECK(r.counters().out_of_bounds == 1);
 }
 
-TEST_CASE("Bridge link: STOP stops the robot; the next CMD drives again") {
+TEST_CASE("Bridge link: STOP stops the robot, the next CMD drives again") {
   Rig r;
   REQUIRE(r.status(1));
   r.nmpcd.send("CMD 1 0.3 0\n");
@@ -191,7 +191,7 @@ TEST_CASE("Bridge link: a STATUS not answered by the reply timeout stops the rob
   CHECK(r.counters().late_or_unknown == 1);
 }
 
-TEST_CASE("Bridge link: nmpcd disconnecting stops the robot; a reconnect is served") {
+TEST_CASE("Bridge link: nmpcd disconnecting stops the robot, a reconnect is served") {
   Rig r;
   REQUIRE(r.status(1));
   r.nmpcd.send("CMD 1 0.3 0\n");
@@ -253,4 +253,21 @@ TEST_CASE("Bridge STATUS schedule: every k-th SIP where dt is a multiple, the ri
   CHECK(s.due(2.0));
   CHECK_FALSE(s.due(2.1));
   CHECK(s.due(2.2));
+}
+
+TEST_CASE("Bridge link: a second nmpcd connection replaces the first, which stops the robot") {
+  Rig r;
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0\n");
+  r.drive.after(0);
+  Conn second = Conn::connect(r.link->port(), 2s);
+  REQUIRE(second.ok());
+  CHECK(r.drive.after(1) == "stop nmpcd disconnected");
+  CHECK(r.nmpcd.closed(2s));
+  r.link->publish({2, 0, 0, 0, 0, 0});
+  const auto l = second.line(1s);
+  REQUIRE(l);
+  CHECK(l->rfind("STATUS 2 ", 0) == 0);
+  second.send("CMD 2 0.1 0\n");
+  CHECK(r.drive.after(2) == "cmd 0.100000 0.000000");
 }
