@@ -203,14 +203,18 @@ class Bridge {
     const auto& p = cfg_.sim.start;
     for (int i = 0; i < 100; ++i) {  // 10 s
       ArUtil::sleep(100);
-      std::lock_guard<std::mutex> l(m_);
-      if (truth_.valid && std::hypot(truth_.x - p[0], truth_.y - p[1]) < 0.002 &&
-          std::abs(std::remainder(truth_.theta - p[2], 2 * kPi)) < 0.6 * kDeg) {
+      Truth tr;
+      {
+        std::lock_guard<std::mutex> l(m_);  // never held while taking the robot's lock (the robot
+        tr = truth_;                         // thread takes them the other way round)
+      }
+      if (tr.valid && std::hypot(tr.x - p[0], tr.y - p[1]) < 0.002 &&
+          std::abs(std::remainder(tr.theta - p[2], 2 * kPi)) < 0.6 * kDeg) {
         robot_.lock();
-        robot_.moveTo(ArPose(truth_.x * 1000.0, truth_.y * 1000.0, truth_.theta / kDeg));
+        robot_.moveTo(ArPose(tr.x * 1000.0, tr.y * 1000.0, tr.theta / kDeg));
         robot_.unlock();
-        spdlog::info("bridge: at the start pose ({:.3f}, {:.3f}, {:.4f}); odometry aligned to it", truth_.x,
-                     truth_.y, truth_.theta);
+        spdlog::info("bridge: at the start pose ({:.3f}, {:.3f}, {:.4f}); odometry aligned to it", tr.x, tr.y,
+                     tr.theta);
         return true;
       }
     }
