@@ -57,6 +57,7 @@ def main():
     run_dir, scenario = sys.argv[1], sys.argv[2]
     cfg = json.load(open(os.path.join(run_dir, "config.json")))
     summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    summary["plant"] = os.environ.get("NMPC_PLANT_LABEL") or summary["plant"]  # e.g. "AMRISim, true pose"
     ref = list(csv.DictReader(open(os.path.join(run_dir, "reference.csv"))))
     truth = list(csv.DictReader(open(os.path.join(run_dir, "truth.csv"))))
     tel = list(csv.DictReader(open(os.path.join(run_dir, "telemetry.csv"))))
