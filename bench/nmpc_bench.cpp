@@ -141,6 +141,27 @@ int main(int argc, char** argv) {
         run(name, c, quick ? 10.0 : 60.0);
       }
     }
+    // A laser scan's worth of obstacles, few of them reachable: sweep-N20-obs10's
+    // ten plus 190 scattered 10-30 m from the route's middle (pruned: never
+    // within max|v| (N + 1) dt of the robot). Pruning makes it cost what the ten do.
+    if (selected("field200-N20")) {
+      config::Config c = base;
+      c.sim.noise_xy_m = 0.002;
+      c.sim.noise_theta_rad = 0.002;
+      c.obstacles.resize(3);
+      std::mt19937 rng(20 * 100 + 10);  // the sweep's N = 20, 10-obstacle draw
+      std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
+      while (c.obstacles.size() < 10) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
+      const sim::TimingScore ten = sim::score_timing(run("field10-N20", c, quick ? 10.0 : 60.0));
+      std::uniform_real_distribution<double> ua(0.0, 2 * kPi), ur(10.0, 30.0);
+      while (c.obstacles.size() < 200) {
+        const double a = ua(rng), r = ur(rng);
+        c.obstacles.push_back({2.5 + r * std::cos(a), -0.5 + r * std::sin(a), 0.3});
+      }
+      const sim::TimingScore many = sim::score_timing(run("field200-N20", c, quick ? 10.0 : 60.0));
+      std::printf("{\"case\": \"field200-over-field10\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f}\n",
+                  g_solvers.back().c_str(), ten.median_ms > 0 ? many.median_ms / ten.median_ms : 0.0);
+    }
     // Two controllers ticking at once in two threads (ps-obst, N = 20, 3
     // obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
     // takes none. Each controller's ticks are reported.

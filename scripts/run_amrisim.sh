@@ -4,11 +4,12 @@
 # protocol-v1 server) and nmpcd; then scores each run on the simulator's true pose and on the
 # odometry the controller saw, as ../shared/SCENARIOS.md defines, and plots both.
 #
-#   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model]
+#   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]
 #
 # --pose-source simulator: nmpcd is given the simulator's true pose (a perfect localization,
 #   1 mm / 1 degree) instead of the drifting odometry.
 # --lag-model: nmpcd is told AMRISim's Seekur Jr. acceleration limits (0.5 m/s², 2 rad/s²).
+# --margin M: clearance.margin_m = M (room for what the controller's model does not know).
 # Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
 #   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
@@ -17,13 +18,14 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; lagmodel=0
+ids=(); pose=odometry; lagmodel=0; margin=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
     --lag-model) lagmodel=1 ;;
+    --margin) [ $# -ge 2 ] || usage; margin=$2; shift ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
     *) ids+=("$1") ;;
@@ -57,15 +59,17 @@ for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" <<'PY'
+  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" <<'PY'
 import json, math, sys
-src, dst, rport, cport, lagmodel = sys.argv[1:6]
+src, dst, rport, cport, lagmodel, margin = sys.argv[1:7]
 c = json.load(open(src))
 c["robot"].update(port=int(rport), clock="realtime")  # a real simulator: the wall clock
 c["control"]["port"] = int(cport)
 c["telemetry"] = {"csv": "telemetry.csv"}
 if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
     c.setdefault("limits", {}).update({"accel_v_mps2": 0.5, "accel_omega_radps2": 2.0})
+if margin:
+    c.setdefault("clearance", {})["margin_m"] = float(margin)
 json.dump(c, open(dst, "w"), indent=2)
 t = c["task"]  # SCENARIOS.md: point 120 s, tracking two laps
 print(120.0 if t["type"] == "point" else 2 * 2 * math.pi / abs(t.get("w0", 0.15)))
