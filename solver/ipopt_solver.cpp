@@ -8,18 +8,43 @@
 #include <IpSolveStatistics.hpp>
 #include <IpTimingStatistics.hpp>
 #include <IpTNLP.hpp>
+#include <IpUtils.hpp>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <mutex>
 #include <sstream>
 #include <stdexcept>
 #include <unistd.h>
+
+// Ipopt's clock, replaced. Ipopt 3.11 times each of its internal tasks on
+// entry and exit with CpuTime() and SysTime(), each a getrusage(RUSAGE_SELF)
+// system call: ~770 calls per solve of ps-obst, 1.2 us each on this VM,
+// a quarter of a 3 ms tick, and they contend across threads (the kernel sums
+// the usage of every thread of the process). libipopt calls both through its
+// PLT, so these definitions in our program take their place (the executable's
+// definition of a symbol comes first in the dynamic linker's search). Ipopt
+// uses them only for its timing statistics and its max_cpu_time option: its
+// "CPU time" becomes the monotonic clock (read through the vDSO, no system
+// call), so max_cpu_time limits wall time, and its "system time" is 0.
+// WallclockTime() (gettimeofday, vDSO) stays Ipopt's. A test checks that Ipopt
+// calls these (nmpc::ipopt_clock_reads).
+namespace {
+thread_local std::int64_t t_clock_reads = 0;
+}
+namespace Ipopt {
+Number CpuTime() {
+  ++t_clock_reads;
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+Number SysTime() { return 0.0; }
+}  // namespace Ipopt
 
 namespace nmpc {
 
@@ -99,6 +124,8 @@ void set_option(Ipopt::IpoptApplication& app, const IpoptOption& o) {
 }  // namespace
 
 const char* ipopt_version() { return IPOPT_VERSION; }
+
+std::int64_t ipopt_clock_reads() { return t_clock_reads; }
 
 const char* to_string(LinearSolver s) {
   switch (s) {

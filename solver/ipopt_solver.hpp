@@ -1,7 +1,6 @@
 // Ipopt on the transcribed OCP: one long-lived IpoptApplication and TNLP,
 // primal-dual warm start, and a wall-clock budget per solve enforced through
-// intermediate_callback (Ipopt 3.11 has no max_wall_time, and max_cpu_time
-// counts process CPU time).
+// intermediate_callback (Ipopt 3.11 has no max_wall_time).
 //
 // Two linear solvers for Ipopt's KKT systems (SolverSettings::linear_solver):
 // Debian's sequential MUMPS, which is not thread-safe, so every solve, and the
@@ -16,6 +15,8 @@
 // end past the budget. An infinite budget means none (max_iter bounds the
 // solve): lockstep simulation, where results must not depend on machine speed.
 #pragma once
+
+#include <cstdint>
 
 #include <atomic>
 #include <memory>
@@ -41,6 +42,10 @@ enum class SolveStatus {
 const char* to_string(SolveStatus s);
 // Version of the Ipopt library this was built against, e.g. "3.11.9".
 const char* ipopt_version();
+// How many times Ipopt has read its CPU clock on this thread: nmpcd replaces
+// Ipopt's CpuTime() (see ipopt_solver.cpp); this counts its calls, so that a
+// test can check that Ipopt really calls ours.
+std::int64_t ipopt_clock_reads();
 
 struct IpoptOption {
   std::string name;

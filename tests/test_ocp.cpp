@@ -215,6 +215,29 @@ TEST_CASE("OCP with a known optimum: one interval, terminal cost, straight ahead
   CHECK(solver2.z_upper()[L.u(0)] > 1e-3);
 }
 
+TEST_CASE("Ipopt reads nmpcd's clock for its timing, not getrusage") {
+  // nmpcd's Ipopt::CpuTime() takes the place of libipopt's (ipopt_solver.cpp):
+  // Ipopt times its tasks on every iteration, so a solve of a few iterations
+  // reads it many times. Zero reads would mean libipopt binds its own clock
+  // (e.g. linked -Bsymbolic) and every tick pays ~770 getrusage calls again.
+  OcpSettings s;
+  s.steps = 5;
+  s.dt_s = 0.2;
+  s.u_min = {-1.0, -1.0};
+  s.u_max = {1.0, 1.0};
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 1);
+  Ocp ocp(model, s, {});
+  for (auto& r : ocp.refs()) r = {1.0, 0.5, 0.3, 0.0, 0.0};
+  const double x0[3] = {0, 0, 0};
+  ocp.set_initial_state(x0);
+  IpoptSolver solver(ocp, SolverSettings{});
+  const std::int64_t before = ipopt_clock_reads();
+  const SolveReport r = solver.solve(10.0, false);
+  REQUIRE(r.status == SolveStatus::Converged);
+  REQUIRE(r.iterations >= 3);
+  CHECK(ipopt_clock_reads() - before >= 4 * r.iterations);
+}
+
 TEST_CASE("Obstacle node radius keeps every arc between feasible nodes clear") {
   OcpSettings s;
   s.dt_s = 0.25;
