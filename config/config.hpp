@@ -104,7 +104,7 @@ struct Config {
   std::vector<ObstacleConfig> obstacles;
   double tol = 1e-8;
   int max_iter = 100;
-  std::string linear_solver = "mumps";  // solver.linear_solver: mumps | nmpc (nmpcd's LDL', no solver mutex)
+  std::string linear_solver = "nmpc";  // solver.linear_solver: nmpc (nmpcd's LDL', no solver mutex) | mumps
   double budget_s = 0.1;
   double first_budget_s = 1.0;
   double accept_violation = 1e-5;

@@ -23,8 +23,16 @@ RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s) {
     TickRow row;
     row.truth = plant.truth();
     row.measured = plant.measured();
-    const double pose[3] = {row.measured.x, row.measured.y, row.measured.theta};
-    row.result = mpc.tick(row.measured.t, pose);
+    // What a bridge's STATUS carries: the pose as localized, the velocities as
+    // the drive reports them (with lag, not the command).
+    TickInput in;
+    in.t_s = row.measured.t;
+    in.pose[kPoseX] = row.measured.x;
+    in.pose[kPoseY] = row.measured.y;
+    in.pose[kPoseTheta] = row.measured.theta;
+    in.v = row.measured.v;
+    in.omega = row.measured.omega;
+    row.result = mpc.tick(in);
     const Command& c = row.result.command;
     if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1]))
       log.commands_in_bounds = false;
@@ -35,6 +43,7 @@ RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s) {
     log.ticks.push_back(row);
   }
   log.final_state = plant.truth();
+  log.accel_limited_s = plant.accel_limited_s();
   return log;
 }
 

@@ -20,6 +20,7 @@ struct RunLog {
   PlantState final_state;
   double min_clearance_m;    // over every fine integration step of the true path
   bool commands_in_bounds = true;
+  double accel_limited_s = 0.0;  // Plant::accel_limited_s() at the end
 };
 
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller

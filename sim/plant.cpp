@@ -32,11 +32,14 @@ void Plant::command(double v, double omega) {
 }
 
 namespace {
-// First-order lag toward target, then the acceleration limit, over h seconds.
-double actuate(double current, double target, double tau, double accel, double h) {
+// First-order lag toward target, then the acceleration limit, over h seconds;
+// `limited` is set when the limit cut the lag's step short (by more than rounding).
+double actuate(double current, double target, double tau, double accel, double h, bool& limited) {
   double next = tau > 0.0 ? target + (current - target) * std::exp(-h / tau) : target;
   const double dmax = accel * h;
-  return std::clamp(next, current - dmax, current + dmax);
+  const double out = std::clamp(next, current - dmax, current + dmax);
+  limited = limited || std::fabs(out - next) > 1e-12 + 1e-9 * dmax;
+  return out;
 }
 // sin(a)/a, stable near 0.
 double sinc(double a) { return std::fabs(a) < 1e-6 ? 1.0 - a * a / 6.0 : std::sin(a) / a; }
@@ -49,8 +52,10 @@ void Plant::step(double h) {
     pending_.pop_front();
   }
   const double v0 = st_.v, w0 = st_.omega;
-  st_.v = actuate(v0, target_v_, s_.tau_v_s, s_.accel_v_mps2, h);
-  st_.omega = actuate(w0, target_omega_, s_.tau_omega_s, s_.accel_omega_radps2, h);
+  bool limited = false;
+  st_.v = actuate(v0, target_v_, s_.tau_v_s, s_.accel_v_mps2, h, limited);
+  st_.omega = actuate(w0, target_omega_, s_.tau_omega_s, s_.accel_omega_radps2, h, limited);
+  if (limited) accel_limited_s_ += h;
   // Exact arc for the step's mean velocities (exact when they are constant).
   const double v = 0.5 * (v0 + st_.v), w = 0.5 * (w0 + st_.omega);
   const double dth = w * h;

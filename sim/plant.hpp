@@ -57,6 +57,9 @@ class Plant {
   const PlantState& truth() const { return st_; }
   // What a localization system would report: truth plus noise.
   PlantState measured();
+  // Time (s) during which the acceleration limit cut the first-order lag
+  // short: the drive did not do what a lag model of it predicts.
+  double accel_limited_s() const { return accel_limited_s_; }
 
  private:
   void step(double h);
@@ -67,6 +70,7 @@ class Plant {
   PlantState st_;
   std::deque<Pending> pending_;
   double target_v_ = 0.0, target_omega_ = 0.0;
+  double accel_limited_s_ = 0.0;
   std::mt19937 rng_;
 };
 

@@ -60,7 +60,7 @@ const char* to_string(LinearSolver s);
 
 struct SolverSettings {
   double tol = 1e-8;
-  LinearSolver linear_solver = LinearSolver::Mumps;
+  LinearSolver linear_solver = LinearSolver::Nmpc;
   int max_iter = 100;
   // Extra Ipopt options, applied last; an unknown name or a bad value is an
   // error at construction. hessian_approximation cannot be changed (the

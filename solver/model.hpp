@@ -34,6 +34,10 @@ class DiscreteModel {
   virtual std::string name() const = 0;
   // Index of the heading in the state (kPoseTheta: the pose comes first).
   virtual int heading_index() const { return kPoseTheta; }
+  // > 0: the state kPoseSize + i is the achieved value of control i, which
+  // follows the commanded one with this first-order time constant (s); 0: the
+  // control acts at once (no such state).
+  virtual double lag_tau(int /*control*/) const { return 0.0; }
 
   // x_next = F(x, u) over one interval.
   virtual void step(const double* x, const double* u, double* x_next) const = 0;
@@ -61,6 +65,7 @@ struct UnicycleDynamics {
     xdot[1] = u[0] * sin(x[2]);
     xdot[2] = u[1];
   }
+  double lag_tau(int) const { return 0.0; }
 };
 
 // Unicycle with first-order actuator lag. State (x, y, theta, v, omega), v and
@@ -79,6 +84,7 @@ struct ActuatedUnicycleDynamics {
     xdot[3] = (u[0] - x[3]) * (1.0 / tau_v_s);
     xdot[4] = (u[1] - x[4]) * (1.0 / tau_omega_s);
   }
+  double lag_tau(int i) const { return i == 0 ? tau_v_s : tau_omega_s; }
 };
 
 // Explicit RK4 with a fixed number of substeps per interval, templated on the
@@ -98,6 +104,7 @@ class Rk4Model final : public DiscreteModel {
   int nx() const override { return NX; }
   int nu() const override { return NU; }
   std::string name() const override { return Dynamics::name; }
+  double lag_tau(int i) const override { return dyn_.lag_tau(i); }
   double dt() const { return dt_; }
   int substeps() const { return substeps_; }
 

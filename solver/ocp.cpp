@@ -80,6 +80,12 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   L_.N = s_.steps;
   L_.n_obstacles = static_cast<int>(obstacles_.size());
   L_.rate_rows = s_.has_accel_limits() && L_.N > 1;
+  // A lag state follows its command at (u - v) / tau: where the drive limits
+  // the acceleration, the rows |u_k - v_k| <= accel tau keep the plan within
+  // what the lag model describes (the plant cuts a larger step short).
+  L_.lag_rows = L_.rate_rows && (model_->lag_tau(0) > 0.0 || model_->lag_tau(1) > 0.0);
+  if (L_.lag_rows && L_.nx < kPoseSize + L_.nu)
+    throw std::invalid_argument("Ocp: a model with lag states needs one per control after the pose");
   if (!(s_.soft_obstacle_weight >= 0.0) || !std::isfinite(s_.soft_obstacle_weight))
     throw std::invalid_argument("Ocp: soft_obstacle_weight must be finite and >= 0");
   L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
@@ -172,14 +178,18 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
       z_u[L_.u(k) + i] = s_.u_max[i];
     }
   // The first control within accel dt of the last command sent (kept inside
-  // the box, which always holds it: it was sent clipped).
-  if (have_u_prev_)
-    for (int i = 0; i < L_.nu; ++i)
-      if (std::isfinite(s_.accel[i])) {
-        const double d = s_.accel[i] * s_.dt_s;
-        z_l[L_.u(0) + i] = std::clamp(u_prev_[i] - d, s_.u_min[i], s_.u_max[i]);
-        z_u[L_.u(0) + i] = std::clamp(u_prev_[i] + d, s_.u_min[i], s_.u_max[i]);
-      }
+  // the box, which always holds it: it was sent clipped), and within the lag
+  // bound of the achieved value (lag_bound() keeps the two intersecting).
+  for (int i = 0; i < L_.nu; ++i) {
+    const Interval u0 = first_control_range(i);
+    z_l[L_.u(0) + i] = u0.lo;
+    z_u[L_.u(0) + i] = u0.hi;
+    if (L_.lag_rows && model_->lag_tau(i) > 0.0) {
+      const double b = lag_bound(i), v0 = x0_[kPoseSize + i];
+      z_l[L_.u(0) + i] = std::max(u0.lo, v0 - b);
+      z_u[L_.u(0) + i] = std::min(u0.hi, v0 + b);
+    }
+  }
   std::fill(g_l, g_l + L_.n_dyn(), 0.0);
   std::fill(g_u, g_u + L_.n_dyn(), 0.0);
   const int obs_end = L_.n_dyn() + L_.N * L_.n_obstacles;
@@ -191,6 +201,34 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
       g_l[L_.g_rate(k) + i] = -d;
       g_u[L_.g_rate(k) + i] = d;
     }
+  for (int k = 1; k < L_.N && L_.lag_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {
+      const double b = lag_bound(i);
+      g_l[L_.g_lag(k) + i] = -b;
+      g_u[L_.g_lag(k) + i] = b;
+    }
+}
+
+// u_0's range before the lag rows: the box, and accel dt around the last command sent.
+Ocp::Interval Ocp::first_control_range(int i) const {
+  Interval r{s_.u_min[i], s_.u_max[i]};
+  if (have_u_prev_ && std::isfinite(s_.accel[i])) {
+    const double d = s_.accel[i] * s_.dt_s;
+    r.lo = std::clamp(u_prev_[i] - d, s_.u_min[i], s_.u_max[i]);
+    r.hi = std::clamp(u_prev_[i] + d, s_.u_min[i], s_.u_max[i]);
+  }
+  return r;
+}
+
+double Ocp::lag_bound(int i) const {
+  const double tau = model_->lag_tau(i);
+  if (!L_.lag_rows || !(tau > 0.0) || !std::isfinite(s_.accel[i])) return kInf;
+  const Interval u0 = first_control_range(i);
+  const double v0 = x0_[kPoseSize + i];
+  const double gap = std::max({0.0, u0.lo - v0, v0 - u0.hi});  // distance from v0 to u_0's range
+  // Plus the gap, not the larger of the two: u_0's range must keep a width
+  // (equal bounds would make Ipopt treat u_0 as fixed, another structure).
+  return s_.accel[i] * tau + gap;
 }
 
 double Ocp::stage_cost(const double* x, const double* u, const RefPoint& r) const {
@@ -257,6 +295,8 @@ void Ocp::constraints(const double* z, double* g) const {
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
+  for (int k = 1; k < L_.N && L_.lag_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) g[L_.g_lag(k) + i] = z[L_.u(k) + i] - z[L_.x(k) + kPoseSize + i];
 }
 
 void Ocp::jacobian_structure(int* rows, int* cols) const {
@@ -289,6 +329,13 @@ void Ocp::jacobian_structure(int* rows, int* cols) const {
       rows[n] = L_.g_rate(k) + i;
       cols[n++] = L_.u(k - 1) + i;
     }
+  for (int k = 1; k < L_.N && L_.lag_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {  // u_k,i - v_k,i
+      rows[n] = L_.g_lag(k) + i;
+      cols[n++] = L_.u(k) + i;
+      rows[n] = L_.g_lag(k) + i;
+      cols[n++] = L_.x(k) + kPoseSize + i;
+    }
   if (n != L_.nnz_jac()) throw std::logic_error("Ocp: Jacobian structure count mismatch");
 }
 
@@ -318,6 +365,11 @@ void Ocp::jacobian_values(const double* z, double* vals) {
       if (L_.slacks) vals[n++] = active_[j] ? slack_unit_ : 0.0;  // an inactive slack is decoupled
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
+    for (int i = 0; i < L_.nu; ++i) {
+      vals[n++] = 1.0;
+      vals[n++] = -1.0;
+    }
+  for (int k = 1; k < L_.N && L_.lag_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {
       vals[n++] = 1.0;
       vals[n++] = -1.0;

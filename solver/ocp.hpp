@@ -5,8 +5,10 @@
 // F(x_k, u_k) - x_{k+1} = 0 (k < N), the obstacle rows
 // |p_k - o_j|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j), and, with
 // acceleration limits, the rate rows |u_k - u_{k-1}| <= accel dt (k = 1..N-1;
-// u_0 against the last command sent is a bound). All derivatives are exact;
-// every index comes from OcpLayout.
+// u_0 against the last command sent is a bound), and, when the model has lag
+// states (DiscreteModel::lag_tau), the lag rows |u_k - v_k| <= accel tau
+// (k = 1..N-1; k = 0 a bound on u_0): see lag_bound(). All derivatives are
+// exact; every index comes from OcpLayout.
 //
 // Soft obstacles (soft_obstacle_weight > 0, the default): every obstacle row
 // has a slack s_kj >= 0 (after x_N in z; z holds s_kj / slack unit, unit 1),
@@ -74,6 +76,7 @@ struct OcpLayout {
   int nx = 0, nu = 0, N = 0;
   int n_obstacles = 0;     // obstacle slots (rows per node); an inactive slot's rows are free
   bool rate_rows = false;  // acceleration limits: (N-1) nu rows after the obstacle rows
+  bool lag_rows = false;   // acceleration limits and lag states: (N-1) nu rows after the rate rows
   bool slacks = false;     // soft obstacle rows: N n_obstacles slacks after x_N
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
   int x(int k) const { return k * (nx + nu); }      // first index of x_k
@@ -83,11 +86,15 @@ struct OcpLayout {
   int n_vars() const { return N * (nx + nu) + nx + n_slacks(); }
   int n_dyn() const { return N * nx; }
   int n_rate() const { return rate_rows ? (N - 1) * nu : 0; }
-  int n_cons() const { return n_dyn() + N * n_obstacles + n_rate(); }
+  int n_lag() const { return lag_rows ? (N - 1) * nu : 0; }
+  int n_cons() const { return n_dyn() + N * n_obstacles + n_rate() + n_lag(); }
   int g_dyn(int k) const { return k * nx; }  // first gap row of interval k
   int g_obs(int k, int j) const { return n_dyn() + (k - 1) * n_obstacles + j; }  // k = 1..N
   int g_rate(int k) const { return n_dyn() + N * n_obstacles + (k - 1) * nu; }  // k = 1..N-1
-  int nnz_jac() const { return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate(); }
+  int g_lag(int k) const { return n_dyn() + N * n_obstacles + n_rate() + (k - 1) * nu; }  // k = 1..N-1
+  int nnz_jac() const {
+    return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate() + 2 * n_lag();
+  }
   int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2; }
 };
 
@@ -124,6 +131,15 @@ class Ocp {
   const std::vector<RefPoint>& refs() const { return refs_; }
 
   void bounds(double* z_l, double* z_u, double* g_l, double* g_u) const;
+  // The lag rows' bound for control i this solve: accel_i tau_i (the drive
+  // can follow a command that far from the achieved value without its
+  // acceleration limit cutting the first-order lag short), or more when the
+  // measured state is further than that from every u_0 the other bounds allow
+  // (a blocked wheel, an estimate off): then that distance is added, and
+  // holding u_0 keeps every row feasible, since the lag only brings v_k closer
+  // to a held command. +inf
+  // when the control has no lag state or no acceleration limit.
+  double lag_bound(int i) const;
   double objective(const double* z) const;
   // Largest obstacle-row slack of z (m^2; 0 with hard rows): > 0, the plan enters an obstacle's node radius.
   double max_slack(const double* z) const;
@@ -144,6 +160,10 @@ class Ocp {
   double terminal_cost(const double* x, const RefPoint& r) const;
 
  private:
+  struct Interval {
+    double lo, hi;
+  };
+  Interval first_control_range(int i) const;
   void ensure_derivatives(const double* z);
   void park(int j);  // an inactive slot's obstacle, out of reach of x0
 

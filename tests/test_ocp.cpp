@@ -6,6 +6,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <random>
+#include <tuple>
 
 #include "solver/ipopt_solver.hpp"
 #include "solver/ocp.hpp"
@@ -236,6 +237,48 @@ TEST_CASE("Ipopt reads nmpcd's clock for its timing, not getrusage") {
   REQUIRE(r.status == SolveStatus::Converged);
   REQUIRE(r.iterations >= 3);
   CHECK(ipopt_clock_reads() - before >= 4 * r.iterations);
+}
+
+TEST_CASE("Lag rows keep every command within accel tau of the achieved velocity, and stay feasible") {
+  OcpSettings s;
+  s.steps = 10;
+  s.dt_s = 0.25;
+  s.accel = {0.3, 1.7};
+  const double tau[2] = {0.3, 0.2};
+  auto model = std::make_shared<ActuatedUnicycleModel>(s.dt_s, 2, ActuatedUnicycleDynamics{tau[0], tau[1]});
+  // Far goal ahead and to the left: the plan wants full speed and turn at once.
+  auto solve_from = [&](const double v0, const double u_prev_v) {
+    Ocp ocp(model, s, {});
+    for (auto& r : ocp.refs()) r = {3.0, 1.0, 0.5, 0.0, 0.0};
+    const double x0[5] = {0, 0, 0, v0, 0};
+    ocp.set_initial_state(x0);
+    const double u_prev[2] = {u_prev_v, 0.0};
+    ocp.set_previous_control(u_prev);
+    IpoptSolver solver(ocp, SolverSettings{});
+    const SolveReport r = solver.solve(10.0, false);
+    const OcpLayout& L = ocp.layout();
+    REQUIRE(L.lag_rows);
+    CHECK(r.status == SolveStatus::Converged);
+    double worst[2] = {0, 0};
+    for (int k = 0; k < L.N; ++k)
+      for (int i = 0; i < 2; ++i)
+        worst[i] = std::max(worst[i], std::fabs(solver.z()[L.u(k) + i] - solver.z()[L.x(k) + kPoseSize + i]));
+    return std::make_tuple(ocp.lag_bound(0), ocp.lag_bound(1), worst[0], worst[1]);
+  };
+  // At rest: the bound is accel tau, and the plan uses it (it is the binding limit).
+  auto [b_v, b_w, w_v, w_w] = solve_from(0.0, 0.0);
+  CHECK(b_v == Approx(0.3 * 0.3));
+  CHECK(b_w == Approx(1.7 * 0.2));
+  CHECK(w_v <= b_v + 1e-6);
+  CHECK(w_w <= b_w + 1e-6);
+  CHECK(w_v >= 0.9 * b_v);  // active: without the rows the first steps would be larger
+  // The drive reports 0.5 m/s while the last command was 0 (a wheel that ran
+  // away, an estimate off): u_0 may be at most accel dt = 0.075 from 0, which
+  // is 0.425 from v0. The bound widens by that gap; the problem stays feasible.
+  auto [b2_v, b2_w, w2_v, w2_w] = solve_from(0.5, 0.0);
+  CHECK(b2_v == Approx(0.09 + (0.5 - 0.075)));
+  CHECK(b2_w == Approx(1.7 * 0.2));
+  CHECK(w2_v <= b2_v + 1e-6);
 }
 
 TEST_CASE("Obstacle node radius keeps every arc between feasible nodes clear") {

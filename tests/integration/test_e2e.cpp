@@ -441,9 +441,11 @@ TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
     const std::string log = slurp(dir.path + "/slow.log");
     CHECK(log.find("solver.budget_s (5) must be < robot.reply_deadline_s (0.2)") != std::string::npos);
   }
-  // An Ipopt option that makes every solve fail is caught by the test solve.
-  const std::string ma57 = write_config(dir.path, "ma57.json", "ps-obst", 7272, 7373,
-                                        {{"solver", {{"ipopt", {{"linear_solver", "ma57"}}}}}});
+  // An Ipopt option that makes every solve fail is caught by the test solve
+  // (Ipopt's linear_solver can only be chosen beside MUMPS: with nmpc it is ours).
+  const std::string ma57 = write_config(
+      dir.path, "ma57.json", "ps-obst", 7272, 7373,
+      {{"solver", {{"linear_solver", "mumps"}, {"ipopt", {{"linear_solver", "ma57"}}}}}});
   {
     Process p({binary("nmpcd"), "--check-config", ma57}, dir.path + "/ma57.log");
     CHECK(p.wait(30s) == std::optional<int>(1));
