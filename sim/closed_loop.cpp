@@ -6,36 +6,45 @@
 
 namespace nmpc::sim {
 
+ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks) : mpc_(mpc), plant_(plant) {
+  log_.ticks.reserve(std::max(0, expected_ticks));
+  log_.min_clearance_m = clearance(plant_.truth());
+}
+
+double ClosedLoop::clearance(const PlantState& s) const {
+  double c = std::numeric_limits<double>::infinity();
+  for (const Obstacle& o : mpc_.obstacles()) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+  return c;
+}
+
+const TickRow& ClosedLoop::step() {
+  const auto& lo = mpc_.settings().ocp.u_min;
+  const auto& hi = mpc_.settings().ocp.u_max;
+  TickRow row;
+  row.truth = plant_.truth();
+  row.measured = plant_.measured();
+  const double pose[3] = {row.measured.x, row.measured.y, row.measured.theta};
+  row.result = mpc_.tick(row.measured.t, pose);
+  const Command& c = row.result.command;
+  if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
+  plant_.command(c.v, c.omega);
+  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) {
+    log_.min_clearance_m = std::min(log_.min_clearance_m, clearance(s));
+  });
+  log_.ticks.push_back(row);
+  return log_.ticks.back();
+}
+
+RunLog ClosedLoop::finish() {
+  log_.final_state = plant_.truth();
+  return log_;
+}
+
 RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s) {
-  RunLog log;
-  const double dt = mpc.settings().ocp.dt_s;
-  const int ticks = static_cast<int>(std::lround(duration_s / dt));
-  log.ticks.reserve(ticks);
-  auto clearance = [&](const PlantState& s) {
-    double c = std::numeric_limits<double>::infinity();
-    for (const Obstacle& o : mpc.obstacles()) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
-    return c;
-  };
-  log.min_clearance_m = clearance(plant.truth());
-  const auto& lo = mpc.settings().ocp.u_min;
-  const auto& hi = mpc.settings().ocp.u_max;
-  for (int i = 0; i < ticks; ++i) {
-    TickRow row;
-    row.truth = plant.truth();
-    row.measured = plant.measured();
-    const double pose[3] = {row.measured.x, row.measured.y, row.measured.theta};
-    row.result = mpc.tick(row.measured.t, pose);
-    const Command& c = row.result.command;
-    if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1]))
-      log.commands_in_bounds = false;
-    plant.command(c.v, c.omega);
-    plant.advance(dt, [&](const PlantState& s) {
-      log.min_clearance_m = std::min(log.min_clearance_m, clearance(s));
-    });
-    log.ticks.push_back(row);
-  }
-  log.final_state = plant.truth();
-  return log;
+  const int ticks = static_cast<int>(std::lround(duration_s / mpc.settings().ocp.dt_s));
+  ClosedLoop loop(mpc, plant, ticks);
+  for (int i = 0; i < ticks; ++i) loop.step();
+  return loop.finish();
 }
 
 std::vector<PathSample> true_path(const RunLog& log) {

@@ -22,6 +22,25 @@ struct RunLog {
   bool commands_in_bounds = true;
 };
 
+// One controller and its plant, one tick at a time (lockstep): step() takes a
+// status, ticks the controller, applies its command at once and advances the
+// plant by dt. run_closed_loop() is a loop of step(); a caller that schedules
+// ticks itself (nmpc-multi: many robots, wall-clock releases) calls step().
+class ClosedLoop {
+ public:
+  ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0);
+  const TickRow& step();
+  const RunLog& log() const { return log_; }
+  // The log, with final_state set to the plant's state now.
+  RunLog finish();
+
+ private:
+  double clearance(const PlantState& s) const;
+  MpcController& mpc_;
+  Plant& plant_;
+  RunLog log_;
+};
+
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller
 // ticks and its command is applied at once (lockstep).
 RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s);
