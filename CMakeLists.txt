@@ -52,8 +52,8 @@ target_include_directories(nmpc_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(nmpc_config PUBLIC nlohmann_json::nlohmann_json)
 
 # app: config -> controller (shared by nmpcd, the fake robot, tests, bench).
-add_library(nmpc_app app/setup.cpp)
-target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver)
+add_library(nmpc_app app/setup.cpp app/periodic_pool.cpp)
+target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver Threads::Threads)
 
 # sim: plant model, lockstep closed loop (no sockets) and the one scorer.
 add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp)
