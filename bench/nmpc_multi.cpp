@@ -29,7 +29,11 @@
 // nmpc-bench counts them), the process's CPU time over wall time x cores, and
 // per scenario how well its robots were controlled: for a point the distance
 // to the goal at the start and the end, for a circle the position RMS of the
-// robot-frame error from 20 s on, and the least clearance from the obstacles.
+// robot-frame error from 20 s on (half the run if shorter), and the least clearance from the obstacles
+// (the worst over the scenario's robots), with their median solve time.
+// start_delay (release to start: waiting for a worker, or the OS) and exec
+// (start to finish: the tick itself, with MUMPS the wait for its mutex too)
+// split the latency; solve_* is Ipopt's own time (after the mutex).
 // Exits 1 if a controller throws, a command is out of bounds or not finite, or
 // a robot was not controlled: a point robot that covered less than half of
 // min(its start distance, v_max x seconds) towards its goal, a circle's RMS
@@ -65,7 +69,7 @@ using namespace nmpc;
 namespace {
 
 constexpr double kPeriod_s = 0.2;
-constexpr double kTrackFrom_s = 20.0;  // circles: RMS from here on (the approach from the centre is over)
+constexpr double kTrackFrom_s = 20.0;  // circles: RMS from here on (or half the run, if shorter)
 const char* const kScenarios[] = {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"};
 
 // Scenario k mod 8, its r-th variant (r = k / 8), at dt = 0.2 s, as a robot runs it.
@@ -128,6 +132,7 @@ struct ControlScore {
   double worst_start_m = 0, worst_final_m = 0, worst_ratio = 0;  // points: distance to goal
   double worst_rms_m = 0;                                        // circles
   double least_clearance_m = INFINITY;                           // with obstacles
+  std::vector<double> solve_ms;                                  // its robots' warm solves
 };
 
 // Runs one case; returns false if a robot was not controlled (after printing the line).
@@ -159,7 +164,7 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
   const double wall = std::chrono::duration<double>(PeriodicPool::Clock::now() - wall0).count();
   const double cpu = cpu_s() - cpu0;
 
-  std::vector<double> latency, solve;
+  std::vector<double> latency, delay, exec, solve;  // warm ticks
   double cold_max = 0;
   int over_period = 0, fallbacks = 0, iters_max = 0;
   for (const PeriodicPool::Tick& t : ticks) {
@@ -169,6 +174,8 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       continue;
     }
     latency.push_back(ms);
+    delay.push_back(1e3 * std::chrono::duration<double>(t.start - t.release).count());
+    exec.push_back(1e3 * std::chrono::duration<double>(t.finish - t.start).count());
     if (ms > 1e3 * kPeriod_s) ++over_period;
   }
   bool ok = true;
@@ -184,6 +191,7 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       const TickResult& res = log.ticks[i].result;
       if (res.status == TickStatus::Holding) continue;
       solve.push_back(1e3 * res.solve.time_s);
+      control[kScenarios[k % 8]].solve_ms.push_back(1e3 * res.solve.time_s);
       iters_max = std::max(iters_max, res.solve.iterations);
     }
     fallbacks += sim::score_timing(log).fallbacks;
@@ -210,12 +218,13 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
         ok = false;
       }
     } else {
-      const sim::TrackScore t = sim::score_tracking(log, r.mpc->reference(), kTrackFrom_s);
+      const double from_s = std::min(kTrackFrom_s, 0.5 * seconds);
+      const sim::TrackScore t = sim::score_tracking(log, r.mpc->reference(), from_s);
       const double rms = std::hypot(t.rms_x, t.rms_y);
       s.worst_rms_m = std::max(s.worst_rms_m, rms);
       if (!(t.samples > 0 && rms <= (r.cfg.obstacles.empty() ? 0.1 : 0.5))) {
         std::fprintf(stderr, "nmpc-multi: robot %d (%s): tracking position RMS %.3f m from %.0f s on (%d samples)\n", k,
-                     kScenarios[k % 8], rms, kTrackFrom_s, t.samples);
+                     kScenarios[k % 8], rms, from_s, t.samples);
         ok = false;
       }
     }
@@ -230,6 +239,8 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
     else
       std::snprintf(buf, sizeof buf, "\"%s\": {\"robots\": %d, \"rms_m\": %.4f}", id.c_str(), s.robots, s.worst_rms_m);
     std::string one = buf;
+    std::snprintf(buf, sizeof buf, ", \"solve_median_ms\": %.3f}", quantile(s.solve_ms, 0.5));
+    one = one.substr(0, one.size() - 1) + buf;
     if (std::isfinite(s.least_clearance_m)) {
       std::snprintf(buf, sizeof buf, ", \"clearance_m\": %.4f}", s.least_clearance_m);
       one = one.substr(0, one.size() - 1) + buf;
@@ -240,12 +251,15 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       "{\"case\": \"multi-K%d\", \"robots\": %d, \"workers\": %d, \"linear_solver\": \"%s\", \"hog\": %s, "
       "\"period_s\": %.1f, \"dt_s\": %.1f, \"seconds\": %.0f, \"ticks\": %zu, \"warm_ticks\": %zu, "
       "\"latency_median_ms\": %.3f, \"latency_p90_ms\": %.3f, \"latency_p99_ms\": %.3f, \"latency_max_ms\": %.3f, "
-      "\"cold_latency_max_ms\": %.3f, \"over_period\": %d, \"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, "
+      "\"cold_latency_max_ms\": %.3f, \"over_period\": %d, \"start_delay_median_ms\": %.3f, "
+      "\"start_delay_p99_ms\": %.3f, \"exec_median_ms\": %.3f, \"exec_p99_ms\": %.3f, "
+      "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, "
       "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"wall_s\": %.1f, "
-      "\"control_worst\": {%s}}\n",
+      "\"scenarios\": {%s}}\n",
       robots, robots, workers, ls.c_str(), hog ? "true" : "false", kPeriod_s, kPeriod_s, seconds, ticks.size(),
       latency.size(), quantile(latency, 0.5), quantile(latency, 0.9), quantile(latency, 0.99),
-      quantile(latency, 1.0), cold_max, over_period, quantile(solve, 0.5), quantile(solve, 0.99), iters_max,
+      quantile(latency, 1.0), cold_max, over_period, quantile(delay, 0.5), quantile(delay, 0.99),
+      quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), iters_max,
       fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())), wall, ctl.c_str());
   std::fflush(stdout);
   return ok;
