@@ -29,7 +29,7 @@
 // nmpc-bench counts them), the process's CPU time over wall time x cores, and
 // per scenario how well its robots were controlled: for a point the distance
 // to the goal at the start and the end, for a circle the position RMS of the
-// robot-frame error from 20 s on (half the run if shorter), and the least clearance from the obstacles
+// robot-frame error from 20 s on, and the least clearance from the obstacles
 // (the worst over the scenario's robots), with their median solve time.
 // start_delay (release to start: waiting for a worker, or the OS) and exec
 // (start to finish: the tick itself, with MUMPS the wait for its mutex too)
@@ -38,7 +38,10 @@
 // a robot was not controlled: a point robot that covered less than half of
 // min(its start distance, v_max x seconds) towards its goal, a circle's RMS
 // above 0.1 m (0.5 m with tt-obst's obstacle on the circle, which it leaves the
-// circle for), or a path that entered an obstacle.
+// circle for), or a path that entered an obstacle. Runs shorter than 30 s are
+// too short to tell (the approach to a circle is not over): their scores are
+// printed (circles: RMS over the second half) but only commands and clearance
+// are checked ("control_checked": false).
 //
 // --hog: one busy process per core (same priority) for the whole run.
 #include <sys/resource.h>
@@ -69,7 +72,8 @@ using namespace nmpc;
 namespace {
 
 constexpr double kPeriod_s = 0.2;
-constexpr double kTrackFrom_s = 20.0;  // circles: RMS from here on (or half the run, if shorter)
+constexpr double kTrackFrom_s = 20.0;  // circles: RMS from here on
+constexpr double kCheckFrom_s = 30.0;  // shorter runs: scores reported, control not checked
 const char* const kScenarios[] = {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"};
 
 // Scenario k mod 8, its r-th variant (r = k / 8), at dt = 0.2 s, as a robot runs it.
@@ -179,6 +183,7 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
     if (ms > 1e3 * kPeriod_s) ++over_period;
   }
   bool ok = true;
+  const bool check = seconds >= kCheckFrom_s;
   std::map<std::string, ControlScore> control;
   for (int k = 0; k < robots; ++k) {
     Robot& r = fleet[k];
@@ -212,17 +217,17 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       s.worst_final_m = std::max(s.worst_final_m, d1);
       s.worst_ratio = std::max(s.worst_ratio, d1 / d0);
       const double reachable = std::min(d0, r.cfg.v_mps[1] * seconds);
-      if (!(d0 - d1 >= 0.5 * reachable)) {
+      if (check && !(d0 - d1 >= 0.5 * reachable)) {
         std::fprintf(stderr, "nmpc-multi: robot %d (%s): %.3f m from its goal after %.0f s (started %.3f m away)\n",
                      k, kScenarios[k % 8], d1, seconds, d0);
         ok = false;
       }
     } else {
-      const double from_s = std::min(kTrackFrom_s, 0.5 * seconds);
+      const double from_s = std::min(kTrackFrom_s, 0.5 * seconds);  // a short run: its second half
       const sim::TrackScore t = sim::score_tracking(log, r.mpc->reference(), from_s);
       const double rms = std::hypot(t.rms_x, t.rms_y);
       s.worst_rms_m = std::max(s.worst_rms_m, rms);
-      if (!(t.samples > 0 && rms <= (r.cfg.obstacles.empty() ? 0.1 : 0.5))) {
+      if (check && !(t.samples > 0 && rms <= (r.cfg.obstacles.empty() ? 0.1 : 0.5))) {
         std::fprintf(stderr, "nmpc-multi: robot %d (%s): tracking position RMS %.3f m from %.0f s on (%d samples)\n", k,
                      kScenarios[k % 8], rms, from_s, t.samples);
         ok = false;
@@ -255,12 +260,13 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       "\"start_delay_p99_ms\": %.3f, \"exec_median_ms\": %.3f, \"exec_p99_ms\": %.3f, "
       "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, "
       "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"wall_s\": %.1f, "
-      "\"scenarios\": {%s}}\n",
+      "\"control_checked\": %s, \"scenarios\": {%s}}\n",
       robots, robots, workers, ls.c_str(), hog ? "true" : "false", kPeriod_s, kPeriod_s, seconds, ticks.size(),
       latency.size(), quantile(latency, 0.5), quantile(latency, 0.9), quantile(latency, 0.99),
       quantile(latency, 1.0), cold_max, over_period, quantile(delay, 0.5), quantile(delay, 0.99),
       quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), iters_max,
-      fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())), wall, ctl.c_str());
+      fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())), wall, check ? "true" : "false",
+      ctl.c_str());
   std::fflush(stdout);
   return ok;
 }
