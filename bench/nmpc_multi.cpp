@@ -123,10 +123,14 @@ double quantile(std::vector<double> v, double p) {
   return v[std::min(v.size() - 1, static_cast<std::size_t>(p * v.size()))];
 }
 
-double cpu_s() {
+struct Usage {
+  double cpu_s;
+  long minor_faults;
+};
+Usage usage() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
-  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+  return {u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec), u.ru_minflt};
 }
 
 // Per scenario: robots, and the worst of their scores.
@@ -154,7 +158,7 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
 
   PeriodicPool pool(robots, workers, std::chrono::duration_cast<PeriodicPool::Clock::duration>(
                                          std::chrono::duration<double>(kPeriod_s)));
-  const double cpu0 = cpu_s();
+  const Usage use0 = usage();
   const auto wall0 = PeriodicPool::Clock::now();
   std::vector<PeriodicPool::Tick> ticks;
   ticks = pool.run(rounds, [&](int k, long n) {
@@ -166,7 +170,8 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
     }
   });
   const double wall = std::chrono::duration<double>(PeriodicPool::Clock::now() - wall0).count();
-  const double cpu = cpu_s() - cpu0;
+  const Usage use1 = usage();
+  const double cpu = use1.cpu_s - use0.cpu_s;
 
   std::vector<double> latency, delay, exec, solve;  // warm ticks
   double cold_max = 0;
@@ -259,13 +264,14 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       "\"cold_latency_max_ms\": %.3f, \"over_period\": %d, \"start_delay_median_ms\": %.3f, "
       "\"start_delay_p99_ms\": %.3f, \"exec_median_ms\": %.3f, \"exec_p99_ms\": %.3f, "
       "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, "
-      "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"wall_s\": %.1f, "
+      "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"minor_faults_per_tick\": %.1f, \"wall_s\": %.1f, "
       "\"control_checked\": %s, \"scenarios\": {%s}}\n",
       robots, robots, workers, ls.c_str(), hog ? "true" : "false", kPeriod_s, kPeriod_s, seconds, ticks.size(),
       latency.size(), quantile(latency, 0.5), quantile(latency, 0.9), quantile(latency, 0.99),
       quantile(latency, 1.0), cold_max, over_period, quantile(delay, 0.5), quantile(delay, 0.99),
       quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), iters_max,
-      fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())), wall, check ? "true" : "false",
+      fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())),
+      static_cast<double>(use1.minor_faults - use0.minor_faults) / std::max<std::size_t>(1, ticks.size()), wall, check ? "true" : "false",
       ctl.c_str());
   std::fflush(stdout);
   return ok;
