@@ -263,13 +263,13 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       "\"latency_median_ms\": %.3f, \"latency_p90_ms\": %.3f, \"latency_p99_ms\": %.3f, \"latency_max_ms\": %.3f, "
       "\"cold_latency_max_ms\": %.3f, \"over_period\": %d, \"start_delay_median_ms\": %.3f, "
       "\"start_delay_p99_ms\": %.3f, \"exec_median_ms\": %.3f, \"exec_p99_ms\": %.3f, "
-      "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, "
+      "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, \"solve_max_ms\": %.3f, "
       "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"minor_faults_per_tick\": %.1f, \"wall_s\": %.1f, "
       "\"control_checked\": %s, \"scenarios\": {%s}}\n",
       robots, robots, workers, ls.c_str(), hog ? "true" : "false", kPeriod_s, kPeriod_s, seconds, ticks.size(),
       latency.size(), quantile(latency, 0.5), quantile(latency, 0.9), quantile(latency, 0.99),
       quantile(latency, 1.0), cold_max, over_period, quantile(delay, 0.5), quantile(delay, 0.99),
-      quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), iters_max,
+      quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), quantile(solve, 1.0), iters_max,
       fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())),
       static_cast<double>(use1.minor_faults - use0.minor_faults) / std::max<std::size_t>(1, ticks.size()), wall, check ? "true" : "false",
       ctl.c_str());
