@@ -61,6 +61,8 @@
 #include <thread>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "app/periodic_pool.hpp"
 #include "app/setup.hpp"
 #include "config/config.hpp"
@@ -137,7 +139,7 @@ Usage usage() {
 struct ControlScore {
   int robots = 0;
   bool point = false;
-  double worst_start_m = 0, worst_final_m = 0, worst_ratio = 0;  // points: distance to goal
+  double worst_start_m = 0, worst_final_m = 0;  // points: distance to goal
   double worst_rms_m = 0;                                        // circles
   double least_clearance_m = INFINITY;                           // with obstacles
   std::vector<double> solve_ms;                                  // its robots' warm solves
@@ -220,7 +222,6 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
       const double d1 = std::hypot(log.final_state.x - g[0], log.final_state.y - g[1]);
       s.worst_start_m = std::max(s.worst_start_m, d0);
       s.worst_final_m = std::max(s.worst_final_m, d1);
-      s.worst_ratio = std::max(s.worst_ratio, d1 / d0);
       const double reachable = std::min(d0, r.cfg.v_mps[1] * seconds);
       if (check && !(d0 - d1 >= 0.5 * reachable)) {
         std::fprintf(stderr, "nmpc-multi: robot %d (%s): %.3f m from its goal after %.0f s (started %.3f m away)\n",
@@ -240,39 +241,54 @@ bool run_case(const std::string& dir, int robots, int workers, const std::string
     }
   }
 
-  std::string ctl;
+  auto ms = [](double x) { return std::round(1e3 * x) / 1e3; };  // 1 us is enough
+  nlohmann::ordered_json scenarios;
   for (const auto& [id, s] : control) {
-    char buf[200];
-    if (s.point)
-      std::snprintf(buf, sizeof buf, "\"%s\": {\"robots\": %d, \"start_m\": %.3f, \"final_m\": %.4f}", id.c_str(),
-                    s.robots, s.worst_start_m, s.worst_final_m);
-    else
-      std::snprintf(buf, sizeof buf, "\"%s\": {\"robots\": %d, \"rms_m\": %.4f}", id.c_str(), s.robots, s.worst_rms_m);
-    std::string one = buf;
-    std::snprintf(buf, sizeof buf, ", \"solve_median_ms\": %.3f}", quantile(s.solve_ms, 0.5));
-    one = one.substr(0, one.size() - 1) + buf;
-    if (std::isfinite(s.least_clearance_m)) {
-      std::snprintf(buf, sizeof buf, ", \"clearance_m\": %.4f}", s.least_clearance_m);
-      one = one.substr(0, one.size() - 1) + buf;
+    nlohmann::ordered_json j = {{"robots", s.robots}};
+    if (s.point) {
+      j["start_m"] = ms(s.worst_start_m);
+      j["final_m"] = std::round(1e4 * s.worst_final_m) / 1e4;
+    } else {
+      j["rms_m"] = std::round(1e4 * s.worst_rms_m) / 1e4;
     }
-    ctl += (ctl.empty() ? "" : ", ") + one;
+    if (std::isfinite(s.least_clearance_m)) j["clearance_m"] = std::round(1e4 * s.least_clearance_m) / 1e4;
+    j["solve_median_ms"] = ms(quantile(s.solve_ms, 0.5));
+    scenarios[id] = j;
   }
-  std::printf(
-      "{\"case\": \"multi-K%d\", \"robots\": %d, \"workers\": %d, \"linear_solver\": \"%s\", \"hog\": %s, "
-      "\"period_s\": %.1f, \"dt_s\": %.1f, \"seconds\": %.0f, \"ticks\": %zu, \"warm_ticks\": %zu, "
-      "\"latency_median_ms\": %.3f, \"latency_p90_ms\": %.3f, \"latency_p99_ms\": %.3f, \"latency_max_ms\": %.3f, "
-      "\"cold_latency_max_ms\": %.3f, \"over_period\": %d, \"start_delay_median_ms\": %.3f, "
-      "\"start_delay_p99_ms\": %.3f, \"exec_median_ms\": %.3f, \"exec_p99_ms\": %.3f, "
-      "\"solve_median_ms\": %.3f, \"solve_p99_ms\": %.3f, \"solve_max_ms\": %.3f, "
-      "\"iters_max\": %d, \"fallbacks\": %d, \"cpu_util\": %.3f, \"minor_faults_per_tick\": %.1f, \"wall_s\": %.1f, "
-      "\"control_checked\": %s, \"scenarios\": {%s}}\n",
-      robots, robots, workers, ls.c_str(), hog ? "true" : "false", kPeriod_s, kPeriod_s, seconds, ticks.size(),
-      latency.size(), quantile(latency, 0.5), quantile(latency, 0.9), quantile(latency, 0.99),
-      quantile(latency, 1.0), cold_max, over_period, quantile(delay, 0.5), quantile(delay, 0.99),
-      quantile(exec, 0.5), quantile(exec, 0.99), quantile(solve, 0.5), quantile(solve, 0.99), quantile(solve, 1.0), iters_max,
-      fallbacks, cpu / (wall * std::max(1u, std::thread::hardware_concurrency())),
-      static_cast<double>(use1.minor_faults - use0.minor_faults) / std::max<std::size_t>(1, ticks.size()), wall, check ? "true" : "false",
-      ctl.c_str());
+  const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+  const nlohmann::ordered_json line = {
+      {"case", "multi-K" + std::to_string(robots)},
+      {"robots", robots},
+      {"workers", workers},
+      {"linear_solver", ls},
+      {"hog", hog},
+      {"period_s", kPeriod_s},
+      {"dt_s", kPeriod_s},  // every scenario at the period (see the top of this file)
+      {"seconds", seconds},
+      {"ticks", ticks.size()},
+      {"warm_ticks", latency.size()},
+      {"latency_median_ms", ms(quantile(latency, 0.5))},
+      {"latency_p90_ms", ms(quantile(latency, 0.9))},
+      {"latency_p99_ms", ms(quantile(latency, 0.99))},
+      {"latency_max_ms", ms(quantile(latency, 1.0))},
+      {"cold_latency_max_ms", ms(cold_max)},
+      {"over_period", over_period},
+      {"start_delay_median_ms", ms(quantile(delay, 0.5))},
+      {"start_delay_p99_ms", ms(quantile(delay, 0.99))},
+      {"exec_median_ms", ms(quantile(exec, 0.5))},
+      {"exec_p99_ms", ms(quantile(exec, 0.99))},
+      {"solve_median_ms", ms(quantile(solve, 0.5))},
+      {"solve_p99_ms", ms(quantile(solve, 0.99))},
+      {"solve_max_ms", ms(quantile(solve, 1.0))},
+      {"iters_max", iters_max},
+      {"fallbacks", fallbacks},
+      {"cpu_util", ms(cpu / (wall * cores))},
+      {"minor_faults_per_tick",
+       std::round(10.0 * static_cast<double>(use1.minor_faults - use0.minor_faults) / std::max<std::size_t>(1, ticks.size())) / 10},
+      {"wall_s", std::round(10 * wall) / 10},
+      {"control_checked", check},
+      {"scenarios", scenarios}};
+  std::printf("%s\n", line.dump().c_str());
   std::fflush(stdout);
   return ok;
 }
