@@ -23,7 +23,9 @@
 // (and their ratio).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <random>
@@ -36,6 +38,7 @@
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
+#include "solver/kkt_ldl.hpp"
 
 using namespace nmpc;
 
@@ -53,8 +56,27 @@ bool selected(const std::string& name) {
 std::vector<std::string> g_solvers = {"mumps", "nmpc"};
 bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
 
+// nmpc's factorization counters over one run (kkt::stats() deltas; zero for MUMPS).
+struct KktCounts {
+  std::int64_t v[6] = {};
+  static KktCounts now() {
+    const kkt::Stats& s = kkt::stats();
+    KktCounts k;
+    k.v[0] = s.factorizations;
+    k.v[1] = s.solves;
+    k.v[2] = s.singular_cancel + s.singular_growth;
+    k.v[3] = s.factor_flops;
+    k.v[4] = s.analyses + s.reanalyses;
+    k.v[5] = s.last_lnz;
+    return k;
+  }
+};
+KktCounts g_kkt0;
+
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
+  const KktCounts k1 = KktCounts::now();
+  const double ticks = std::max<double>(1.0, static_cast<double>(log.ticks.size()));
   // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
   char ls_share[16] = "null";
   if (c.linear_solver != "mumps") std::snprintf(ls_share, sizeof ls_share, "%.3f", t.linear_solver_share);
@@ -64,6 +86,12 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
       "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
       t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
+  if (c.linear_solver == "nmpc")  // per tick, over the whole run; lnz of the last analysis
+    std::printf("{\"case\": \"%s\", \"kkt\": {\"lnz\": %lld, \"factorizations_per_tick\": %.2f, "
+                "\"solves_per_tick\": %.2f, \"singular\": %lld, \"mflop_per_tick\": %.3f, \"analyses\": %lld}}\n",
+                name.c_str(), static_cast<long long>(k1.v[5]), (k1.v[0] - g_kkt0.v[0]) / ticks,
+                (k1.v[1] - g_kkt0.v[1]) / ticks, static_cast<long long>(k1.v[2] - g_kkt0.v[2]),
+                (k1.v[3] - g_kkt0.v[3]) / ticks * 1e-6, static_cast<long long>(k1.v[4] - g_kkt0.v[4]));
   std::fflush(stdout);
 }
 
@@ -81,6 +109,7 @@ sim::RunLog run(const std::string& name, config::Config c, double duration_s) {
   double median[2] = {0, 0};
   for (const std::string& ls : g_solvers) {
     c.linear_solver = ls;
+    g_kkt0 = KktCounts::now();
     log = run_one(c, duration_s);
     report(name, c, log);
     median[ls == "nmpc"] = sim::score_timing(log).median_ms;

@@ -227,6 +227,8 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
     return;
   }
   *NSTEPS = 1;
+  stats().last_lnz.store(lnz, std::memory_order_relaxed);
+  stats().last_n.store(n, std::memory_order_relaxed);
   INFO[4] = static_cast<int>(s.reals);  // NRLNEC
   INFO[5] = static_cast<int>(s.ints);   // NIRNEC
   INFO[6] = INFO[4];                    // NRLADU (MA27: reals for the factors)
@@ -378,6 +380,11 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
     }
     D[k] = dk;
     if (dk < 0) ++negative;
+  }
+  {
+    std::int64_t flops = 0;
+    for (int k = 0; k < n; ++k) flops += std::int64_t(counts[k]) * counts[k];
+    st.factor_flops.fetch_add(flops, std::memory_order_relaxed);
   }
   INFO[14] = negative;  // INFO(15): negative eigenvalues
   INFO[8] = lnz + n;    // NRLADU
