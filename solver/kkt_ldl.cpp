@@ -60,10 +60,6 @@ void ma27id(int* ICNTL, double* CNTL) {
 }
 
 namespace {
-// zero_diag (optional, from ma27bd): primals whose diagonal value is exactly
-// zero, to be delayed like the duals (see the delay pass).
-void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
-             const std::vector<char>* zero_diag = nullptr);
 // The first index of the trailing independent set (the duals).
 int dual_start(int nz, const int* IRN, const int* ICN) {
   int p = 0;
@@ -73,7 +69,202 @@ int dual_start(int nz, const int* IRN, const int* ICN) {
   }
   return p;
 }
+
+// A row is eliminated early (before its shared primals) only when its pivot,
+// formed from its private primals alone, passes a threshold test against the
+// entries it then spreads: |d_w| >= kEarlyPivot max_j |a_wj| over its shared
+// neighbours j (see kkt_ldl.hpp, "inequality rows").
+constexpr double kEarlyPivot = 0.01;
+
+// The pattern of A + A' without the diagonal (both triangles, duplicates
+// kept), with the triplet index of every entry, and the inequality-row
+// structure: a "private" primal has a single neighbour, a dual (Ipopt's slack
+// s of d(x) - s = 0, nmpcd's soft-obstacle slack); a "candidate" row is a
+// dual with a private primal and at least one shared (non-private) neighbour.
+struct Graph {
+  int n = 0, p = 0;  // duals are [p, n)
+  std::vector<int> Ap, Ai, At;
+  std::vector<int> owner;  // private primal -> its row, else -1
+  std::vector<char> cand;
+  int candidates = 0;
+};
+
+// IRN / ICN must be in range (checked by ma27ad).
+void build_graph(int n, int nz, const int* IRN, const int* ICN, Graph& g) {
+  g.n = n;
+  g.p = dual_start(nz, IRN, ICN);
+  g.Ap.assign(n + 1, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    ++g.Ap[i + 1];
+    ++g.Ap[j + 1];
+  }
+  for (int k = 0; k < n; ++k) g.Ap[k + 1] += g.Ap[k];
+  std::vector<int> next(g.Ap.begin(), g.Ap.end() - 1);
+  g.Ai.assign(std::max(g.Ap[n], 1), 0);
+  g.At.assign(std::max(g.Ap[n], 1), 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    g.Ai[next[j]] = i;
+    g.At[next[j]++] = t;
+    g.Ai[next[i]] = j;
+    g.At[next[i]++] = t;
+  }
+  g.owner.assign(n, -1);
+  g.cand.assign(n, 0);
+  g.candidates = 0;
+  for (int v = 0; v < g.p; ++v) {
+    if (g.Ap[v] == g.Ap[v + 1]) continue;
+    const int w = g.Ai[g.Ap[v]];
+    bool single = w >= g.p;
+    for (int q = g.Ap[v]; q < g.Ap[v + 1] && single; ++q) single = g.Ai[q] == w;
+    if (single) g.owner[v] = w;
+  }
+  for (int w = g.p; w < n; ++w) {
+    bool has_private = false, has_shared = false;
+    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
+      if (g.owner[g.Ai[q]] == w) has_private = true;
+      else has_shared = true;
+    }
+    if (has_private && has_shared) {
+      g.cand[w] = 1;
+      ++g.candidates;
+    }
+  }
+  for (int v = 0; v < g.p; ++v)  // a private primal of a non-candidate stays where AMD put it
+    if (g.owner[v] >= 0 && !g.cand[g.owner[v]]) g.owner[v] = -1;
 }
+
+// Which candidate rows go early, from the values in A (summed duplicates).
+std::vector<char> classify(const Graph& g, int nz, const int* IRN, const int* ICN, const double* A) {
+  const int n = g.n;
+  std::vector<char> early(n, 0);
+  if (g.candidates == 0) return early;
+  std::vector<double> diag(n, 0.0), work(n, 0.0);
+  for (int t = 0; t < nz; ++t)
+    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
+  for (int w = g.p; w < n; ++w) {
+    if (!g.cand[w]) continue;
+    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) work[g.Ai[q]] += A[g.At[q]];
+    double d = diag[w], shared = 0.0;
+    bool ok = true;
+    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
+      const int v = g.Ai[q];
+      const double a = work[v];
+      if (a != a) ok = false;  // NaN: factor_once reports it
+      work[v] = 0.0;           // duplicates: the sum is used once, then 0
+      if (g.owner[v] == w) {
+        if (diag[v] == 0.0) ok = false;
+        else d -= a * a / diag[v];
+      } else {
+        shared = std::max(shared, std::fabs(a));
+      }
+    }
+    early[w] = ok && std::isfinite(d) && d != 0.0 && std::fabs(d) >= kEarlyPivot * shared;
+  }
+  return early;
+}
+
+// The order: the base vertices (neither candidate rows nor their private
+// primals) in the order given, each candidate row with its private primals
+// right before it, inserted before its first shared neighbour (early) or after
+// its last shared neighbour with a nonzero diagonal (late; diag == nullptr:
+// all nonzero). A late row thus waits for its primals, as the other duals do,
+// but not for a primal with a zero diagonal (which waits for its dual).
+std::vector<int> build_order(const Graph& g, const std::vector<int>& base, const std::vector<char>& early,
+                             const std::vector<double>* diag) {
+  const int n = g.n;
+  std::vector<int> pos(n, -1);
+  for (int k = 0; k < static_cast<int>(base.size()); ++k) pos[base[k]] = k;
+  // slot[w]: 2 pos (before) or 2 pos + 1 (after); CSR by slot.
+  std::vector<int> slot_of(n, -1), start(2 * base.size() + 2, 0);
+  for (int w = g.p; w < n; ++w) {
+    if (!g.cand[w]) continue;
+    int first = -1, last = -1;
+    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
+      const int v = g.Ai[q];
+      if (g.owner[v] == w) continue;
+      if (first < 0 || pos[v] < pos[first]) first = v;
+      if ((diag == nullptr || (*diag)[v] != 0.0) && (last < 0 || pos[v] > pos[last])) last = v;
+    }
+    slot_of[w] = (early[w] || last < 0) ? 2 * pos[first] : 2 * pos[last] + 1;
+    ++start[slot_of[w] + 1];
+  }
+  for (std::size_t k = 0; k + 1 < start.size(); ++k) start[k + 1] += start[k];
+  std::vector<int> rows(std::max(start.back(), 1)), fill(start.begin(), start.end() - 1);
+  for (int w = g.p; w < n; ++w)
+    if (slot_of[w] >= 0) rows[fill[slot_of[w]]++] = w;
+  std::vector<int> perm;
+  perm.reserve(n);
+  auto put_rows = [&](int s) {
+    for (int r = start[s]; r < start[s + 1]; ++r) {
+      const int w = rows[r];
+      for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
+        const int v = g.Ai[q];
+        if (g.owner[v] == w && pos[v] != -2) {  // duplicates: once
+          pos[v] = -2;
+          perm.push_back(v);
+        }
+      }
+      perm.push_back(w);
+    }
+  };
+  for (int k = 0; k < static_cast<int>(base.size()); ++k) {
+    put_rows(2 * k);
+    perm.push_back(base[k]);
+    put_rows(2 * k + 1);
+  }
+  return perm;
+}
+
+std::vector<int> base_of(const Graph& g, const int* perm) {
+  std::vector<int> base;
+  base.reserve(g.n);
+  for (int k = 0; k < g.n; ++k) {
+    const int v = perm[k];
+    if (!g.cand[v] && g.owner[v] < 0) base.push_back(v);
+  }
+  return base;
+}
+
+// Elimination tree and column counts of L (Davis, LDL: ldl_symbolic) for the
+// order perm, into IKEEP (perm, parent, counts). Returns nnz(L).
+std::int64_t symbolic(const Graph& g, const std::vector<int>& perm, int* IKEEP, double* ops) {
+  const int n = g.n;
+  int* P = IKEEP;
+  int* parent = IKEEP + n;
+  int* counts = IKEEP + 2 * n;
+  std::vector<int> pinv(n), flag(n);
+  for (int k = 0; k < n; ++k) {
+    P[k] = perm[k];
+    pinv[perm[k]] = k;
+  }
+  for (int k = 0; k < n; ++k) {
+    parent[k] = -1;
+    flag[k] = k;
+    counts[k] = 0;
+    const int kk = P[k];
+    for (int q = g.Ap[kk]; q < g.Ap[kk + 1]; ++q) {
+      for (int i = pinv[g.Ai[q]]; i < k && flag[i] != k; i = parent[i]) {
+        if (parent[i] == -1) parent[i] = k;
+        ++counts[i];
+        flag[i] = k;
+      }
+    }
+  }
+  double f = 0;
+  for (int k = 0; k < n; ++k) f += double(counts[k]) * counts[k];
+  if (ops != nullptr) *ops = f;
+  return lnz_of(n, counts);
+}
+
+// zero_diag (optional, from ma27bd): primals whose diagonal value is exactly
+// zero, to be delayed like the duals (see the delay pass).
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
+             const std::vector<char>* zero_diag = nullptr);
+}  // namespace
 
 void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /*LIW*/, int* IKEEP,
             int* /*IW1*/, int* NSTEPS, int* /*IFLAG*/, int* /*ICNTL*/, double* /*CNTL*/, int* INFO,
@@ -99,33 +290,22 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
     INFO[0] = -2;
     return;
   }
-  // Pattern of A + A' without the diagonal, as CSC with both triangles
-  // (duplicates are harmless for AMD and for the symbolic pass below).
-  std::vector<int> cnt(n + 1, 0);
   int bad = 0;
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i < 0 || i >= n || j < 0 || j >= n) {
-      ++bad;
-      continue;
-    }
-    if (i == j) continue;
-    ++cnt[i + 1];
-    ++cnt[j + 1];
+    if (i < 0 || i >= n || j < 0 || j >= n) ++bad;
   }
   if (bad > 0) {  // MA27's warning +1 ("indices out of range"): Ipopt treats it as fatal
     INFO[0] = 1;
     INFO[1] = bad;
     return;
   }
-  for (int k = 0; k < n; ++k) cnt[k + 1] += cnt[k];
-  std::vector<int> Ap(cnt), Ai(std::max(cnt[n], 1));
-  for (int t = 0; t < nz; ++t) {
-    const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i == j) continue;
-    Ai[cnt[j]++] = i;
-    Ai[cnt[i]++] = j;
-  }
+  // Pattern of A + A' without the diagonal, as CSC with both triangles
+  // (duplicates are harmless for AMD and for the symbolic pass below).
+  Graph g;
+  build_graph(n, nz, IRN, ICN, g);
+  const std::vector<int>& Ap = g.Ap;
+  const std::vector<int>& Ai = g.Ai;
 
   // Fill-reducing order.
   std::vector<int> amd(n);
@@ -138,20 +318,13 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   }
 
   // The duals: the longest trailing range [p, n) with no edge inside it.
-  const int p = dual_start(nz, IRN, ICN);
+  const int p = g.p;
   // Delay each dual until every column it touches is eliminated (its
   // neighbours are all primal: the dual block has no edges). Then its pivot
   // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
-  // eliminated so far have a Schur complement of full rank.
-  //
-  // Measured and rejected (issue 11): letting an inequality row go right
-  // after its private slacks (Ipopt's s, the soft-row slack), which no other
-  // row shares, cuts the fill at N = 20 with 30 obstacles from lnz 17319 to
-  // 3369 (the obstacle rows of a node no longer form a clique through the
-  // node's position), but an active row then puts Sigma_s a a' (~1e10) into
-  // the position block: 19 factorizations reported singular on the 40-tick
-  // test loop, iterations off MUMPS's by 2, and one N = 20 / 3-obstacle
-  // solve ran into max_iter. With this rule: 0 singular, same iterations.
+  // eliminated so far have a Schur complement of full rank. (The candidate
+  // rows are then taken out of this order and put back by build_order,
+  // early or late.)
   //
   // A primal with an exactly zero diagonal (a terminal state no cost
   // weighs, seen by ma27bd) is a second kind that waits: for every
@@ -196,38 +369,30 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   for (int k = 0; k < n; ++k)  // not reached (no cycles), but the order must be complete
     if (!emitted[amd[k]]) emit(amd[k]);
 
-  // Elimination tree and column counts of L (Davis, LDL: ldl_symbolic).
-  int* P = IKEEP;
-  int* parent = IKEEP + n;
-  int* counts = IKEEP + 2 * n;
-  std::vector<int> pinv(n), flag(n);
-  for (int k = 0; k < n; ++k) {
-    P[k] = perm[k];
-    pinv[perm[k]] = k;
-  }
+  // The candidate rows late (the order without values), and for the array
+  // sizes the larger nnz(L) of all-late and all-early.
+  const std::vector<int> base = base_of(g, perm.data());
   double ops = 0;
-  for (int k = 0; k < n; ++k) {
-    parent[k] = -1;
-    flag[k] = k;
-    counts[k] = 0;
-    const int kk = P[k];
-    for (int q = Ap[kk]; q < Ap[kk + 1]; ++q) {
-      for (int i = pinv[Ai[q]]; i < k && flag[i] != k; i = parent[i]) {
-        if (parent[i] == -1) parent[i] = k;
-        ++counts[i];
-        flag[i] = k;
-      }
-    }
+  std::int64_t lnz = 0;
+  if (g.candidates > 0) {
+    std::vector<int> scratch(3 * n);
+    lnz = symbolic(g, build_order(g, base, std::vector<char>(n, 1), nullptr), scratch.data(), nullptr);
   }
-  for (int k = 0; k < n; ++k) ops += double(counts[k]) * counts[k];
-  const std::int64_t lnz = lnz_of(n, counts);
+  std::vector<double> diag;
+  if (zero_diag != nullptr) {  // a late row must not wait for a zero-diagonal primal
+    diag.assign(n, 1.0);
+    for (int v = 0; v < p; ++v)
+      if ((*zero_diag)[v]) diag[v] = 0.0;
+  }
+  lnz = std::max(lnz, symbolic(g, build_order(g, base, std::vector<char>(n, 0), zero_diag ? &diag : nullptr),
+                               IKEEP, &ops));
   const Sizes s = Sizes::of(n, nz, lnz);
   if (s.reals > INT_MAX || s.ints > INT_MAX) {
     INFO[0] = -1;
     return;
   }
   *NSTEPS = 1;
-  stats().last_lnz.store(lnz, std::memory_order_relaxed);
+  stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
   stats().last_n.store(n, std::memory_order_relaxed);
   INFO[4] = static_cast<int>(s.reals);  // NRLNEC
   INFO[5] = static_cast<int>(s.ints);   // NIRNEC
@@ -236,6 +401,24 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   INFO[8] = INFO[4];
   INFO[9] = INFO[5];
   *OPS = ops;
+}
+
+// Before every factorization: the order for these values (which candidate
+// rows go early), written to IKEEP when it differs from the one there.
+// Linear in NZ + N, plus nnz(L) when the order changes.
+void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int* IKEEP) {
+  Graph g;
+  build_graph(n, nz, IRN, ICN, g);
+  if (g.candidates == 0) return;
+  const std::vector<char> early = classify(g, nz, IRN, ICN, A);
+  std::vector<double> diag(n, 0.0);
+  for (int t = 0; t < nz; ++t)
+    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
+  const std::vector<int> perm = build_order(g, base_of(g, IKEEP), early, &diag);
+  if (std::equal(perm.begin(), perm.end(), IKEEP)) return;
+  symbolic(g, perm, IKEEP, nullptr);
+  stats().reorders.fetch_add(1, std::memory_order_relaxed);
+  stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
 }
 }  // namespace
 
@@ -415,6 +598,7 @@ bool reanalyse(int n, int nz, const int* IRN, const int* ICN, const double* A, i
     std::vector<int> ikeep(IKEEP, IKEEP + 3 * n);
     analyse(n, nz, IRN, ICN, ikeep.data(), &nsteps, info, &ops, &zero);
     if (info[0] != 0) return false;
+    reorder(n, nz, IRN, ICN, A, ikeep.data());
     std::copy(ikeep.begin(), ikeep.end(), IKEEP);
     stats().reanalyses.fetch_add(1, std::memory_order_relaxed);
     return true;
@@ -429,6 +613,13 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
             int* INFO) {
   stats().factorizations.fetch_add(1, std::memory_order_relaxed);
   int zero_at = -1;
+  try {
+    reorder(*N, *NZ, IRN, ICN, A, IKEEP);
+  } catch (...) {  // out of memory: fatal
+    for (int i = 0; i < 20; ++i) INFO[i] = 0;
+    INFO[0] = -1;
+    return;
+  }
   if (!factor_once(*N, *NZ, IRN, ICN, A, LA, IW, LIW, IKEEP, MAXFRT, IW1, CNTL, INFO, &zero_at)) return;
   // Once per call: a new order, then the factorization again (which may ask
   // for bigger arrays with -3 / -4: Ipopt then calls again, with this IKEEP).

@@ -76,7 +76,7 @@ void register_with_ipopt();
 // Diagnostics only (relaxed atomics, never read by the factorization).
 struct Stats {
   std::atomic<std::int64_t> analyses{0}, factorizations{0}, singular_cancel{0}, singular_growth{0},
-      short_arrays{0}, solves{0}, reanalyses{0};
+      short_arrays{0}, solves{0}, reanalyses{0}, reorders{0};
   // nnz(L) and N of the last analysis (gauges), and the multiply-adds of all
   // successful factorizations (sum over columns of nnz(L_:k)^2, Davis's count).
   std::atomic<std::int64_t> last_lnz{0}, last_n{0}, factor_flops{0};

@@ -311,9 +311,9 @@ TEST_CASE("KKT LDL': a primal with a zero diagonal gets a new order once, then f
   const Kkt D = make_kkt(sd, 9);
   Ma27 g;
   REQUIRE(g.analyse(D.T) == 0);
-  const std::vector<int> keep = g.ikeep;
+  const std::int64_t re1 = kkt::stats().reanalyses;
   CHECK(g.factor(D.T.val) == -5);
-  CHECK(g.ikeep == keep);
+  CHECK(kkt::stats().reanalyses == re1);  // (ma27bd's reorder of the inequality rows may change IKEEP)
 }
 
 TEST_CASE("KKT LDL': a singular primal block is reported, not given a sign") {
