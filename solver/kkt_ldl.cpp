@@ -72,27 +72,16 @@ int dual_start(int nz, const int* IRN, const int* ICN) {
 
 // A row is eliminated early (before its shared primals) only when its pivot,
 // formed from its private primals alone, passes a threshold test against the
-// entries it then spreads: |d_w| >= kEarlyPivot max_j |a_wj| over its shared
+// entries it then spreads: |d_w| >= kEarlyPivot sum_j |a_wj| over its shared
 // neighbours j (see kkt_ldl.hpp, "inequality rows").
 constexpr double kEarlyPivot = 0.01;
 
-// The pattern of A + A' without the diagonal (both triangles, duplicates
-// kept), with the triplet index of every entry, and the inequality-row
-// structure: a "private" primal has a single neighbour, a dual (Ipopt's slack
-// s of d(x) - s = 0, nmpcd's soft-obstacle slack); a "candidate" row is a
-// dual with a private primal and at least one shared (non-private) neighbour.
-struct Graph {
-  int n = 0, p = 0;  // duals are [p, n)
-  std::vector<int> Ap, Ai, At;
-  std::vector<int> owner;  // private primal -> its row, else -1
-  std::vector<char> cand;
-  int candidates = 0;
+// The pattern of A + A' without the diagonal, both triangles, as CSC
+// (duplicates kept: harmless for AMD and for the symbolic pass).
+struct Pattern {
+  std::vector<int> Ap, Ai;
 };
-
-// IRN / ICN must be in range (checked by ma27ad).
-void build_graph(int n, int nz, const int* IRN, const int* ICN, Graph& g) {
-  g.n = n;
-  g.p = dual_start(nz, IRN, ICN);
+void build_pattern(int n, int nz, const int* IRN, const int* ICN, Pattern& g) {
   g.Ap.assign(n + 1, 0);
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
@@ -103,136 +92,153 @@ void build_graph(int n, int nz, const int* IRN, const int* ICN, Graph& g) {
   for (int k = 0; k < n; ++k) g.Ap[k + 1] += g.Ap[k];
   std::vector<int> next(g.Ap.begin(), g.Ap.end() - 1);
   g.Ai.assign(std::max(g.Ap[n], 1), 0);
-  g.At.assign(std::max(g.Ap[n], 1), 0);
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
     if (i == j) continue;
-    g.Ai[next[j]] = i;
-    g.At[next[j]++] = t;
-    g.Ai[next[i]] = j;
-    g.At[next[i]++] = t;
+    g.Ai[next[j]++] = i;
+    g.Ai[next[i]++] = j;
   }
-  g.owner.assign(n, -1);
-  g.cand.assign(n, 0);
-  g.candidates = 0;
-  for (int v = 0; v < g.p; ++v) {
-    if (g.Ap[v] == g.Ap[v + 1]) continue;
-    const int w = g.Ai[g.Ap[v]];
-    bool single = w >= g.p;
-    for (int q = g.Ap[v]; q < g.Ap[v + 1] && single; ++q) single = g.Ai[q] == w;
-    if (single) g.owner[v] = w;
-  }
-  for (int w = g.p; w < n; ++w) {
-    bool has_private = false, has_shared = false;
-    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
-      if (g.owner[g.Ai[q]] == w) has_private = true;
-      else has_shared = true;
-    }
-    if (has_private && has_shared) {
-      g.cand[w] = 1;
-      ++g.candidates;
-    }
-  }
-  for (int v = 0; v < g.p; ++v)  // a private primal of a non-candidate stays where AMD put it
-    if (g.owner[v] >= 0 && !g.cand[g.owner[v]]) g.owner[v] = -1;
 }
 
-// Which candidate rows go early, from the values in A (summed duplicates).
-std::vector<char> classify(const Graph& g, int nz, const int* IRN, const int* ICN, const double* A) {
-  const int n = g.n;
-  std::vector<char> early(n, 0);
-  if (g.candidates == 0) return early;
-  std::vector<double> diag(n, 0.0), work(n, 0.0);
-  for (int t = 0; t < nz; ++t)
-    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
-  for (int w = g.p; w < n; ++w) {
-    if (!g.cand[w]) continue;
-    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) work[g.Ai[q]] += A[g.At[q]];
-    double d = diag[w], shared = 0.0;
-    bool ok = true;
-    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
-      const int v = g.Ai[q];
-      const double a = work[v];
-      if (a != a) ok = false;  // NaN: factor_once reports it
-      work[v] = 0.0;           // duplicates: the sum is used once, then 0
-      if (g.owner[v] == w) {
-        if (diag[v] == 0.0) ok = false;
-        else d -= a * a / diag[v];
-      } else {
-        shared = std::max(shared, std::fabs(a));
-      }
+// The inequality-row structure, from the triplets alone (IRN / ICN in range,
+// checked by ma27ad). A "private" primal has no neighbour but one dual (Ipopt's
+// slack s of d(x) - s = 0, nmpcd's soft-obstacle slack); a "candidate" row is
+// a dual with a private primal and at least one shared neighbour (a primal
+// that is not its private one). Every off-diagonal entry joins a primal
+// (index < p) to a primal or a dual: the duals [p, n) have no edge among them.
+struct Rows {
+  int n = 0, p = 0, candidates = 0;
+  std::vector<int> owner;  // private primal -> its candidate row, else -1
+  std::vector<char> cand;
+};
+void row_structure(int n, int nz, const int* IRN, const int* ICN, Rows& r) {
+  r.n = n;
+  r.p = dual_start(nz, IRN, ICN);
+  const int p = r.p;
+  r.owner.assign(n, -1);  // -1 no neighbour yet, -2 more than one / a primal one
+  r.cand.assign(n, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (hi < p) {
+      r.owner[lo] = r.owner[hi] = -2;
+    } else if (r.owner[lo] == -1) {
+      r.owner[lo] = hi;
+    } else if (r.owner[lo] != hi) {
+      r.owner[lo] = -2;
     }
-    early[w] = ok && std::isfinite(d) && d != 0.0 && std::fabs(d) >= kEarlyPivot * shared;
   }
-  return early;
+  std::vector<char> shared(n, 0), priv(n, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (i == j || hi < p) continue;
+    (r.owner[lo] == hi ? priv : shared)[hi] = 1;
+  }
+  r.candidates = 0;
+  for (int w = p; w < n; ++w) {
+    r.cand[w] = priv[w] && shared[w];
+    r.candidates += r.cand[w];
+  }
+  for (int v = 0; v < p; ++v)  // a private primal of a non-candidate stays where AMD put it
+    if (r.owner[v] < 0 || !r.cand[r.owner[v]]) r.owner[v] = -1;
 }
 
-// The order: the base vertices (neither candidate rows nor their private
-// primals) in the order given, each candidate row with its private primals
-// right before it, inserted before its first shared neighbour (early) or after
-// its last shared neighbour with a nonzero diagonal (late; diag == nullptr:
-// all nonzero). A late row thus waits for its primals, as the other duals do,
-// but not for a primal with a zero diagonal (which waits for its dual).
-std::vector<int> build_order(const Graph& g, const std::vector<int>& base, const std::vector<char>& early,
-                             const std::vector<double>* diag) {
-  const int n = g.n;
-  std::vector<int> pos(n, -1);
-  for (int k = 0; k < static_cast<int>(base.size()); ++k) pos[base[k]] = k;
-  // slot[w]: 2 pos (before) or 2 pos + 1 (after); CSR by slot.
-  std::vector<int> slot_of(n, -1), start(2 * base.size() + 2, 0);
-  for (int w = g.p; w < n; ++w) {
-    if (!g.cand[w]) continue;
-    int first = -1, last = -1;
-    for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
-      const int v = g.Ai[q];
-      if (g.owner[v] == w) continue;
-      if (first < 0 || pos[v] < pos[first]) first = v;
-      if ((diag == nullptr || (*diag)[v] != 0.0) && (last < 0 || pos[v] > pos[last])) last = v;
-    }
-    slot_of[w] = (early[w] || last < 0) ? 2 * pos[first] : 2 * pos[last] + 1;
-    ++start[slot_of[w] + 1];
+// IKEEP's first N ints hold the order with two flags per vertex in the high
+// bits (n < 2^29: the array sizes bound it), so that ma27bd need not find the
+// inequality-row structure again: a candidate row, a private primal.
+constexpr int kCand = 1, kPriv = 2;
+constexpr int kFlagShift = 29, kIndexMask = (1 << kFlagShift) - 1;
+std::vector<char> flags_of(const Rows& r) {
+  std::vector<char> f(r.n, 0);
+  for (int v = 0; v < r.n; ++v) f[v] = (r.cand[v] ? kCand : 0) | (r.owner[v] >= 0 ? kPriv : 0);
+  return f;
+}
+void put_flags(int n, const std::vector<char>& flags, int* IKEEP) {
+  for (int k = 0; k < n; ++k) IKEEP[k] |= flags[IKEEP[k]] << kFlagShift;
+}
+
+// The order: the "base" vertices (neither candidate rows nor their private
+// primals) in the order of perm_in, and each candidate row right after its
+// private primals, placed before its first shared neighbour (early) or after
+// its last shared neighbour with a nonzero diagonal (late). A late row thus
+// waits for its primals, as the other duals do, but not for a primal with a
+// zero diagonal (which waits for its dual; see the delay pass). A private
+// primal's only neighbour is its row, so every entry between a private primal
+// and a candidate row is that row's own.
+// mode: 'v' the values A decide, 'e' all early, 'l' all late; zero_diag (for
+// 'e' / 'l', may be null: all nonzero).
+std::vector<int> order_rows(int n, const std::vector<char>& flags, int nz, const int* IRN, const int* ICN,
+                            const int* perm_in, const double* A, char mode, const std::vector<double>* zero_diag) {
+  std::vector<int> bpos(n, -1), owner(n, -1);  // base position of a base vertex; a private's row
+  int nb = 0;
+  for (int k = 0; k < n; ++k) {
+    const int v = perm_in[k];
+    if (flags[v] == 0) bpos[v] = nb++;
   }
-  for (std::size_t k = 0; k + 1 < start.size(); ++k) start[k + 1] += start[k];
-  std::vector<int> rows(std::max(start.back(), 1)), fill(start.begin(), start.end() - 1);
-  for (int w = g.p; w < n; ++w)
-    if (slot_of[w] >= 0) rows[fill[slot_of[w]]++] = w;
-  std::vector<int> perm;
-  perm.reserve(n);
-  auto put_rows = [&](int s) {
-    for (int r = start[s]; r < start[s + 1]; ++r) {
-      const int w = rows[r];
-      for (int q = g.Ap[w]; q < g.Ap[w + 1]; ++q) {
-        const int v = g.Ai[q];
-        if (g.owner[v] == w && pos[v] != -2) {  // duplicates: once
-          pos[v] = -2;
-          perm.push_back(v);
-        }
-      }
-      perm.push_back(w);
-    }
-  };
-  for (int k = 0; k < static_cast<int>(base.size()); ++k) {
-    put_rows(2 * k);
-    perm.push_back(base[k]);
-    put_rows(2 * k + 1);
+  std::vector<double> diag, coupling, shared;  // per vertex, per private primal, per row
+  if (mode == 'v') {
+    diag.assign(n, 0.0);
+    coupling.assign(n, 0.0);
+    shared.assign(n, 0.0);
+    for (int t = 0; t < nz; ++t)
+      if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
   }
+  const std::vector<double>* dg = mode == 'v' ? &diag : zero_diag;
+  std::vector<int> first(n, -1), last(n, -1);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (i == j || !(flags[hi] & kCand)) continue;
+    if (flags[lo] & kPriv) {
+      owner[lo] = hi;
+      if (mode == 'v') coupling[lo] += A[t];
+      continue;
+    }
+    if (mode == 'v') shared[hi] += std::fabs(A[t]);  // >= max |a_wj| even with split duplicates
+    if (first[hi] < 0 || bpos[lo] < bpos[first[hi]]) first[hi] = lo;
+    if ((dg == nullptr || (*dg)[lo] != 0.0) && (last[hi] < 0 || bpos[lo] > bpos[last[hi]])) last[hi] = lo;
+  }
+  std::vector<char> early(n, mode == 'e');
+  if (mode == 'v') {
+    std::vector<double>& d = diag;  // rows' entries become their pivots from the private primals
+    std::vector<char> ok(n, 1);
+    for (int v = 0; v < n; ++v) {
+      const int w = owner[v];
+      if (w < 0) continue;
+      if (diag[v] == 0.0) ok[w] = 0;
+      else d[w] -= coupling[v] * coupling[v] / diag[v];
+    }
+    for (int w = 0; w < n; ++w)
+      if (flags[w] & kCand)  // NaN / Inf fail the test (and factor_once reports them)
+        early[w] = ok[w] && std::isfinite(d[w]) && d[w] != 0.0 && std::fabs(d[w]) >= kEarlyPivot * shared[w];
+  }
+  // Keys: base vertex at base position b -> 3b + 1; a row before it 3b, after
+  // it 3b + 2, with its private primals; bucket order: privates, then rows.
+  std::vector<int>& key = bpos;
+  for (int v = 0; v < n; ++v)
+    if (flags[v] == 0) key[v] = 3 * key[v] + 1;
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand)
+      key[w] = (early[w] || last[w] < 0) ? 3 * (key[first[w]] / 3) : 3 * (key[last[w]] / 3) + 2;
+  for (int v = 0; v < n; ++v)
+    if (owner[v] >= 0) key[v] = key[owner[v]];
+  std::vector<int>& start = first;  // (reused)
+  start.assign(3 * nb + 1, 0);
+  for (int v = 0; v < n; ++v) ++start[key[v] + 1];
+  for (int b = 0; b < 3 * nb; ++b) start[b + 1] += start[b];
+  std::vector<int> perm(n);
+  for (int v = 0; v < n; ++v)
+    if (!(flags[v] & kCand)) perm[start[key[v]]++] = v;
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand) perm[start[key[w]]++] = w;
   return perm;
-}
-
-std::vector<int> base_of(const Graph& g, const int* perm) {
-  std::vector<int> base;
-  base.reserve(g.n);
-  for (int k = 0; k < g.n; ++k) {
-    const int v = perm[k];
-    if (!g.cand[v] && g.owner[v] < 0) base.push_back(v);
-  }
-  return base;
 }
 
 // Elimination tree and column counts of L (Davis, LDL: ldl_symbolic) for the
 // order perm, into IKEEP (perm, parent, counts). Returns nnz(L).
-std::int64_t symbolic(const Graph& g, const std::vector<int>& perm, int* IKEEP, double* ops) {
-  const int n = g.n;
+std::int64_t symbolic(int n, const Pattern& g, const std::vector<int>& perm, int* IKEEP, double* ops) {
   int* P = IKEEP;
   int* parent = IKEEP + n;
   int* counts = IKEEP + 2 * n;
@@ -300,12 +306,12 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
     INFO[1] = bad;
     return;
   }
-  // Pattern of A + A' without the diagonal, as CSC with both triangles
-  // (duplicates are harmless for AMD and for the symbolic pass below).
-  Graph g;
-  build_graph(n, nz, IRN, ICN, g);
+  Pattern g;
+  build_pattern(n, nz, IRN, ICN, g);
   const std::vector<int>& Ap = g.Ap;
   const std::vector<int>& Ai = g.Ai;
+  Rows rows;
+  row_structure(n, nz, IRN, ICN, rows);
 
   // Fill-reducing order.
   std::vector<int> amd(n);
@@ -318,12 +324,12 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   }
 
   // The duals: the longest trailing range [p, n) with no edge inside it.
-  const int p = g.p;
+  const int p = rows.p;
   // Delay each dual until every column it touches is eliminated (its
   // neighbours are all primal: the dual block has no edges). Then its pivot
   // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
   // eliminated so far have a Schur complement of full rank. (The candidate
-  // rows are then taken out of this order and put back by build_order,
+  // rows are then taken out of this order and put back by order_rows,
   // early or late.)
   //
   // A primal with an exactly zero diagonal (a terminal state no cost
@@ -371,26 +377,27 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
 
   // The candidate rows late (the order without values), and for the array
   // sizes the larger nnz(L) of all-late and all-early.
-  const std::vector<int> base = base_of(g, perm.data());
   double ops = 0;
   std::int64_t lnz = 0;
-  if (g.candidates > 0) {
-    std::vector<int> scratch(3 * n);
-    lnz = symbolic(g, build_order(g, base, std::vector<char>(n, 1), nullptr), scratch.data(), nullptr);
-  }
   std::vector<double> diag;
   if (zero_diag != nullptr) {  // a late row must not wait for a zero-diagonal primal
     diag.assign(n, 1.0);
     for (int v = 0; v < p; ++v)
       if ((*zero_diag)[v]) diag[v] = 0.0;
   }
-  lnz = std::max(lnz, symbolic(g, build_order(g, base, std::vector<char>(n, 0), zero_diag ? &diag : nullptr),
-                               IKEEP, &ops));
+  const std::vector<double>* dg = zero_diag != nullptr ? &diag : nullptr;
+  const std::vector<char> flags = flags_of(rows);
+  if (rows.candidates > 0) {
+    std::vector<int> scratch(3 * n);
+    lnz = symbolic(n, g, order_rows(n, flags, nz, IRN, ICN, perm.data(), nullptr, 'e', dg), scratch.data(), nullptr);
+  }
+  lnz = std::max(lnz, symbolic(n, g, order_rows(n, flags, nz, IRN, ICN, perm.data(), nullptr, 'l', dg), IKEEP, &ops));
   const Sizes s = Sizes::of(n, nz, lnz);
   if (s.reals > INT_MAX || s.ints > INT_MAX) {
     INFO[0] = -1;
     return;
   }
+  put_flags(n, flags, IKEEP);  // n < 2^29 now
   *NSTEPS = 1;
   stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
   stats().last_n.store(n, std::memory_order_relaxed);
@@ -407,16 +414,22 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
 // rows go early), written to IKEEP when it differs from the one there.
 // Linear in NZ + N, plus nnz(L) when the order changes.
 void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int* IKEEP) {
-  Graph g;
-  build_graph(n, nz, IRN, ICN, g);
-  if (g.candidates == 0) return;
-  const std::vector<char> early = classify(g, nz, IRN, ICN, A);
-  std::vector<double> diag(n, 0.0);
-  for (int t = 0; t < nz; ++t)
-    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
-  const std::vector<int> perm = build_order(g, base_of(g, IKEEP), early, &diag);
-  if (std::equal(perm.begin(), perm.end(), IKEEP)) return;
-  symbolic(g, perm, IKEEP, nullptr);
+  std::vector<char> flags(n);
+  std::vector<int> perm_in(n);
+  bool any = false;
+  for (int k = 0; k < n; ++k) {
+    const int v = IKEEP[k] & kIndexMask;
+    perm_in[k] = v;
+    flags[v] = static_cast<char>(IKEEP[k] >> kFlagShift);
+    any = any || (flags[v] & kCand);
+  }
+  if (!any) return;
+  const std::vector<int> perm = order_rows(n, flags, nz, IRN, ICN, perm_in.data(), A, 'v', nullptr);
+  if (perm == perm_in) return;
+  Pattern g;
+  build_pattern(n, nz, IRN, ICN, g);
+  symbolic(n, g, perm, IKEEP, nullptr);
+  put_flags(n, flags, IKEEP);
   stats().reorders.fetch_add(1, std::memory_order_relaxed);
   stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
 }
@@ -430,7 +443,6 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
                  const int* IKEEP, int* MAXFRT, int* IW1, const double* CNTL, int* INFO, int* zero_at) {
   Stats& st = stats();
   for (int i = 0; i < 20; ++i) INFO[i] = 0;
-  const int* P = IKEEP;
   const int* parent = IKEEP + n;
   const int* counts = IKEEP + 2 * n;
   const std::int64_t lnz64 = lnz_of(n, counts);
@@ -472,7 +484,8 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
   h[hP] = kHeader;
   h[hLp] = kHeader + n;
   h[hLi] = kHeader + 2 * n + 1;
-  std::copy(P, P + n, Pk);
+  for (int k = 0; k < n; ++k) Pk[k] = IKEEP[k] & kIndexMask;  // (IKEEP's flags off)
+  const int* P = Pk;
   Lp[0] = 0;
   for (int k = 0; k < n; ++k) Lp[k + 1] = Lp[k] + counts[k];
 
