@@ -145,18 +145,61 @@ void row_structure(int n, int nz, const int* IRN, const int* ICN, Rows& r) {
     if (r.owner[v] < 0 || !r.cand[r.owner[v]]) r.owner[v] = -1;
 }
 
-// IKEEP's first N ints hold the order with two flags per vertex in the high
-// bits (n < 2^29: the array sizes bound it), so that ma27bd need not find the
-// inequality-row structure again: a candidate row, a private primal.
-constexpr int kCand = 1, kPriv = 2;
-constexpr int kFlagShift = 29, kIndexMask = (1 << kFlagShift) - 1;
+// IKEEP's first N ints hold the order with three flags per vertex in the high
+// bits (n < 2^28, checked by ma27ad), so that ma27bd need not find the
+// inequality-row structure again: a candidate row, a private primal, and
+// whether the candidate row is early in this order.
+constexpr int kCand = 1, kPriv = 2, kEarly = 4;
+constexpr int kFlagShift = 28, kIndexMask = (1 << kFlagShift) - 1;
 std::vector<char> flags_of(const Rows& r) {
   std::vector<char> f(r.n, 0);
   for (int v = 0; v < r.n; ++v) f[v] = (r.cand[v] ? kCand : 0) | (r.owner[v] >= 0 ? kPriv : 0);
   return f;
 }
-void put_flags(int n, const std::vector<char>& flags, int* IKEEP) {
-  for (int k = 0; k < n; ++k) IKEEP[k] |= flags[IKEEP[k]] << kFlagShift;
+// flags without kEarly; early: per vertex (only candidates read).
+void put_flags(int n, const std::vector<char>& flags, const std::vector<char>& early, int* IKEEP) {
+  for (int k = 0; k < n; ++k) {
+    const int v = IKEEP[k];
+    IKEEP[k] |= (flags[v] | ((flags[v] & kCand) && early[v] ? kEarly : 0)) << kFlagShift;
+  }
+}
+
+// Which candidate rows may go early, from the values A (summed duplicates):
+// the pivot d_w = a_ww - sum a_wv^2 / a_vv over its private primals v must
+// pass |d_w| >= kEarlyPivot sum |a_wj| over its shared neighbours j. A
+// private primal's only neighbour is its row, so every entry between a
+// private primal and a candidate row is that row's own.
+std::vector<char> classify(int n, const std::vector<char>& flags, int nz, const int* IRN, const int* ICN,
+                           const double* A) {
+  std::vector<double> diag(n, 0.0), aux(n, 0.0);  // aux: coupling of a private, sum |a| of a row
+  std::vector<int> owner(n, -1);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) {
+      diag[i] += A[t];
+      continue;
+    }
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (!(flags[hi] & kCand)) continue;
+    if (flags[lo] & kPriv) {
+      owner[lo] = hi;
+      aux[lo] += A[t];
+    } else {
+      aux[hi] += std::fabs(A[t]);  // >= max |a_wj| even with split duplicates
+    }
+  }
+  std::vector<double> d(diag);
+  std::vector<char> early(n, 0), ok(n, 1);
+  for (int v = 0; v < n; ++v) {
+    const int w = owner[v];
+    if (w < 0) continue;
+    if (diag[v] == 0.0) ok[w] = 0;
+    else d[w] -= aux[v] * aux[v] / diag[v];
+  }
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand)  // NaN / Inf fail the test (and factor_once reports them)
+      early[w] = ok[w] && std::isfinite(d[w]) && d[w] != 0.0 && std::fabs(d[w]) >= kEarlyPivot * aux[w];
+  return early;
 }
 
 // The order: the "base" vertices (neither candidate rows nor their private
@@ -164,28 +207,16 @@ void put_flags(int n, const std::vector<char>& flags, int* IKEEP) {
 // private primals, placed before its first shared neighbour (early) or after
 // its last shared neighbour with a nonzero diagonal (late). A late row thus
 // waits for its primals, as the other duals do, but not for a primal with a
-// zero diagonal (which waits for its dual; see the delay pass). A private
-// primal's only neighbour is its row, so every entry between a private primal
-// and a candidate row is that row's own.
-// mode: 'v' the values A decide, 'e' all early, 'l' all late; zero_diag (for
-// 'e' / 'l', may be null: all nonzero).
-std::vector<int> order_rows(int n, const std::vector<char>& flags, int nz, const int* IRN, const int* ICN,
-                            const int* perm_in, const double* A, char mode, const std::vector<double>* zero_diag) {
-  std::vector<int> bpos(n, -1), owner(n, -1);  // base position of a base vertex; a private's row
+// zero diagonal (which waits for its dual; see the delay pass). diag: the
+// diagonal (null: all nonzero).
+std::vector<int> place_rows(int n, const std::vector<char>& flags, const std::vector<char>& early, int nz,
+                            const int* IRN, const int* ICN, const int* perm_in, const std::vector<double>* diag) {
+  std::vector<int> key(n, -1), owner(n, -1);  // key: first the base position of a base vertex
   int nb = 0;
   for (int k = 0; k < n; ++k) {
     const int v = perm_in[k];
-    if (flags[v] == 0) bpos[v] = nb++;
+    if (flags[v] == 0) key[v] = nb++;
   }
-  std::vector<double> diag, coupling, shared;  // per vertex, per private primal, per row
-  if (mode == 'v') {
-    diag.assign(n, 0.0);
-    coupling.assign(n, 0.0);
-    shared.assign(n, 0.0);
-    for (int t = 0; t < nz; ++t)
-      if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
-  }
-  const std::vector<double>* dg = mode == 'v' ? &diag : zero_diag;
   std::vector<int> first(n, -1), last(n, -1);
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
@@ -193,30 +224,13 @@ std::vector<int> order_rows(int n, const std::vector<char>& flags, int nz, const
     if (i == j || !(flags[hi] & kCand)) continue;
     if (flags[lo] & kPriv) {
       owner[lo] = hi;
-      if (mode == 'v') coupling[lo] += A[t];
       continue;
     }
-    if (mode == 'v') shared[hi] += std::fabs(A[t]);  // >= max |a_wj| even with split duplicates
-    if (first[hi] < 0 || bpos[lo] < bpos[first[hi]]) first[hi] = lo;
-    if ((dg == nullptr || (*dg)[lo] != 0.0) && (last[hi] < 0 || bpos[lo] > bpos[last[hi]])) last[hi] = lo;
-  }
-  std::vector<char> early(n, mode == 'e');
-  if (mode == 'v') {
-    std::vector<double>& d = diag;  // rows' entries become their pivots from the private primals
-    std::vector<char> ok(n, 1);
-    for (int v = 0; v < n; ++v) {
-      const int w = owner[v];
-      if (w < 0) continue;
-      if (diag[v] == 0.0) ok[w] = 0;
-      else d[w] -= coupling[v] * coupling[v] / diag[v];
-    }
-    for (int w = 0; w < n; ++w)
-      if (flags[w] & kCand)  // NaN / Inf fail the test (and factor_once reports them)
-        early[w] = ok[w] && std::isfinite(d[w]) && d[w] != 0.0 && std::fabs(d[w]) >= kEarlyPivot * shared[w];
+    if (first[hi] < 0 || key[lo] < key[first[hi]]) first[hi] = lo;
+    if ((diag == nullptr || (*diag)[lo] != 0.0) && (last[hi] < 0 || key[lo] > key[last[hi]])) last[hi] = lo;
   }
   // Keys: base vertex at base position b -> 3b + 1; a row before it 3b, after
   // it 3b + 2, with its private primals; bucket order: privates, then rows.
-  std::vector<int>& key = bpos;
   for (int v = 0; v < n; ++v)
     if (flags[v] == 0) key[v] = 3 * key[v] + 1;
   for (int w = 0; w < n; ++w)
@@ -329,7 +343,7 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   // neighbours are all primal: the dual block has no edges). Then its pivot
   // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
   // eliminated so far have a Schur complement of full rank. (The candidate
-  // rows are then taken out of this order and put back by order_rows,
+  // rows are then taken out of this order and put back by place_rows,
   // early or late.)
   //
   // A primal with an exactly zero diagonal (a terminal state no cost
@@ -386,18 +400,22 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
       if ((*zero_diag)[v]) diag[v] = 0.0;
   }
   const std::vector<double>* dg = zero_diag != nullptr ? &diag : nullptr;
-  const std::vector<char> flags = flags_of(rows);
+  if (n > kIndexMask) {  // IKEEP's flag bits (and far beyond any OCP nmpcd builds)
+    INFO[0] = -1;
+    return;
+  }
+  const std::vector<char> flags = flags_of(rows), all_early(n, 1), all_late(n, 0);
   if (rows.candidates > 0) {
     std::vector<int> scratch(3 * n);
-    lnz = symbolic(n, g, order_rows(n, flags, nz, IRN, ICN, perm.data(), nullptr, 'e', dg), scratch.data(), nullptr);
+    lnz = symbolic(n, g, place_rows(n, flags, all_early, nz, IRN, ICN, perm.data(), dg), scratch.data(), nullptr);
   }
-  lnz = std::max(lnz, symbolic(n, g, order_rows(n, flags, nz, IRN, ICN, perm.data(), nullptr, 'l', dg), IKEEP, &ops));
+  lnz = std::max(lnz, symbolic(n, g, place_rows(n, flags, all_late, nz, IRN, ICN, perm.data(), dg), IKEEP, &ops));
   const Sizes s = Sizes::of(n, nz, lnz);
   if (s.reals > INT_MAX || s.ints > INT_MAX) {
     INFO[0] = -1;
     return;
   }
-  put_flags(n, flags, IKEEP);  // n < 2^29 now
+  put_flags(n, flags, all_late, IKEEP);
   *NSTEPS = 1;
   stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
   stats().last_n.store(n, std::memory_order_relaxed);
@@ -414,22 +432,38 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
 // rows go early), written to IKEEP when it differs from the one there.
 // Linear in NZ + N, plus nnz(L) when the order changes.
 void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int* IKEEP) {
-  std::vector<char> flags(n);
+  std::vector<char> flags(n), was_early(n, 0);
   std::vector<int> perm_in(n);
   bool any = false;
   for (int k = 0; k < n; ++k) {
     const int v = IKEEP[k] & kIndexMask;
+    const int f = IKEEP[k] >> kFlagShift;
     perm_in[k] = v;
-    flags[v] = static_cast<char>(IKEEP[k] >> kFlagShift);
-    any = any || (flags[v] & kCand);
+    flags[v] = static_cast<char>(f & (kCand | kPriv));
+    was_early[v] = (f & kEarly) != 0;
+    any = any || (f & kCand);
   }
   if (!any) return;
-  const std::vector<int> perm = order_rows(n, flags, nz, IRN, ICN, perm_in.data(), A, 'v', nullptr);
-  if (perm == perm_in) return;
+  const std::vector<char> early = classify(n, flags, nz, IRN, ICN, A);
+  // The same rows early: keep the order (also the late rows' places, which
+  // a zero diagonal could shift; if one does, the exact zero pivot makes
+  // ma27bd analyse again).
+  bool same = true;
+  for (int v = 0; v < n && same; ++v) same = !(flags[v] & kCand) || early[v] == was_early[v];
+  if (same) return;
+  std::vector<double> diag(n, 0.0);
+  for (int t = 0; t < nz; ++t)
+    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
+  const std::vector<int> perm = place_rows(n, flags, early, nz, IRN, ICN, perm_in.data(), &diag);
+  if (perm == perm_in) {  // (an early row that lands where the late one was)
+    std::copy(perm.begin(), perm.end(), IKEEP);
+    put_flags(n, flags, early, IKEEP);
+    return;
+  }
   Pattern g;
   build_pattern(n, nz, IRN, ICN, g);
   symbolic(n, g, perm, IKEEP, nullptr);
-  put_flags(n, flags, IKEEP);
+  put_flags(n, flags, early, IKEEP);
   stats().reorders.fetch_add(1, std::memory_order_relaxed);
   stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
 }

@@ -117,6 +117,14 @@ struct KktShape {
   double hess_shift = 0.5;   // added to the primal diagonal
   bool indefinite = false;   // random indefinite stage Hessians
   int zero_rows = 0;         // dynamics rows with an all-zero Jacobian row (rank deficiency)
+  // Many-obstacle shape: every inequality row also has nmpcd's soft slack
+  // (coupling 1e-6, bound barrier Sigma), and Sigma_s of a row is drawn
+  // log-uniformly from [1e-12, 1e10] (inactive ... active rows); 0: 0.1..1.1.
+  bool soft_slacks = false;
+  bool sigma_spread = false;
+  // >= 0: this fraction of rows active (Sigma_s 1e10), the rest inactive (1e-7: with only
+  // inactive rows max|a_ij| ~ 1, and 1e-12 would fail the growth test, as it should)
+  double active_fraction = -1;
 };
 
 struct Kkt {
@@ -131,10 +139,11 @@ Kkt make_kkt(const KktShape& sh, unsigned seed) {
   const int nz_blk = sh.nx + sh.nu;
   const int n_x = sh.N * nz_blk + sh.nx;
   const int n_s = sh.N * sh.n_ineq_per_stage;
+  const int n_soft = sh.soft_slacks ? n_s : 0;  // nmpcd's slacks: primal variables after x_N
   const int m_c = sh.N * sh.nx;
   const int m_d = n_s;
   Kkt K;
-  K.n_primal = n_x + n_s;
+  K.n_primal = n_x + n_soft + n_s;
   K.n_dual = m_c + m_d;
   Triplets& T = K.T;
   T.n = K.n_primal + K.n_dual;
@@ -160,7 +169,16 @@ Kkt make_kkt(const KktShape& sh, unsigned seed) {
     for (int i = 0; i < sz; ++i)
       for (int j = 0; j <= i; ++j) put(b + i, b + j, H(i, j));
   }
-  for (int i = 0; i < n_s; ++i) put(n_x + i, n_x + i, 0.1 + std::fabs(U(rng)));  // Sigma_s
+  const int s0 = n_x + n_soft;  // Ipopt's slacks
+  std::vector<double> sigma(n_s);
+  for (int i = 0; i < n_s; ++i) {
+    sigma[i] = 0.1 + std::fabs(U(rng));
+    if (sh.sigma_spread) sigma[i] = std::pow(10.0, -12.0 + 22.0 * (0.5 + 0.5 * U(rng)));
+    if (sh.active_fraction >= 0) sigma[i] = 0.5 + 0.5 * U(rng) < sh.active_fraction ? 1e10 : 1e-7;
+    put(s0 + i, s0 + i, sigma[i]);  // Sigma_s
+  }
+  for (int i = 0; i < n_soft; ++i)  // a soft slack's bound: at it where the row is active
+    put(n_x + i, n_x + i, sigma[i] > 1.0 ? 1e8 * (1.0 + std::fabs(U(rng))) : 1e-6);
   // Dynamics rows.
   const int yc = K.n_primal, yd = yc + m_c;
   for (int k = 0; k < sh.N; ++k) {
@@ -178,7 +196,8 @@ Kkt make_kkt(const KktShape& sh, unsigned seed) {
       const int row = yd + k * sh.n_ineq_per_stage + j;
       put(row, (k + 1) * nz_blk + 0, U(rng));
       put(row, (k + 1) * nz_blk + 1, U(rng));
-      put(row, n_x + k * sh.n_ineq_per_stage + j, -1.0);
+      put(row, s0 + k * sh.n_ineq_per_stage + j, -1.0);
+      if (sh.soft_slacks) put(row, n_x + k * sh.n_ineq_per_stage + j, 1e-6);
       put(row, row, -sh.delta_c);
     }
   }
@@ -244,6 +263,99 @@ TEST_CASE("KKT LDL': exact inertia and small residual on OCP-shaped KKT matrices
   }
   if (!indefinite) CHECK(singular == 0);
   CHECK(factored >= 30);
+}
+
+namespace {
+Oracle scaled_inertia(const Eigen::MatrixXd& M) {  // same inertia (Sylvester), far less spread
+  const Eigen::VectorXd S = M.cwiseAbs().rowwise().maxCoeff().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  return eigen_inertia(S.asDiagonal() * M * S.asDiagonal());
+}
+std::int64_t lnz_of(const Ma27& f) {
+  std::int64_t s = 0;
+  for (int k = 0; k < f.n; ++k) s += f.ikeep[2 * f.n + k];
+  return s;
+}
+}  // namespace
+
+TEST_CASE("KKT LDL': many inequality rows per node, Sigma_s from 1e-12 to 1e10, soft slacks: exact inertia") {
+  const bool indefinite = GENERATE(false, true);
+  const double delta_c = GENERATE(0.0, 1e-8);
+  INFO("indefinite Hessian blocks: " << indefinite << ", delta_c " << delta_c);
+  int factored = 0, ambiguous = 0;
+  const std::int64_t re0 = kkt::stats().reorders;
+  for (unsigned seed = 1; seed <= 24; ++seed) {
+    KktShape sh;
+    sh.N = 2 + seed % 4;
+    sh.n_ineq_per_stage = 4 + (seed * 7) % 17;
+    sh.soft_slacks = true;
+    sh.sigma_spread = true;
+    sh.indefinite = indefinite;
+    sh.delta_c = delta_c;
+    const Kkt K = make_kkt(sh, 100 + seed);
+    const Eigen::MatrixXd M = K.T.dense();
+    const Oracle o = scaled_inertia(M);
+    Ma27 f;
+    REQUIRE(f.analyse(K.T) == 0);
+    const int rc = f.factor(K.T.val);
+    INFO("seed " << seed << " n " << K.T.n << " eigen (scaled): " << o.negative << " negative, " << o.zero
+                 << " zero");
+    if (rc == -5) {
+      CHECK(indefinite);
+      continue;
+    }
+    REQUIRE(rc == 0);
+    ++factored;
+    if (!indefinite) CHECK(f.info[14] == K.n_dual);  // exact: the Hessian blocks are positive definite
+    const Eigen::VectorXd b = Eigen::VectorXd::LinSpaced(K.T.n, -1.0, 2.0);
+    CHECK(rel_residual(M, f.solve(b), b) < 1e-12);
+    // 22 decades of Sigma_s: even scaled, a dense eigensolver cannot always tell
+    // the smallest eigenvalues from zero. Those matrices are not compared.
+    if (o.zero > 0) {
+      ++ambiguous;
+      continue;
+    }
+    CHECK(f.info[14] == o.negative);
+  }
+  INFO(factored << " factored, " << ambiguous << " beyond the dense oracle");
+  CHECK(factored >= (indefinite ? 12 : 24));
+  CHECK(factored - ambiguous >= factored / 2);
+  CHECK(kkt::stats().reorders > re0);  // the values put some rows early
+}
+
+TEST_CASE("KKT LDL': inactive inequality rows go before their node's primals, active ones after: nnz(L)") {
+  // Inactive rows (Sigma_s 1e-12) pass the early-pivot test: each adds its
+  // four entries (s, soft slack -> row, row -> x_k[0], x_k[1]), so nnz(L)
+  // grows linearly with the rows per node. Active rows (Sigma_s 1e10, soft
+  // slack at its bound) fail it and wait for the node's states: a clique.
+  auto run = [](int rows, double active, std::int64_t* lnz) {
+    KktShape sh;
+    sh.N = 6;
+    sh.n_ineq_per_stage = rows;
+    sh.soft_slacks = true;
+    sh.active_fraction = active;
+    const Kkt K = make_kkt(sh, 77);
+    Ma27 f;
+    REQUIRE(f.analyse(K.T) == 0);
+    REQUIRE(f.factor(K.T.val) == 0);
+    const Eigen::MatrixXd M = K.T.dense();
+    // Positive definite Hessian blocks and full-rank rows: the inertia is
+    // (n_primal, n_dual, 0) exactly (Sigma 1e-7 .. 1e10 is beyond the dense
+    // oracle even scaled: it counts 30 or 194 negatives of 198 here).
+    CHECK(f.info[14] == K.n_dual);
+    const Eigen::VectorXd b = Eigen::VectorXd::LinSpaced(K.T.n, 1.0, -1.0);
+    CHECK(rel_residual(M, f.solve(b), b) < 1e-12);
+    *lnz = lnz_of(f);
+  };
+  std::int64_t few = 0, many = 0, many_active = 0, mixed = 0;
+  run(3, 0.0, &few);
+  run(30, 0.0, &many);
+  run(30, 1.0, &many_active);
+  run(30, 0.1, &mixed);
+  INFO("nnz(L): 3 rows " << few << ", 30 inactive " << many << ", 30 active " << many_active << ", 10 % active "
+                         << mixed);
+  CHECK(many - few <= 4 * 27 * 6);
+  CHECK(many_active - many >= 6 * 30 * 29 / 2);
+  CHECK(mixed < many_active / 2);
 }
 
 TEST_CASE("KKT LDL': a rank-deficient Jacobian is reported singular, and delta_c repairs it") {
@@ -442,10 +554,10 @@ TEST_CASE("KKT LDL': the negative count falls monotonically to m as delta_w grow
 // Under Ipopt.
 
 namespace {
-MpcSettings obstacle_settings(LinearSolver ls) {
+MpcSettings obstacle_settings(LinearSolver ls, int steps = 20) {
   MpcSettings s;
   s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
-  s.ocp.steps = 20;
+  s.ocp.steps = steps;
   s.ocp.dt_s = 0.25;
   s.ocp.Q = {3, 2, 0.5};
   s.ocp.R = {4, 5};
@@ -458,9 +570,23 @@ struct Trace {
   std::vector<TickStatus> status;
 };
 // Closed loop on the predicted plant with a small push every tick.
-Trace closed_loop(LinearSolver ls, double gx, int ticks) {
-  MpcController mpc(obstacle_settings(ls), std::make_shared<GoalReference>(gx, -2.0, -1.5),
-                    {{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}, {1.5, -0.5, 0.25}});
+const std::vector<Obstacle> kThree = {{2.5, 0.0, 0.3}, {3.0, -1.0, 0.2}, {1.5, -0.5, 0.25}};
+// kThree and 17 more scattered around the route (some within reach of it);
+// near: all within ~1.5 m of the start (reachable at N = 10).
+std::vector<Obstacle> many_obstacles(bool near = false) {
+  std::vector<Obstacle> o = kThree;
+  std::mt19937 rng(4242);
+  std::uniform_real_distribution<double> ux(near ? 0.0 : 0.0, near ? 2.6 : 5.0), uy(near ? 0.0 : -3.5, near ? 3.0 : 2.5);
+  while (o.size() < 20) {
+    const Obstacle c{ux(rng), uy(rng), 0.15};
+    if (std::hypot(c.x - 1.15, c.y - 1.55) < 0.8 || std::hypot(c.x - 3.8, c.y + 2.0) < 0.8) continue;
+    o.push_back(c);
+  }
+  return o;
+}
+Trace closed_loop(LinearSolver ls, double gx, int ticks, const std::vector<Obstacle>& obstacles = kThree,
+                  int steps = 20) {
+  MpcController mpc(obstacle_settings(ls, steps), std::make_shared<GoalReference>(gx, -2.0, -1.5), obstacles);
   double pose[3] = {1.15, 1.55, 0.02};
   Trace tr;
   for (int k = 0; k < ticks; ++k) {
@@ -479,20 +605,23 @@ Trace closed_loop(LinearSolver ls, double gx, int ticks) {
 }
 }  // namespace
 
-TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum in the same iterations") {
-  const Trace m = closed_loop(LinearSolver::Mumps, 3.8, 40);
+namespace {
+// The closed loop with both solvers, nmpc's counters, and the comparison.
+void same_as_mumps(const std::vector<Obstacle>& obstacles, int steps, int max_singular, double same_fraction) {
+  const Trace m = closed_loop(LinearSolver::Mumps, 3.8, 40, obstacles, steps);
   kkt::Stats& st = kkt::stats();
   const std::int64_t an0 = st.analyses, fa0 = st.factorizations, sg0 = st.singular_cancel + st.singular_growth,
-                     sh0 = st.short_arrays, so0 = st.solves;
-  const Trace n = closed_loop(LinearSolver::Nmpc, 3.8, 40);
+                     sh0 = st.short_arrays, so0 = st.solves, ro0 = st.reorders;
+  const Trace n = closed_loop(LinearSolver::Nmpc, 3.8, 40, obstacles, steps);
   int iterations = 0;
   for (int it : n.iterations) iterations += it;
-  WARN("nmpc over 40 ticks, " << iterations << " iterations: " << st.analyses - an0 << " analyses, "
-                              << st.factorizations - fa0 << " factorizations, "
-                              << st.singular_cancel + st.singular_growth - sg0 << " reported singular, "
-                              << st.short_arrays - sh0 << " short-array retries, " << st.solves - so0
-                              << " solves");
-  CHECK(st.singular_cancel + st.singular_growth - sg0 == 0);  // measured: none on this loop
+  WARN(obstacles.size() << " obstacles, N = " << steps << ": nmpc over 40 ticks, " << iterations
+                        << " iterations: " << st.analyses - an0 << " analyses, " << st.factorizations - fa0
+                        << " factorizations, " << st.singular_cancel + st.singular_growth - sg0
+                        << " reported singular, " << st.short_arrays - sh0 << " short-array retries, "
+                        << st.solves - so0 << " solves, " << st.reorders - ro0 << " reorders, nnz(L) "
+                        << st.last_lnz.load() << " (n " << st.last_n.load() << ")");
+  CHECK(st.singular_cancel + st.singular_growth - sg0 <= max_singular);
   int same_iters = 0, worst_iter_diff = 0;
   double worst_cmd = 0, worst_cost = 0;
   for (std::size_t k = 0; k < m.v.size(); ++k) {
@@ -506,10 +635,19 @@ TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum in the same iterations
                      << worst_iter_diff << ", ticks within +-1: " << same_iters << " / " << m.v.size());
   CHECK(worst_cmd < 1e-6);
   CHECK(worst_cost < 1e-8);
-  CHECK(same_iters >= static_cast<int>(0.95 * m.v.size()));
+  CHECK(same_iters >= static_cast<int>(same_fraction * m.v.size()));
   WARN("nmpc vs mumps: worst |du| " << worst_cmd << ", worst relative cost " << worst_cost
                                     << ", ticks with iterations within +-1: " << same_iters << " / "
                                     << m.v.size() << " (worst difference " << worst_iter_diff << ")");
+}
+}  // namespace
+
+TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum in the same iterations") {
+  same_as_mumps(kThree, 20, 0, 0.95);  // measured: none reported singular on this loop
+}
+
+TEST_CASE("Ipopt with nmpc's LDL' reaches MUMPS's optimum with 20 obstacles") {
+  same_as_mumps(many_obstacles(), 20, 0, 0.95);
 }
 
 namespace {
@@ -567,10 +705,12 @@ void checking_ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A,
 }  // namespace
 
 TEST_CASE("On every KKT matrix Ipopt sends in a closed loop, INFO(15) is the dense negative count") {
+  const bool many = GENERATE(false, true);  // 3 obstacles at N = 20, or 20 at N = 10
   kkt::register_with_ipopt();
   g_sent = Sent{};
   LSL_setMA27(&kkt::ma27ad, &checking_ma27bd, &kkt::ma27cd, &kkt::ma27id);
-  const Trace n = closed_loop(LinearSolver::Nmpc, 3.8, 8);
+  const Trace n = many ? closed_loop(LinearSolver::Nmpc, 3.8, 8, many_obstacles(true), 10)
+                       : closed_loop(LinearSolver::Nmpc, 3.8, 8);
   LSL_setMA27(&kkt::ma27ad, &kkt::ma27bd, &kkt::ma27cd, &kkt::ma27id);
   INFO("n " << g_sent.n << ", NZ " << g_sent.nz << " (" << g_sent.lower << " below, " << g_sent.upper
             << " above, " << g_sent.diagonal << " on the diagonal, " << g_sent.duplicates << " duplicates, "
