@@ -58,7 +58,7 @@ bool g_lockstep = false;  // no budgets: the same work on any machine (for callg
 
 // nmpc's factorization counters over one run (kkt::stats() deltas; zero for MUMPS).
 struct KktCounts {
-  std::int64_t v[8] = {};
+  std::int64_t v[9] = {};
   static KktCounts now() {
     const kkt::Stats& s = kkt::stats();
     KktCounts k;
@@ -70,6 +70,7 @@ struct KktCounts {
     k.v[5] = s.last_lnz;
     k.v[6] = s.reorders;
     k.v[7] = s.singular_growth;
+    k.v[8] = s.factor_lnz;
     return k;
   }
 };
@@ -88,12 +89,18 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
       "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
       t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
-  if (c.linear_solver == "nmpc")  // per tick, over the whole run; lnz of the last analysis
-    std::printf("{\"case\": \"%s\", \"kkt\": {\"lnz\": %lld, \"factorizations_per_tick\": %.2f, "
-                "\"solves_per_tick\": %.2f, \"singular\": %lld, \"of_them_growth\": %lld, \"mflop_per_tick\": %.3f, \"analyses\": %lld, \"reorders_per_tick\": %.2f}}\n",
-                name.c_str(), static_cast<long long>(k1.v[5]), (k1.v[0] - g_kkt0.v[0]) / ticks,
-                (k1.v[1] - g_kkt0.v[1]) / ticks, static_cast<long long>(k1.v[2] - g_kkt0.v[2]), static_cast<long long>(k1.v[7] - g_kkt0.v[7]),
-                (k1.v[3] - g_kkt0.v[3]) / ticks * 1e-6, static_cast<long long>(k1.v[4] - g_kkt0.v[4]), (k1.v[6] - g_kkt0.v[6]) / ticks);
+  if (c.linear_solver == "nmpc") {  // per tick over the run; nnz(L) per factorization and at the last analysis
+    const double fact = std::max<double>(1.0, double(k1.v[0] - g_kkt0.v[0]));
+    std::printf("{\"case\": \"%s\", \"kkt\": {\"lnz_mean\": %.0f, \"lnz_last\": %lld, "
+                "\"factorizations_per_tick\": %.2f, \"solves_per_tick\": %.2f, \"singular\": %lld, "
+                "\"of_them_growth\": %lld, \"mflop_per_tick\": %.3f, \"analyses\": %lld, "
+                "\"reorders_per_tick\": %.2f}}\n",
+                name.c_str(), double(k1.v[8] - g_kkt0.v[8]) / fact, static_cast<long long>(k1.v[5]),
+                (k1.v[0] - g_kkt0.v[0]) / ticks, (k1.v[1] - g_kkt0.v[1]) / ticks,
+                static_cast<long long>(k1.v[2] - g_kkt0.v[2]), static_cast<long long>(k1.v[7] - g_kkt0.v[7]),
+                (k1.v[3] - g_kkt0.v[3]) / ticks * 1e-6, static_cast<long long>(k1.v[4] - g_kkt0.v[4]),
+                (k1.v[6] - g_kkt0.v[6]) / ticks);
+  }
   std::fflush(stdout);
 }
 

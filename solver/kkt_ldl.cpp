@@ -615,6 +615,7 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
     std::int64_t flops = 0;
     for (int k = 0; k < n; ++k) flops += std::int64_t(counts[k]) * counts[k];
     st.factor_flops.fetch_add(flops, std::memory_order_relaxed);
+    st.factor_lnz.fetch_add(lnz, std::memory_order_relaxed);
   }
   INFO[14] = negative;  // INFO(15): negative eigenvalues
   INFO[8] = lnz + n;    // NRLADU

@@ -11,11 +11,47 @@
 //    diagonal, so a multiplier row with its structurally zero diagonal is never
 //    pivoted on before its primal neighbours), then the elimination tree and
 //    the column counts of L. All of it is written to IKEEP (perm, parent,
-//    column counts: 3N ints) -- the only analysis output Ipopt keeps.
+//    column counts: 3N ints; three flag bits per vertex in the high bits of
+//    perm, see below) -- the only analysis output Ipopt keeps. NRLNEC is sized
+//    for the larger nnz(L) of the inequality rows all late and all early.
+//  - Inequality rows (issue 11, many obstacles per node). A "candidate" row is
+//    a dual with "private" primals -- primals whose only neighbour is that row:
+//    Ipopt's slack s of d(x) - s = 0 (diagonal Sigma_s + delta_w, entry -1)
+//    and nmpcd's soft-obstacle slack (Sigma + delta_w, entry 1e-6) -- and at
+//    least one shared neighbour (an obstacle row: the node's x_k, y_k). Its
+//    private primals always go right before it (no fill: they touch only it),
+//    and they give it the pivot d_w = -delta_c - sum a_wv^2 / a_vv, never zero.
+//    Late (after its node's states, as every dual in the ma27ad order), the
+//    rows of one node become a clique in L through x_k, y_k: nnz(L) grows with
+//    the square of the obstacles per node. Early (before the node's first
+//    state) a row adds a rank-one term a a' / |d_w| among the two states it
+//    touches and no fill at all. Early is what makes an active row dangerous:
+//    with Sigma_s ~ 1e10 its d_w ~ -1e-10 and the node's states would get
+//    ~1e10 a a' (the condensed, ill-conditioned system). So before every
+//    factorization, from the values, a row goes early only if its pivot
+//    passes a threshold test against what it spreads:
+//      |d_w| >= 0.01 sum_j |a_wj| over its shared neighbours j
+//    (threshold partial pivoting's test, with the 1-norm, which bounds the
+//    entries even where a triplet is split into duplicates). Inactive rows
+//    (Sigma_s ~ 1e-12, |d_w| ~ 1e12) go early, active ones late; only the
+//    active rows of a node form a clique. When the rows that pass differ from
+//    those early in IKEEP's order, ma27bd rebuilds the order (base vertices
+//    in IKEEP's order, rows placed early / late: linear time) and the
+//    elimination tree and column counts (O(nnz(L))) into IKEEP; otherwise it
+//    pays one pass over the triplets. Sylvester's law holds for any order, so
+//    the inertia is still the signs of D. Measured (nmpc-bench --lockstep,
+//    240 ticks, nnz(L) at the last analysis and factorization multiply-adds
+//    per tick): N = 20 / 30 obstacles 7449 -> 2249, 0.92 -> 0.07 M; N = 80 /
+//    30: 69819 -> 13569, 48 -> 1.1 M; N = 160 / 30: 139819 -> 27169, 99 ->
+//    2.7 M; same iterations and singular reports (186 -> 186 at N = 80 / 30,
+//    22 -> 4 at N = 160 / 30). The threshold 0.01 against 0 (every row
+//    early, as once measured and rejected): 0 reports on the test loops
+//    either way now, 4 against 23 at N = 160 / 30; 0.1 and 1: no better.
 //  - ma27bd (every matrix): rebuilds the permuted upper-triangular CSC from the
 //    triplets by a counting sort (O(NZ + N), duplicates are summed because the
 //    numeric phase scatter-adds), then an up-looking LDL' with 1x1 pivots in
-//    that static order (T. Davis's LDL algorithm). L's structure, L, D and the
+//    the order IKEEP holds (T. Davis's LDL algorithm), after placing the
+//    inequality rows for these values as above. L's structure, L, D and the
 //    permutation stay in IW and A for ma27cd. By Sylvester's law of inertia the
 //    signs of D are the exact inertia of the matrix factored, so INFO(15) is
 //    the number of negative d_k. A pivot that a threshold-pivoting code would
@@ -38,13 +74,14 @@
 //          against the 1e8..1e10 barrier entries of active bounds, while
 //          bounding |l| by 1/u made a third of nmpcd's factorizations
 //          "singular" and changed Ipopt's path (measured, issue 11).
-//    One exception to "the order is fixed in ma27ad": a primal pivot that is
-//    an exact zero with nothing summed into it (a terminal state that no cost
-//    weighs, in the actuated model) makes ma27bd analyse once more, with the
-//    primals whose diagonal is exactly zero delayed like duals (until their
-//    dual has formed a pivot), and write that order to IKEEP, which Ipopt
-//    keeps for every later ma27bd (measured: 1 such re-analysis per problem;
-//    before, ~950 singular reports and max_iter on the lag-model bench).
+//    Besides the row placement, one more change to ma27ad's order: a primal
+//    pivot that is an exact zero with nothing summed into it (a terminal
+//    state that no cost weighs, in the actuated model) makes ma27bd analyse
+//    once more, with the primals whose diagonal is exactly zero delayed like
+//    duals (until their dual has formed a pivot), and write that order to
+//    IKEEP, which Ipopt keeps for every later ma27bd (measured: 1 such
+//    re-analysis per problem; before, ~950 singular reports and max_iter on
+//    the lag-model bench).
 //  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
 //
 // Thread safety: the four functions keep no state between calls except in the
@@ -78,8 +115,9 @@ struct Stats {
   std::atomic<std::int64_t> analyses{0}, factorizations{0}, singular_cancel{0}, singular_growth{0},
       short_arrays{0}, solves{0}, reanalyses{0}, reorders{0};
   // nnz(L) and N of the last analysis (gauges), and the multiply-adds of all
-  // successful factorizations (sum over columns of nnz(L_:k)^2, Davis's count).
-  std::atomic<std::int64_t> last_lnz{0}, last_n{0}, factor_flops{0};
+  // successful factorizations (sum over columns of nnz(L_:k)^2, Davis's count)
+  // and their nnz(L) summed.
+  std::atomic<std::int64_t> last_lnz{0}, last_n{0}, factor_flops{0}, factor_lnz{0};
 };
 Stats& stats();
 
