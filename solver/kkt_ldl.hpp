@@ -40,13 +40,14 @@
 //    elimination tree and column counts (O(nnz(L))) into IKEEP; otherwise it
 //    pays one pass over the triplets. Sylvester's law holds for any order, so
 //    the inertia is still the signs of D. Measured (nmpc-bench --lockstep,
-//    240 ticks, nnz(L) at the last analysis and factorization multiply-adds
-//    per tick): N = 20 / 30 obstacles 7449 -> 2249, 0.92 -> 0.07 M; N = 80 /
-//    30: 69819 -> 13569, 48 -> 1.1 M; N = 160 / 30: 139819 -> 27169, 99 ->
-//    2.7 M; same iterations and singular reports (186 -> 186 at N = 80 / 30,
-//    22 -> 4 at N = 160 / 30). The threshold 0.01 against 0 (every row
-//    early, as once measured and rejected): 0 reports on the test loops
-//    either way now, 4 against 23 at N = 160 / 30; 0.1 and 1: no better.
+//    240 ticks; mean nnz(L) per factorization, multiply-adds per tick):
+//    N = 20 / 30 obstacles 6816 -> 2136, 0.92 -> 0.07 M; N = 80 / 30:
+//    67793 -> 13196, 48 -> 1.1 M; N = 160 / 30: 139366 -> 27210, 99 ->
+//    2.7 M; about the same iterations and singular reports (196 -> 186 at
+//    N = 80 / 30, 22 -> 4 at N = 160 / 30). Threshold 0.01 against 0 (every
+//    row early, once measured and rejected with 19 singular reports on the
+//    40-tick test loop): now 0 reports on the test loops either way, but
+//    4 against 23 at N = 160 / 30; 0.1 and 1 were no better.
 //  - ma27bd (every matrix): rebuilds the permuted upper-triangular CSC from the
 //    triplets by a counting sort (O(NZ + N), duplicates are summed because the
 //    numeric phase scatter-adds), then an up-looking LDL' with 1x1 pivots in
