@@ -60,10 +60,6 @@ void ma27id(int* ICNTL, double* CNTL) {
 }
 
 namespace {
-// zero_diag (optional, from ma27bd): primals whose diagonal value is exactly
-// zero, to be delayed like the duals (see the delay pass).
-void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
-             const std::vector<char>* zero_diag = nullptr);
 // The first index of the trailing independent set (the duals).
 int dual_start(int nz, const int* IRN, const int* ICN) {
   int p = 0;
@@ -73,7 +69,222 @@ int dual_start(int nz, const int* IRN, const int* ICN) {
   }
   return p;
 }
+
+// A row is eliminated early (before its shared primals) only when its pivot,
+// formed from its private primals alone, passes a threshold test against the
+// entries it then spreads: |d_w| >= kEarlyPivot sum_j |a_wj| over its shared
+// neighbours j (see kkt_ldl.hpp, "inequality rows").
+constexpr double kEarlyPivot = 0.01;
+
+// The pattern of A + A' without the diagonal, both triangles, as CSC
+// (duplicates kept: harmless for AMD and for the symbolic pass).
+struct Pattern {
+  std::vector<int> Ap, Ai;
+};
+void build_pattern(int n, int nz, const int* IRN, const int* ICN, Pattern& g) {
+  g.Ap.assign(n + 1, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    ++g.Ap[i + 1];
+    ++g.Ap[j + 1];
+  }
+  for (int k = 0; k < n; ++k) g.Ap[k + 1] += g.Ap[k];
+  std::vector<int> next(g.Ap.begin(), g.Ap.end() - 1);
+  g.Ai.assign(std::max(g.Ap[n], 1), 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    g.Ai[next[j]++] = i;
+    g.Ai[next[i]++] = j;
+  }
 }
+
+// The inequality-row structure, from the triplets alone (IRN / ICN in range,
+// checked by ma27ad). A "private" primal has no neighbour but one dual (Ipopt's
+// slack s of d(x) - s = 0, nmpcd's soft-obstacle slack); a "candidate" row is
+// a dual with a private primal and at least one shared neighbour (a primal
+// that is not its private one). Every off-diagonal entry joins a primal
+// (index < p) to a primal or a dual: the duals [p, n) have no edge among them.
+struct Rows {
+  int n = 0, p = 0, candidates = 0;
+  std::vector<int> owner;  // private primal -> its candidate row, else -1
+  std::vector<char> cand;
+};
+void row_structure(int n, int nz, const int* IRN, const int* ICN, Rows& r) {
+  r.n = n;
+  r.p = dual_start(nz, IRN, ICN);
+  const int p = r.p;
+  r.owner.assign(n, -1);  // -1 no neighbour yet, -2 more than one / a primal one
+  r.cand.assign(n, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) continue;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (hi < p) {
+      r.owner[lo] = r.owner[hi] = -2;
+    } else if (r.owner[lo] == -1) {
+      r.owner[lo] = hi;
+    } else if (r.owner[lo] != hi) {
+      r.owner[lo] = -2;
+    }
+  }
+  std::vector<char> shared(n, 0), priv(n, 0);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (i == j || hi < p) continue;
+    (r.owner[lo] == hi ? priv : shared)[hi] = 1;
+  }
+  r.candidates = 0;
+  for (int w = p; w < n; ++w) {
+    r.cand[w] = priv[w] && shared[w];
+    r.candidates += r.cand[w];
+  }
+  for (int v = 0; v < p; ++v)  // a private primal of a non-candidate stays where AMD put it
+    if (r.owner[v] < 0 || !r.cand[r.owner[v]]) r.owner[v] = -1;
+}
+
+// IKEEP's first N ints hold the order with three flags per vertex in the high
+// bits (n < 2^28, checked by ma27ad), so that ma27bd need not find the
+// inequality-row structure again: a candidate row, a private primal, and
+// whether the candidate row is early in this order.
+constexpr int kCand = 1, kPriv = 2, kEarly = 4;
+constexpr int kFlagShift = 28, kIndexMask = (1 << kFlagShift) - 1;
+std::vector<char> flags_of(const Rows& r) {
+  std::vector<char> f(r.n, 0);
+  for (int v = 0; v < r.n; ++v) f[v] = (r.cand[v] ? kCand : 0) | (r.owner[v] >= 0 ? kPriv : 0);
+  return f;
+}
+// flags without kEarly; early: per vertex (only candidates read).
+void put_flags(int n, const std::vector<char>& flags, const std::vector<char>& early, int* IKEEP) {
+  for (int k = 0; k < n; ++k) {
+    const int v = IKEEP[k];
+    IKEEP[k] |= (flags[v] | ((flags[v] & kCand) && early[v] ? kEarly : 0)) << kFlagShift;
+  }
+}
+
+// Which candidate rows may go early, from the values A (summed duplicates):
+// the pivot d_w = a_ww - sum a_wv^2 / a_vv over its private primals v must
+// pass |d_w| >= kEarlyPivot sum |a_wj| over its shared neighbours j. A
+// private primal's only neighbour is its row, so every entry between a
+// private primal and a candidate row is that row's own.
+std::vector<char> classify(int n, const std::vector<char>& flags, int nz, const int* IRN, const int* ICN,
+                           const double* A) {
+  std::vector<double> diag(n, 0.0), aux(n, 0.0);  // aux: coupling of a private, sum |a| of a row
+  std::vector<int> owner(n, -1);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    if (i == j) {
+      diag[i] += A[t];
+      continue;
+    }
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (!(flags[hi] & kCand)) continue;
+    if (flags[lo] & kPriv) {
+      owner[lo] = hi;
+      aux[lo] += A[t];
+    } else {
+      aux[hi] += std::fabs(A[t]);  // >= max |a_wj| even with split duplicates
+    }
+  }
+  std::vector<double> d(diag);
+  std::vector<char> early(n, 0), ok(n, 1);
+  for (int v = 0; v < n; ++v) {
+    const int w = owner[v];
+    if (w < 0) continue;
+    if (diag[v] == 0.0) ok[w] = 0;
+    else d[w] -= aux[v] * aux[v] / diag[v];
+  }
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand)  // NaN / Inf fail the test (and factor_once reports them)
+      early[w] = ok[w] && std::isfinite(d[w]) && d[w] != 0.0 && std::fabs(d[w]) >= kEarlyPivot * aux[w];
+  return early;
+}
+
+// The order: the "base" vertices (neither candidate rows nor their private
+// primals) in the order of perm_in, and each candidate row right after its
+// private primals, placed before its first shared neighbour (early) or after
+// its last shared neighbour with a nonzero diagonal (late). A late row thus
+// waits for its primals, as the other duals do, but not for a primal with a
+// zero diagonal (which waits for its dual; see the delay pass). diag: the
+// diagonal (null: all nonzero).
+std::vector<int> place_rows(int n, const std::vector<char>& flags, const std::vector<char>& early, int nz,
+                            const int* IRN, const int* ICN, const int* perm_in, const std::vector<double>* diag) {
+  std::vector<int> key(n, -1), owner(n, -1);  // key: first the base position of a base vertex
+  int nb = 0;
+  for (int k = 0; k < n; ++k) {
+    const int v = perm_in[k];
+    if (flags[v] == 0) key[v] = nb++;
+  }
+  std::vector<int> first(n, -1), last(n, -1);
+  for (int t = 0; t < nz; ++t) {
+    const int i = IRN[t] - 1, j = ICN[t] - 1;
+    const int lo = std::min(i, j), hi = std::max(i, j);
+    if (i == j || !(flags[hi] & kCand)) continue;
+    if (flags[lo] & kPriv) {
+      owner[lo] = hi;
+      continue;
+    }
+    if (first[hi] < 0 || key[lo] < key[first[hi]]) first[hi] = lo;
+    if ((diag == nullptr || (*diag)[lo] != 0.0) && (last[hi] < 0 || key[lo] > key[last[hi]])) last[hi] = lo;
+  }
+  // Keys: base vertex at base position b -> 3b + 1; a row before it 3b, after
+  // it 3b + 2, with its private primals; bucket order: privates, then rows.
+  for (int v = 0; v < n; ++v)
+    if (flags[v] == 0) key[v] = 3 * key[v] + 1;
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand)
+      key[w] = (early[w] || last[w] < 0) ? 3 * (key[first[w]] / 3) : 3 * (key[last[w]] / 3) + 2;
+  for (int v = 0; v < n; ++v)
+    if (owner[v] >= 0) key[v] = key[owner[v]];
+  std::vector<int>& start = first;  // (reused)
+  start.assign(3 * nb + 1, 0);
+  for (int v = 0; v < n; ++v) ++start[key[v] + 1];
+  for (int b = 0; b < 3 * nb; ++b) start[b + 1] += start[b];
+  std::vector<int> perm(n);
+  for (int v = 0; v < n; ++v)
+    if (!(flags[v] & kCand)) perm[start[key[v]]++] = v;
+  for (int w = 0; w < n; ++w)
+    if (flags[w] & kCand) perm[start[key[w]]++] = w;
+  return perm;
+}
+
+// Elimination tree and column counts of L (Davis, LDL: ldl_symbolic) for the
+// order perm, into IKEEP (perm, parent, counts). Returns nnz(L).
+std::int64_t symbolic(int n, const Pattern& g, const std::vector<int>& perm, int* IKEEP, double* ops) {
+  int* P = IKEEP;
+  int* parent = IKEEP + n;
+  int* counts = IKEEP + 2 * n;
+  std::vector<int> pinv(n), flag(n);
+  for (int k = 0; k < n; ++k) {
+    P[k] = perm[k];
+    pinv[perm[k]] = k;
+  }
+  for (int k = 0; k < n; ++k) {
+    parent[k] = -1;
+    flag[k] = k;
+    counts[k] = 0;
+    const int kk = P[k];
+    for (int q = g.Ap[kk]; q < g.Ap[kk + 1]; ++q) {
+      for (int i = pinv[g.Ai[q]]; i < k && flag[i] != k; i = parent[i]) {
+        if (parent[i] == -1) parent[i] = k;
+        ++counts[i];
+        flag[i] = k;
+      }
+    }
+  }
+  double f = 0;
+  for (int k = 0; k < n; ++k) f += double(counts[k]) * counts[k];
+  if (ops != nullptr) *ops = f;
+  return lnz_of(n, counts);
+}
+
+// zero_diag (optional, from ma27bd): primals whose diagonal value is exactly
+// zero, to be delayed like the duals (see the delay pass).
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
+             const std::vector<char>* zero_diag = nullptr);
+}  // namespace
 
 void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /*LIW*/, int* IKEEP,
             int* /*IW1*/, int* NSTEPS, int* /*IFLAG*/, int* /*ICNTL*/, double* /*CNTL*/, int* INFO,
@@ -99,33 +310,22 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
     INFO[0] = -2;
     return;
   }
-  // Pattern of A + A' without the diagonal, as CSC with both triangles
-  // (duplicates are harmless for AMD and for the symbolic pass below).
-  std::vector<int> cnt(n + 1, 0);
   int bad = 0;
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i < 0 || i >= n || j < 0 || j >= n) {
-      ++bad;
-      continue;
-    }
-    if (i == j) continue;
-    ++cnt[i + 1];
-    ++cnt[j + 1];
+    if (i < 0 || i >= n || j < 0 || j >= n) ++bad;
   }
   if (bad > 0) {  // MA27's warning +1 ("indices out of range"): Ipopt treats it as fatal
     INFO[0] = 1;
     INFO[1] = bad;
     return;
   }
-  for (int k = 0; k < n; ++k) cnt[k + 1] += cnt[k];
-  std::vector<int> Ap(cnt), Ai(std::max(cnt[n], 1));
-  for (int t = 0; t < nz; ++t) {
-    const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i == j) continue;
-    Ai[cnt[j]++] = i;
-    Ai[cnt[i]++] = j;
-  }
+  Pattern g;
+  build_pattern(n, nz, IRN, ICN, g);
+  const std::vector<int>& Ap = g.Ap;
+  const std::vector<int>& Ai = g.Ai;
+  Rows rows;
+  row_structure(n, nz, IRN, ICN, rows);
 
   // Fill-reducing order.
   std::vector<int> amd(n);
@@ -138,20 +338,13 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   }
 
   // The duals: the longest trailing range [p, n) with no edge inside it.
-  const int p = dual_start(nz, IRN, ICN);
+  const int p = rows.p;
   // Delay each dual until every column it touches is eliminated (its
   // neighbours are all primal: the dual block has no edges). Then its pivot
   // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
-  // eliminated so far have a Schur complement of full rank.
-  //
-  // Measured and rejected (issue 11): letting an inequality row go right
-  // after its private slacks (Ipopt's s, the soft-row slack), which no other
-  // row shares, cuts the fill at N = 20 with 30 obstacles from lnz 17319 to
-  // 3369 (the obstacle rows of a node no longer form a clique through the
-  // node's position), but an active row then puts Sigma_s a a' (~1e10) into
-  // the position block: 19 factorizations reported singular on the 40-tick
-  // test loop, iterations off MUMPS's by 2, and one N = 20 / 3-obstacle
-  // solve ran into max_iter. With this rule: 0 singular, same iterations.
+  // eliminated so far have a Schur complement of full rank. (The candidate
+  // rows are then taken out of this order and put back by place_rows,
+  // early or late.)
   //
   // A primal with an exactly zero diagonal (a terminal state no cost
   // weighs, seen by ma27bd) is a second kind that waits: for every
@@ -196,37 +389,36 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   for (int k = 0; k < n; ++k)  // not reached (no cycles), but the order must be complete
     if (!emitted[amd[k]]) emit(amd[k]);
 
-  // Elimination tree and column counts of L (Davis, LDL: ldl_symbolic).
-  int* P = IKEEP;
-  int* parent = IKEEP + n;
-  int* counts = IKEEP + 2 * n;
-  std::vector<int> pinv(n), flag(n);
-  for (int k = 0; k < n; ++k) {
-    P[k] = perm[k];
-    pinv[perm[k]] = k;
-  }
+  // The candidate rows late (the order without values), and for the array
+  // sizes the larger nnz(L) of all-late and all-early.
   double ops = 0;
-  for (int k = 0; k < n; ++k) {
-    parent[k] = -1;
-    flag[k] = k;
-    counts[k] = 0;
-    const int kk = P[k];
-    for (int q = Ap[kk]; q < Ap[kk + 1]; ++q) {
-      for (int i = pinv[Ai[q]]; i < k && flag[i] != k; i = parent[i]) {
-        if (parent[i] == -1) parent[i] = k;
-        ++counts[i];
-        flag[i] = k;
-      }
-    }
+  std::int64_t lnz = 0;
+  std::vector<double> diag;
+  if (zero_diag != nullptr) {  // a late row must not wait for a zero-diagonal primal
+    diag.assign(n, 1.0);
+    for (int v = 0; v < p; ++v)
+      if ((*zero_diag)[v]) diag[v] = 0.0;
   }
-  for (int k = 0; k < n; ++k) ops += double(counts[k]) * counts[k];
-  const std::int64_t lnz = lnz_of(n, counts);
+  const std::vector<double>* dg = zero_diag != nullptr ? &diag : nullptr;
+  if (n > kIndexMask) {  // IKEEP's flag bits (and far beyond any OCP nmpcd builds)
+    INFO[0] = -1;
+    return;
+  }
+  const std::vector<char> flags = flags_of(rows), all_early(n, 1), all_late(n, 0);
+  if (rows.candidates > 0) {
+    std::vector<int> scratch(3 * n);
+    lnz = symbolic(n, g, place_rows(n, flags, all_early, nz, IRN, ICN, perm.data(), dg), scratch.data(), nullptr);
+  }
+  lnz = std::max(lnz, symbolic(n, g, place_rows(n, flags, all_late, nz, IRN, ICN, perm.data(), dg), IKEEP, &ops));
   const Sizes s = Sizes::of(n, nz, lnz);
   if (s.reals > INT_MAX || s.ints > INT_MAX) {
     INFO[0] = -1;
     return;
   }
+  put_flags(n, flags, all_late, IKEEP);
   *NSTEPS = 1;
+  stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
+  stats().last_n.store(n, std::memory_order_relaxed);
   INFO[4] = static_cast<int>(s.reals);  // NRLNEC
   INFO[5] = static_cast<int>(s.ints);   // NIRNEC
   INFO[6] = INFO[4];                    // NRLADU (MA27: reals for the factors)
@@ -234,6 +426,46 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   INFO[8] = INFO[4];
   INFO[9] = INFO[5];
   *OPS = ops;
+}
+
+// Before every factorization: the order for these values (which candidate
+// rows go early), written to IKEEP when it differs from the one there.
+// Linear in NZ + N, plus nnz(L) when the order changes.
+void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int* IKEEP) {
+  std::vector<char> flags(n), was_early(n, 0);
+  std::vector<int> perm_in(n);
+  bool any = false;
+  for (int k = 0; k < n; ++k) {
+    const int v = IKEEP[k] & kIndexMask;
+    const int f = IKEEP[k] >> kFlagShift;
+    perm_in[k] = v;
+    flags[v] = static_cast<char>(f & (kCand | kPriv));
+    was_early[v] = (f & kEarly) != 0;
+    any = any || (f & kCand);
+  }
+  if (!any) return;
+  const std::vector<char> early = classify(n, flags, nz, IRN, ICN, A);
+  // The same rows early: keep the order (also the late rows' places, which
+  // a zero diagonal could shift; if one does, the exact zero pivot makes
+  // ma27bd analyse again).
+  bool same = true;
+  for (int v = 0; v < n && same; ++v) same = !(flags[v] & kCand) || early[v] == was_early[v];
+  if (same) return;
+  std::vector<double> diag(n, 0.0);
+  for (int t = 0; t < nz; ++t)
+    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
+  const std::vector<int> perm = place_rows(n, flags, early, nz, IRN, ICN, perm_in.data(), &diag);
+  if (perm == perm_in) {  // (an early row that lands where the late one was)
+    std::copy(perm.begin(), perm.end(), IKEEP);
+    put_flags(n, flags, early, IKEEP);
+    return;
+  }
+  Pattern g;
+  build_pattern(n, nz, IRN, ICN, g);
+  symbolic(n, g, perm, IKEEP, nullptr);
+  put_flags(n, flags, early, IKEEP);
+  stats().reorders.fetch_add(1, std::memory_order_relaxed);
+  stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
 }
 }  // namespace
 
@@ -245,7 +477,6 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
                  const int* IKEEP, int* MAXFRT, int* IW1, const double* CNTL, int* INFO, int* zero_at) {
   Stats& st = stats();
   for (int i = 0; i < 20; ++i) INFO[i] = 0;
-  const int* P = IKEEP;
   const int* parent = IKEEP + n;
   const int* counts = IKEEP + 2 * n;
   const std::int64_t lnz64 = lnz_of(n, counts);
@@ -287,7 +518,8 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
   h[hP] = kHeader;
   h[hLp] = kHeader + n;
   h[hLi] = kHeader + 2 * n + 1;
-  std::copy(P, P + n, Pk);
+  for (int k = 0; k < n; ++k) Pk[k] = IKEEP[k] & kIndexMask;  // (IKEEP's flags off)
+  const int* P = Pk;
   Lp[0] = 0;
   for (int k = 0; k < n; ++k) Lp[k + 1] = Lp[k] + counts[k];
 
@@ -379,6 +611,12 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
     D[k] = dk;
     if (dk < 0) ++negative;
   }
+  {
+    std::int64_t flops = 0;
+    for (int k = 0; k < n; ++k) flops += std::int64_t(counts[k]) * counts[k];
+    st.factor_flops.fetch_add(flops, std::memory_order_relaxed);
+    st.factor_lnz.fetch_add(lnz, std::memory_order_relaxed);
+  }
   INFO[14] = negative;  // INFO(15): negative eigenvalues
   INFO[8] = lnz + n;    // NRLADU
   INFO[9] = lnz + 2 * n + 1;
@@ -408,6 +646,7 @@ bool reanalyse(int n, int nz, const int* IRN, const int* ICN, const double* A, i
     std::vector<int> ikeep(IKEEP, IKEEP + 3 * n);
     analyse(n, nz, IRN, ICN, ikeep.data(), &nsteps, info, &ops, &zero);
     if (info[0] != 0) return false;
+    reorder(n, nz, IRN, ICN, A, ikeep.data());
     std::copy(ikeep.begin(), ikeep.end(), IKEEP);
     stats().reanalyses.fetch_add(1, std::memory_order_relaxed);
     return true;
@@ -422,6 +661,13 @@ void ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA,
             int* INFO) {
   stats().factorizations.fetch_add(1, std::memory_order_relaxed);
   int zero_at = -1;
+  try {
+    reorder(*N, *NZ, IRN, ICN, A, IKEEP);
+  } catch (...) {  // out of memory: fatal
+    for (int i = 0; i < 20; ++i) INFO[i] = 0;
+    INFO[0] = -1;
+    return;
+  }
   if (!factor_once(*N, *NZ, IRN, ICN, A, LA, IW, LIW, IKEEP, MAXFRT, IW1, CNTL, INFO, &zero_at)) return;
   // Once per call: a new order, then the factorization again (which may ask
   // for bigger arrays with -3 / -4: Ipopt then calls again, with this IKEEP).
