@@ -2,7 +2,14 @@
 // simulated plant, one JSON line per case.
 //
 //   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
-//              [--lockstep]
+//              [--lockstep] [--ipopt NAME=VALUE]... [--terminal-factor F] [--trace]
+//
+// --ipopt adds an Ipopt option to every case's solver.ipopt (a value that parses
+// as an integer is an int, as a number a double, else a string); --terminal-factor
+// sets stabilizer.factor; --trace prints one line per tick (iterations, status).
+// iters_mean / iters_total count the solved ticks as iters_median does (the
+// first, cold tick and holding ticks left out); err_mm / err_rad: the final
+// point error of point tasks.
 //
 // Every case runs with each linear solver asked for (default both: MUMPS, then
 // nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
@@ -25,6 +32,7 @@
 // Compare ratios within one run: the machine is shared and noisy.
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <random>
 #include <string>
@@ -41,34 +49,82 @@ using namespace nmpc;
 
 namespace {
 
-std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it)
+std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it; '|' separates alternatives)
 
-bool selected(const std::string& name) {
-  if (!g_only.empty() && g_only.back() == '$') {
-    const std::string tail = g_only.substr(0, g_only.size() - 1);
+bool selected_one(const std::string& name, const std::string& only) {
+  if (!only.empty() && only.back() == '$') {
+    const std::string tail = only.substr(0, only.size() - 1);
     return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
   }
-  return name.find(g_only) != std::string::npos;
+  return name.find(only) != std::string::npos;
+}
+
+// --only A|B|C: any of the alternatives.
+bool selected(const std::string& name) {
+  std::size_t from = 0;
+  for (;;) {
+    const std::size_t bar = g_only.find('|', from);
+    if (selected_one(name, g_only.substr(from, bar == std::string::npos ? std::string::npos : bar - from))) return true;
+    if (bar == std::string::npos) return false;
+    from = bar + 1;
+  }
 }
 std::vector<std::string> g_solvers = {"mumps", "nmpc"};
 bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
+std::vector<std::pair<std::string, config::OptionValue>> g_ipopt;  // --ipopt, appended to every case's
+double g_terminal_factor = -1;                                       // --terminal-factor (< 0: the case's)
+bool g_trace = false;
+
+config::OptionValue parse_option_value(const std::string& v) {
+  char* end = nullptr;
+  const long i = std::strtol(v.c_str(), &end, 10);
+  if (!v.empty() && *end == '\0') return static_cast<int>(i);
+  const double d = std::strtod(v.c_str(), &end);
+  if (!v.empty() && *end == '\0') return d;
+  return v;
+}
 
 void report(const std::string& name, const config::Config& c, const sim::RunLog& log) {
   const sim::TimingScore t = sim::score_timing(log);
+  // Mean and total iterations over the ticks score_timing counts (first, cold tick and holding ticks left out).
+  long iters_total = 0;
+  int solved = 0;
+  for (std::size_t i = 1; i < log.ticks.size(); ++i) {
+    if (log.ticks[i].result.status == TickStatus::Holding) continue;
+    iters_total += log.ticks[i].result.solve.iterations;
+    ++solved;
+  }
+  char err[64] = "";
+  if (c.task.type == config::TaskConfig::Type::Point) {
+    const sim::PointScore e = sim::score_point(log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
+    std::snprintf(err, sizeof err, ", \"err_mm\": %.3f, \"err_rad\": %.4f", 1e3 * std::hypot(e.err_x, e.err_y),
+                  e.err_theta);
+  }
   // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
   char ls_share[16] = "null";
   if (c.linear_solver != "mumps") std::snprintf(ls_share, sizeof ls_share, "%.3f", t.linear_solver_share);
   std::printf(
       "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
       "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
-      "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
+      "\"iters_mean\": %.2f, \"iters_max\": %d, \"iters_total\": %ld, \"callback_share\": %.3f, "
+      "\"linear_solver_share\": %s, \"fallbacks\": %d%s}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
-      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
+      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, solved ? static_cast<double>(iters_total) / solved : 0.0,
+      t.iters_max, iters_total, t.callback_share, ls_share, t.fallbacks, err);
+  if (g_trace)
+    for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+      const TickResult& k = log.ticks[i].result;
+      std::printf("  tick %zu t=%.2f iters=%d status=%s solve=%s err=(%.4f %.4f %.4f) slack=%.2e\n", i, k.t_s,
+                  k.solve.iterations, to_string(k.status), to_string(k.solve.status), k.error[0], k.error[1],
+                  k.error[2], k.plan_slack);
+    }
   std::fflush(stdout);
 }
 
 sim::RunLog run_one(config::Config c, double duration_s) {
   c.robot.clock = g_lockstep ? "lockstep" : "realtime";  // the scenario files are lockstep: measure with the budgets
+  c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
+  if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
@@ -102,6 +158,14 @@ int main(int argc, char** argv) {
       g_only = argv[++i];
     } else if (!std::strcmp(argv[i], "--lockstep")) {
       g_lockstep = true;
+    } else if (!std::strcmp(argv[i], "--ipopt") && i + 1 < argc && std::strchr(argv[i + 1], '=')) {
+      const std::string kv = argv[++i];
+      const std::size_t eq = kv.find('=');
+      g_ipopt.emplace_back(kv.substr(0, eq), parse_option_value(kv.substr(eq + 1)));
+    } else if (!std::strcmp(argv[i], "--terminal-factor") && i + 1 < argc) {
+      g_terminal_factor = std::strtod(argv[++i], nullptr);
+    } else if (!std::strcmp(argv[i], "--trace")) {
+      g_trace = true;
     } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
       dir = argv[++i];
     } else if (!std::strcmp(argv[i], "--linear-solver") && i + 1 < argc &&
@@ -112,7 +176,8 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
-                   "[--linear-solver mumps|nmpc|both] [--lockstep]\n");
+                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--ipopt NAME=VALUE]... "
+                   "[--terminal-factor F] [--trace]\n");
       return 2;
     }
   }
