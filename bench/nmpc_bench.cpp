@@ -9,7 +9,7 @@
 // sets stabilizer.factor; --trace prints one line per tick (iterations, status).
 // iters_mean / iters_total count the solved ticks as iters_median does (the
 // first, cold tick and holding ticks left out); err_mm / err_rad: the final
-// point error of point tasks.
+// point error of point tasks; rms_xy_m / rms_theta: the second lap's tracking RMS (as tests/test_scenarios.cpp).
 //
 // Every case runs with each linear solver asked for (default both: MUMPS, then
 // nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
@@ -99,6 +99,9 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
     const sim::PointScore e = sim::score_point(log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
     std::snprintf(err, sizeof err, ", \"err_mm\": %.3f, \"err_rad\": %.4f", 1e3 * std::hypot(e.err_x, e.err_y),
                   e.err_theta);
+  } else {
+    const sim::TrackScore r = sim::score_tracking(log, *make_reference(c.task), 2.0 * kPi / std::fabs(c.task.w0_radps));
+    std::snprintf(err, sizeof err, ", \"rms_xy_m\": %.2e, \"rms_theta\": %.2e", std::hypot(r.rms_x, r.rms_y), r.rms_theta);
   }
   // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
   char ls_share[16] = "null";
@@ -243,6 +246,35 @@ int main(int argc, char** argv) {
         t1.join();
         report("threads2-N20-obs3-a", c, logs[0]);
         report("threads2-N20-obs3-b", c, logs[1]);
+      }
+    }
+    // The control-API test's new goal mid-run (tests/integration/test_e2e.cpp,
+    // "a goal set mid-run is reached"): ps-mocap from (1.1508, 1.5571, 0.0195)
+    // for 60 ticks, then the goal (2, 0, 1) for 480, perfect plant; and the
+    // same with the sweep's pose noise. err_mm is the final distance to (2, 0).
+    for (const double noise : {0.0, 0.002}) {
+      const std::string name = noise > 0 ? "midrun-goal-noise" : "midrun-goal";
+      if (!selected(name)) continue;
+      config::Config c = config::load_file(dir + "/ps-mocap.json");
+      c.sim.noise_xy_m = noise;
+      c.sim.noise_theta_rad = noise;
+      c.sim.start = {1.1508, 1.5571, 0.0195};
+      for (const std::string& ls : g_solvers) {
+        c.linear_solver = ls;
+        c.robot.clock = g_lockstep ? "lockstep" : "realtime";
+        c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
+        if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
+        auto mpc = make_controller(c);
+        sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+        sim::RunLog first = sim::run_closed_loop(*mpc, plant, 60 * c.dt_s);
+        config::TaskConfig goal = c.task;
+        goal.goal = {2.0, 0.0, 1.0};
+        mpc->set_reference(make_reference(goal));
+        sim::RunLog log = sim::run_closed_loop(*mpc, plant, 480 * c.dt_s);
+        config::Config scored = c;
+        scored.task = goal;
+        report(name, scored, log);
+        c.ipopt.resize(c.ipopt.size() - g_ipopt.size());
       }
     }
     double median[2] = {0, 0};
