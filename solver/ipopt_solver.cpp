@@ -348,7 +348,10 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   Ipopt::OptionsList& o = *impl_->app->Options();
   o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
   // A warm start is already near the central path: start with a small barrier.
-  o.SetNumericValue("mu_init", warm ? 1e-4 : 0.1);
+  // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
+  // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
+  // iterations than 1e-4, the same results.
+  o.SetNumericValue("mu_init", warm ? 1e-6 : 0.1);
 
   const auto t0 = Clock::now();
   nlp.deadline = std::isfinite(budget_s)
