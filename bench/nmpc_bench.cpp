@@ -27,7 +27,8 @@
 // then two controllers solving at once in two threads (threads2-*, N = 20, 3
 // obstacles), then the cost of the lag model: ps-obst on the lagged plant (2 mm
 // noise) with dead time and acceleration limits, kinematic vs actuated model
-// (and their ratio).
+// (and their ratio), then the control-API test's goal set mid-run (midrun-goal,
+// perfect plant, and midrun-goal-noise).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <cmath>
