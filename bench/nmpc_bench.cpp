@@ -2,7 +2,17 @@
 // simulated plant, one JSON line per case.
 //
 //   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
-//              [--lockstep]
+//              [--lockstep] [--ipopt NAME=VALUE]... [--terminal-factor F] [--trace] [--profile]
+//
+// --ipopt adds an Ipopt option to every case's solver.ipopt (a value that parses
+// as an integer is an int, as a number a double, else a string); --terminal-factor
+// sets stabilizer.factor; --trace prints one line per tick (iterations, status);
+// --profile one line per case: mean ms per tick in our callbacks, the linear
+// solver (Ipopt's timing; null for MUMPS, whose numeric factorization Ipopt
+// 3.11 does not time) and the rest, Ipopt itself.
+// iters_mean / iters_total count the solved ticks as iters_median does (the
+// first, cold tick and holding ticks left out); err_mm / err_rad: the final
+// point error of point tasks; rms_xy_m / rms_theta: the second lap's tracking RMS (as tests/test_scenarios.cpp).
 //
 // Every case runs with each linear solver asked for (default both: MUMPS, then
 // nmpcd's LDL'), one line each with a "linear_solver" key, and with both a
@@ -20,13 +30,15 @@
 // then two controllers solving at once in two threads (threads2-*, N = 20, 3
 // obstacles), then the cost of the lag model: ps-obst on the lagged plant (2 mm
 // noise) with dead time and acceleration limits, kinematic vs actuated model
-// (and their ratio).
+// (and their ratio), then the control-API test's goal set mid-run (midrun-goal,
+// perfect plant, and midrun-goal-noise).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <random>
 #include <string>
@@ -44,17 +56,41 @@ using namespace nmpc;
 
 namespace {
 
-std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it)
+std::string g_only;  // run only the cases whose name contains this (a trailing '$': ends with it; '|' separates alternatives)
 
-bool selected(const std::string& name) {
-  if (!g_only.empty() && g_only.back() == '$') {
-    const std::string tail = g_only.substr(0, g_only.size() - 1);
+bool selected_one(const std::string& name, const std::string& only) {
+  if (!only.empty() && only.back() == '$') {
+    const std::string tail = only.substr(0, only.size() - 1);
     return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
   }
-  return name.find(g_only) != std::string::npos;
+  return name.find(only) != std::string::npos;
+}
+
+// --only A|B|C: any of the alternatives.
+bool selected(const std::string& name) {
+  std::size_t from = 0;
+  for (;;) {
+    const std::size_t bar = g_only.find('|', from);
+    if (selected_one(name, g_only.substr(from, bar == std::string::npos ? std::string::npos : bar - from))) return true;
+    if (bar == std::string::npos) return false;
+    from = bar + 1;
+  }
 }
 std::vector<std::string> g_solvers = {"mumps", "nmpc"};
 bool g_lockstep = false;  // no budgets: the same work on any machine (for callgrind)
+std::vector<std::pair<std::string, config::OptionValue>> g_ipopt;  // --ipopt, appended to every case's
+double g_terminal_factor = -1;                                       // --terminal-factor (< 0: the case's)
+bool g_trace = false;
+bool g_profile = false;  // --profile: a line per case splitting the tick into callbacks, linear solver, Ipopt
+
+config::OptionValue parse_option_value(const std::string& v) {
+  char* end = nullptr;
+  const long i = std::strtol(v.c_str(), &end, 10);
+  if (!v.empty() && *end == '\0') return static_cast<int>(i);
+  const double d = std::strtod(v.c_str(), &end);
+  if (!v.empty() && *end == '\0') return d;
+  return v;
+}
 
 // nmpc's factorization counters over one run (kkt::stats() deltas; zero for MUMPS).
 struct KktCounts {
@@ -80,15 +116,34 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
   const sim::TimingScore t = sim::score_timing(log);
   const KktCounts k1 = KktCounts::now();
   const double ticks = std::max<double>(1.0, static_cast<double>(log.ticks.size()));
+  // Mean and total iterations over the ticks score_timing counts (first, cold tick and holding ticks left out).
+  long iters_total = 0;
+  int solved = 0;
+  for (std::size_t i = 1; i < log.ticks.size(); ++i) {
+    if (log.ticks[i].result.status == TickStatus::Holding) continue;
+    iters_total += log.ticks[i].result.solve.iterations;
+    ++solved;
+  }
+  char err[64] = "";
+  if (c.task.type == config::TaskConfig::Type::Point) {
+    const sim::PointScore e = sim::score_point(log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
+    std::snprintf(err, sizeof err, ", \"err_mm\": %.3f, \"err_rad\": %.4f", 1e3 * std::hypot(e.err_x, e.err_y),
+                  e.err_theta);
+  } else {
+    const sim::TrackScore r = sim::score_tracking(log, *make_reference(c.task), 2.0 * kPi / std::fabs(c.task.w0_radps));
+    std::snprintf(err, sizeof err, ", \"rms_xy_m\": %.2e, \"rms_theta\": %.2e", std::hypot(r.rms_x, r.rms_y), r.rms_theta);
+  }
   // Ipopt 3.11 does not time MUMPS's numeric factorization: no share for it.
   char ls_share[16] = "null";
   if (c.linear_solver != "mumps") std::snprintf(ls_share, sizeof ls_share, "%.3f", t.linear_solver_share);
   std::printf(
       "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
       "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
-      "\"iters_max\": %d, \"callback_share\": %.3f, \"linear_solver_share\": %s, \"fallbacks\": %d}\n",
+      "\"iters_mean\": %.2f, \"iters_max\": %d, \"iters_total\": %ld, \"callback_share\": %.3f, "
+      "\"linear_solver_share\": %s, \"fallbacks\": %d%s}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
-      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, t.iters_max, t.callback_share, ls_share, t.fallbacks);
+      t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, solved ? static_cast<double>(iters_total) / solved : 0.0,
+      t.iters_max, iters_total, t.callback_share, ls_share, t.fallbacks, err);
   if (c.linear_solver == "nmpc") {  // per tick over the run; nnz(L) per factorization and at the last analysis
     const double fact = std::max<double>(1.0, double(k1.v[0] - g_kkt0.v[0]));
     std::printf("{\"case\": \"%s\", \"kkt\": {\"lnz_mean\": %.0f, \"lnz_last\": %lld, "
@@ -101,11 +156,39 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
                 (k1.v[3] - g_kkt0.v[3]) / ticks * 1e-6, static_cast<long long>(k1.v[4] - g_kkt0.v[4]),
                 (k1.v[6] - g_kkt0.v[6]) / ticks);
   }
+  if (g_profile) {  // where a tick's time goes, mean ms per solved tick (first, cold tick left out)
+    double total = 0, callbacks = 0, linear = 0;
+    for (std::size_t i = 1; i < log.ticks.size(); ++i) {
+      const SolveReport& r = log.ticks[i].result.solve;
+      if (log.ticks[i].result.status == TickStatus::Holding) continue;
+      total += r.time_s;
+      callbacks += r.callback_time_s;
+      linear += r.linear_solver_time_s;
+    }
+    const double n = std::max(1, solved), ms = 1e3 / n;
+    char lin[16] = "null";
+    if (c.linear_solver != "mumps") std::snprintf(lin, sizeof lin, "%.3f", linear * ms);
+    // MUMPS: Ipopt 3.11 leaves its numeric factorization untimed, so it is in "ipopt_ms".
+    std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"profile_ms_per_tick\": {\"solve\": %.3f, "
+                "\"callbacks\": %.3f, \"linear_solver\": %s, \"ipopt\": %.3f}}\n",
+                name.c_str(), c.linear_solver.c_str(), total * ms, callbacks * ms,
+                lin,
+                (total - callbacks - (c.linear_solver == "mumps" ? 0.0 : linear)) * ms);
+  }
+  if (g_trace)
+    for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+      const TickResult& k = log.ticks[i].result;
+      std::printf("  tick %zu t=%.2f iters=%d status=%s solve=%s err=(%.4f %.4f %.4f) slack=%.2e\n", i, k.t_s,
+                  k.solve.iterations, to_string(k.status), to_string(k.solve.status), k.error[0], k.error[1],
+                  k.error[2], k.plan_slack);
+    }
   std::fflush(stdout);
 }
 
 sim::RunLog run_one(config::Config c, double duration_s) {
   c.robot.clock = g_lockstep ? "lockstep" : "realtime";  // the scenario files are lockstep: measure with the budgets
+  c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
+  if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
@@ -140,6 +223,16 @@ int main(int argc, char** argv) {
       g_only = argv[++i];
     } else if (!std::strcmp(argv[i], "--lockstep")) {
       g_lockstep = true;
+    } else if (!std::strcmp(argv[i], "--ipopt") && i + 1 < argc && std::strchr(argv[i + 1], '=')) {
+      const std::string kv = argv[++i];
+      const std::size_t eq = kv.find('=');
+      g_ipopt.emplace_back(kv.substr(0, eq), parse_option_value(kv.substr(eq + 1)));
+    } else if (!std::strcmp(argv[i], "--terminal-factor") && i + 1 < argc) {
+      g_terminal_factor = std::strtod(argv[++i], nullptr);
+    } else if (!std::strcmp(argv[i], "--trace")) {
+      g_trace = true;
+    } else if (!std::strcmp(argv[i], "--profile")) {
+      g_profile = true;
     } else if (!std::strcmp(argv[i], "--scenarios") && i + 1 < argc) {
       dir = argv[++i];
     } else if (!std::strcmp(argv[i], "--linear-solver") && i + 1 < argc &&
@@ -150,7 +243,8 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
-                   "[--linear-solver mumps|nmpc|both] [--lockstep]\n");
+                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--ipopt NAME=VALUE]... "
+                   "[--terminal-factor F] [--trace] [--profile]\n");
       return 2;
     }
   }
@@ -216,6 +310,35 @@ int main(int argc, char** argv) {
         t1.join();
         report("threads2-N20-obs3-a", c, logs[0]);
         report("threads2-N20-obs3-b", c, logs[1]);
+      }
+    }
+    // The control-API test's new goal mid-run (tests/integration/test_e2e.cpp,
+    // "a goal set mid-run is reached"): ps-mocap from (1.1508, 1.5571, 0.0195)
+    // for 60 ticks, then the goal (2, 0, 1) for 480, perfect plant; and the
+    // same with the sweep's pose noise. err_mm is the final distance to (2, 0).
+    for (const double noise : {0.0, 0.002}) {
+      const std::string name = noise > 0 ? "midrun-goal-noise" : "midrun-goal";
+      if (!selected(name)) continue;
+      config::Config c = config::load_file(dir + "/ps-mocap.json");
+      c.sim.noise_xy_m = noise;
+      c.sim.noise_theta_rad = noise;
+      c.sim.start = {1.1508, 1.5571, 0.0195};
+      for (const std::string& ls : g_solvers) {
+        c.linear_solver = ls;
+        c.robot.clock = g_lockstep ? "lockstep" : "realtime";
+        c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
+        if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
+        auto mpc = make_controller(c);
+        sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+        sim::RunLog first = sim::run_closed_loop(*mpc, plant, 60 * c.dt_s);
+        config::TaskConfig goal = c.task;
+        goal.goal = {2.0, 0.0, 1.0};
+        mpc->set_reference(make_reference(goal));
+        sim::RunLog log = sim::run_closed_loop(*mpc, plant, 480 * c.dt_s);
+        config::Config scored = c;
+        scored.task = goal;
+        report(name, scored, log);
+        c.ipopt.resize(c.ipopt.size() - g_ipopt.size());
       }
     }
     double median[2] = {0, 0};
