@@ -162,6 +162,12 @@ void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
   if (!s_.prune_obstacles) assign_slots(nullptr);
 }
 
+void MpcController::set_world(WorldPtr world) {
+  if (!world) throw std::invalid_argument("MpcController: no world");
+  set_obstacles(world->obstacles);
+  world_generation_ = world->generation;
+}
+
 void MpcController::fill_references(double tau, double theta) {
   auto& refs = ocp_->refs();
   const double dt = s_.ocp.dt_s;
@@ -375,6 +381,7 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
 
 TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r = step(in, max_budget_s);
+  r.world_generation = world_generation_;
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
   describe_tick(*reference_, r.task_time_s, in.pose, obstacles_, r);
   return r;

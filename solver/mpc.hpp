@@ -108,6 +108,7 @@ struct TickResult {
   bool estimator_reset = false;               // the measurement jumped: the EKF restarted from it
   const char* brake_reason = "";  // why a Failed tick brakes
   double plan_slack = 0.0;        // largest obstacle-row slack of the applied plan (m^2; > 0: it enters a margin)
+  long world_generation = 0;      // the obstacle set (World::generation) this tick was solved against
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -125,6 +126,10 @@ class MpcController {
   // New obstacle set (the same count: the same obstacles moved). Never
   // rebuilds the problem by itself: obstacles take slots at the next tick.
   void set_obstacles(std::vector<Obstacle> obstacles);
+  // The same, as a published World: its generation is reported by every later
+  // tick (TickResult::world_generation).
+  void set_world(WorldPtr world);
+  long world_generation() const { return world_generation_; }
   // Times the Ipopt problem was built (the first included): a growth of the
   // obstacle slots beyond capacity.
   long builds() const { return builds_; }
@@ -222,6 +227,7 @@ class MpcController {
   std::vector<int> slot_of_;
   std::vector<char> reachable_;  // assign_slots()'s workspace
   long builds_ = 0;
+  long world_generation_ = 0;
 };
 
 }  // namespace nmpc

@@ -29,12 +29,9 @@
 
 #include "solver/model.hpp"
 #include "solver/reference.hpp"
+#include "solver/world.hpp"
 
 namespace nmpc {
-
-struct Obstacle {
-  double x = 0, y = 0, r = 0;  // centre (m) and r_o (m): obstacle + robot + safety margin
-};
 
 // What makes point stabilization converge despite Brockett's obstruction
 // (see README, "Stabilizing ingredient").
