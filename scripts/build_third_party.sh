@@ -4,22 +4,23 @@
 # by sed (nothing patched is committed). Output is cached per tarball hash.
 #   scripts/build_third_party.sh        prints the cache dir (ARIA root = <dir>/AriaCoda,
 #                                       simulator = <dir>/AMRISim/AMRISim)
-# Environment: NMPC_THIRD_PARTY (tarball folder; default <repo>/../shared/third_party,
-# then /work/shared/third_party), NMPC_THIRD_PARTY_CACHE (default
-# ${XDG_CACHE_HOME:-$HOME/.cache}/nmpcd-third-party).
+# Environment: NMPC_THIRD_PARTY (required: the folder with AriaCoda-<commit>.tar.gz and
+# AMRISim-<commit>.tar.gz, `git archive --prefix=AriaCoda/` / `--prefix=AMRISim/` of the
+# upstream repositories; the README's "AriaCoda and AMRISim" says which commits),
+# NMPC_THIRD_PARTY_CACHE (default ${XDG_CACHE_HOME:-$HOME/.cache}/nmpcd-third-party).
 set -euo pipefail
-repo="$(cd "$(dirname "$0")/.." && pwd)"
 
 tp="${NMPC_THIRD_PARTY:-}"
 if [ -z "$tp" ]; then
-  for d in "$repo/../shared/third_party" /work/shared/third_party; do
-    [ -d "$d" ] && { tp="$d"; break; }
-  done
+  echo "build_third_party: NMPC_THIRD_PARTY is not set: set it to the folder holding" \
+       "AriaCoda-*.tar.gz and AMRISim-*.tar.gz (see the README, \"AriaCoda and AMRISim\")" >&2
+  exit 2
 fi
 aria_tgz=$(ls "$tp"/AriaCoda-*.tar.gz 2>/dev/null | head -1 || true)
 sim_tgz=$(ls "$tp"/AMRISim-*.tar.gz 2>/dev/null | head -1 || true)
 if [ -z "$aria_tgz" ] || [ -z "$sim_tgz" ]; then
-  echo "build_third_party: no AriaCoda-*.tar.gz / AMRISim-*.tar.gz in '${tp:-<none>}' (set NMPC_THIRD_PARTY)" >&2
+  echo "build_third_party: NMPC_THIRD_PARTY='$tp' has no AriaCoda-*.tar.gz / AMRISim-*.tar.gz" \
+       "(see the README, \"AriaCoda and AMRISim\")" >&2
   exit 2
 fi
 

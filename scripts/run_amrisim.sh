@@ -2,7 +2,7 @@
 # Runs thesis scenarios on AMRISim (MobileSim's successor, a real ARIA robot simulator) in real
 # time: AMRISim headless on a virtual display, nmpc-aria-bridge (ARIA client of the simulator,
 # protocol-v1 server) and nmpcd; then scores each run on the simulator's true pose and on the
-# odometry the controller saw, as ../shared/SCENARIOS.md defines, and plots both.
+# odometry the controller saw, as docs/scenarios.md defines, and plots both.
 #
 #   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]
 #
@@ -71,7 +71,7 @@ if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
 if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
 json.dump(c, open(dst, "w"), indent=2)
-t = c["task"]  # SCENARIOS.md: point 120 s, tracking two laps
+t = c["task"]  # docs/scenarios.md: point 120 s, tracking two laps
 print(120.0 if t["type"] == "point" else 2 * 2 * math.pi / abs(t.get("w0", 0.15)))
 PY
 )

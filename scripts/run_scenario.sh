@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs thesis scenarios end to end: the fake robot and nmpcd as two processes
 # talking protocol v1 over TCP on loopback; then scores each run exactly as
-# ../shared/SCENARIOS.md defines and plots it.
+# docs/scenarios.md defines and plots it.
 #
 #   scripts/run_scenario.sh ID|all [--realtime] [--plant perfect|mobilesim|lagged] [--lag-model] [--kinematic] [--ekf] [--hold]
 #

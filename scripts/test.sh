@@ -5,7 +5,7 @@
 #   3. a one-hour (robot time) soak of the real nmpcd, 20 000 ticks (bench/nmpc_soak.cpp)
 #   4. every test on the Release build (build/)
 #   5. nmpcd on AMRISim through nmpc-aria-bridge: builds AriaCoda + AMRISim from the
-#      tarballs in ../shared/third_party (cached), runs tt-map and ps-obst in real time
+#      tarballs in $NMPC_THIRD_PARTY (cached), runs tt-map and ps-obst in real time
 #      and asserts their scores on the simulator's true pose (scripts/amrisim_test.sh)
 #   scripts/test.sh [--quick]     --quick: step 4 only
 set -euo pipefail

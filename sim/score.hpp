@@ -1,4 +1,4 @@
-// The scores of ../shared/SCENARIOS.md ("How we score a run"), in one place, for
+// The scores of docs/scenarios.md ("How a run is scored"), in one place, for
 // every run: the lockstep closed loop of the tests and benchmarks, and the files
 // a run over TCP leaves behind (a bridge's true path, nmpcd's telemetry).
 #pragma once
@@ -55,7 +55,7 @@ TrackScore score_tracking(const std::vector<PathSample>& path, const Reference& 
 // Compute times over the ticks after the first skip_first (the cold start) that solved.
 TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first = 1);
 
-// A whole run, scored as SCENARIOS.md says for its task.
+// A whole run, scored as docs/scenarios.md says for its task.
 struct RunScore {
   std::string kind;  // "point" or "tracking"
   std::string plant;

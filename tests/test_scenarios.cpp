@@ -1,5 +1,5 @@
-// The eight thesis experiments (../shared/SCENARIOS.md) closed-loop on a
-// perfect plant integrated every millisecond, scored as SCENARIOS.md defines.
+// The eight thesis experiments (docs/scenarios.md) closed-loop on a
+// perfect plant integrated every millisecond, scored as docs/scenarios.md defines.
 #include <catch2/catch.hpp>
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-// The one scorer (sim/score.hpp): SCENARIOS.md's definitions on paths whose
+// The one scorer (sim/score.hpp): docs/scenarios.md's definitions on paths whose
 // scores are known by construction, and its errors on bad run files.
 #include <catch2/catch.hpp>
 
