@@ -8,6 +8,13 @@ target_link_libraries(nmpc-soak PRIVATE nmpc_sim nmpc_protocol nlohmann_json::nl
 target_include_directories(nmpc-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc-soak PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(nmpc-soak nmpcd)
+# --help prints the usage and a mistyped flag is refused: neither may start a 24 h soak
+# (the timeout fails the test if one does).
+add_test(NAME soak.help COMMAND nmpc-soak --help)
+set_tests_properties(soak.help PROPERTIES PASS_REGULAR_EXPRESSION "usage: nmpc-soak" TIMEOUT 10)
+add_test(NAME soak.bad_argument COMMAND nmpc-soak --tick 5)
+set_tests_properties(soak.bad_argument PROPERTIES
+  PASS_REGULAR_EXPRESSION "unknown or incomplete argument '--tick'" TIMEOUT 10)
 
 # Latency: STATUS-to-reply of the real nmpcd against a wall-clock bridge, with and without a CPU hog.
 add_executable(nmpc-latency nmpc_latency.cpp ${PROJECT_SOURCE_DIR}/tests/integration/harness.cpp)

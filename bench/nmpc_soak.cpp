@@ -5,12 +5,13 @@
 // after warm-up and at the end. Exits 1 on a missed tick (no reply, or one
 // more than 100 ms past the reply deadline) or memory growth.
 //
-//   nmpc-soak [--ticks N] [--scenario ID]    (default 432000 ticks of tt-mocap = 24 h)
+//   nmpc-soak [--ticks N] [--scenario ID] [--help]    (default 432000 ticks of tt-mocap = 24 h)
 #include <signal.h>
 
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -33,12 +34,39 @@ long rss_kb(int pid) {
 }
 }  // namespace
 
+namespace {
+const char* const kUsage =
+    "usage: nmpc-soak [--ticks N] [--scenario ID]\n"
+    "  Drives the real nmpcd (build/nmpcd, realtime clock) as its robot bridge, with\n"
+    "  2 mm / 2 mrad pose noise and a new task every 3 minutes of robot time; prints one\n"
+    "  JSON line and exits 1 on a missed tick or resident-memory growth.\n"
+    "  --ticks N       ticks to run (default 432000: 24 h of robot time at dt = 0.2 s)\n"
+    "  --scenario ID   config/scenarios/ID.json (default tt-mocap)\n"
+    "  --help          this text\n";
+}  // namespace
+
 int main(int argc, char** argv) {
   long ticks = 432000;
   std::string scenario = "tt-mocap";
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (!std::strcmp(argv[i], "--ticks")) ticks = std::atol(argv[i + 1]);
-    else if (!std::strcmp(argv[i], "--scenario")) scenario = argv[i + 1];
+  // Every argument is checked: a mistyped flag must not silently start a 24 h soak.
+  for (int i = 1; i < argc; ++i) {
+    const bool has_value = i + 1 < argc;
+    if (!std::strcmp(argv[i], "--help") || !std::strcmp(argv[i], "-h")) {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else if (!std::strcmp(argv[i], "--ticks") && has_value) {
+      char* end = nullptr;
+      ticks = std::strtol(argv[++i], &end, 10);
+      if (*end != '\0' || ticks < 1) {
+        std::fprintf(stderr, "nmpc-soak: --ticks: '%s' is not a positive integer\n%s", argv[i], kUsage);
+        return 2;
+      }
+    } else if (!std::strcmp(argv[i], "--scenario") && has_value) {
+      scenario = argv[++i];
+    } else {
+      std::fprintf(stderr, "nmpc-soak: unknown or incomplete argument '%s'\n%s", argv[i], kUsage);
+      return 2;
+    }
   }
   it::TempDir dir;
   const int rport = it::free_port(), cport = it::free_port();

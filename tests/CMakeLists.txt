@@ -62,6 +62,13 @@ add_test(NAME structure.no_daemon_sim_includes
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 add_test(NAME structure.nmpcd_links_no_sim
          COMMAND sh -c "nm -C '$<TARGET_FILE:nmpcd>' | grep -c 'nmpc::sim::' | grep -qx 0")
+# The repository stands alone: its documentation links resolve, and nothing names a path
+# outside it (CI's tarball folder in .ci/run apart; the patterns are written so as not to match
+# themselves).
+add_test(NAME structure.docs_links COMMAND python3 scripts/check_links.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+add_test(NAME structure.no_outside_paths
+         COMMAND sh -c "! grep -rnI -e '/wor[k]/' -e '[.][.]/share[d]' --exclude-dir='build*' --exclude-dir=runs --exclude-dir=.git --exclude=.git . | grep -v '^./.ci/run:.*NMPC_THIRD_PARTY='"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 
 # The robot bridge's protocol side against a scripted nmpcd over TCP (no ARIA needed).
 add_executable(nmpc_bridge_tests test_bridge_link.cpp integration/harness.cpp)
