@@ -85,6 +85,12 @@ target_link_libraries(nmpc-fake-robot PRIVATE nmpc_sim nmpc_protocol Boost::boos
 add_executable(nmpc-score sim/score_main.cpp)
 target_link_libraries(nmpc-score PRIVATE nmpc_sim)
 
+# nmpc-identify: the drive's dead time, lags and acceleration limits from a log.
+add_library(nmpc_identify sim/identify.cpp)
+target_include_directories(nmpc_identify PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+add_executable(nmpc-identify sim/identify_main.cpp)
+target_link_libraries(nmpc-identify PRIVATE nmpc_identify)
+
 # bridge: the protocol side of a robot bridge (TCP server, STATUS out, CMD/SKIP/STOP in), no ARIA.
 add_library(nmpc_bridge bridge/link.cpp)
 target_link_libraries(nmpc_bridge PUBLIC nmpc_protocol spdlog::spdlog Boost::boost Threads::Threads)

@@ -39,6 +39,12 @@ if(NMPC_SANITIZE)
 endif()
 catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: ")
 
+# nmpc-identify on logs of the simulated drive, written by nmpcd's telemetry writer.
+add_executable(nmpc_identify_tests test_identify.cpp)
+target_link_libraries(nmpc_identify_tests PRIVATE nmpc_test_main nmpc_identify nmpc_sim nmpc_daemon)
+target_compile_definitions(nmpc_identify_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+catch_discover_tests(nmpc_identify_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "identify: ")
+
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp
   integration/test_realtime.cpp integration/test_ops.cpp integration/harness.cpp)

@@ -1,0 +1,258 @@
+// nmpc-identify on logs of the project's own simulated drive (sim/plant.hpp)
+// with known dead time, lags and acceleration limits: the real controller
+// tracks the shipped excitation task (config/identify-excitation.json) in
+// lockstep, and nmpcd's own telemetry writer logs every tick. The estimates
+// must come back within 15 % of the plant's values; logs without excitation
+// and bad files must be refused, naming what is missing.
+//
+// Each case prints one markdown row (true vs identified) for docs/identify.md:
+//   build/tests/nmpc_identify_tests "[table]"
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <random>
+#include <string>
+
+#include <unistd.h>
+
+#include "app/setup.hpp"
+#include "config/config.hpp"
+#include "daemon/telemetry.hpp"
+#include "sim/closed_loop.hpp"
+#include "sim/identify.hpp"
+#include "sim/sim_setup.hpp"
+
+using namespace nmpc;
+
+namespace {
+
+std::string temp_path(const std::string& name) {
+  const char* dir = std::getenv("TMPDIR");
+  return std::string(dir && *dir ? dir : "/tmp") + "/nmpc_identify_" + name + "_" + std::to_string(::getpid()) + ".csv";
+}
+
+config::Config excitation() {
+  config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/identify-excitation.json");
+  c.robot.clock = "lockstep";  // the same result on any machine: no wall-clock budget
+  c.telemetry_csv.clear();
+  return c;
+}
+
+struct Drive {
+  std::string name;
+  sim::PlantSettings plant;
+  double encoder_sigma[2] = {0.0, 0.0};  // noise added to the logged v, omega
+};
+
+// Runs the task on the plant and logs it as nmpcd does; returns the file.
+std::string record(const config::Config& c, const Drive& d, const std::string& name) {
+  const std::string path = temp_path(name);
+  std::remove(path.c_str());
+  auto mpc = make_controller(c);
+  sim::Plant plant(d.plant, c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  // The trajectory's length and 2 s more (the stop at its end); a point task 60 s.
+  const double duration =
+      c.task.type == config::TaskConfig::Type::Trajectory ? read_trajectory_csv(c.task.file).back().t + 2.0 : 60.0;
+  const sim::RunLog log = sim::run_closed_loop(*mpc, plant, duration);
+  REQUIRE(log.commands_in_bounds);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  {
+    Telemetry t(path, 0.0);
+    for (const sim::TickRow& r : log.ticks) {
+      const sim::PlantState& m = r.measured;
+      const double measured[6] = {m.t, m.x, m.y, m.theta, m.v + d.encoder_sigma[0] * n01(rng),
+                                  m.omega + d.encoder_sigma[1] * n01(rng)};
+      t.row(measured, r.result, "cmd");
+    }
+  }  // the destructor writes what is queued
+  return path;
+}
+
+struct Truth {
+  double d, tau_v, tau_w, a_v, a_w;
+};
+
+void table_row(const std::string& name, const Truth& t, const identify::Result& r) {
+  static bool header = false;
+  if (!header)
+    std::printf("| drive | dead time s | tau_v s | tau_omega s | accel v m/s² | accel omega rad/s² | rms v / omega |\n"
+                "|---|---|---|---|---|---|---|\n");
+  header = true;
+  auto cell = [](double truth, const identify::Estimate& e) {
+    char b[96];
+    std::snprintf(b, sizeof b, "%.3g / %.3g ± %.2g", truth, e.value, 2.0 * e.se);
+    return std::string(b);
+  };
+  std::printf("| %s | %s | %s | %s | %s | %s | %.3g / %.3g |\n", name.c_str(), cell(t.d, r.dead_time_s).c_str(),
+              cell(t.tau_v, r.tau_v_s).c_str(), cell(t.tau_w, r.tau_omega_s).c_str(),
+              cell(t.a_v, r.accel_v_mps2).c_str(), cell(t.a_w, r.accel_omega_radps2).c_str(), r.rms_v, r.rms_omega);
+  std::fflush(stdout);
+}
+
+// Within 15 % of the truth; a time constant of 0 must come back below
+// Options::min_tau_s (reported as none: the kinematic model).
+void check(const Truth& t, const identify::Result& r) {
+  auto near = [](double truth, double got) {
+    INFO("true " << truth << ", identified " << got);
+    CHECK(std::fabs(got - truth) <= 0.15 * truth);
+  };
+  near(t.d, r.dead_time_s.value);
+  near(t.a_v, r.accel_v_mps2.value);
+  near(t.a_w, r.accel_omega_radps2.value);
+  for (auto [truth, e] : {std::pair{t.tau_v, r.tau_v_s}, std::pair{t.tau_w, r.tau_omega_s}}) {
+    if (truth > 0.0) {
+      near(truth, e.value);
+    } else {
+      INFO("no lag, identified " << e.value);
+      CHECK(e.value < identify::Options{}.min_tau_s);
+    }
+  }
+  // The confidence is a number, and the estimate lies inside its interval.
+  for (const identify::Estimate* e : {&r.dead_time_s, &r.tau_v_s, &r.tau_omega_s, &r.accel_v_mps2, &r.accel_omega_radps2}) {
+    CHECK(std::isfinite(e->se));
+    CHECK(e->lo() <= e->value);
+    CHECK(e->value <= e->hi());
+  }
+}
+
+identify::Result identify_case(const Drive& d, const std::string& file_name) {
+  const std::string path = record(excitation(), d, file_name);
+  const identify::Log log = identify::read_log(path);
+  CHECK(log.format == "telemetry");
+  CHECK(log.runs.size() == 1);
+  const identify::Result r = identify::identify(log);
+  std::remove(path.c_str());
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits", "[identify][table]") {
+  SECTION("lagged profile, no noise") {
+    Drive d{"lagged", sim::lagged_profile()};
+    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
+    const identify::Result r = identify_case(d, "lagged");
+    table_row("lagged (0 noise)", t, r);
+    check(t, r);
+  }
+  SECTION("lagged profile, pose noise 3 mm / 2 mrad and encoder noise 1 cm/s / 0.02 rad/s") {
+    Drive d{"lagged-noise", sim::lagged_profile(), {0.01, 0.02}};
+    d.plant.noise_xy_m = 0.003;
+    d.plant.noise_theta_rad = 0.002;
+    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
+    const identify::Result r = identify_case(d, "lagged_noise");
+    table_row("lagged + noise", t, r);
+    check(t, r);
+  }
+  SECTION("another drive: AMRISim's limits, 0.35 s dead time, tau 0.15 / 0.25 s, pose noise 5 mm / 5 mrad") {
+    Drive d{"other", sim::lagged_profile()};
+    d.plant.dead_time_s = 0.35;
+    d.plant.tau_v_s = 0.15;
+    d.plant.tau_omega_s = 0.25;
+    d.plant.accel_v_mps2 = 0.5;
+    d.plant.accel_omega_radps2 = 2.0;
+    d.plant.noise_xy_m = 0.005;
+    d.plant.noise_theta_rad = 0.005;
+    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
+    const identify::Result r = identify_case(d, "other");
+    table_row("0.35 s, 0.15/0.25 s, 0.5/2.0 + noise", t, r);
+    check(t, r);
+  }
+  SECTION("mobilesim profile: dead time and limits, no lag") {
+    Drive d{"mobilesim", sim::mobilesim_profile()};
+    d.plant.noise_xy_m = 0.003;
+    d.plant.noise_theta_rad = 0.002;
+    const Truth t{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
+    const identify::Result r = identify_case(d, "mobilesim");
+    table_row("mobilesim + noise", t, r);
+    check(t, r);
+    CHECK(identify::config_section(r).find("\"kinematic\"") != std::string::npos);
+  }
+}
+
+TEST_CASE("nmpc-identify refuses a log without excitation, naming what is missing", "[identify]") {
+  // Point stabilization at the start pose: the robot stands, the commands stay at 0.
+  config::Config c = excitation();
+  c.task = config::TaskConfig{};
+  c.task.type = config::TaskConfig::Type::Point;
+  c.task.goal = {0.0, 0.0, 0.0};
+  Drive d{"still", sim::lagged_profile()};
+  d.plant.noise_xy_m = 0.0;
+  d.plant.noise_theta_rad = 0.0;
+  const std::string path = record(c, d, "still");
+  const identify::Log log = identify::read_log(path);
+  std::remove(path.c_str());
+  try {
+    identify::identify(log);
+    FAIL("a log without excitation was accepted");
+  } catch (const identify::IdentifyError& e) {
+    const std::string what = e.what();
+    INFO(what);
+    CHECK(what.find("too little excitation") != std::string::npos);
+    CHECK(what.find("cmd_v") != std::string::npos);
+    CHECK(what.find("cmd_omega") != std::string::npos);
+    CHECK(what.find("identify-excitation.json") != std::string::npos);
+  }
+}
+
+TEST_CASE("nmpc-identify refuses steps too small to reach the acceleration limit", "[identify]") {
+  // Steps of 0.06 m/s and 0.12 rad/s every 2 s on a lagged drive: above the
+  // excitation threshold, but |u - v| never exceeds a tau (0.09 m/s, 0.35 rad/s),
+  // so the limit is never reached and cannot be told.
+  sim::PlantSettings p = sim::lagged_profile();
+  std::string text = std::string(Telemetry::kHeader);
+  sim::Plant plant(p, 0, 0, 0);
+  for (int k = 0; k < 240; ++k) {
+    const double t = 0.25 * k;
+    const int phase = (k / 8) % 2;
+    const double cv = 0.3 + 0.06 * phase, cw = 0.12 * phase;
+    char b[256];
+    const sim::PlantState& s = plant.truth();
+    std::snprintf(b, sizeof b, "%.6f,%g,%g,%g,%.6g,%.6g,0,0,0,0,0,0,0,0,%.6g,%.6g,cmd,ok,ok,5,1.0,-1,0\n", t, s.x, s.y,
+                  s.theta, s.v, s.omega, cv, cw);
+    text += b;
+    plant.command(cv, cw);
+    plant.advance(0.25);
+  }
+  const identify::Log log = identify::parse_log(text, "small-steps.csv");
+  REQUIRE_THROWS_WITH(identify::identify(log), Catch::Contains("limits.accel_v_mps2") &&
+                                                   Catch::Contains("acceleration limit"));
+}
+
+TEST_CASE("nmpc-identify reads the bridge's log and names bad input", "[identify]") {
+  SECTION("missing columns are named") {
+    REQUIRE_THROWS_WITH(identify::parse_log("t,x,y,theta,v,omega,sent\n", "a.csv"),
+                        Catch::Contains("a.csv:1") && Catch::Contains("missing column(s) cmd_v, cmd_omega"));
+    REQUIRE_THROWS_WITH(identify::parse_log("t,v,omega,cmd_v,cmd_omega\n", "b.csv"),
+                        Catch::Contains("sent (nmpcd) or answer (bridge)"));
+  }
+  SECTION("a bad cell is named by line and column") {
+    std::string text = "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+    for (int i = 0; i < 30; ++i) text += std::to_string(0.1 * i) + ",0,0,0,0,0,0,0,sip\n";
+    text += "3.0,0,0,0,fast,0,0,0,sip\n";
+    REQUIRE_THROWS_WITH(identify::parse_log(text, "c.csv"),
+                        Catch::Contains("c.csv:32") && Catch::Contains("column v: 'fast'"));
+  }
+  SECTION("too short, empty, absent") {
+    REQUIRE_THROWS_WITH(identify::parse_log("t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n0,0,0,0,0,0,0,0,sip\n", "d.csv"),
+                        Catch::Contains("1 data rows"));
+    REQUIRE_THROWS_WITH(identify::parse_log("", "e.csv"), Catch::Contains("empty file"));
+    REQUIRE_THROWS_WITH(identify::read_log("/nonexistent/f.csv"), Catch::Contains("cannot open"));
+  }
+  SECTION("the bridge's log: a command change between two SIPs is taken halfway; a restart starts a new run") {
+    std::string text = "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+    for (int i = 0; i < 30; ++i)
+      text += std::to_string(0.1 * i) + ",0,0,0,0,0," + (i >= 10 ? "0.3" : "0") + ",0,sip\n";
+    for (int i = 0; i < 30; ++i) text += std::to_string(0.1 * i) + ",0,0,0,0,0,0,0,sip\n";
+    const identify::Log log = identify::parse_log(text, "f.csv");
+    CHECK(log.format == "bridge");
+    REQUIRE(log.runs.size() == 2);
+    REQUIRE(log.runs[0].commands.size() == 2);
+    CHECK(log.runs[0].commands[1].t == Approx(0.95));
+    CHECK(log.runs[0].commands[1].v == Approx(0.3));
+    CHECK(log.period_s == Approx(0.1));
+  }
+}
