@@ -346,6 +346,10 @@ Result identify(const Log& log, const Options& o) {
   for (int c : {kV, kOmega}) scale[c] = std::max(sq[c] / total - std::pow(mean[c] / total, 2), 1e-8);
 
   const Full full = fit_all(data, o, scale);
+  if (full.d > o.max_dead_time_s - 0.025)
+    throw IdentifyError(log.file + ": the best dead time is at the search's bound (" + num(o.max_dead_time_s) +
+                        " s): the commands and the velocities measured do not line up (a dead time that long, or "
+                        "a log whose v, omega do not answer its cmd_v, cmd_omega)");
   Result res;
   res.min_tau_s = o.min_tau_s;
   res.samples = full.f[kV].n;
@@ -386,6 +390,7 @@ Result identify(const Log& log, const Options& o) {
 }
 
 std::string config_section(const Result& r) {
+  auto num = [](double v) { return identify::num(v, "%.4g"); };
   std::string s = "{\n";
   s += "  \"robot\": {\"dead_time_s\": " + num(r.dead_time_s.value) + "},\n";
   if (r.lag_v() || r.lag_omega())

@@ -40,10 +40,14 @@ endif()
 catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: ")
 
 # nmpc-identify on logs of the simulated drive, written by nmpcd's telemetry writer.
-add_executable(nmpc_identify_tests test_identify.cpp)
-target_link_libraries(nmpc_identify_tests PRIVATE nmpc_test_main nmpc_identify nmpc_sim nmpc_daemon)
-target_compile_definitions(nmpc_identify_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-catch_discover_tests(nmpc_identify_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "identify: ")
+# The last case runs the real nmpcd, fake robot and nmpc-identify binaries.
+add_executable(nmpc_identify_tests test_identify.cpp integration/harness.cpp)
+target_link_libraries(nmpc_identify_tests PRIVATE nmpc_test_main nmpc_identify nmpc_sim nmpc_daemon nlohmann_json::nlohmann_json)
+target_include_directories(nmpc_identify_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+target_compile_definitions(nmpc_identify_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                           NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(nmpc_identify_tests nmpcd nmpc-fake-robot nmpc-identify)
+catch_discover_tests(nmpc_identify_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "identify: " PROPERTIES RUN_SERIAL TRUE)
 
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp

@@ -5,6 +5,9 @@
 // must come back within 15 % of the plant's values; logs without excitation
 // and bad files must be refused, naming what is missing.
 //
+// The last case runs the real nmpcd and fake robot on loopback, and the
+// nmpc-identify binary on the telemetry file nmpcd wrote.
+//
 // Each case prints one markdown row (true vs identified) for docs/identify.md:
 //   build/tests/nmpc_identify_tests "[table]"
 #include <catch2/catch.hpp>
@@ -13,13 +16,20 @@
 #include <cstdio>
 #include <fstream>
 #include <random>
+#include <optional>
+#include <sstream>
 #include <string>
+#include <thread>
 
+#include <csignal>
 #include <unistd.h>
+
+#include <nlohmann/json.hpp>
 
 #include "app/setup.hpp"
 #include "config/config.hpp"
 #include "daemon/telemetry.hpp"
+#include "integration/harness.hpp"
 #include "sim/closed_loop.hpp"
 #include "sim/identify.hpp"
 #include "sim/sim_setup.hpp"
@@ -255,4 +265,68 @@ TEST_CASE("nmpc-identify reads the bridge's log and names bad input", "[identify
     CHECK(log.runs[0].commands[1].v == Approx(0.3));
     CHECK(log.period_s == Approx(0.1));
   }
+}
+
+TEST_CASE("End to end: nmpcd's own telemetry of the fake robot's lagged drive, identified by nmpc-identify",
+          "[identify][integration]") {
+  using namespace std::chrono_literals;
+  // The shipped excitation task, as a user would run it, with only the ports,
+  // the clock (lockstep: the same log on any machine), the telemetry file and
+  // the fake robot's drive replaced. The lagged profile's pose noise (5 mm /
+  // 5 mrad) is on.
+  it::TempDir dir;
+  const int rp = it::free_port(), cp = it::free_port();
+  nlohmann::json j = nlohmann::json::parse(std::ifstream(it::source_dir() + "/config/identify-excitation.json"));
+  j["robot"]["port"] = rp;
+  j["robot"]["clock"] = "lockstep";
+  j["control"]["port"] = cp;
+  j["task"]["file"] = it::source_dir() + "/config/identify-excitation.csv";
+  j["telemetry"]["csv"] = dir.path + "/telemetry.csv";
+  j["sim"] = {{"plant", "lagged"}, {"seed", 3}};
+  const std::string cfg = dir.path + "/config.json";
+  std::ofstream(cfg) << j.dump(2);
+  const double duration = read_trajectory_csv(it::source_dir() + "/config/identify-excitation.csv").back().t + 2.0;
+  it::Process robot({it::binary("nmpc-fake-robot"), "--config", cfg, "--duration", std::to_string(duration)},
+                    dir.path + "/robot.log");
+  std::this_thread::sleep_for(100ms);
+  it::Process nmpcd({it::binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  REQUIRE(robot.wait(300s) == std::optional<int>(0));
+  nmpcd.signal(SIGTERM);
+  REQUIRE(nmpcd.wait(10s) == std::optional<int>(0));  // the telemetry is written out at exit
+
+  it::Process identify({it::binary("nmpc-identify"), dir.path + "/telemetry.csv"}, dir.path + "/identify.log");
+  REQUIRE(identify.wait(120s) == std::optional<int>(0));
+  std::stringstream out;
+  out << std::ifstream(dir.path + "/identify.log").rdbuf();
+  INFO(out.str());
+  const std::string text = out.str();
+  const std::size_t brace = text.find("{\n");
+  REQUIRE(brace != std::string::npos);
+  const nlohmann::json keys = nlohmann::json::parse(text.substr(brace));
+  const sim::PlantSettings p = sim::lagged_profile();
+  auto near = [](double truth, double got) {
+    INFO("true " << truth << ", identified " << got);
+    CHECK(std::fabs(got - truth) <= 0.15 * truth);
+  };
+  near(p.dead_time_s, keys["robot"]["dead_time_s"].get<double>());
+  CHECK(keys["model"]["type"] == "actuated");
+  near(p.tau_v_s, keys["model"]["tau_v_s"].get<double>());
+  near(p.tau_omega_s, keys["model"]["tau_omega_s"].get<double>());
+  near(p.accel_v_mps2, keys["limits"]["accel_v_mps2"].get<double>());
+  near(p.accel_omega_radps2, keys["limits"]["accel_omega_radps2"].get<double>());
+  // What it prints is what nmpcd accepts: merged into the excitation config, it loads.
+  nlohmann::json merged = j;
+  merged.merge_patch(keys);
+  std::ofstream(dir.path + "/merged.json") << merged.dump(2);
+  CHECK_NOTHROW(config::load_file(dir.path + "/merged.json"));
+
+  // And a log without excitation: exit 1, the reason on stderr.
+  std::string still = Telemetry::kHeader;
+  for (int k = 0; k < 100; ++k) still += std::to_string(0.25 * k) + ",0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,cmd,ok,ok,3,1.0,-1,0\n";
+  std::ofstream(dir.path + "/still.csv") << still;
+  it::Process refused({it::binary("nmpc-identify"), dir.path + "/still.csv"}, dir.path + "/still.log");
+  CHECK(refused.wait(60s) == std::optional<int>(1));
+  std::stringstream err;
+  err << std::ifstream(dir.path + "/still.log").rdbuf();
+  CHECK_THAT(err.str(), Catch::Contains("too little excitation") && Catch::Contains("cmd_v"));
 }
