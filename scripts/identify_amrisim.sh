@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Records the excitation task (config/identify-excitation.json) on AMRISim's Seekur Jr. in real
+# time, as on a robot: AMRISim headless on a virtual display, nmpc-aria-bridge and nmpcd with
+# telemetry on; then identifies the drive from nmpcd's telemetry and from the bridge's log
+# (docs/identify.md). Steps as scripts/run_amrisim.sh.
+#
+#   scripts/identify_amrisim.sh        -> runs/identify-amrisim/{telemetry.csv,odom.csv,identify*.txt,...}
+#
+# Ports: NMPC_ROBOT_PORT (27282), NMPC_CONTROL_PORT (27383), NMPC_SIM_PORT (28111).
+{  # parsed whole before it runs
+set -euo pipefail
+cd "$(dirname "$0")/.."
+py=/usr/bin/python3
+rport=${NMPC_ROBOT_PORT:-27282}; cport=${NMPC_CONTROL_PORT:-27383}; sport=${NMPC_SIM_PORT:-28111}
+tp=$(bash scripts/build_third_party.sh)
+sim_dir="$tp/AMRISim"
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
+cmake --build build -j2 --target nmpcd nmpc-aria-bridge nmpc-identify > /dev/null
+
+out=runs/identify-amrisim; rm -rf "$out"; mkdir -p "$out"
+duration=$($py - config/identify-excitation.json "$out/config.json" "$rport" "$cport" <<'PY'
+import json, os, sys
+src, dst, rport, cport = sys.argv[1:5]
+c = json.load(open(src))
+c["robot"]["port"] = int(rport)  # only the ports and the files differ from the shipped task
+c["control"]["port"] = int(cport)
+c["task"]["file"] = os.path.abspath(os.path.join(os.path.dirname(src), c["task"]["file"]))
+c["telemetry"] = {"csv": "telemetry.csv"}
+json.dump(c, open(dst, "w"), indent=2)
+last = open(c["task"]["file"]).read().strip().splitlines()[-1]
+print(float(last.split(",")[0]) + 2.0)  # the task, and 2 s of stop
+PY
+)
+pids=(); xvfb=""
+cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done
+  [ -n "$xvfb" ] && kill -TERM "$xvfb" 2>/dev/null || true
+  pids=(); xvfb=""
+}
+trap cleanup EXIT
+listening() { ss -ltn "sport = :$1" | grep -q LISTEN; }
+wait_listen() {  # port seconds what
+  for _ in $(seq 1 $(( $2 * 10 ))); do listening "$1" && return 0; sleep 0.1; done
+  echo "$3 did not listen on port $1 within $2 s" >&2; return 1
+}
+echo "== excitation task on AMRISim (real time, ${duration%.*} s)"
+Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
+xvfb=$!
+for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
+[ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
+display=":$(head -1 "$out/display")"
+(cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
+    -r seekurjr:robot1 -p "$sport") > "$out/amrisim.log" 2>&1 &
+pids+=($!)
+wait_listen "$sport" 30 AMRISim
+# nmpcd sees the odometry, as on a robot; the bridge logs the odometry and the true pose.
+build/bridge/nmpc-aria-bridge --config "$out/config.json" --sim-start --sim-truth --duration "$duration" \
+    --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" --summary-json "$out/robot.json" \
+    -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport" > "$out/bridge.log" 2>&1 &
+bridge=$!; pids+=($bridge)
+wait_listen "$rport" 30 nmpc-aria-bridge
+build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
+nmpcd=$!; pids+=($nmpcd)
+status=0
+wait "$bridge" || status=$?
+kill -TERM "$nmpcd" 2>/dev/null || true
+wait "$nmpcd" 2>/dev/null || true
+cleanup
+[ "$status" -eq 0 ] || { echo "nmpc-aria-bridge failed ($status); see $out/*.log" >&2; exit 1; }
+echo "== nmpcd's telemetry"
+build/nmpc-identify "$out/telemetry.csv" | tee "$out/identify.txt"
+echo "== the bridge's log (odometry velocities, every SIP)"
+build/nmpc-identify "$out/odom.csv" | tee "$out/identify-bridge.txt"
+exit 0
+}
