@@ -183,6 +183,60 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
   }
 }
 
+TEST_CASE("nmpc-identify on the bridge's log: the drive's own dead time, from the commands in force at each SIP",
+          "[identify][table]") {
+  // As nmpc-aria-bridge logs it: a row every SIP (0.05 s here, a divisor of
+  // dt) with the measured velocities and the command in force; each CMD
+  // arrives 20 ms after its STATUS. The dead time found is the drive's alone
+  // (from the command's arrival), within half a SIP.
+  const config::Config c = excitation();
+  sim::PlantSettings p = sim::lagged_profile();
+  p.noise_xy_m = 0.003;
+  p.noise_theta_rad = 0.002;
+  auto mpc = make_controller(c);
+  sim::Plant plant(p, 0, 0, 0);
+  const double sip = 0.05, latency = 0.02;
+  const int per_tick = static_cast<int>(std::lround(c.dt_s / sip));
+  const int ticks = static_cast<int>(std::lround((read_trajectory_csv(c.task.file).back().t + 2.0) / c.dt_s));
+  std::string text = "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+  Command applied{0.0, 0.0};
+  auto row = [&](const sim::PlantState& s) {
+    char b[200];
+    std::snprintf(b, sizeof b, "%.4f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,sip\n", s.t, s.x, s.y, s.theta, s.v, s.omega,
+                  applied.v, applied.omega);
+    text += b;
+  };
+  for (int k = 0; k < ticks; ++k) {
+    const sim::PlantState m = plant.measured();
+    TickInput in;
+    in.t_s = m.t;
+    in.pose[kPoseX] = m.x;
+    in.pose[kPoseY] = m.y;
+    in.pose[kPoseTheta] = m.theta;
+    in.v = m.v;
+    in.omega = m.omega;
+    const TickResult r = mpc->tick(in);
+    row(plant.truth());  // this SIP's row: the CMD has not arrived yet
+    plant.advance(latency);
+    plant.command(r.command.v, r.command.omega);
+    applied = r.command;
+    plant.advance(sip - latency);
+    for (int i = 1; i < per_tick; ++i) {
+      row(plant.truth());
+      plant.advance(sip);
+    }
+  }
+  const identify::Log log = identify::parse_log(text, "bridge.csv");
+  REQUIRE(log.format == "bridge");
+  CHECK(log.period_s == Approx(sip));
+  const identify::Result r = identify::identify(log);
+  const Truth t{p.dead_time_s, p.tau_v_s, p.tau_omega_s, p.accel_v_mps2, p.accel_omega_radps2};
+  table_row("lagged + pose noise, bridge log (SIP 0.05 s)", t, r);
+  check(t, r);
+  CHECK(std::fabs(r.dead_time_s.value - p.dead_time_s) <= 0.5 * sip);
+  CHECK(identify::report(log, r).find("the drive's alone") != std::string::npos);
+}
+
 TEST_CASE("nmpc-identify refuses a log without excitation, naming what is missing", "[identify]") {
   // Point stabilization at the start pose: the robot stands, the commands stay at 0.
   config::Config c = excitation();
