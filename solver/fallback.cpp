@@ -37,7 +37,7 @@ void unicycle_arc(const double p[3], double v, double omega, double h, double ou
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
                                   const OcpSettings& limits, const Command* last, double lead_s,
-                                  FallbackModel m) {
+                                  FallbackModel m, double start_t_s) {
   FallbackDecision d;
   d.command = rate_limit(limits, {0.0, 0.0}, last);
   if (plan.empty()) {
@@ -51,8 +51,12 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
     return d;
   }
   constexpr int kSamples = 16;
-  // Distance to each centre at the start, to tell "outside" from "inside".
-  auto dist = [&](const double* p, const Obstacle& o) { return std::hypot(p[0] - o.x, p[1] - o.y); };
+  // Distance to each centre at time tau; at the start it tells "outside" from "inside".
+  const double t_start = std::isnan(start_t_s) ? t_s : start_t_s;
+  double tau = t_start;  // the time of the simulated state p
+  auto dist = [](const double* p, const Obstacle& o, double at) {
+    return std::hypot(p[0] - o.x_at(at), p[1] - o.y_at(at));
+  };
   // The simulated state: the pose (x, y, theta), then the model's further states.
   const int nx = m.model ? m.model->nx() : 3;
   double p[kMaxStates] = {pose[kPoseX], pose[kPoseY], pose[kPoseTheta]};
@@ -61,6 +65,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   // Drives u for h seconds from p; false if that comes too close.
   auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
+      const double tq = tau + h / kSamples;
       double q[kMaxStates];
       if (m.model) {
         const double uu[2] = {u.v, u.omega};
@@ -70,7 +75,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
       }
       for (const Obstacle& o : obstacles) {
         const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
-        const double d0 = dist(start, o), dq = dist(q, o);
+        const double d0 = dist(start, o, t_start), dq = dist(q, o, tq);
         const bool inside = d0 < r;
         if ((!inside && dq < r) || (inside && dq < d0 - 1e-9)) {
           d.reason = inside ? "plan goes deeper into an obstacle" : "plan hits an obstacle";
@@ -78,6 +83,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
         }
       }
       std::copy(q, q + nx, p);
+      tau = tq;
     }
     return true;
   };

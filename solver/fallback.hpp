@@ -4,7 +4,8 @@
 // The last accepted plan may be replayed only while it is at most
 // max_intervals intervals old, and only if the controls it would still replay,
 // re-simulated from the measured pose (exact unicycle arcs, 16 samples per
-// interval) against the obstacles as they are now, keep clear of every one of
+// interval) against the obstacles as they are now, each moving as predicted
+// (its centre at every sample's time), keep clear of every one of
 // them: never closer than r to an obstacle the robot is outside of, never
 // closer to the centre of one it is already inside. Otherwise the robot brakes:
 // zero velocity clipped to the bounds, reached as fast as the acceleration
@@ -14,6 +15,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <vector>
 
 #include "solver/ocp.hpp"
@@ -56,6 +58,13 @@ Command rate_limit(const OcpSettings& s, Command c, const Command* last);
 // `model`, when given: the robot is simulated with it from `state` (its state
 // at t_s: pose first, then e.g. the lagging velocities) instead of with exact
 // unicycle arcs of the commands (which a drive with lag does not follow).
+// `start_t_s`: the controller time of `pose` / `state`, where the simulation
+// starts (NaN, the default: t_s, the STATUS's time, as when the measured pose
+// is given and `last` drives it through the dead time `lead_s`; the controller
+// passes its predicted x0 and t_s + dead time). Each sample at start_t_s + s
+// is checked against every obstacle's centre predicted at that time
+// (Obstacle::x_at, y_at); "inside" is decided at the start, against the
+// centres at start_t_s.
 struct FallbackModel {
   const DiscreteModel* model = nullptr;
   const double* state = nullptr;
@@ -63,7 +72,8 @@ struct FallbackModel {
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,
                                   const OcpSettings& limits, const Command* last = nullptr, double lead_s = 0.0,
-                                  FallbackModel m = {});
+                                  FallbackModel m = {},
+                                  double start_t_s = std::numeric_limits<double>::quiet_NaN());
 
 // Pose after driving (v, omega) for h seconds from pose (exact arc).
 void unicycle_arc(const double pose[3], double v, double omega, double h, double out[3]);

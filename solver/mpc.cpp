@@ -45,14 +45,15 @@ MpcController::MpcController(const MpcSettings& settings,
   history_.reserve(history_cap_);
   if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
   if (s_.obstacle_capacity < 0) throw std::invalid_argument("MpcController: obstacle_capacity must be >= 0");
-  for (const Obstacle& o : obstacles)
-    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
-      throw std::invalid_argument("MpcController: obstacle needs finite centre and r >= 0");
-  obstacles_ = std::move(obstacles);
-  slot_of_.assign(obstacles_.size(), -1);
-  reachable_.assign(obstacles_.size(), 0);
-  build(std::max<int>(s_.obstacle_capacity, s_.prune_obstacles ? 0 : static_cast<int>(obstacles_.size())));
-  if (!s_.prune_obstacles) assign_slots(nullptr);
+  check_world(obstacles);
+  auto world = std::make_shared<World>();
+  world->obstacles = std::move(obstacles);
+  world_ = std::move(world);
+  const std::size_t n = world_->obstacles.size();
+  slot_of_.assign(n, -1);
+  reachable_.assign(n, 0);
+  build(std::max<int>(s_.obstacle_capacity, s_.prune_obstacles ? 0 : static_cast<int>(n)));
+  if (!s_.prune_obstacles) assign_slots(nullptr, 0.0);
 }
 
 // Builds the problem with `capacity` obstacle slots, all empty (the next
@@ -96,34 +97,40 @@ void MpcController::forget_slot(int j) {
   }
 }
 
-// Pruning: only the obstacles a node of the horizon can reach from x0 take a
-// slot (their distance minus the node radius within max|v| (N + 1) dt); an
-// obstacle keeps its slot while it stays reachable, so its multipliers shift
-// with it. More reachable obstacles than slots rebuild the problem with
-// twice the slots (or as many as needed). x0 null: every obstacle (no pruning).
-void MpcController::assign_slots(const double* x0) {
+// Pruning: only the obstacles a node of the horizon can reach from x0 (at
+// controller time t0) take a slot. Robot and obstacle close in on each other
+// at most at max|v| + |v_o|, so an obstacle whose centre at t0 is further than
+// its node radius plus (max|v| + |v_o|) (N + 1) dt from x0 cannot meet a node
+// of this horizon. An obstacle keeps its slot while it stays reachable, so its
+// multipliers shift with it. More reachable obstacles than slots rebuild the
+// problem with twice the slots (or as many as needed). x0 null: every
+// obstacle (no pruning).
+void MpcController::assign_slots(const double* x0, double t0) {
   const OcpLayout& L0 = ocp_->layout();
+  const std::vector<Obstacle>& obstacles = world_->obstacles;
   const double vmax = std::max(std::fabs(s_.ocp.u_min[0]), std::fabs(s_.ocp.u_max[0]));
-  const double reach = vmax * (L0.N + 1) * s_.ocp.dt_s;
+  const double horizon = (L0.N + 1) * s_.ocp.dt_s;
   int needed = 0;
-  for (std::size_t i = 0; i < obstacles_.size(); ++i) {
-    const Obstacle& o = obstacles_[i];
+  for (std::size_t i = 0; i < obstacles.size(); ++i) {
+    const Obstacle& o = obstacles[i];
     reachable_[i] = !x0 || !s_.prune_obstacles ||
-                    std::hypot(x0[kPoseX] - o.x, x0[kPoseY] - o.y) - obstacle_node_radius(o.r, s_.ocp) <= reach;
+                    std::hypot(x0[kPoseX] - o.x_at(t0), x0[kPoseY] - o.y_at(t0)) -
+                            obstacle_node_radius(o.r, s_.ocp, o.speed()) <=
+                        (vmax + o.speed()) * horizon;
     needed += reachable_[i];
   }
   if (needed > ocp_->capacity()) build(std::max(needed, 2 * ocp_->capacity()));
-  for (std::size_t i = 0; i < obstacles_.size(); ++i)
+  for (std::size_t i = 0; i < obstacles.size(); ++i)
     if (slot_of_[i] >= 0 && !reachable_[i]) {
       ocp_->clear_slot(slot_of_[i]);
       forget_slot(slot_of_[i]);
       slot_of_[i] = -1;
     }
   int free_slot = 0;
-  for (std::size_t i = 0; i < obstacles_.size(); ++i) {
+  for (std::size_t i = 0; i < obstacles.size(); ++i) {
     if (!reachable_[i] || slot_of_[i] >= 0) continue;
     while (ocp_->active(free_slot)) ++free_slot;  // exists: needed <= capacity
-    ocp_->set_slot(free_slot, obstacles_[i]);
+    ocp_->set_slot(free_slot, obstacles[i]);
     forget_slot(free_slot);
     slot_of_[i] = free_slot;
   }
@@ -139,33 +146,64 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   have_guess_ = false;  // the command history stays: those commands are still acting
 }
 
-void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
-  for (const Obstacle& o : obstacles)
-    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
-      throw std::invalid_argument("MpcController: obstacle needs finite centre and r >= 0");
-  if (obstacles.size() == obstacles_.size()) {
-    // The same obstacles moved: each keeps its slot and its multipliers.
-    obstacles_ = std::move(obstacles);
-    for (std::size_t i = 0; i < obstacles_.size(); ++i)
-      if (slot_of_[i] >= 0) ocp_->set_slot(slot_of_[i], obstacles_[i]);
-  } else {
-    // Another set: every slot starts empty; the next tick assigns them (the
-    // problem is rebuilt only if more are reachable than there are slots).
-    obstacles_ = std::move(obstacles);
-    slot_of_.assign(obstacles_.size(), -1);
-    reachable_.assign(obstacles_.size(), 0);
-    for (int j = 0; j < ocp_->capacity(); ++j) {
-      if (ocp_->active(j)) forget_slot(j);
-      ocp_->clear_slot(j);
-    }
+void MpcController::check_world(const std::vector<Obstacle>& obstacles) {
+  for (std::size_t i = 0; i < obstacles.size(); ++i) {
+    const std::string why = why_invalid(obstacles[i]);
+    if (!why.empty()) throw std::invalid_argument("MpcController: obstacles[" + std::to_string(i) + "]." + why);
+    for (std::size_t j = 0; j < i && obstacles[i].id >= 0; ++j)
+      if (obstacles[j].id == obstacles[i].id)
+        throw std::invalid_argument("MpcController: obstacles[" + std::to_string(i) + "].id = " +
+                                    std::to_string(obstacles[i].id) + ": repeated");
   }
-  if (!s_.prune_obstacles) assign_slots(nullptr);
 }
 
+void MpcController::set_obstacles(std::vector<Obstacle> obstacles) {
+  auto world = std::make_shared<World>();
+  world->generation = world_generation_ + 1;
+  world->obstacles = std::move(obstacles);
+  set_world(std::move(world));
+}
+
+// Which slot each obstacle of the new set inherits: an obstacle with a track
+// id takes the slot of the old one with the same id; a set without any ids of
+// the same size as a set without ids is taken for the same obstacles, in
+// order (the old rule, e.g. a config's static obstacles moved). Every other
+// obstacle starts without a slot, and every slot not inherited is emptied
+// (its multipliers forgotten); the next tick assigns them.
 void MpcController::set_world(WorldPtr world) {
   if (!world) throw std::invalid_argument("MpcController: no world");
-  set_obstacles(world->obstacles);
-  world_generation_ = world->generation;
+  check_world(world->obstacles);
+  const std::vector<Obstacle>& old = world_->obstacles;
+  const std::vector<Obstacle>& now = world->obstacles;
+  auto has_ids = [](const std::vector<Obstacle>& v) {
+    return std::any_of(v.begin(), v.end(), [](const Obstacle& o) { return o.id >= 0; });
+  };
+  const bool by_order = !has_ids(old) && !has_ids(now) && old.size() == now.size();
+  next_slot_of_.assign(now.size(), -1);
+  for (std::size_t i = 0; i < now.size(); ++i) {
+    if (by_order) {
+      next_slot_of_[i] = slot_of_[i];
+    } else if (now[i].id >= 0) {
+      for (std::size_t j = 0; j < old.size(); ++j)
+        if (old[j].id == now[i].id) next_slot_of_[i] = slot_of_[j];
+    }
+  }
+  std::vector<char> kept(static_cast<std::size_t>(ocp_->capacity()), 0);
+  for (std::size_t i = 0; i < now.size(); ++i)
+    if (next_slot_of_[i] >= 0) {
+      kept[next_slot_of_[i]] = 1;
+      ocp_->set_slot(next_slot_of_[i], now[i]);  // the same obstacle, moved: its multipliers stay
+    }
+  for (int j = 0; j < ocp_->capacity(); ++j)
+    if (!kept[j] && ocp_->active(j)) {
+      forget_slot(j);
+      ocp_->clear_slot(j);
+    }
+  slot_of_.swap(next_slot_of_);
+  reachable_.assign(now.size(), 0);
+  world_ = std::move(world);
+  world_generation_ = world_->generation;
+  if (!s_.prune_obstacles) assign_slots(nullptr, 0.0);
 }
 
 void MpcController::fill_references(double tau, double theta) {
@@ -245,6 +283,7 @@ void MpcController::keep_iterate(double t_s) {
 
 void describe_tick(const Reference& ref, double task_time_s, const double pose[3],
                    const std::vector<Obstacle>& obstacles, TickResult& r) {
+  const double t = r.t_s;  // the clearance is against the obstacles where they are at the tick's time
   r.task_time_s = task_time_s;
   r.reference = ref.at(task_time_s);
   r.reference.theta += unwrap_offset(r.reference.theta, pose[kPoseTheta]);
@@ -255,7 +294,8 @@ void describe_tick(const Reference& ref, double task_time_s, const double pose[3
   r.error[2] = r.reference.theta - pose[kPoseTheta];
   r.min_clearance_m = std::numeric_limits<double>::infinity();
   for (const Obstacle& o : obstacles)
-    r.min_clearance_m = std::min(r.min_clearance_m, std::hypot(pose[kPoseX] - o.x, pose[kPoseY] - o.y) - o.r);
+    r.min_clearance_m =
+        std::min(r.min_clearance_m, std::hypot(pose[kPoseX] - o.x_at(t), pose[kPoseY] - o.y_at(t)) - o.r);
 }
 
 // Where the robot comes to rest when braked from x0 (as fast as the limits
@@ -273,7 +313,21 @@ void MpcController::rest_state(const double* x0, Command acting, double* out) co
   }
 }
 
-bool MpcController::update_hold(const double* x0, const Command& acting) {
+// Whether an obstacle, as predicted, comes within its node radius of the
+// point p at some time of [t0, t0 + N dt] (the centre moves on a line: its
+// closest approach to p is found exactly).
+bool MpcController::threatened(const double* p, double t0) const {
+  const double T = ocp_->layout().N * s_.ocp.dt_s;
+  for (const Obstacle& o : world_->obstacles) {
+    const double dx = o.x_at(t0) - p[kPoseX], dy = o.y_at(t0) - p[kPoseY];
+    const double v2 = o.vx * o.vx + o.vy * o.vy;
+    const double tc = v2 > 0.0 ? std::clamp(-(dx * o.vx + dy * o.vy) / v2, 0.0, T) : 0.0;
+    if (std::hypot(dx + o.vx * tc, dy + o.vy * tc) < obstacle_node_radius(o.r, s_.ocp, o.speed())) return true;
+  }
+  return false;
+}
+
+bool MpcController::update_hold(const double* x0, const Command& acting, double t0) {
   const GoalTolerance tol = reference_->tolerance();
   if (!tol.active()) return holding_ = false;
   const RefPoint g = reference_->at(0.0);
@@ -283,10 +337,14 @@ bool MpcController::update_hold(const double* x0, const Command& acting) {
            std::fabs(wrap_angle(x[th] - g.theta)) <= factor * tol.theta_rad;
   };
   if (!holding_) {
-    // Enter when braking now ends within the tolerance, not beyond it.
+    // Enter when braking now ends within the tolerance, not beyond it, and no
+    // obstacle is predicted to come at the robot standing there.
     double rest[kMaxStates];
     rest_state(x0, acting, rest);
-    holding_ = within(rest, 1.0);
+    holding_ = within(rest, 1.0) && !threatened(rest, t0);
+    outside_ = 0;
+  } else if (threatened(x0, t0)) {
+    holding_ = false;  // a held robot keeps watching: it solves, and may move out of the way
     outside_ = 0;
   } else if (!within(x0, 2.0)) {
     if (++outside_ >= kReleaseTicks) holding_ = false;
@@ -313,8 +371,8 @@ void MpcController::keep_plan(double t_s) { fill_plan(plan_, t_s); }
 // through what is in flight), with the model: a lagging drive does not follow
 // the commands' arcs.
 FallbackDecision MpcController::check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const {
-  return checked_fallback(plan, t_s, x0, obstacles_, s_.fallback_intervals, s_.ocp, &last, 0.0,
-                          {model_.get(), x0});
+  return checked_fallback(plan, t_s, x0, world_->obstacles, s_.fallback_intervals, s_.ocp, &last, 0.0,
+                          {model_.get(), x0}, t_s + s_.dead_time_s);
 }
 
 // The commands acting over [t_from, t_to): the one sent for the STATUS at t_i
@@ -383,7 +441,7 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r = step(in, max_budget_s);
   r.world_generation = world_generation_;
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
-  describe_tick(*reference_, r.task_time_s, in.pose, obstacles_, r);
+  describe_tick(*reference_, r.task_time_s, in.pose, world_->obstacles, r);
   return r;
 }
 
@@ -442,13 +500,15 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   double x0[kMaxStates];
   predict(t_s, measured, x0);
   std::copy(x0, x0 + std::min(nx, 5), r.initial_state);
+  const double t0 = t_s + s_.dead_time_s;  // the time of x0: node k at t0 + k dt
 
   // Obstacles the horizon can reach take slots (this may rebuild the problem:
   // everything the problem holds is set after it).
-  assign_slots(x0);
+  assign_slots(x0, t0);
+  ocp_->set_time(t0);
   fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
 
-  if (update_hold(x0, last)) {
+  if (update_hold(x0, last, t0)) {
     // At the goal: stop (as fast as allowed) and stay; the next solve after
     // the hold starts cold, from wherever the robot is then.
     r.status = TickStatus::Holding;
@@ -491,7 +551,11 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
                         (st == SolveStatus::TinyStep && usable_iterate);
   if (finite && progress) keep_iterate(t_s);
   else if (!progress) have_guess_ = false;
-  bool apply = finite && (st == SolveStatus::Converged || st == SolveStatus::Acceptable || usable_iterate);
+  // Ipopt's "acceptable" level allows a constraint violation of
+  // acceptable_constr_viol_tol (1e-2 by default): such a result must pass the
+  // same violation check as a truncated one.
+  const bool acceptable = st == SolveStatus::Acceptable && r.solve.max_violation <= s_.accept_violation;
+  bool apply = finite && (st == SolveStatus::Converged || acceptable || usable_iterate);
   const double slack = apply ? ocp_->max_slack(z.data()) : 0.0;
   if (apply && slack > kSlackTolerance) {
     // A soft solve that enters an obstacle's margin: the least-entering plan,
@@ -503,7 +567,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
     apply = check_plan(candidate_, t_s, x0, last).replay;
   }
   if (apply) {
-    r.status = usable_iterate ? TickStatus::Truncated : TickStatus::Solved;
+    r.status = st == SolveStatus::Converged || acceptable ? TickStatus::Solved : TickStatus::Truncated;
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);
     r.plan_slack = slack;
     keep_plan(t_s);

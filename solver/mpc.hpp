@@ -18,10 +18,14 @@
 //        else brake
 //     5. clip the command to the bounds (and replace anything non-finite) and
 //        to accel dt of the last command sent (braking as fast as allowed)
+//   Obstacles move at constant velocity (world.hpp): node k of the horizon
+//   is constrained against each centre predicted at t + d + k dt.
 //   A point goal with a tolerance (GoalTolerance) is held instead of steps 2-4
 //   once braking from the predicted state would end within it; the
 //   hold ends when the state is outside twice the tolerance on kReleaseTicks
-//   ticks in a row (noise alone does not end it), or with a new task.
+//   ticks in a row (noise alone does not end it), with a new task, or at
+//   once when an obstacle, as predicted, comes within its node radius of the
+//   robot over the horizon (it solves, may move out of the way, and returns).
 //
 // t is the controller's clock (the daemon keeps it continuous across robot
 // reconnects). One thread at a time may call a controller; several controllers
@@ -112,7 +116,8 @@ struct TickResult {
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
-// time (heading unwrapped to the robot's), robot-frame error, clearance.
+// time (heading unwrapped to the robot's), robot-frame error, clearance (to
+// each obstacle's centre predicted at r.t_s, which must be set).
 void describe_tick(const Reference& ref, double task_time_s, const double pose[3],
                    const std::vector<Obstacle>& obstacles, TickResult& r);
 
@@ -123,12 +128,18 @@ class MpcController {
 
   // New task: task time restarts at the next tick, which is solved cold.
   void set_reference(std::shared_ptr<const Reference> reference);
-  // New obstacle set (the same count: the same obstacles moved). Never
-  // rebuilds the problem by itself: obstacles take slots at the next tick.
-  void set_obstacles(std::vector<Obstacle> obstacles);
-  // The same, as a published World: its generation is reported by every later
-  // tick (TickResult::world_generation).
+  // New obstacle set, as a published World: its generation is reported by
+  // every later tick (TickResult::world_generation). An obstacle with the
+  // track id of one in the previous set keeps its slot and multipliers; a set
+  // without ids the size of a previous set without ids is the same obstacles
+  // moved, in order. Never rebuilds the problem by itself: obstacles take
+  // slots at the next tick. Throws std::invalid_argument (naming the obstacle,
+  // the key and the value: why_invalid()) for an invalid one or a repeated id,
+  // and then keeps the previous world.
   void set_world(WorldPtr world);
+  // The same for a bare set: a World of generation world_generation() + 1.
+  void set_obstacles(std::vector<Obstacle> obstacles);
+  const WorldPtr& world() const { return world_; }
   long world_generation() const { return world_generation_; }
   // Times the Ipopt problem was built (the first included): a growth of the
   // obstacle slots beyond capacity.
@@ -164,7 +175,7 @@ class MpcController {
 
   const MpcSettings& settings() const { return s_; }
   const Reference& reference() const { return *reference_; }
-  const std::vector<Obstacle>& obstacles() const { return obstacles_; }  // all of them, pruned or not
+  const std::vector<Obstacle>& obstacles() const { return world_->obstacles; }  // all of them, pruned or not
   const Ocp& ocp() const { return *ocp_; }
   // Last accepted plan (empty when there is none for this task).
   const Plan& plan() const { return plan_; }
@@ -179,11 +190,14 @@ class MpcController {
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
   void build(int capacity);
-  void assign_slots(const double* x0);
+  void assign_slots(const double* x0, double t0);
+  static void check_world(const std::vector<Obstacle>& obstacles);
   void forget_slot(int j);
   void fill_references(double tau, double theta);
   // Enters or leaves the hold at a point goal from x0 and the command acting then.
-  bool update_hold(const double* x0, const Command& acting);
+  // t0: the time of x0. A predicted obstacle coming at the robot ends the hold.
+  bool update_hold(const double* x0, const Command& acting, double t0);
+  bool threatened(const double* p, double t0) const;
   void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
   void cold_start(const double* x0, const Command& last);
@@ -222,9 +236,9 @@ class MpcController {
   std::vector<Sent> history_;
   std::size_t history_cap_ = 0;  // from the dead time: no allocation on the tick path
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
-  // Every obstacle, and the slot each holds in the problem (-1: pruned).
-  std::vector<Obstacle> obstacles_;
-  std::vector<int> slot_of_;
+  // The world (every obstacle), and the slot each holds in the problem (-1: pruned).
+  WorldPtr world_;
+  std::vector<int> slot_of_, next_slot_of_;
   std::vector<char> reachable_;  // assign_slots()'s workspace
   long builds_ = 0;
   long world_generation_ = 0;

@@ -51,13 +51,15 @@ Jet3 terminal_jet(const double* x, const RefPoint& r, const std::array<double, 3
 
 }  // namespace
 
-double obstacle_node_radius(double r, const OcpSettings& s) {
+double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_speed) {
   r += s.obstacle_margin_m;
   if (!s.continuous_clearance) return r;
-  const double L = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0])) * s.dt_s;
+  const double vmax = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0]));
+  const double L = vmax * s.dt_s;
   const double phi = std::max(std::fabs(s.u_min[1]), std::fabs(s.u_max[1])) * s.dt_s;
-  const double rho = r + L * phi / 8.0;
-  return std::sqrt(rho * rho + 0.25 * L * L);
+  const double rho = r + L * phi / 8.0;  // the sagitta of the robot's own arc (see the header)
+  const double chord = (vmax + std::fabs(obstacle_speed)) * s.dt_s;  // of the path relative to the centre
+  return std::sqrt(rho * rho + 0.25 * chord * chord);
 }
 
 Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
@@ -100,9 +102,11 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
     if (!(s_.accel[i] > 0.0)) throw std::invalid_argument("Ocp: acceleration limits must be > 0 (or +inf)");
   for (std::size_t j = 0; j < obstacles_.size(); ++j) {
     const Obstacle& o = obstacles_[j];
-    if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
-      throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
-    node_radius_.push_back(active_[j] ? obstacle_node_radius(o.r, s_) : 0.0);
+    if (active_[j]) {
+      const std::string why = why_invalid(o);
+      if (!why.empty()) throw std::invalid_argument("Ocp: obstacle " + std::to_string(j) + ": " + why);
+    }
+    node_radius_.push_back(active_[j] ? obstacle_node_radius(o.r, s_, o.speed()) : 0.0);
   }
   if (s_.stabilizer == Stabilizer::TerminalCost)
     for (int i = 0; i < 3; ++i) P_[i] = s_.terminal_factor * s_.Q[i];
@@ -117,11 +121,11 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
 }
 
 void Ocp::set_slot(int j, const Obstacle& o) {
-  if (!(o.r >= 0.0) || !std::isfinite(o.x) || !std::isfinite(o.y))
-    throw std::invalid_argument("Ocp: obstacle needs finite centre and r >= 0");
+  const std::string why = why_invalid(o);
+  if (!why.empty()) throw std::invalid_argument("Ocp: obstacle: " + why);
   obstacles_.at(j) = o;
   active_[j] = 1;
-  node_radius_[j] = obstacle_node_radius(o.r, s_);
+  node_radius_[j] = obstacle_node_radius(o.r, s_, o.speed());
 }
 
 // An inactive slot's row keeps its bounds (Ipopt, warm_start_same_structure,
@@ -131,7 +135,7 @@ void Ocp::set_slot(int j, const Obstacle& o) {
 // zero gradient and curvature. (A far-away point obstacle instead, 50 m off,
 // made a cold solve that converges in 22 iterations without it hit max_iter.)
 void Ocp::park(int j) {
-  obstacles_[j] = {x0_[kPoseX], x0_[kPoseY], 0.0};
+  obstacles_[j] = Obstacle{x0_[kPoseX], x0_[kPoseY], 0.0};  // static: the same at every node
   node_radius_[j] = 0.0;
 }
 
@@ -253,7 +257,7 @@ void Ocp::init_slacks(double* z) const {
         z[L_.s(k, j)] = 0.0;
         continue;
       }
-      const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
+      const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
       const double need = node_radius_[j] * node_radius_[j] - dx * dx - dy * dy;
       z[L_.s(k, j)] = need > 0.0 ? need / slack_unit_ : 0.0;
     }
@@ -288,7 +292,7 @@ void Ocp::constraints(const double* z, double* g) const {
   }
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
-      const double dx = z[L_.x(k)] - obstacles_[j].x, dy = z[L_.x(k) + 1] - obstacles_[j].y;
+      const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
       g[L_.g_obs(k, j)] = !active_[j] ? kParkedRow
                           : dx * dx + dy * dy - node_radius_[j] * node_radius_[j] +
                                 (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
@@ -360,8 +364,8 @@ void Ocp::jacobian_values(const double* z, double* vals) {
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double a = active_[j] ? 2.0 : 0.0;  // an inactive slot's row is constant
-      vals[n++] = a * (z[L_.x(k)] - obstacles_[j].x);
-      vals[n++] = a * (z[L_.x(k) + 1] - obstacles_[j].y);
+      vals[n++] = a * (z[L_.x(k)] - centre_x(j, k));
+      vals[n++] = a * (z[L_.x(k) + 1] - centre_y(j, k));
       if (L_.slacks) vals[n++] = active_[j] ? slack_unit_ : 0.0;  // an inactive slack is decoupled
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)

@@ -3,7 +3,9 @@
 // Decision vector z = (x_0, u_0, x_1, u_1, ..., u_{N-1}, x_N), x_0 fixed to the
 // measured state by equal bounds. Constraints: the shooting gaps
 // F(x_k, u_k) - x_{k+1} = 0 (k < N), the obstacle rows
-// |p_k - o_j|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j), and, with
+// |p_k - o_j(t_k)|^2 - R_j^2 >= 0 (k = 1..N, every obstacle j, its centre
+// predicted at the node's time t_k = t_0 + k dt: a constant per row, so the
+// rows' derivatives keep their structure), and, with
 // acceleration limits, the rate rows |u_k - u_{k-1}| <= accel dt (k = 1..N-1;
 // u_0 against the last command sent is a bound), and, when the model has lag
 // states (DiscreteModel::lag_tau), the lag rows |u_k - v_k| <= accel tau
@@ -62,12 +64,24 @@ struct OcpSettings {
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
 };
 
-// Radius that nodes must keep from an obstacle centre so that the arc driven
-// between two such nodes, at most L = max|v| dt long and turning at most
-// phi = max|omega| dt, never comes closer than r: the arc stays within
-// L phi / 8 of its chord, and a chord of length <= L between two points at
-// distance >= sqrt(rho^2 + (L/2)^2) stays at distance >= rho.
-double obstacle_node_radius(double r, const OcpSettings& s);
+// Radius that nodes must keep from an obstacle centre (each node from the
+// centre at that node's time) so that the path driven between two such nodes
+// never comes closer than r to the moving centre.
+//
+// Static obstacle: the arc between the nodes is at most L = max|v| dt long and
+// turns at most phi = max|omega| dt; it stays within L phi / 8 of its chord,
+// and a chord of length <= L between two points at distance
+// >= sqrt(rho^2 + (L/2)^2) from the centre stays at distance >= rho = r + L phi / 8.
+//
+// Moving obstacle (speed |v_o|, constant velocity): look at the path relative
+// to the centre, q(t) = p(t) - o(t). Its end points are the two nodes measured
+// against the centre at their own times, i.e. exactly what the rows
+// constrain. o(t) is linear in t, so q'' = p'': the relative path bends no
+// more than the arc does, and its deviation from its chord is bounded by the
+// same max|p''| dt^2 / 8 = L phi / 8 (the sagitta term is unchanged). Only its
+// chord is longer: |q(dt) - q(0)| <= (max|v| + |v_o|) dt. So the same bound
+// holds with the chord length (max|v| + |v_o|) dt.
+double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_speed = 0.0);
 
 struct OcpLayout {
   int nx = 0, nu = 0, N = 0;
@@ -119,6 +133,14 @@ class Ocp {
   void set_obstacles(const std::vector<Obstacle>& obstacles);
   double node_radius(int j) const { return node_radius_[j]; }
 
+  // Controller time of node 0 (the time of x_0); node k is at t0 + k dt, and
+  // its obstacle rows use each obstacle's centre predicted at that time.
+  void set_time(double t0) { t0_ = t0; }
+  double time() const { return t0_; }
+  // Obstacle j's centre at node k (the parked position for an inactive slot).
+  double centre_x(int j, int k) const { return obstacles_[j].x_at(t0_ + k * s_.dt_s); }
+  double centre_y(int j, int k) const { return obstacles_[j].y_at(t0_ + k * s_.dt_s); }
+
   // Per-solve inputs: measured state (nx) and reference at nodes 0..N, and the
   // last command sent (u_0 may differ from it by at most accel dt; nullptr: free).
   void set_initial_state(const double* x0);
@@ -169,6 +191,7 @@ class Ocp {
   std::vector<Obstacle> obstacles_;  // one per slot (an inactive one parked out of reach)
   std::vector<char> active_;
   std::vector<double> node_radius_;
+  double t0_ = 0.0;          // controller time of node 0 (set_time())
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;
   std::array<double, 3> P_{};  // terminal weights (zero when no terminal cost)

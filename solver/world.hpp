@@ -16,6 +16,7 @@
 
 #include <cmath>
 #include <memory>
+#include <string>
 #include <vector>
 
 namespace nmpc {
@@ -30,6 +31,28 @@ struct Obstacle {
   double speed() const { return std::hypot(vx, vy); }
   bool moving() const { return vx != 0.0 || vy != 0.0; }
 };
+
+// Faster than this an obstacle is taken for a sensor error (m/s).
+constexpr double kMaxObstacleSpeed = 10.0;
+
+// Why o cannot be planned against ("" when it can): the first offending field,
+// named with its value. The one check every reader of an obstacle relies on
+// (the controller, the problem, the daemon's parser).
+inline std::string why_invalid(const Obstacle& o) {
+  auto bad = [](const char* key, double v, const char* need) {
+    return std::string(key) + " = " + std::to_string(v) + ": " + need;
+  };
+  if (!std::isfinite(o.x)) return bad("x", o.x, "must be finite");
+  if (!std::isfinite(o.y)) return bad("y", o.y, "must be finite");
+  if (!std::isfinite(o.r) || !(o.r > 0.0)) return bad("r", o.r, "must be finite and > 0");
+  if (!std::isfinite(o.vx)) return bad("vx", o.vx, "must be finite");
+  if (!std::isfinite(o.vy)) return bad("vy", o.vy, "must be finite");
+  if (!(o.speed() <= kMaxObstacleSpeed))
+    return bad("|(vx, vy)|", o.speed(), "must be <= 10 m/s (kMaxObstacleSpeed)");
+  if (!std::isfinite(o.t)) return bad("t", o.t, "must be finite");
+  if (o.id < -1) return "id = " + std::to_string(o.id) + ": must be >= 0 (or -1: none)";
+  return "";
+}
 
 struct World {
   long generation = 0;  // 0: the set the controller was built with

@@ -39,8 +39,9 @@ std::vector<double> test_point(const Ocp& ocp, unsigned seed) {
   return z;
 }
 
-// actuated: the lag model (5 states) with acceleration-limit rows.
-Ocp make_ocp(OcpSettings s, bool actuated = false) {
+// actuated: the lag model (5 states) with acceleration-limit rows. moving:
+// the obstacles move (node k's rows use the centres at t0 + k dt).
+Ocp make_ocp(OcpSettings s, bool actuated = false, bool moving = false) {
   std::shared_ptr<const DiscreteModel> model;
   if (actuated) {
     model = std::make_shared<ActuatedUnicycleModel>(s.dt_s, 2, ActuatedUnicycleDynamics{0.3, 0.2});
@@ -48,7 +49,13 @@ Ocp make_ocp(OcpSettings s, bool actuated = false) {
   } else {
     model = std::make_shared<UnicycleModel>(s.dt_s, 2);
   }
-  Ocp ocp(model, s, {{0.2, 0.1, 0.3}, {-0.5, 0.4, 0.2}});
+  std::vector<Obstacle> obs{{0.2, 0.1, 0.3}, {-0.5, 0.4, 0.2}};
+  if (moving) {
+    obs[0].vx = 0.4, obs[0].vy = -0.3, obs[0].t = 1.0, obs[0].id = 7;
+    obs[1].vx = -0.2, obs[1].vy = 0.5, obs[1].t = 1.5;
+  }
+  Ocp ocp(model, s, obs);
+  if (moving) ocp.set_time(1.7);
   const CircleReference circle(0.1, -0.2, 1.5, 0.15);
   for (int k = 0; k <= s.steps; ++k) ocp.refs()[k] = circle.at(2.0 + k * s.dt_s);
   const double x0[5] = {0.1, 0.2, 2.6, 0.3, -0.1};
@@ -100,6 +107,8 @@ Eigen::VectorXd lagrangian_gradient(Ocp& ocp, const std::vector<double>& z, doub
 
 TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
   const bool actuated = GENERATE(false, true);
+  const bool moving = GENERATE(false, true);
+  INFO((moving ? "moving obstacles" : "static obstacles"));
   // Also at the shipped weights (terminal factor 1e4, soft rows 1e8 per m^2),
   // with the slacks at 0 so that f stays ~1e5; the tolerance is then the
   // differences' rounding bound, 10 eps |f| / h.
@@ -111,7 +120,7 @@ TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
     s.terminal_factor = OcpSettings{}.terminal_factor;
     s.soft_obstacle_weight = OcpSettings{}.soft_obstacle_weight;
   }
-  Ocp ocp = make_ocp(s, actuated);
+  Ocp ocp = make_ocp(s, actuated, moving);
   const OcpLayout& L = ocp.layout();
   std::vector<double> z = test_point(ocp, 7);
   if (shipped) std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
@@ -136,8 +145,10 @@ TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
 
 TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
   const bool actuated = GENERATE(false, true);
-  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
-  Ocp ocp = make_ocp(small_settings(), actuated);
+  const bool moving = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model")
+       << (moving ? ", moving obstacles" : ", static obstacles"));
+  Ocp ocp = make_ocp(small_settings(), actuated, moving);
   const OcpLayout& L = ocp.layout();
   const std::vector<double> z = test_point(ocp, 11);
   std::vector<double> lambda(L.n_cons());
@@ -162,9 +173,11 @@ TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
 
 TEST_CASE("Ipopt's second-order derivative checker finds no error") {
   const bool actuated = GENERATE(false, true);
-  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model"));
+  const bool moving = GENERATE(false, true);
+  INFO((actuated ? "actuated model with acceleration rows" : "kinematic model")
+       << (moving ? ", moving obstacles" : ", static obstacles"));
   OcpSettings s = small_settings();
-  Ocp ocp = make_ocp(s, actuated);
+  Ocp ocp = make_ocp(s, actuated, moving);
   IpoptSolver solver(ocp, SolverSettings{});
   const std::vector<double> z = test_point(ocp, 5);
   std::copy(z.begin(), z.end(), solver.z().begin());
@@ -315,4 +328,79 @@ TEST_CASE("Obstacle node radius keeps every arc between feasible nodes clear") {
   CHECK(tried > 10000);
   CHECK(closest >= r);
   CHECK(closest < r + 0.003);  // and the bound is nearly tight
+}
+
+TEST_CASE("Moving obstacles: node k's row is against the centre predicted at t0 + k dt, with the relative-motion radius") {
+  OcpSettings s = small_settings();
+  Ocp ocp = make_ocp(s, false, true);
+  const OcpLayout& L = ocp.layout();
+  REQUIRE(L.slacks);
+  std::vector<double> z = test_point(ocp, 3);
+  std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
+  std::vector<double> g(L.n_cons());
+  ocp.constraints(z.data(), g.data());
+  double moved = 0.0;
+  for (int j = 0; j < 2; ++j) {
+    const Obstacle& o = ocp.slot(j);
+    CHECK(ocp.node_radius(j) == Approx(obstacle_node_radius(o.r, s, o.speed())));
+    CHECK(ocp.node_radius(j) > obstacle_node_radius(o.r, s));  // the obstacle's motion lengthens the chord
+    for (int k = 1; k <= L.N; ++k) {
+      const double t = 1.7 + k * s.dt_s;
+      const double cx = o.x + o.vx * (t - o.t), cy = o.y + o.vy * (t - o.t);
+      const double R = ocp.node_radius(j);
+      CHECK(g[L.g_obs(k, j)] ==
+            Approx(std::pow(z[L.x(k)] - cx, 2) + std::pow(z[L.x(k) + 1] - cy, 2) - R * R).margin(1e-12));
+      moved = std::max(moved, std::fabs(g[L.g_obs(k, j)] - (std::pow(z[L.x(k)] - o.x, 2) +
+                                                             std::pow(z[L.x(k) + 1] - o.y, 2) - R * R)));
+    }
+  }
+  CHECK(moved > 0.1);  // the check is not vacuous: the static centre gives other rows
+}
+
+TEST_CASE("Obstacle node radius with the relative motion keeps every arc clear of a moving obstacle") {
+  OcpSettings s;
+  s.dt_s = 0.25;
+  s.u_min = {-0.3, -0.7};
+  s.u_max = {0.6, 0.7};
+  const double r = 0.5;
+  // Closest approach to the moving centre of arcs whose two nodes keep the
+  // radius from the centre at their own times; relative: the radius with the
+  // relative chord, else the static one.
+  auto closest_approach = [&](bool relative) {
+    std::mt19937 rng(43);
+    std::uniform_real_distribution<double> uv(s.u_min[0], s.u_max[0]), uw(s.u_min[1], s.u_max[1]),
+        ang(-kPi, kPi), speed(0.0, 2.0);
+    double closest = 1e9;
+    int tried = 0;
+    for (int n = 0; n < 200000; ++n) {
+      const double vo = speed(rng), ao = ang(rng);
+      const double ovx = vo * std::cos(ao), ovy = vo * std::sin(ao);
+      const double R = relative ? obstacle_node_radius(r, s, vo) : obstacle_node_radius(r, s);
+      const double a = ang(rng), th = ang(rng), v = uv(rng), w = uw(rng);
+      const double x0 = R * std::cos(a), y0 = R * std::sin(a);  // on the node circle at t = 0
+      auto at = [&](double t, double& px, double& py) {
+        const double ti = th + w * t;
+        px = std::fabs(w) < 1e-9 ? x0 + v * t * std::cos(th) : x0 + v / w * (std::sin(ti) - std::sin(th));
+        py = std::fabs(w) < 1e-9 ? y0 + v * t * std::sin(th) : y0 - v / w * (std::cos(ti) - std::cos(th));
+      };
+      double ex, ey;
+      at(s.dt_s, ex, ey);
+      if (std::hypot(ex - ovx * s.dt_s, ey - ovy * s.dt_s) < R) continue;  // end node infeasible
+      ++tried;
+      for (int i = 1; i < 50; ++i) {
+        const double t = s.dt_s * i / 50.0;
+        double px, py;
+        at(t, px, py);
+        closest = std::min(closest, std::hypot(px - ovx * t, py - ovy * t));
+      }
+    }
+    CHECK(tried > 10000);
+    return closest;
+  };
+  const double with_relative = closest_approach(true);
+  CHECK(with_relative >= r);
+  CHECK(with_relative < r + 0.01);  // and the bound is nearly tight
+  // The static radius does not cover an obstacle moving at up to 2 m/s: the
+  // relative chord is what makes the bound hold.
+  CHECK(closest_approach(false) < r - 0.01);
 }
