@@ -6,15 +6,30 @@
 
 namespace nmpc::sim {
 
-ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks) : mpc_(mpc), plant_(plant) {
+ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, ObstacleField* field,
+                       SensorSettings sensor)
+    : mpc_(mpc), plant_(plant), field_(field), sensor_(sensor) {
   log_.ticks.reserve(std::max(0, expected_ticks));
   log_.min_clearance_m = clearance(plant_.truth());
+  inside_ = log_.min_clearance_m < 0.0;
 }
 
 double ClosedLoop::clearance(const PlantState& s) const {
+  if (field_) return field_->clearance(s.x, s.y, s.t);
   double c = std::numeric_limits<double>::infinity();
-  for (const Obstacle& o : mpc_.obstacles()) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+  for (const Obstacle& o : mpc_.obstacles())
+    c = std::min(c, std::hypot(s.x - o.x_at(s.t), s.y - o.y_at(s.t)) - o.r);
   return c;
+}
+
+void ClosedLoop::track(const PlantState& s) {
+  const double c = clearance(s);
+  log_.min_clearance_m = std::min(log_.min_clearance_m, c);
+  if (c < 0.0) {
+    log_.violated_s += plant_.settings().step_s;
+    if (!inside_) ++log_.violations;
+  }
+  inside_ = c < 0.0;
 }
 
 const TickRow& ClosedLoop::step() {
@@ -23,6 +38,13 @@ const TickRow& ClosedLoop::step() {
   TickRow row;
   row.truth = plant_.truth();
   row.measured = plant_.measured();
+  if (field_) {  // the sensor's view at the status time, fed as a new set
+    field_->sense(row.measured.t, sensor_, sensed_);
+    auto world = std::make_shared<World>();
+    world->generation = mpc_.world_generation() + 1;
+    world->obstacles = sensed_;
+    mpc_.set_world(std::move(world));
+  }
   // What a bridge's STATUS carries: the pose as localized, the velocities as
   // the drive reports them (with lag, not the command).
   TickInput in;
@@ -36,9 +58,7 @@ const TickRow& ClosedLoop::step() {
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
   plant_.command(c.v, c.omega);
-  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) {
-    log_.min_clearance_m = std::min(log_.min_clearance_m, clearance(s));
-  });
+  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) { track(s); });
   log_.ticks.push_back(row);
   return log_.ticks.back();
 }
@@ -49,9 +69,10 @@ RunLog ClosedLoop::finish() {
   return log_;
 }
 
-RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s) {
+RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s, ObstacleField* field,
+                       SensorSettings sensor) {
   const int ticks = static_cast<int>(std::lround(duration_s / mpc.settings().ocp.dt_s));
-  ClosedLoop loop(mpc, plant, ticks);
+  ClosedLoop loop(mpc, plant, ticks, field, sensor);
   for (int i = 0; i < ticks; ++i) loop.step();
   return loop.finish();
 }

@@ -18,7 +18,12 @@ struct TickRow {
 struct RunLog {
   std::vector<TickRow> ticks;
   PlantState final_state;
-  double min_clearance_m;    // over every fine integration step of the true path
+  // Over every fine integration step of the true path, against every
+  // obstacle's true position at that instant (the field's, or the
+  // controller's obstacles as they move).
+  double min_clearance_m;
+  double violated_s = 0.0;       // time the true path spent inside an obstacle (clearance < 0)
+  int violations = 0;            // times it entered one
   bool commands_in_bounds = true;
   double accel_limited_s = 0.0;  // Plant::accel_limited_s() at the end
 };
@@ -27,9 +32,14 @@ struct RunLog {
 // status, ticks the controller, applies its command at once and advances the
 // plant by dt. run_closed_loop() is a loop of step(); a caller that schedules
 // ticks itself (nmpc-multi: many robots, wall-clock releases) calls step().
+//
+// With an ObstacleField the obstacles are the field's: before every tick the
+// controller is fed what the sensor sees at the status time (a new World,
+// same ids), and the clearance is against the field's true positions.
 class ClosedLoop {
  public:
-  ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0);
+  ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0, ObstacleField* field = nullptr,
+             SensorSettings sensor = {});
   const TickRow& step();
   const RunLog& log() const { return log_; }
   // The log, with final_state set to the plant's state now.
@@ -37,14 +47,20 @@ class ClosedLoop {
 
  private:
   double clearance(const PlantState& s) const;
+  void track(const PlantState& s);
   MpcController& mpc_;
   Plant& plant_;
   RunLog log_;
+  ObstacleField* field_;
+  SensorSettings sensor_;
+  std::vector<Obstacle> sensed_;
+  bool inside_ = false;
 };
 
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller
 // ticks and its command is applied at once (lockstep).
-RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s);
+RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s, ObstacleField* field = nullptr,
+                       SensorSettings sensor = {});
 
 // The true path at every status time, and the ticks as telemetry would show them.
 std::vector<PathSample> true_path(const RunLog& log);

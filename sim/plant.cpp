@@ -81,4 +81,70 @@ PlantState Plant::measured() {
   return m;
 }
 
+ObstacleField::ObstacleField(std::vector<TrueObstacle> obstacles, unsigned seed, double horizon_s) : rng_(seed) {
+  std::mt19937 turns(seed);
+  std::uniform_real_distribution<double> angle(0.25 * 3.14159265358979323846, 0.75 * 3.14159265358979323846);
+  std::bernoulli_distribution side(0.5);
+  for (const TrueObstacle& o : obstacles) {
+    std::vector<Leg> legs{{0.0, o.x, o.y, o.vx, o.vy}};
+    for (double t = o.turn_every_s; o.turn_every_s > 0.0 && t < horizon_s; t += o.turn_every_s) {
+      const Leg& p = legs.back();
+      const double a = side(turns) ? angle(turns) : -angle(turns);
+      const double c = std::cos(a), sn = std::sin(a);
+      legs.push_back({t, p.x0 + p.vx * (t - p.t0), p.y0 + p.vy * (t - p.t0), c * p.vx - sn * p.vy, sn * p.vx + c * p.vy});
+    }
+    legs_.push_back(std::move(legs));
+    r_.push_back(o.r);
+    id_.push_back(o.id);
+  }
+}
+
+void ObstacleField::state(std::size_t i, double t, double& x, double& y, double& vx, double& vy) const {
+  const std::vector<Leg>& legs = legs_[i];
+  std::size_t k = 0;
+  if (legs.size() > 1) {
+    const double T = legs[1].t0;  // legs are turn_every_s long
+    k = std::min(legs.size() - 1, static_cast<std::size_t>(std::max(0.0, std::floor(t / T))));
+    while (k > 0 && legs[k].t0 > t) --k;  // rounding at a leg's start
+  }
+  const Leg& l = legs[k];
+  x = l.x0 + l.vx * (t - l.t0);
+  y = l.y0 + l.vy * (t - l.t0);
+  vx = l.vx;
+  vy = l.vy;
+}
+
+double ObstacleField::clearance(double px, double py, double t) const {
+  double c = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < size(); ++i) {
+    double x, y, vx, vy;
+    state(i, t, x, y, vx, vy);
+    c = std::min(c, std::hypot(px - x, py - y) - r_[i]);
+  }
+  return c;
+}
+
+void ObstacleField::sense(double t, const SensorSettings& s, std::vector<Obstacle>& out) {
+  out.clear();
+  order_.resize(size());
+  for (std::size_t i = 0; i < size(); ++i) order_[i] = i;
+  if (s.shuffle) std::shuffle(order_.begin(), order_.end(), rng_);
+  std::normal_distribution<double> noise(0.0, s.noise_xy_m > 0.0 ? s.noise_xy_m : 1.0);
+  for (std::size_t i : order_) {
+    Obstacle o;
+    double vx, vy;
+    state(i, t, o.x, o.y, vx, vy);
+    if (s.noise_xy_m > 0.0) {
+      o.x += noise(rng_);
+      o.y += noise(rng_);
+    }
+    o.r = r_[i];
+    o.vx = s.hide_motion ? 0.0 : vx;
+    o.vy = s.hide_motion ? 0.0 : vy;
+    o.t = t;
+    o.id = s.ids ? id_[i] : -1;
+    out.push_back(o);
+  }
+}
+
 }  // namespace nmpc::sim

@@ -7,6 +7,9 @@
 #include <deque>
 #include <limits>
 #include <random>
+#include <vector>
+
+#include "solver/world.hpp"
 
 namespace nmpc::sim {
 
@@ -55,6 +58,7 @@ class Plant {
   }
 
   const PlantState& truth() const { return st_; }
+  const PlantSettings& settings() const { return s_; }
   // What a localization system would report: truth plus noise.
   PlantState measured();
   // Time (s) during which the acceleration limit cut the first-order lag
@@ -72,6 +76,50 @@ class Plant {
   double target_v_ = 0.0, target_omega_ = 0.0;
   double accel_limited_s_ = 0.0;
   std::mt19937 rng_;
+};
+
+// The true obstacles of a simulated world: discs moving at constant velocity,
+// or walkers that turn by a random angle (45 to 135 degrees either way, from
+// the seed) every turn_every_s, which no sensor reports in advance.
+struct TrueObstacle {
+  double x = 0, y = 0, r = 0;  // centre at time 0, r_o
+  double vx = 0, vy = 0;       // velocity (of the first leg, for a walker)
+  double turn_every_s = 0.0;   // > 0: a walker
+  long id = -1;                // the track id a sensor reports (-1: none)
+};
+
+// What the controller is fed each tick, as a sensor would.
+struct SensorSettings {
+  double noise_xy_m = 0.0;   // std dev of the reported centre
+  bool hide_motion = false;  // report vx = vy = 0 (the controller sees a static disc that jumps)
+  bool ids = true;           // report the track ids
+  bool shuffle = false;      // report in a random order every time (sensors do not keep one)
+  unsigned seed = 7;
+};
+
+class ObstacleField {
+ public:
+  // Walkers' legs are drawn up to horizon_s (after it the last leg goes on).
+  explicit ObstacleField(std::vector<TrueObstacle> obstacles, unsigned seed = 1, double horizon_s = 600.0);
+  std::size_t size() const { return legs_.size(); }
+  double radius(std::size_t i) const { return r_[i]; }
+  // True centre and velocity of obstacle i at time t >= 0.
+  void state(std::size_t i, double t, double& x, double& y, double& vx, double& vy) const;
+  // min over obstacles of |p - o_i(t)| - r_i (+inf without obstacles).
+  double clearance(double x, double y, double t) const;
+  // The set a sensor reports at time t: centres (with noise) stamped t, the
+  // current velocities (or zero: hide_motion), the ids.
+  void sense(double t, const SensorSettings& s, std::vector<Obstacle>& out);
+
+ private:
+  struct Leg {
+    double t0, x0, y0, vx, vy;
+  };
+  std::vector<std::vector<Leg>> legs_;
+  std::vector<double> r_;
+  std::vector<long> id_;
+  std::mt19937 rng_;
+  std::vector<std::size_t> order_;
 };
 
 }  // namespace nmpc::sim
