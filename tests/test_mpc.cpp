@@ -2,6 +2,7 @@
 // braking, budget, and serialized solves across threads.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <condition_variable>
 #include <memory>
@@ -678,4 +679,137 @@ TEST_CASE("Acceleration limits: the plan ramps, the first control follows the la
   const Command b = mpc.brake(&last);
   CHECK(b.v == Approx(0.525));
   CHECK(b.omega == Approx(0.25));
+}
+
+TEST_CASE("An Acceptable Ipopt result above accept_violation is not applied; within it, it is") {
+  // Ipopt's acceptable level made to trigger at the first iterate: a cold
+  // start holding the measured 0.4 m/s with every node at x0 leaves shooting
+  // gaps of 0.1 m, far above accept_violation.
+  MpcSettings s = mocap_settings();
+  s.solver.options = {{"acceptable_iter", 1},           {"acceptable_tol", 1e20},
+                      {"acceptable_constr_viol_tol", 1.0}, {"acceptable_dual_inf_tol", 1e20},
+                      {"acceptable_compl_inf_tol", 1e20}, {"acceptable_obj_change_tol", 1e20}};
+  TickInput in;
+  in.v = 0.5;
+  in.omega = 0.6;
+  for (const double accept : {1e-5, 1.0}) {
+    s.accept_violation = accept;
+    MpcController mpc(s, std::make_shared<GoalReference>(-1.0, 2.0, 2.5));
+    const TickResult r = mpc.tick(in);
+    INFO("accept_violation " << accept << ": solve " << to_string(r.solve.status) << ", violation "
+                             << r.solve.max_violation << ", tick " << to_string(r.status));
+    REQUIRE(r.solve.status == SolveStatus::Acceptable);
+    REQUIRE(r.solve.max_violation > 1e-3);
+    if (accept < r.solve.max_violation) {
+      CHECK(r.status == TickStatus::Failed);  // no plan yet: brakes
+      CHECK(!mpc.has_plan());
+      CHECK(r.command.v < 0.4);
+    } else {
+      CHECK(r.status == TickStatus::Solved);  // the same result, allowed: applied
+      CHECK(mpc.has_plan());
+    }
+  }
+}
+
+TEST_CASE("Checked fallback: each obstacle is checked where it will be at each sample's time") {
+  Plan plan;
+  plan.t_s = 0.0;
+  plan.dt_s = 0.25;
+  for (int k = 0; k <= 20; ++k) plan.x.push_back({0.1 * k, 0.0, 0.0});
+  for (int k = 0; k < 20; ++k) plan.u.push_back({0.4, 0.0});
+  OcpSettings brake;
+  const double pose[3] = {0.1, 0.0, 0.0};
+  // Far from the path now (1 m aside), but at 2 m/s it is on it at 0.75 s,
+  // when the replayed plan has the robot at x = 0.3.
+  Obstacle crossing{0.3, -1.0, 0.2};
+  crossing.vy = 2.0;
+  crossing.t = 0.25;
+  Obstacle still = crossing;
+  still.vy = 0.0;
+  CHECK(checked_fallback(plan, 0.25, pose, {still}, 2, brake).replay);
+  const FallbackDecision d = checked_fallback(plan, 0.25, pose, {crossing}, 2, brake);
+  CHECK(!d.replay);
+  CHECK(std::string(d.reason) == "plan hits an obstacle");
+  // The start state's own time: the same pose 1 s later sees the obstacle
+  // already past (centre at y = +1 at 1.25 s and moving on).
+  CHECK(checked_fallback(plan, 0.25, pose, {crossing}, 2, brake, nullptr, 0.0, {}, 1.25).replay);
+}
+
+TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets, in any order; without ids, order decides") {
+  MpcSettings s = mocap_settings();
+  auto make = [](double dx, bool ids, bool reversed) {
+    std::vector<Obstacle> v;
+    const double xs[3] = {1.2, 2.0, 2.8}, ys[3] = {0.1, -0.15, 0.1};
+    for (int i = 0; i < 3; ++i) {
+      Obstacle o{xs[i] + dx, ys[i], 0.3};
+      o.id = ids ? 100 + i : -1;
+      v.push_back(o);
+    }
+    if (reversed) std::reverse(v.begin(), v.end());
+    return v;
+  };
+  // The same sensor sequence (every set moved 1 cm and reversed against the
+  // one before) with and without ids; no budget, so deterministic.
+  auto run = [&](bool ids, MpcController*& out) {
+    static std::unique_ptr<MpcController> keep[2];
+    keep[ids] = std::make_unique<MpcController>(s, std::make_shared<GoalReference>(4.0, 0.0, 0.0), make(0.0, ids, false));
+    MpcController& mpc = *keep[ids];
+    out = &mpc;
+    double pose[3] = {0.0, 0.0, 0.0};
+    int iterations = 0;
+    for (int k = 0; k < 12; ++k) {
+      if (k > 0) mpc.set_obstacles(make(0.01 * k, ids, k % 2 == 1));
+      const TickResult r = mpc.tick(0.25 * k, pose);
+      REQUIRE(r.status == TickStatus::Solved);
+      if (k > 0) iterations += r.solve.iterations;
+      pose[0] = mpc.plan_state(1)[0], pose[1] = mpc.plan_state(1)[1], pose[2] = mpc.plan_state(1)[2];
+    }
+    return iterations;
+  };
+  MpcController* with = nullptr;
+  MpcController* without = nullptr;
+  const int it_ids = run(true, with);
+  const int it_none = run(false, without);
+  // Measured, not asserted: here both take the same iterations (92 over
+  // the 11 updates), i.e. Ipopt's warm start did not depend on which
+  // obstacle's multipliers a slot carried (see docs/moving-obstacles.md).
+  WARN("Ipopt iterations over 11 re-ordered sensor updates: with ids " << it_ids << ", without " << it_none);
+  // The slot of each id survives a reversed set; without ids the slots are emptied.
+  int slot_of[3] = {-1, -1, -1};
+  for (int j = 0; j < with->ocp().capacity(); ++j)
+    if (with->ocp().active(j)) slot_of[with->ocp().slot(j).id - 100] = j;
+  for (int i = 0; i < 3; ++i) REQUIRE(slot_of[i] >= 0);
+  with->set_obstacles(make(0.5, true, false));  // the last set was reversed: this one reorders
+  for (int i = 0; i < 3; ++i) {
+    CHECK(with->ocp().active(slot_of[i]));
+    CHECK(with->ocp().slot(slot_of[i]).id == 100 + i);
+    CHECK(with->ocp().slot(slot_of[i]).x == Approx(make(0.5, true, false)[i].x));  // moved
+  }
+  // Without ids a set of the same size is taken in order: the first slot now
+  // holds what was the last obstacle (the multipliers are another's).
+  int first = -1;
+  for (int j = 0; j < without->ocp().capacity(); ++j)
+    if (without->ocp().active(j) && without->ocp().slot(j).x < 1.4) first = j;
+  REQUIRE(first >= 0);
+  without->set_obstacles(make(0.5, false, false));
+  CHECK(without->ocp().slot(first).x == Approx(make(0.5, false, false)[2].x));
+}
+
+TEST_CASE("Invalid obstacles are refused with the key and the value, and the previous world stays") {
+  MpcController mpc(mocap_settings(), std::make_shared<GoalReference>(3.0, 0.0, 0.0), {{1.0, 1.0, 0.3}});
+  const long gen = mpc.world_generation();
+  Obstacle fast{2.0, 0.0, 0.3};
+  fast.vx = 12.0;
+  CHECK_THROWS_WITH(mpc.set_obstacles({fast}), Catch::Contains("obstacles[0].|(vx, vy)|") && Catch::Contains("12"));
+  Obstacle nan{2.0, 0.0, 0.3};
+  nan.vy = std::nan("");
+  CHECK_THROWS_WITH(mpc.set_obstacles({{1.0, 0.0, 0.3}, nan}), Catch::Contains("obstacles[1].vy"));
+  CHECK_THROWS_WITH(mpc.set_obstacles({{1.0, 0.0, 0.0}}), Catch::Contains("obstacles[0].r"));
+  Obstacle a{1.0, 0.0, 0.3}, b{2.0, 0.0, 0.3};
+  a.id = b.id = 4;
+  CHECK_THROWS_WITH(mpc.set_obstacles({a, b}), Catch::Contains("obstacles[1].id = 4: repeated"));
+  REQUIRE(mpc.obstacles().size() == 1);
+  CHECK(mpc.obstacles()[0].x == 1.0);
+  CHECK(mpc.world_generation() == gen);
+  CHECK(why_invalid(Obstacle{1.0, 2.0, 0.3}).empty());
 }
