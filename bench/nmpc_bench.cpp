@@ -28,7 +28,9 @@
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
 // small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal,
 // then two controllers solving at once in two threads (threads2-*, N = 20, 3
-// obstacles), then the cost of the lag model: ps-obst on the lagged plant (2 mm
+// obstacles), then moving obstacles fed every tick (moving-N20-obs3/10, with
+// ids and without: moving-noids-*) against the same obstacles static
+// (static-*), then the cost of the lag model: ps-obst on the lagged plant (2 mm
 // noise) with dead time and acceleration limits, kinematic vs actuated model
 // (and their ratio), then the control-API test's goal set mid-run (midrun-goal,
 // perfect plant, and midrun-goal-noise).
@@ -211,6 +213,36 @@ sim::RunLog run(const std::string& name, config::Config c, double duration_s) {
   return log;
 }
 
+// The case with moving obstacles fed every tick as a sensor would (a new set,
+// centres stamped at the status time; with ids or not, in a shuffled order
+// every tick: a sensor keeps no order). `c` carries the obstacles at t = 0
+// (for the report's count); the controller starts without them. Returns the
+// last solver's log.
+sim::RunLog run_moving(const std::string& name, config::Config c, const std::vector<sim::TrueObstacle>& obstacles,
+                       bool ids, double duration_s) {
+  sim::RunLog log;
+  for (const std::string& ls : g_solvers) {
+    c.linear_solver = ls;
+    config::Config run = c;
+    run.robot.clock = g_lockstep ? "lockstep" : "realtime";
+    run.ipopt.insert(run.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
+    if (g_terminal_factor >= 0) run.terminal_factor = g_terminal_factor;
+    run.obstacles.clear();
+    g_kkt0 = KktCounts::now();
+    auto mpc = make_controller(run);
+    sim::Plant plant(sim::plant_settings(run.sim), run.sim.start[0], run.sim.start[1], run.sim.start[2]);
+    sim::ObstacleField field(obstacles);
+    sim::SensorSettings sensor;
+    sensor.ids = ids;
+    sensor.shuffle = true;
+    log = sim::run_closed_loop(*mpc, plant, duration_s, &field, sensor);
+    report(name, c, log);
+    std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"min_true_clearance_m\": %.4f}\n", name.c_str(),
+                ls.c_str(), log.min_clearance_m);
+  }
+  return log;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -293,6 +325,38 @@ int main(int argc, char** argv) {
       const sim::TimingScore many = sim::score_timing(run("field200-N20", c, quick ? 10.0 : 60.0));
       std::printf("{\"case\": \"field200-over-field10\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f}\n",
                   g_solvers.back().c_str(), ten.median_ms > 0 ? many.median_ms / ten.median_ms : 0.0);
+    }
+    // Moving obstacles, N = 20: ps-obst's three (and seven more away from the
+    // route, as sweep-N20-obs10) each given a velocity (0.05 to 0.15 m/s, any
+    // direction), fed every tick with and without ids (shuffled order), against
+    // the same obstacles static and known from the start. Ratio lines: moving
+    // (with ids) over static, median and p99, per linear solver run last.
+    for (int n_obs : {3, 10}) {
+      const std::string tag = "N20-obs" + std::to_string(n_obs);
+      if (!selected("moving-" + tag) && !selected("static-" + tag) && !selected("moving-noids-" + tag)) continue;
+      config::Config c = base;
+      c.sim.noise_xy_m = 0.002;
+      c.sim.noise_theta_rad = 0.002;
+      c.obstacles.resize(3);
+      std::mt19937 rng(20 * 100 + n_obs);  // the sweep's draw
+      std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
+      while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
+      std::mt19937 vr(7 + n_obs);
+      std::uniform_real_distribution<double> us(0.05, 0.15), ua(-kPi, kPi);
+      std::vector<sim::TrueObstacle> moving;
+      for (std::size_t i = 0; i < c.obstacles.size(); ++i) {
+        const double sp = us(vr), a = ua(vr);
+        const auto& o = c.obstacles[i];
+        moving.push_back({o.x, o.y, o.r, sp * std::cos(a), sp * std::sin(a), 0.0, static_cast<long>(i)});
+      }
+      const double d = quick ? 10.0 : 60.0;
+      const sim::TimingScore st = sim::score_timing(run("static-" + tag, c, d));
+      const sim::TimingScore mv = sim::score_timing(run_moving("moving-" + tag, c, moving, true, d));
+      const sim::TimingScore no = sim::score_timing(run_moving("moving-noids-" + tag, c, moving, false, d));
+      std::printf("{\"case\": \"moving-over-static-%s\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f, "
+                  "\"p99_ratio\": %.2f, \"noids_median_ratio\": %.2f}\n",
+                  tag.c_str(), g_solvers.back().c_str(), st.median_ms > 0 ? mv.median_ms / st.median_ms : 0.0,
+                  st.p99_ms > 0 ? mv.p99_ms / st.p99_ms : 0.0, st.median_ms > 0 ? no.median_ms / st.median_ms : 0.0);
     }
     // Two controllers ticking at once in two threads (ps-obst, N = 20, 3
     // obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
