@@ -229,8 +229,8 @@ std::vector<sim::TrueObstacle> random_field(unsigned seed) {
 
 TEST_CASE("A field of 20 random moving obstacles over 20 seeds: true clearance >= 0 and the goal reached",
           "[moving][field]") {
-  double worst = 1e9, worst_err = 0.0;
-  for (const Setup& base : kSetups)
+  for (const Setup& base : kSetups) {
+    double worst = 1e9, worst_err = 0.0;
     for (unsigned seed = 1; seed <= kFieldSeeds; ++seed) {
       Setup su = base;
       su.seed = seed;
@@ -242,10 +242,10 @@ TEST_CASE("A field of 20 random moving obstacles over 20 seeds: true clearance >
       CHECK(o.err_pos <= final_bound(su));
       worst = std::min(worst, o.log.min_clearance_m);
       worst_err = std::max(worst_err, o.err_pos);
-      if (seed == kFieldSeeds)
-        std::printf("  field      %-26s (%u seeds) worst clearance so far %+.4f m, worst final %.4f m\n",
-                    (base.plant + (base.noise ? ", noise" : ", no noise")).c_str(), kFieldSeeds, worst, worst_err);
     }
+    std::printf("  field      %-26s (%u seeds) worst clearance %+.4f m, worst final %.4f m\n",
+                (base.plant + (base.noise ? ", noise" : ", no noise")).c_str(), kFieldSeeds, worst, worst_err);
+  }
 }
 
 TEST_CASE("Walker: a disc that turns every 4 s without telling, crossing the robot's way (reported, not bounded)",
