@@ -188,14 +188,14 @@ void MpcController::set_world(WorldPtr world) {
         if (old[j].id == now[i].id) next_slot_of_[i] = slot_of_[j];
     }
   }
-  std::vector<char> kept(static_cast<std::size_t>(ocp_->capacity()), 0);
+  kept_.assign(static_cast<std::size_t>(ocp_->capacity()), 0);  // workspaces: no allocation once sized
   for (std::size_t i = 0; i < now.size(); ++i)
     if (next_slot_of_[i] >= 0) {
-      kept[next_slot_of_[i]] = 1;
+      kept_[next_slot_of_[i]] = 1;
       ocp_->set_slot(next_slot_of_[i], now[i]);  // the same obstacle, moved: its multipliers stay
     }
   for (int j = 0; j < ocp_->capacity(); ++j)
-    if (!kept[j] && ocp_->active(j)) {
+    if (!kept_[j] && ocp_->active(j)) {
       forget_slot(j);
       ocp_->clear_slot(j);
     }

@@ -238,7 +238,8 @@ class MpcController {
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
   // The world (every obstacle), and the slot each holds in the problem (-1: pruned).
   WorldPtr world_;
-  std::vector<int> slot_of_, next_slot_of_;
+  std::vector<int> slot_of_, next_slot_of_;  // next_slot_of_, kept_: set_world()'s workspaces
+  std::vector<char> kept_;
   std::vector<char> reachable_;  // assign_slots()'s workspace
   long builds_ = 0;
   long world_generation_ = 0;
