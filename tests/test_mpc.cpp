@@ -681,7 +681,7 @@ TEST_CASE("Acceleration limits: the plan ramps, the first control follows the la
   CHECK(b.omega == Approx(0.25));
 }
 
-TEST_CASE("An Acceptable Ipopt result above accept_violation is not applied; within it, it is") {
+TEST_CASE("An Acceptable Ipopt result above accept_violation is not applied, within it it is") {
   // Ipopt's acceptable level made to trigger at the first iterate: a cold
   // start holding the measured 0.4 m/s with every node at x0 leaves shooting
   // gaps of 0.1 m, far above accept_violation.
@@ -735,7 +735,7 @@ TEST_CASE("Checked fallback: each obstacle is checked where it will be at each s
   CHECK(checked_fallback(plan, 0.25, pose, {crossing}, 2, brake, nullptr, 0.0, {}, 1.25).replay);
 }
 
-TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets, in any order; without ids, order decides") {
+TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets in any order, without ids order decides") {
   MpcSettings s = mocap_settings();
   auto make = [](double dx, bool ids, bool reversed) {
     std::vector<Obstacle> v;
