@@ -737,7 +737,7 @@ TEST_CASE("Checked fallback: each obstacle is checked where it will be at each s
 
 TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets in any order, without ids order decides") {
   MpcSettings s = mocap_settings();
-  auto make = [](double dx, bool ids, bool reversed) {
+  auto make = [](double dx, bool ids, bool rotated) {
     std::vector<Obstacle> v;
     const double xs[3] = {1.2, 2.0, 2.8}, ys[3] = {0.1, -0.15, 0.1};
     for (int i = 0; i < 3; ++i) {
@@ -745,11 +745,11 @@ TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets in 
       o.id = ids ? 100 + i : -1;
       v.push_back(o);
     }
-    if (reversed) std::reverse(v.begin(), v.end());
+    if (rotated) std::rotate(v.begin(), v.begin() + 1, v.end());  // every obstacle at another index
     return v;
   };
-  // The same sensor sequence (every set moved 1 cm and reversed against the
-  // one before) with and without ids; no budget, so deterministic.
+  // The same sensor sequence (every set moved 1 cm and its order rotated
+  // against the one before) with and without ids; no budget, so deterministic.
   auto run = [&](bool ids, MpcController*& out) {
     static std::unique_ptr<MpcController> keep[2];
     keep[ids] = std::make_unique<MpcController>(s, std::make_shared<GoalReference>(4.0, 0.0, 0.0), make(0.0, ids, false));
@@ -770,23 +770,23 @@ TEST_CASE("Track ids: an obstacle keeps its slot and multipliers across sets in 
   MpcController* without = nullptr;
   const int it_ids = run(true, with);
   const int it_none = run(false, without);
-  // Measured, not asserted: here both take the same iterations (92 over
-  // the 11 updates), i.e. Ipopt's warm start did not depend on which
-  // obstacle's multipliers a slot carried (see docs/moving-obstacles.md).
-  WARN("Ipopt iterations over 11 re-ordered sensor updates: with ids " << it_ids << ", without " << it_none);
-  // The slot of each id survives a reversed set; without ids the slots are emptied.
+  // Without ids the active obstacle's multipliers land on another's rows
+  // (measured: 92 iterations with ids, 121 without).
+  INFO("Ipopt iterations over 11 re-ordered sensor updates: with ids " << it_ids << ", without " << it_none);
+  CHECK(it_ids < it_none);
+  // The slot of each id survives a reordered set.
   int slot_of[3] = {-1, -1, -1};
   for (int j = 0; j < with->ocp().capacity(); ++j)
     if (with->ocp().active(j)) slot_of[with->ocp().slot(j).id - 100] = j;
   for (int i = 0; i < 3; ++i) REQUIRE(slot_of[i] >= 0);
-  with->set_obstacles(make(0.5, true, false));  // the last set was reversed: this one reorders
+  with->set_obstacles(make(0.5, true, false));  // the last set was rotated: this one reorders
   for (int i = 0; i < 3; ++i) {
     CHECK(with->ocp().active(slot_of[i]));
     CHECK(with->ocp().slot(slot_of[i]).id == 100 + i);
     CHECK(with->ocp().slot(slot_of[i]).x == Approx(make(0.5, true, false)[i].x));  // moved
   }
-  // Without ids a set of the same size is taken in order: the first slot now
-  // holds what was the last obstacle (the multipliers are another's).
+  // Without ids a set of the same size is taken in order: the slot that held
+  // the first obstacle now holds the last (the multipliers are another's).
   int first = -1;
   for (int j = 0; j < without->ocp().capacity(); ++j)
     if (without->ocp().active(j) && without->ocp().slot(j).x < 1.4) first = j;
