@@ -52,8 +52,10 @@ void SolveWorker::stop() {
     std::lock_guard<std::mutex> lock(m_);
     if (stop_ && !thread_.joinable()) return;
     stop_ = true;
+    // Under the lock: the worker replaces mpc_ (reconfigure) only while holding
+    // it, so this is the controller that runs now or would run next.
+    mpc_->abort();
   }
-  mpc_->abort();
   cv_.notify_one();
   if (thread_.joinable()) thread_.join();
 }
@@ -87,15 +89,20 @@ void SolveWorker::run() {
       reconfigure_.reset();
       lock.unlock();
       std::string error;
-      try {
-        auto fresh = std::make_unique<MpcController>(rc.settings, rc.reference, std::move(rc.obstacles));
+      std::unique_ptr<MpcController> fresh;
+      try {  // built unlocked: it may take a while, and only this thread reads mpc_ unlocked
+        fresh = std::make_unique<MpcController>(rc.settings, rc.reference, std::move(rc.obstacles));
         fresh->inherit(*mpc_, rc.same_task);
-        mpc_ = std::move(fresh);
       } catch (const std::exception& e) {  // e.g. an Ipopt option it refuses: the old controller stays
         error = e.what();
       }
       lock.lock();
-      if (error.empty()) plan_ = Plan{};  // the old plan was for the old problem
+      if (error.empty()) {
+        if (stop_) fresh->abort();  // stop() aborted the old one meanwhile
+        mpc_.swap(fresh);           // under the lock: stop() aborts mpc_ under it too; the old
+                                    // controller (now in fresh) is destroyed unlocked below
+        plan_ = Plan{};             // the old plan was for the old problem
+      }
       lock.unlock();
       boost::asio::post(io_, [this, error, settings = rc.settings, done = std::move(rc.done)] {
         if (error.empty()) settings_ = settings;

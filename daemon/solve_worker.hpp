@@ -10,7 +10,8 @@
 //
 // At most one job waits: a newer submit replaces it (the replaced STATUS is
 // answered by the I/O thread at its deadline). The MpcController is touched
-// only by the worker thread; the I/O thread sees copies.
+// only by the worker thread (the I/O thread sees copies), except abort(),
+// which stop() calls holding m_; the worker replaces mpc_ only holding m_.
 #pragma once
 
 #include <boost/asio.hpp>

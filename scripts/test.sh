@@ -2,12 +2,16 @@
 # Installs what is missing, builds, and runs the whole test suite:
 #   1. libFuzzer targets, 25 s each (scripts/fuzz.sh)
 #   2. every test under AddressSanitizer + UndefinedBehaviorSanitizer (build-asan/)
-#   3. a one-hour (robot time) soak of the real nmpcd, 20 000 ticks (bench/nmpc_soak.cpp)
-#   4. every test on the Release build (build/)
-#   5. nmpcd on AMRISim through nmpc-aria-bridge: builds AriaCoda + AMRISim from the
+#   3. the threaded parts under ThreadSanitizer (build-tsan/): the solve worker, the unit tests
+#      (the periodic pool, solves across threads), the bridge link, and the integration tests
+#      (the real nmpcd and fake robot over TCP). The closed-loop scenario, lag and KKT tests are
+#      single-threaded numerics already run under ASan and in Release: not built here.
+#   4. a one-hour (robot time) soak of the real nmpcd, 20 000 ticks (bench/nmpc_soak.cpp)
+#   5. every test on the Release build (build/)
+#   6. nmpcd on AMRISim through nmpc-aria-bridge: builds AriaCoda + AMRISim from the
 #      tarballs in ../shared/third_party (cached), runs tt-map and ps-obst in real time
 #      and asserts their scores on the simulator's true pose (scripts/amrisim_test.sh)
-#   scripts/test.sh [--quick]     --quick: step 4 only
+#   scripts/test.sh [--quick]     --quick: step 5 only
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -17,6 +21,19 @@ if [ "${1:-}" != "--quick" ]; then
   cmake --build build-asan -j2
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir build-asan --output-on-failure -j2
+  tsan_start=$SECONDS
+  cmake -S . -B build-tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE_THREAD=ON -DNMPC_BUILD_BENCH=OFF > /dev/null
+  cmake --build build-tsan -j2 --target nmpc_worker_tests nmpc_unit_tests nmpc_bridge_tests nmpc_integration_tests
+  # Reports go to files, so that one from a child (nmpcd, the fake robot) fails the stage too.
+  rm -f build-tsan/tsan-report.*
+  TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/scripts/tsan.supp log_path=$PWD/build-tsan/tsan-report" \
+    ctest --test-dir build-tsan --output-on-failure -j2 -R '^(worker|unit|bridge|integration): '
+  if compgen -G 'build-tsan/tsan-report.*' > /dev/null; then
+    cat build-tsan/tsan-report.*
+    echo "ThreadSanitizer reported the above" >&2
+    exit 1
+  fi
+  echo "ThreadSanitizer stage: $(( (SECONDS - tsan_start) / 60 )) min $(( (SECONDS - tsan_start) % 60 )) s"
   build/bench/nmpc-soak --ticks 20000
 fi
 ctest --test-dir build --output-on-failure -j2

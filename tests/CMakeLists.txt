@@ -34,7 +34,7 @@ catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "
 add_executable(nmpc_lag_tests test_lag.cpp)
 target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-if(NMPC_SANITIZE)
+if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
   target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SANITIZED)
 endif()
 catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: ")
@@ -50,10 +50,15 @@ target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PRO
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}" NMPC_TEST_IPOPT_VERSION="${IPOPT_VERSION}"
                            NMPC_TEST_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot nmpc-score)
-if(NMPC_SANITIZE)
+if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
   target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)
 endif()
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+
+# nmpcd's solve worker: stop() against a reload on the worker thread (the TSan stage's target).
+add_executable(nmpc_worker_tests test_solve_worker.cpp)
+target_link_libraries(nmpc_worker_tests PRIVATE nmpc_test_main nmpc_daemon)
+catch_discover_tests(nmpc_worker_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "worker: ")
 
 # Structure: dependencies point one way (app/ <- daemon/, app/ <- sim/), and
 # nmpcd contains no simulator code.

@@ -1,0 +1,125 @@
+// daemon/SolveWorker: stop() against a controller being replaced (config
+// reload) on the worker thread. The ThreadSanitizer stage (scripts/test.sh)
+// runs these: a stop() that touched the controller outside the worker's lock
+// while a reload swapped it is a data race that build reports and fails on.
+#include <catch2/catch.hpp>
+
+#include <boost/asio.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "daemon/solve_worker.hpp"
+
+using namespace nmpc;
+using namespace std::chrono_literals;
+
+namespace {
+
+MpcSettings light() {
+  MpcSettings s;
+  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
+  s.ocp.steps = 20;
+  s.ocp.dt_s = 0.25;
+  s.ocp.Q = {3, 2, 0.5};
+  s.ocp.R = {4, 5};
+  s.ocp.u_min = {-0.3, -0.7};
+  s.ocp.u_max = {0.6, 0.7};
+  return s;
+}
+
+// A cold solve of seconds (N = 160, 30 obstacles beside the route, no budget).
+MpcSettings heavy() {
+  MpcSettings s = light();
+  s.ocp.steps = 160;
+  s.solver.max_iter = 3000;
+  return s;
+}
+std::vector<Obstacle> obstacles() {
+  std::vector<Obstacle> obs;
+  for (int j = 0; j < 30; ++j) {
+    Obstacle o;
+    o.x = 5.0 + 0.5 * (j % 6);
+    o.y = 2.0 + 0.5 * (j / 6);
+    o.r = 0.1;
+    obs.push_back(o);
+  }
+  return obs;
+}
+
+struct Results {
+  std::vector<TickResult> ticks;
+  std::vector<std::string> reconfigured;
+};
+
+SolveWorker::Job job(long seq) {
+  SolveWorker::Job j;
+  j.seq = seq;
+  j.input.t_s = 0.25 * seq;
+  j.input.pose[0] = 1.15;
+  j.input.pose[1] = 1.55;
+  j.input.pose[2] = 0.02;
+  return j;
+}
+
+bool in_bounds(const Command& c) {
+  return std::isfinite(c.v) && std::isfinite(c.omega) && c.v >= -0.3 && c.v <= 0.6 && std::fabs(c.omega) <= 0.7;
+}
+
+}  // namespace
+
+TEST_CASE("SolveWorker: stop() ends a long solve of the controller a reload put in place") {
+  boost::asio::io_context io;
+  Results res;
+  const auto goal = std::make_shared<GoalReference>(8.0, 4.0, 0.0);
+  SolveWorker w(io, std::make_unique<MpcController>(light(), goal),
+                [&](long, const TickResult& r) { res.ticks.push_back(r); });
+  w.reconfigure(heavy(), goal, obstacles(), false, [&](const std::string& e) { res.reconfigured.push_back(e); });
+  {
+    auto guard = boost::asio::make_work_guard(io);  // wait for the post, not return at once
+    for (int i = 0; i < 6000 && res.reconfigured.empty(); ++i) io.run_one_for(10ms);
+  }
+  REQUIRE(res.reconfigured == std::vector<std::string>{""});
+  w.submit(job(1));
+  std::this_thread::sleep_for(100ms);  // the cold N = 160 solve is under way
+  w.stop();                            // must reach the new controller's solve
+  io.restart();
+  io.poll();
+  REQUIRE(res.ticks.size() <= 1);
+  if (!res.ticks.empty()) {
+    const TickResult& r = res.ticks[0];
+    INFO("solve " << to_string(r.solve.status) << " after " << r.solve.iterations << " iterations");
+    CHECK(r.solve.iterations < 3000);
+    CHECK(r.solve.status != SolveStatus::Converged);  // ended by the abort, not by itself
+    CHECK(in_bounds(r.command));
+  }
+}
+
+TEST_CASE("SolveWorker: stop() while a reload builds the new controller, many times over") {
+  const auto goal = std::make_shared<GoalReference>(2.0, 0.0, 1.0);
+  for (int round = 0; round < 8; ++round) {
+    boost::asio::io_context io;
+    Results res;
+    SolveWorker w(io, std::make_unique<MpcController>(light(), goal),
+                  [&](long, const TickResult& r) { res.ticks.push_back(r); });
+    w.submit(job(1));
+    MpcSettings s = light();
+    s.ocp.steps = 20 + 10 * round;
+    w.reconfigure(s, goal, {}, true, [&](const std::string& e) { res.reconfigured.push_back(e); });
+    w.submit(job(2));
+    if (round % 2) std::this_thread::sleep_for(std::chrono::milliseconds(round));
+    w.stop();
+    io.poll();
+    INFO("round " << round);
+    for (const std::string& e : res.reconfigured) CHECK(e.empty());
+    for (const TickResult& r : res.ticks) CHECK(in_bounds(r.command));
+    // stop() again (the destructor does) is harmless.
+    w.stop();
+  }
+}
