@@ -160,8 +160,17 @@ void Link::on_line(const std::string& line) {
     }
     ++n_.stops;
     n_.last_stop_reason = st->reason;
-    spdlog::info("bridge: STOP {} from nmpcd", st->reason);
-    answer_oldest();
+    spdlog::info("bridge: STOP {} from nmpcd{}", st->reason, st->t ? "" : " (unsolicited)");
+    // Only a STOP with a t answers a STATUS (that one and any older open one).
+    // One without answers none: the open STATUS still awaits its CMD, which
+    // then is not late. The robot brakes either way.
+    if (st->t) {
+      const auto it = std::find_if(open_.begin(), open_.end(), [&](const Open& o) { return o.t == *st->t; });
+      if (it != open_.end()) {
+        open_.erase(open_.begin(), it + 1);
+        arm_reply_timer();
+      }
+    }
     stop_drive("STOP " + st->reason, "stop");
     return;
   }

@@ -7,7 +7,8 @@
 //               CMD t v ω         answers STATUS t: drive.command (clipped to the bounds)
 //               SKIP t            answers STATUS t: no new command, the last one goes on
 //               STOP superseded   (protocol before SKIP) same as SKIP for the oldest open STATUS
-//               STOP <other>      drive.stop; answers the oldest open STATUS if any
+//               STOP <other> t    drive.stop; answers STATUS t (and older open ones)
+//               STOP <other>      unsolicited: drive.stop, answers no STATUS
 //             reply timer: a STATUS not answered within reply_timeout_s -> drive.stop
 //             hold timer:  the last CMD is applied for at most hold_s (SKIP does not renew it)
 //             EOF / error  -> drive.stop, wait for the next connection

@@ -228,7 +228,7 @@ void Service::on_status(const protocol::Status& s) {
   outstanding_ = o;
   link_.awaiting_reply();
   if (operator_stop_) {
-    answer(protocol::format_stop("operator"));
+    answer(protocol::format_stop("operator", s.t_text));
     return;
   }
   SolveWorker::Job job;
@@ -409,14 +409,15 @@ json Service::state() const {
 }
 
 // At once, whatever the solver is doing: the outstanding STATUS (if any) is
-// answered STOP operator, otherwise the STOP goes out unasked.
+// answered STOP operator <its t>, otherwise the STOP goes out unasked, without
+// a t, so that the bridge does not take it for the answer to its next STATUS.
 void Service::operator_stop() {
   operator_stop_ = true;
   spdlog::info("control: operator stop");
-  const std::string stop = protocol::format_stop("operator");
   if (outstanding_) {
-    answer(stop);
+    answer(protocol::format_stop("operator", outstanding_->status.t_text));
   } else if (link_.connected()) {
+    const std::string stop = protocol::format_stop("operator");
     link_.send(stop);
     last_sent_ = stop.substr(0, stop.size() - 1);
     have_sent_ = true;

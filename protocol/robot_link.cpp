@@ -109,8 +109,9 @@ NmpcdMessage parse_nmpcd_line(std::string_view line) {
     if (t && v && w) return Cmd{*t, *v, *w};
   } else if (f[0] == "SKIP" && f.size() == 2) {
     if (const auto t = parse_number(f[1])) return Skip{*t};
-  } else if (f[0] == "STOP" && f.size() == 2 && is_word(f[1])) {
-    return Stop{std::string(f[1])};
+  } else if (f[0] == "STOP" && (f.size() == 2 || f.size() == 3) && is_word(f[1])) {
+    if (f.size() == 2) return Stop{std::string(f[1]), std::nullopt};
+    if (const auto t = parse_number(f[2])) return Stop{std::string(f[1]), *t};
   } else if (f[0] == "ERR" && f.size() >= 2) {
     return Invalid{std::string(f[1]), std::string(line.substr(std::min(line.size(), line.find(f[1]) + f[1].size())))};
   }
@@ -131,7 +132,11 @@ std::string format_cmd(std::string_view t_text, double v, double omega) {
 
 std::string format_skip(std::string_view t_text) { return "SKIP " + std::string(t_text) + "\n"; }
 
-std::string format_stop(std::string_view reason) { return "STOP " + std::string(reason) + "\n"; }
+std::string format_stop(std::string_view reason, std::string_view t_text) {
+  std::string line = "STOP " + std::string(reason);
+  if (!t_text.empty()) line += " " + std::string(t_text);
+  return line + "\n";
+}
 
 std::string format_err(std::string_view reason, std::string_view text) {
   std::string line = "ERR " + std::string(reason) + " " + std::string(text.substr(0, kMaxLine));

@@ -1,7 +1,10 @@
 // Robot-link protocol v1: the line codec, without sockets (README, "Protocol v1").
 //
 //   bridge -> nmpcd   STATUS <t> <x> <y> <theta> <v> <omega>
-//   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | SKIP <t> | STOP <reason> | ERR <reason> <text>
+//   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | SKIP <t> | STOP <reason> [<t>] | ERR <reason> <text>
+//
+// A STOP that answers a STATUS carries that STATUS's t; one nmpcd sends of its
+// own accord (operator stop while idle, stale, bad status, shutdown) carries none.
 //
 // ASCII lines ending in LF (a CR before it is dropped), at most 256 bytes with
 // the LF, fields separated by spaces, C-locale numbers (no NaN, Inf, hex, junk).
@@ -30,8 +33,10 @@ struct Cmd {
 struct Skip {
   double t;
 };
+// t: the STATUS it answers; none: unsolicited (answers no STATUS, the robot brakes).
 struct Stop {
   std::string reason;
+  std::optional<double> t;
 };
 struct Hello {
   std::string peer;
@@ -59,7 +64,8 @@ std::string format_status(const Status& s);
 std::string format_cmd(std::string_view t_text, double v, double omega);
 // SKIP echoing the overtaken STATUS's t exactly as it was sent.
 std::string format_skip(std::string_view t_text);
-std::string format_stop(std::string_view reason);
+// STOP answering the STATUS whose t was sent as t_text; empty t_text: unsolicited.
+std::string format_stop(std::string_view reason, std::string_view t_text = {});
 std::string format_err(std::string_view reason, std::string_view text);
 
 // Splits a byte stream into lines, never holding more than max_line bytes

@@ -132,21 +132,21 @@ class FakeRobot {
       ++skips_;
       apply(cmd_v_, cmd_omega_, "skip");  // answered, no new command: the last one stays
     } else if (const auto* s = std::get_if<protocol::Stop>(&m)) {
-      spdlog::info("fake robot: STOP {}", s->reason);
+      spdlog::info("fake robot: STOP {}{}", s->reason, s->t ? "" : " (unsolicited)");
       ++stops_;
-      apply(0.0, 0.0, "stop");
+      apply(0.0, 0.0, "stop", s->t.has_value());  // only a STOP with t answers the STATUS
     } else if (const auto* e = std::get_if<protocol::Invalid>(&m)) {
       spdlog::warn("fake robot: nmpcd said ERR/unknown: {} {}", e->reason, e->text);
     }
   }
 
-  void apply(double v, double omega, const char* answer) {
+  void apply(double v, double omega, const char* answer, bool answers_status = true) {
     if (realtime_) catch_up(wall_time());
     plant_.command(v, omega);
     cmd_v_ = v;
     cmd_omega_ = omega;
     last_cmd_t_ = plant_.truth().t;
-    if (realtime_ || !awaiting_answer_) return;
+    if (realtime_ || !awaiting_answer_ || !answers_status) return;
     awaiting_answer_ = false;
     record(answer);
     advance();

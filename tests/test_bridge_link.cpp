@@ -136,7 +136,7 @@ TEST_CASE("Bridge link: STOP stops the robot, the next CMD drives again") {
   r.nmpcd.send("CMD 1 0.3 0\n");
   r.drive.after(0);
   REQUIRE(r.status(2));
-  r.nmpcd.send("STOP operator\n");
+  r.nmpcd.send("STOP operator 2\n");
   CHECK(r.drive.after(1) == "stop STOP operator");
   REQUIRE(r.status(3));
   r.nmpcd.send("CMD 3 0.2 0\n");
@@ -270,4 +270,40 @@ TEST_CASE("Bridge link: a second nmpcd connection replaces the first, which stop
   CHECK(l->rfind("STATUS 2 ", 0) == 0);
   second.send("CMD 2 0.1 0\n");
   CHECK(r.drive.after(2) == "cmd 0.100000 0.000000");
+}
+
+TEST_CASE("Bridge link: a STOP with t answers that STATUS; a CMD for it afterwards is late") {
+  Rig r(0.15, 5.0);
+  REQUIRE(r.status(1));
+  r.nmpcd.send("STOP operator 1\n");
+  CHECK(r.drive.after(0) == "stop STOP operator");
+  std::this_thread::sleep_for(300ms);  // past the reply timeout: STATUS 1 was answered
+  auto c = r.counters();
+  CHECK(c.missed_replies == 0);
+  CHECK(c.stops == 1);
+  r.nmpcd.send("CMD 1 0.2 0\n");
+  REQUIRE(r.status(2));  // the CMD was read before this STATUS went out
+  r.nmpcd.send("CMD 2 0.1 0\n");
+  CHECK(r.drive.after(1) == "cmd 0.100000 0.000000");
+  c = r.counters();
+  CHECK(c.late_or_unknown == 1);
+  CHECK(c.cmds == 1);
+}
+
+TEST_CASE("Bridge link: an unsolicited STOP does not cost the next CMD") {
+  Rig r(0.5, 5.0);
+  REQUIRE(r.status(1));
+  r.nmpcd.send("CMD 1 0.3 0\n");
+  r.drive.after(0);
+  // STATUS 2 is open when nmpcd stops of its own accord (no t), then answers STATUS 2.
+  REQUIRE(r.status(2));
+  r.nmpcd.send("STOP operator\n");
+  CHECK(r.drive.after(1) == "stop STOP operator");
+  r.nmpcd.send("CMD 2 0.2 0\n");
+  CHECK(r.drive.after(2) == "cmd 0.200000 0.000000");
+  const auto c = r.counters();
+  CHECK(c.late_or_unknown == 0);  // before: the STOP took STATUS 2's place and its CMD was late
+  CHECK(c.cmds == 2);
+  CHECK(c.stops == 1);
+  CHECK(c.missed_replies == 0);
 }

@@ -113,6 +113,27 @@ TEST_CASE("Replies are well-formed single lines") {
   REQUIRE(std::holds_alternative<Cmd>(m));
   CHECK(std::get<Cmd>(m).omega == -0.1);
   CHECK(std::holds_alternative<Stop>(parse_nmpcd_line("STOP bad_status")));
+  CHECK_FALSE(std::get<Stop>(parse_nmpcd_line("STOP bad_status")).t);
+}
+
+TEST_CASE("A STOP says which STATUS it answers: its t, echoed verbatim; an unsolicited one has none") {
+  CHECK(format_stop("operator", "12.250000") == "STOP operator 12.250000\n");
+  CHECK(format_stop("operator") == "STOP operator\n");
+  const NmpcdMessage answer = parse_nmpcd_line("STOP operator 12.250000");
+  REQUIRE(std::holds_alternative<Stop>(answer));
+  CHECK(std::get<Stop>(answer).reason == "operator");
+  REQUIRE(std::get<Stop>(answer).t);
+  CHECK(*std::get<Stop>(answer).t == 12.25);
+  const NmpcdMessage unasked = parse_nmpcd_line("STOP stale");
+  REQUIRE(std::holds_alternative<Stop>(unasked));
+  CHECK_FALSE(std::get<Stop>(unasked).t);
+  // The t follows the number grammar; nothing after it.
+  for (const char* bad : {"STOP operator nan", "STOP operator 1 2", "STOP operator 0x10", "STOP 12.5"})
+    CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line(bad)));
+  // A bridge that reads only the first two words still sees STOP and the reason.
+  const std::string line = format_stop("operator", "12.250000");
+  CHECK(line.rfind("STOP operator ", 0) == 0);
+  CHECK(line.find(' ', 5) == std::string("STOP operator").size());
   // SKIP answers an overtaken STATUS: its t echoed verbatim, and it is not a Stop.
   CHECK(format_skip("12.50") == "SKIP 12.50\n");
   const NmpcdMessage skip = parse_nmpcd_line("SKIP 12.50");

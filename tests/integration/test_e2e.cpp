@@ -368,12 +368,12 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   CHECK(st["plan"].size() == 21);
   CHECK(st["status"] == "solved");
 
-  // Operator stop: STOP operator goes out at once, with no STATUS waiting,
-  // then every STATUS is answered with STOP operator until resume.
+  // Operator stop: STOP operator goes out at once, with no STATUS waiting (so
+  // without a t), then every STATUS is answered with STOP operator <its t> until resume.
   CHECK(request(R"({"cmd": "stop"})")["ok"] == true);
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator"));
-  s.link.send("STATUS 600 2 0 1 0 0\n");
-  CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator"));
+  s.link.send("STATUS 600.250 2 0 1 0 0\n");
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator 600.250"));
   CHECK(request(R"({"cmd": "resume"})")["ok"] == true);
   s.link.send("STATUS 601 2 0 1 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "601"));

@@ -67,11 +67,11 @@ TEST_CASE("Real time: operator stop goes out at once while a long solve runs, an
   const auto stop = s.link.line(5s);
   const double stop_ms = ms_since(t0);
   INFO("request to STOP operator: " << stop_ms << " ms");
-  CHECK(stop == std::optional<std::string>("STOP operator"));
+  CHECK(stop == std::optional<std::string>("STOP operator 1"));
   CHECK(stop_ms <= 20.0);
   CHECK(json::parse(*api.line(5s))["ok"] == true);
   CHECK(!s.link.line(400ms));  // exactly one reply for STATUS 1
-  // resume, and stop again with no STATUS outstanding: STOP unasked, at once
+  // resume, and stop again with no STATUS outstanding: STOP unasked (no t), at once
   CHECK(ask(api, R"({"cmd": "resume"})")["ok"] == true);
   t0 = Clock::now();
   api.send(R"({"cmd": "stop"})" "\n");
