@@ -222,7 +222,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "log", "sim", "bridge", "description"});
+            "obstacles", "solver", "telemetry", "state_file", "log", "sim", "bridge", "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
@@ -338,6 +338,15 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.number("max_bytes", c.telemetry_max_bytes, 0.0, 1e12);
     c.telemetry_csv = resolve(base_dir, c.telemetry_csv);
   }
+  // Where an operator stop and a task set over the control API survive a
+  // restart. Absent: beside the telemetry file (none without telemetry); "": off.
+  if (top.has("state_file")) {
+    top.string("state_file", c.state_file);
+    c.state_file = resolve(base_dir, c.state_file);
+  } else if (!c.telemetry_csv.empty()) {
+    const std::size_t slash = c.telemetry_csv.find_last_of('/');
+    c.state_file = (slash == std::string::npos ? std::string(".") : c.telemetry_csv.substr(0, slash)) + "/nmpcd-state.json";
+  }
   if (top.has("log")) {
     const Obj o(top.at("log"), "log", origin);
     o.only({"level"});
@@ -368,6 +377,20 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   check_timing(c, origin);
   return c;
+}
+
+std::string drive_model_warning(const Config& c) {
+  std::string missing;
+  auto add = [&](bool unset, const char* key) {
+    if (unset) missing += (missing.empty() ? "" : ", ") + std::string(key);
+  };
+  add(c.accel_v_mps2 <= 0.0, "limits.accel_v_mps2");
+  add(c.accel_omega_radps2 <= 0.0, "limits.accel_omega_radps2");
+  add(c.robot.dead_time_s <= 0.0, "robot.dead_time_s");
+  if (missing.empty()) return "";
+  return c.file + ": " + missing + " not set: the plan assumes the drive follows every command at once, "
+         "and near obstacles (which the control API can set at any time) it can clip one; "
+         "set them to the drive's values (config/seekur-jr.json has the Seekur Jr.'s)";
 }
 
 Config load_file(const std::string& path) {

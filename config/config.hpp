@@ -114,6 +114,7 @@ struct Config {
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)
+  std::string state_file;  // operator stop + API task across restarts; default beside telemetry.csv; empty: off
   std::string log_level = "info";
   SimConfig sim;
 };
@@ -123,6 +124,11 @@ Config load_file(const std::string& path);
 // Same, from JSON text; `origin` names the source in messages, `base_dir`
 // resolves relative paths.
 Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir);
+// One line naming the drive keys left unset (limits.accel_v_mps2,
+// limits.accel_omega_radps2, robot.dead_time_s) while obstacles can be set (the
+// control API always can): without them the plan assumes commands act at once
+// and at any rate, and can clip an obstacle. Empty when all are set.
+std::string drive_model_warning(const Config& c);
 // Validates one task object (as in the config's "task", or a control request).
 TaskConfig parse_task(const nlohmann::json& j, const std::string& origin, const std::string& base_dir);
 std::vector<ObstacleConfig> parse_obstacles(const nlohmann::json& j, const std::string& origin);

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "config/config.hpp"
+#include "daemon/persist.hpp"
 #include "daemon/service.hpp"
 #include "app/setup.hpp"
 #include "git_rev.hpp"
@@ -48,9 +49,15 @@ int main(int argc, char** argv) {
     spdlog::set_level(level_of(cfg.log_level));
     if (check_only) {
       // Ipopt options and the trajectory file are checked here, and one solve runs.
+      if (!cfg.state_file.empty()) {  // a state file nmpcd would refuse at start
+        const std::size_t slash = cfg.file.find_last_of('/');
+        nmpc::load_state(cfg.state_file, slash == std::string::npos ? "." : cfg.file.substr(0, slash));
+      }
       const std::string problem = nmpc::check_one_solve(cfg);
       if (!problem.empty()) throw std::runtime_error(cfg.file + ": " + problem);
-      std::printf("%s: ok\n", argv[2]);
+      const std::string drive = nmpc::config::drive_model_warning(cfg);
+      if (!drive.empty()) spdlog::warn("{}", drive);
+      std::printf("%s: ok%s\n", argv[2], drive.empty() ? "" : " (with the warning above)");
       return 0;
     }
     boost::asio::io_context io;

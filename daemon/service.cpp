@@ -50,8 +50,10 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       cfg_(std::move(cfg)),
       lockstep_(cfg_.robot.clock == "lockstep"),
       base_dir_(folder_of(cfg_.file)),
-      task_(cfg_.task),
-      reference_(make_reference(cfg_.task)),
+      saved_(cfg_.state_file.empty() ? SavedState{} : load_state(cfg_.state_file, base_dir_)),
+      task_(saved_.task && saved_.config_task == task_to_json(cfg_.task) ? *saved_.task : cfg_.task),
+      api_task_(saved_.task && saved_.config_task == task_to_json(cfg_.task)),
+      reference_(make_reference(task_)),
       obstacles_(make_obstacles(cfg_.obstacles)),
       telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes)),
       worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, obstacles_),
@@ -66,7 +68,34 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   link_.on_arrival([this] {
     if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
   });
+  if (const std::string w = config::drive_model_warning(cfg_); !w.empty()) spdlog::warn("{}", w);
+  // Restored from the state file: a crash and restart do not undo an operator stop.
+  operator_stop_ = saved_.operator_stop;
+  if (cfg_.state_file.empty())
+    spdlog::warn("state_file is off: an operator stop and a task set over the control API do not survive a restart");
+  else if (operator_stop_)
+    spdlog::warn("state file {}: operator stop restored: the robot gets STOP operator until resume",
+                 cfg_.state_file);
+  if (saved_.task && !api_task_)
+    spdlog::info("state file {}: the config's task changed since the saved one was set: the config's task runs",
+                 cfg_.state_file);
+  else if (api_task_)
+    spdlog::info("state file {}: task restored (set over the control API before the restart)", cfg_.state_file);
   warn_if_goal_blocked();
+}
+
+// A failed write does not undo the stop or the task (they act now); it is
+// logged and reported by state until a write succeeds.
+void Service::save_state() {
+  if (cfg_.state_file.empty()) return;
+  try {
+    nmpc::save_state(cfg_.state_file, operator_stop_, api_task_ ? task_to_json(task_) : json(nullptr),
+                     task_to_json(cfg_.task));
+    state_error_.clear();
+  } catch (const std::exception& e) {
+    state_error_ = e.what();
+    spdlog::error("{}: an operator stop or task set now would not survive a restart", state_error_);
+  }
 }
 
 void Service::start() {
@@ -122,6 +151,7 @@ void Service::reload() {
   keep(c.control.port, cfg_.control.port, "control.port");
   keep(c.telemetry_csv, cfg_.telemetry_csv, "telemetry.csv");
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
+  keep(c.state_file, cfg_.state_file, "state_file");
   const bool task_changed = task_to_json(c.task) != task_to_json(cfg_.task);
   const bool obstacles_changed = obstacles_to_json(make_obstacles(c.obstacles)) != obstacles_to_json(make_obstacles(cfg_.obstacles));
   std::shared_ptr<const Reference> reference;
@@ -146,6 +176,8 @@ void Service::reload() {
                         const config::TaskConfig task = task_changed ? c.task : task_;
                         cfg_ = c;
                         task_ = task;
+                        if (task_changed) api_task_ = false;
+                        save_state();  // the config's task as it is now
                         reference_ = reference;
                         obstacles_ = obstacles;
                         if (task_changed) {
@@ -368,6 +400,10 @@ json Service::state() const {
             {"clock", cfg_.robot.clock},
             {"reply_deadline_s", lockstep_ ? json(nullptr) : json(cfg_.robot.reply_deadline_s)},
             {"operator_stop", operator_stop_},
+            {"state_file", cfg_.state_file.empty() ? json(nullptr) : json(cfg_.state_file)},
+            {"state_file_error", state_error_.empty() ? json(nullptr) : json(state_error_)},
+            {"drive_model_warning", config::drive_model_warning(cfg_).empty() ? json(nullptr)
+                                                                              : json(config::drive_model_warning(cfg_))},
             {"task", task_to_json(task_)},
             {"obstacles", obstacles_to_json(obstacles_)},
             {"last_sent", last_sent_},
@@ -424,6 +460,7 @@ void Service::operator_stop() {
     sent_t_ = last_ctrl_t_;
     sent_ = {0.0, 0.0};
   }
+  save_state();  // after the STOP went out: the robot brakes first, the disk follows
 }
 
 ControlServer::Reply Service::on_control(const std::string& request) {
@@ -438,6 +475,8 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         reference_ = make_reference(r.task);
         worker_.set_task(reference_);
         task_ = r.task;
+        api_task_ = true;
+        save_state();
         have_task_t0_ = false;
         task_seq_ = seq_;
         spdlog::info("control: new task: {}", reference_->describe());
@@ -454,6 +493,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
       case Kind::Stop: operator_stop(); break;
       case Kind::Resume:
         operator_stop_ = false;
+        save_state();
         spdlog::info("control: resume");
         break;
     }

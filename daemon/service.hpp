@@ -22,6 +22,7 @@
 
 #include "config/config.hpp"
 #include "daemon/control_api.hpp"
+#include "daemon/persist.hpp"
 #include "daemon/robot_link.hpp"
 #include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
@@ -55,6 +56,7 @@ class Service {
   void watch_period(double period_s);
   ControlServer::Reply on_control(const std::string& request);
   void operator_stop();
+  void save_state();  // operator stop and API task to cfg_.state_file
   nlohmann::json state() const;
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);
   void warn_if_goal_blocked() const;
@@ -66,7 +68,10 @@ class Service {
   config::Config cfg_;
   const bool lockstep_;
   std::string base_dir_;  // for relative trajectory files in set_task
-  config::TaskConfig task_;  // the current task, as set (config or control API)
+  SavedState saved_;      // read from cfg_.state_file at start (empty: none)
+  config::TaskConfig task_;  // the current task, as set (config, control API or state file)
+  bool api_task_ = false;    // task_ came from the control API (saved in the state file)
+  std::string state_error_;  // the last state file write that failed (empty: none)
   std::shared_ptr<const Reference> reference_;  // immutable, shared with the worker
   std::vector<Obstacle> obstacles_;              // the current set (the worker may lag a tick behind)
   std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
