@@ -10,6 +10,7 @@
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
+#include "solver/reference.hpp"
 
 using namespace nmpc;
 
@@ -46,25 +47,46 @@ TEST_CASE("Template: a config without the drive keys gets one warning naming the
   CHECK(one.find("accel") == std::string::npos);
 }
 
-TEST_CASE("Template: on a plant with AMRISim's Seekur Jr. drive, ps-obst stays clear and ends at the goal") {
-  // The template's controller as shipped; ps-obst's task, obstacles and start (as
-  // an operator would set them over the control API); lockstep, so that the
-  // result does not depend on this machine's speed.
+namespace {
+// The template's controller as shipped, with a scenario's task, obstacles and
+// start (as an operator would set them over the control API); lockstep, so
+// that the result does not depend on this machine's speed. The plant: dead
+// time one SIP, AMRISim's acceleration limits, ARIA's odometry resolution as noise.
+config::Config template_on(const std::string& id) {
   config::Config c = config::load_file(kTemplate);
-  const config::Config s = config::load_file(kScenarios + "ps-obst.json");
+  const config::Config s = config::load_file(kScenarios + id + ".json");
   c.robot.clock = "lockstep";
   const auto tolerance = c.task.tolerance;
   c.task = s.task;
-  c.task.tolerance = tolerance;
+  if (c.task.type == config::TaskConfig::Type::Point) c.task.tolerance = tolerance;
   c.obstacles = s.obstacles;
   c.sim = s.sim;
-  // The drive: dead time one SIP, AMRISim's acceleration limits, ARIA's odometry resolution as noise.
   c.sim.plant = "mobilesim";
   c.sim.dead_time_s = 0.1;
   c.sim.accel_v_mps2 = 0.5;
   c.sim.accel_omega_radps2 = 2.0;
   c.sim.noise_xy_m = 0.001;
   c.sim.noise_theta_rad = 0.0015;
+  return c;
+}
+}  // namespace
+
+TEST_CASE("Template: on a plant with AMRISim's Seekur Jr. drive, tt-map tracks within the AMRISim stage's limits") {
+  const config::Config c = template_on("tt-map");
+  auto mpc = make_controller(c);
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  const sim::RunLog log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
+  const sim::TrackScore t = sim::score_tracking(log, *make_reference(c.task), 2.0 * kPi / std::fabs(c.task.w0_radps));
+  INFO("second lap RMS x / y / theta " << t.rms_x << " / " << t.rms_y << " / " << t.rms_theta);
+  CHECK(log.commands_in_bounds);
+  CHECK(t.rms_x <= 0.010);
+  CHECK(t.rms_y <= 0.012);
+  CHECK(t.rms_theta <= 0.020);
+}
+
+TEST_CASE("Template: on a plant with AMRISim's Seekur Jr. drive, ps-obst stays clear and ends at the goal") {
+  const config::Config c = template_on("ps-obst");
+  const auto tolerance = c.task.tolerance;
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   const sim::RunLog log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
