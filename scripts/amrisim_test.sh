@@ -2,7 +2,8 @@
 # CI stage: nmpcd on AMRISim through nmpc-aria-bridge, end to end, in real time.
 # Builds AriaCoda + AMRISim from the tarballs (cached per tarball hash, see
 # scripts/build_third_party.sh), the bridge, the bridge's protocol tests (no ARIA needed), and
-# runs tt-map and ps-obst (accel limits told, 3 cm margin), asserting on the simulator's TRUE pose:
+# runs tt-map and ps-obst with the SHIPPED config/seekur-jr.json (only its ports, telemetry and
+# state file replaced; the scenario's task, obstacles and start added), asserting on the simulator's TRUE pose:
 #   tt-map second-lap RMS x / y / θ ≤ 0.010 / 0.012 / 0.020; ps-obst clearance ≥ 0;
 #   every command in bounds; no STOP, no missed reply and no expired command before the end.
 #   scripts/amrisim_test.sh [extra run_amrisim.sh flags]
@@ -10,9 +11,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
 bash scripts/setup.sh --amrisim --no-build
-# Told the simulated drive's acceleration limits, with a 3 cm margin: without them ps-obst's
-# true-pose clearance was 0.011-0.053 m over four runs, too thin a gap for a CI check.
-bash scripts/run_amrisim.sh tt-map ps-obst --lag-model --margin 0.03 "$@"
+# The template carries the drive (accel limits, dead time, margin, EKF, goal tolerance): no
+# extra flags. (The scenario files' controller without them: ps-obst's true-pose clearance was
+# 0.011-0.053 m over four runs, too thin a gap for a CI check.)
+bash scripts/run_amrisim.sh tt-map ps-obst --template config/seekur-jr.json "$@"
 cmake --build build -j2 --target nmpc_bridge_tests > /dev/null
 build/tests/nmpc_bridge_tests
 /usr/bin/python3 - runs/amrisim <<'PY'

@@ -5,11 +5,15 @@
 # odometry the controller saw, as ../shared/SCENARIOS.md defines, and plots both.
 #
 #   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]
+#                          [--template FILE]
 #
 # --pose-source simulator: nmpcd is given the simulator's true pose (a perfect localization,
 #   1 mm / 1 degree) instead of the drifting odometry.
 # --lag-model: nmpcd is told AMRISim's Seekur Jr. acceleration limits (0.5 m/s², 2 rad/s²).
 # --margin M: clearance.margin_m = M (room for what the controller's model does not know).
+# --template FILE: nmpcd runs FILE (e.g. config/seekur-jr.json) as shipped, only its ports, its
+#   telemetry and state file (into the run's folder) replaced, and the scenario's task (a point
+#   goal keeps FILE's tolerance), obstacles and start added, as an operator would set them.
 # Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
 #   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
@@ -18,14 +22,15 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M] [--template FILE]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; lagmodel=0; margin=""
+ids=(); pose=odometry; lagmodel=0; margin=""; template=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
     --lag-model) lagmodel=1 ;;
     --margin) [ $# -ge 2 ] || usage; margin=$2; shift ;;
+    --template) [ $# -ge 2 ] || usage; template=$2; shift; [ -f "$template" ] || { echo "no template $template" >&2; exit 2; } ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
     *) ids+=("$1") ;;
@@ -59,10 +64,19 @@ for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" <<'PY'
+  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" "$template" <<'PY'
 import json, math, sys
-src, dst, rport, cport, lagmodel, margin = sys.argv[1:7]
+src, dst, rport, cport, lagmodel, margin, template = sys.argv[1:8]
 c = json.load(open(src))
+if template:  # the template as shipped; the scenario gives only what an operator sets
+    s, c = c, json.load(open(template))
+    tolerance = c.get("task", {}).get("tolerance")
+    c["task"] = s["task"]
+    if tolerance and c["task"]["type"] == "point":
+        c["task"]["tolerance"] = tolerance
+    c["obstacles"] = s.get("obstacles", [])
+    c["sim"] = s["sim"]
+    c["state_file"] = "state.json"
 c["robot"].update(port=int(rport), clock="realtime")  # a real simulator: the wall clock
 c["control"]["port"] = int(cport)
 c["telemetry"] = {"csv": "telemetry.csv"}
