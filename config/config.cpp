@@ -222,7 +222,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "log", "sim", "bridge", "description"});
+            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
@@ -346,6 +346,11 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   } else if (!c.telemetry_csv.empty()) {
     const std::size_t slash = c.telemetry_csv.find_last_of('/');
     c.state_file = (slash == std::string::npos ? std::string(".") : c.telemetry_csv.substr(0, slash)) + "/nmpcd-state.json";
+  }
+  if (top.has("process")) {
+    const Obj o(top.at("process"), "process", origin);
+    o.only({"realtime_priority"});
+    o.integer("realtime_priority", c.realtime_priority, 0, 99);
   }
   if (top.has("log")) {
     const Obj o(top.at("log"), "log", origin);

@@ -2,8 +2,14 @@
 
 #include <spdlog/spdlog.h>
 
+#include <pthread.h>
+#include <sched.h>
+#include <sys/mman.h>
+
+#include <cerrno>
 #include <cmath>
 #include <csignal>
+#include <cstring>
 
 #include "config/control_request.hpp"
 #include "app/setup.hpp"
@@ -84,6 +90,27 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   warn_if_goal_blocked();
 }
 
+// process.realtime_priority: the I/O thread (this one) and the solver's run
+// SCHED_FIFO, memory locked so that a page fault does not stall a reply. What
+// the process may not do is one warning, and it runs on as it is.
+void Service::realtime_priority() {
+  const int prio = cfg_.realtime_priority;
+  std::string failed;
+  if (::mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
+    failed += fmt::format("mlockall: {} (needs CAP_IPC_LOCK or LimitMEMLOCK=infinity); ", std::strerror(errno));
+  sched_param p{};
+  p.sched_priority = prio;
+  if (const int e = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p); e != 0)
+    failed += fmt::format("SCHED_FIFO for the I/O thread: {}; ", std::strerror(e));
+  if (const std::string e = worker_.set_realtime_priority(prio); !e.empty())
+    failed += fmt::format("SCHED_FIFO for the solver thread: {}; ", e);
+  if (failed.empty())
+    spdlog::info("process: realtime priority {} (SCHED_FIFO, I/O and solver threads), memory locked", prio);
+  else
+    spdlog::warn("process.realtime_priority {}: {}running on without it (needs CAP_SYS_NICE or LimitRTPRIO={})", prio,
+                 failed, prio);
+}
+
 // A failed write does not undo the stop or the task (they act now); it is
 // logged and reported by state until a write succeeds.
 void Service::save_state() {
@@ -107,6 +134,7 @@ void Service::start() {
                lockstep_ ? std::string("LOCKSTEP clock: no reply deadline, no solve budget (simulation only)")
                          : fmt::format("reply deadline {} s, solve budget {} s", cfg_.robot.reply_deadline_s,
                                        cfg_.budget_s));
+  if (cfg_.realtime_priority > 0) realtime_priority();
   signals_.async_wait([this](boost::system::error_code ec, int sig) {
     if (!ec) shutdown(sig);
   });
@@ -152,6 +180,7 @@ void Service::reload() {
   keep(c.telemetry_csv, cfg_.telemetry_csv, "telemetry.csv");
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
   keep(c.state_file, cfg_.state_file, "state_file");
+  keep(c.realtime_priority, cfg_.realtime_priority, "process.realtime_priority");
   const bool task_changed = task_to_json(c.task) != task_to_json(cfg_.task);
   const bool obstacles_changed = obstacles_to_json(make_obstacles(c.obstacles)) != obstacles_to_json(make_obstacles(cfg_.obstacles));
   std::shared_ptr<const Reference> reference;

@@ -57,6 +57,7 @@ class Service {
   ControlServer::Reply on_control(const std::string& request);
   void operator_stop();
   void save_state();  // operator stop and API task to cfg_.state_file
+  void realtime_priority();  // process.realtime_priority, at start
   nlohmann::json state() const;
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);
   void warn_if_goal_blocked() const;

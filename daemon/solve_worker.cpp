@@ -2,7 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 namespace nmpc {
@@ -67,6 +71,13 @@ void SolveWorker::reconfigure(const MpcSettings& settings, std::shared_ptr<const
     reconfigure_ = Reconfigure{settings, std::move(reference), std::move(obstacles), same_task, std::move(done)};
   }
   cv_.notify_one();
+}
+
+std::string SolveWorker::set_realtime_priority(int priority) {
+  sched_param p{};
+  p.sched_priority = priority;
+  const int e = pthread_setschedparam(thread_.native_handle(), SCHED_FIFO, &p);
+  return e == 0 ? "" : std::strerror(e);
 }
 
 Plan SolveWorker::plan() const {

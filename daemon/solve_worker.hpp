@@ -62,6 +62,9 @@ class SolveWorker {
   // Ends a running solve at its next Ipopt iteration and joins the thread.
   void stop();
 
+  // SCHED_FIFO at this priority for the worker thread; "" or why not (errno text).
+  std::string set_realtime_priority(int priority);
+
   Plan plan() const;   // the last accepted plan (copy)
   bool busy() const;   // a solve is running or waiting
   // The controller's settings (I/O thread only; replaced when a reconfigure took over).

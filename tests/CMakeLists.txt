@@ -42,7 +42,7 @@ catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: 
 
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp
-  integration/test_realtime.cpp integration/test_ops.cpp integration/test_persist.cpp integration/harness.cpp)
+  integration/test_realtime.cpp integration/test_ops.cpp integration/test_persist.cpp integration/test_priority.cpp integration/harness.cpp)
 target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
 target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 # The Ipopt version pkg-config reports for the library nmpcd links (ipopt.pc),
