@@ -27,7 +27,7 @@ if [ "${1:-}" != "--quick" ]; then
   # Reports go to files, so that one from a child (nmpcd, the fake robot) fails the stage too.
   rm -f build-tsan/tsan-report.*
   TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/scripts/tsan.supp log_path=$PWD/build-tsan/tsan-report" \
-    ctest --test-dir build-tsan --output-on-failure -j2 -R '^(worker|unit|bridge|integration): '
+    ctest --test-dir build-tsan --output-on-failure -j2 -R '^(worker|unit|bridge|integration):'
   if compgen -G 'build-tsan/tsan-report.*' > /dev/null; then
     cat build-tsan/tsan-report.*
     echo "ThreadSanitizer reported the above" >&2

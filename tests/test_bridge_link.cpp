@@ -272,7 +272,7 @@ TEST_CASE("Bridge link: a second nmpcd connection replaces the first, which stop
   CHECK(r.drive.after(2) == "cmd 0.100000 0.000000");
 }
 
-TEST_CASE("Bridge link: a STOP with t answers that STATUS; a CMD for it afterwards is late") {
+TEST_CASE("Bridge link: a STOP with t answers that STATUS, and a CMD for it afterwards is late") {
   Rig r(0.15, 5.0);
   REQUIRE(r.status(1));
   r.nmpcd.send("STOP operator 1\n");

@@ -116,7 +116,7 @@ TEST_CASE("Replies are well-formed single lines") {
   CHECK_FALSE(std::get<Stop>(parse_nmpcd_line("STOP bad_status")).t);
 }
 
-TEST_CASE("A STOP says which STATUS it answers: its t, echoed verbatim; an unsolicited one has none") {
+TEST_CASE("A STOP says which STATUS it answers: its t, echoed verbatim (an unsolicited one has none)") {
   CHECK(format_stop("operator", "12.250000") == "STOP operator 12.250000\n");
   CHECK(format_stop("operator") == "STOP operator\n");
   const NmpcdMessage answer = parse_nmpcd_line("STOP operator 12.250000");

@@ -72,7 +72,7 @@ TEST_CASE("State file: an operator stop survives kill -9 and a restart, until re
   CHECK(is_cmd_for(s.link.line(30s), "4"));
 }
 
-TEST_CASE("State file: a task set over the control API survives a restart; the config's new task wins over it") {
+TEST_CASE("State file: a task set over the control API survives a restart, and the config's new task wins over it") {
   // With the drive told (as config/seekur-jr.json does), no drive-model warning.
   json drive = kStateFile;
   drive["limits"] = {{"accel_v_mps2", 0.5}, {"accel_omega_radps2", 2.0}};
