@@ -11,6 +11,7 @@ endif()
 option(NMPC_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(NMPC_BUILD_BENCH "Build the benchmarks" ON)
 option(NMPC_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(NMPC_SANITIZE_THREAD "Build with ThreadSanitizer (not with NMPC_SANITIZE)" OFF)
 option(NMPC_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 # nmpc-aria-bridge: AUTO builds it when libAria is found (ARIA_ROOT, or /usr/local/Aria).
 set(NMPC_BUILD_ARIA_BRIDGE AUTO CACHE STRING "Build nmpc-aria-bridge: AUTO (if libAria is found), ON, OFF")
@@ -31,6 +32,13 @@ add_compile_options(-Wall -Wextra)
 if(NMPC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(NMPC_SANITIZE_THREAD)
+  if(NMPC_SANITIZE)
+    message(FATAL_ERROR "NMPC_SANITIZE_THREAD and NMPC_SANITIZE cannot be combined (one sanitizer runtime per build)")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
 endif()
 
 # solver: model, OCP transcription, Ipopt adapter, receding-horizon controller.
@@ -64,7 +72,7 @@ add_library(nmpc_protocol protocol/robot_link.cpp)
 target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 # nmpcd: the daemon.
-add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp)
+add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp)
 target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
 # The git revision, refreshed at every build (nmpcd --version).

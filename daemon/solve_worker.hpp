@@ -10,7 +10,8 @@
 //
 // At most one job waits: a newer submit replaces it (the replaced STATUS is
 // answered by the I/O thread at its deadline). The MpcController is touched
-// only by the worker thread; the I/O thread sees copies.
+// only by the worker thread (the I/O thread sees copies), except abort(),
+// which stop() calls holding m_; the worker replaces mpc_ only holding m_.
 #pragma once
 
 #include <boost/asio.hpp>
@@ -60,6 +61,9 @@ class SolveWorker {
                    std::vector<Obstacle> obstacles, bool same_task, Reconfigured done);
   // Ends a running solve at its next Ipopt iteration and joins the thread.
   void stop();
+
+  // SCHED_FIFO at this priority for the worker thread; "" or why not (errno text).
+  std::string set_realtime_priority(int priority);
 
   Plan plan() const;   // the last accepted plan (copy)
   bool busy() const;   // a solve is running or waiting
