@@ -22,9 +22,9 @@ const std::string kScenarios = std::string(NMPC_SOURCE_DIR) + "/config/scenarios
 TEST_CASE("Template: seekur-jr.json ships the drive model, margin, estimator, goal tolerance and state file") {
   const config::Config c = config::load_file(kTemplate);
   CHECK(c.robot.clock == "realtime");
-  CHECK(c.accel_v_mps2 == 0.5);        // AMRISim's seekurjr model
-  CHECK(c.accel_omega_radps2 == 2.0);
-  CHECK(c.robot.dead_time_s == 0.1);   // one SIP cycle
+  CHECK(c.accel_v_mps2 == 0.3);        // what AMRISim's Seekur Jr. does (identified)
+  CHECK(c.accel_omega_radps2 == 1.745);
+  CHECK(c.robot.dead_time_s == 0.2);   // SIP cycle + the drive's latency (identified 0.23 +- 0.07 s)
   CHECK(c.obstacle_margin_m == 0.03);
   CHECK(c.estimator.type == "ekf");
   CHECK(c.task.tolerance[0] > 0.0);
@@ -51,7 +51,9 @@ namespace {
 // The template's controller as shipped, with a scenario's task, obstacles and
 // start (as an operator would set them over the control API); lockstep, so
 // that the result does not depend on this machine's speed. The plant: dead
-// time one SIP, AMRISim's acceleration limits, ARIA's odometry resolution as noise.
+// time 0.25 s (a little longer than the template tells), the acceleration
+// limits AMRISim's Seekur Jr. was identified with, ARIA's odometry resolution
+// as noise.
 config::Config template_on(const std::string& id) {
   config::Config c = config::load_file(kTemplate);
   const config::Config s = config::load_file(kScenarios + id + ".json");
@@ -62,9 +64,9 @@ config::Config template_on(const std::string& id) {
   c.obstacles = s.obstacles;
   c.sim = s.sim;
   c.sim.plant = "mobilesim";
-  c.sim.dead_time_s = 0.1;
-  c.sim.accel_v_mps2 = 0.5;
-  c.sim.accel_omega_radps2 = 2.0;
+  c.sim.dead_time_s = 0.25;  // a little longer than the template says
+  c.sim.accel_v_mps2 = 0.3;
+  c.sim.accel_omega_radps2 = 1.745;
   c.sim.noise_xy_m = 0.001;
   c.sim.noise_theta_rad = 0.0015;
   return c;
