@@ -72,7 +72,9 @@ std::shared_ptr<const Reference> make_reference(const config::TaskConfig& t) {
 
 std::vector<Obstacle> make_obstacles(const std::vector<config::ObstacleConfig>& obs) {
   std::vector<Obstacle> out;
-  for (const auto& o : obs) out.push_back({o.x, o.y, o.r});
+  // t: as given (the daemon turns robot time into controller time and stamps
+  // those without one at the next STATUS).
+  for (const auto& o : obs) out.push_back({o.x, o.y, o.r, o.vx, o.vy, o.has_t ? o.t : 0.0, o.id});
   return out;
 }
 

@@ -157,11 +157,12 @@ TaskConfig read_task(const Obj& o, const std::string& base_dir) {
 std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& path,
                                            const std::string& origin) {
   if (!j.is_array())
-    throw ConfigError(origin + ": " + path + ": " + show(j) + " is not allowed; expected an array of {x, y, r}");
+    throw ConfigError(origin + ": " + path + ": " + show(j) +
+                      " is not allowed; expected an array of {id, x, y, r, vx, vy, t}");
   std::vector<ObstacleConfig> out;
   for (std::size_t i = 0; i < j.size(); ++i) {
     Obj o(j[i], path + "[" + std::to_string(i) + "]", origin);
-    o.only({"x", "y", "r"});
+    o.only({"id", "x", "y", "r", "vx", "vy", "t"});
     o.required("x");
     o.required("y");
     o.required("r");
@@ -169,6 +170,24 @@ std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& pat
     o.number("x", ob.x, -kBig, kBig);
     o.number("y", ob.y, -kBig, kBig);
     o.number("r", ob.r, 0.0, 1e3, true);
+    o.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+    o.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+    if (std::hypot(ob.vx, ob.vy) > kMaxObstacleSpeed) {
+      char what[64];
+      std::snprintf(what, sizeof what, "a speed |(vx, vy)| <= %g m/s", kMaxObstacleSpeed);
+      o.fail(o.key("vx"), json::array({ob.vx, ob.vy}), what);
+    }
+    ob.has_t = o.has("t");
+    o.number("t", ob.t, -1e9, 1e9);
+    if (o.has("id")) {
+      int id = -1;
+      o.integer("id", id, 0, 2147483647);
+      ob.id = id;
+      for (std::size_t k = 0; k < out.size(); ++k)
+        if (out[k].id == ob.id)
+          o.fail(o.key("id"), o.at("id"), "an id not used by another obstacle of the set (" + path + "[" +
+                                                 std::to_string(k) + "] has it too)");
+    }
     out.push_back(ob);
   }
   return out;

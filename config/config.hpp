@@ -64,9 +64,17 @@ struct TaskConfig {
   std::string file;                     // trajectory CSV, absolute after loading
 };
 
+// An obstacle as given (config or set_obstacles): centre (x, y) measured at
+// robot time t, moving at (vx, vy). Without t (has_t false) nmpcd stamps it
+// with the robot time of the first STATUS after the set is applied.
 struct ObstacleConfig {
   double x = 0, y = 0, r = 0;
+  double vx = 0, vy = 0;  // m/s
+  bool has_t = false;
+  double t = 0;           // robot time (s) of the measurement
+  long id = -1;           // track id (>= 0); -1: none
 };
+constexpr double kMaxObstacleSpeed = 10.0;  // m/s: anything faster is a sensor error
 
 struct SimConfig {
   std::array<double, 3> start{0, 0, 0};

@@ -2,6 +2,7 @@
 #include <catch2/catch.hpp>
 
 #include "config/config.hpp"
+#include "config/control_request.hpp"
 #include "app/setup.hpp"
 
 using namespace nmpc;
@@ -138,4 +139,60 @@ TEST_CASE("A bridge section is the robot bridge's: nmpcd accepts it and ignores 
   CHECK(c.robot.port == plain.robot.port);
   // Still strict everywhere else, and a misspelt section is still refused.
   CHECK_THROWS_WITH(text(R"({"bridgE": {}})"), Catch::Contains("bridgE") && Catch::Contains("bridge"));
+}
+
+TEST_CASE("Moving obstacles: id, velocity and stamp are read; implausible values are refused, naming key and value") {
+  const config::Config c = text(R"({"obstacles": [{"id": 7, "x": 1, "y": 2, "r": 0.5, "vx": 0.4, "vy": -0.3, "t": 12.5},
+                                                   {"x": 3, "y": 4, "r": 0.2}]})");
+  REQUIRE(c.obstacles.size() == 2);
+  CHECK(c.obstacles[0].id == 7);
+  CHECK(c.obstacles[0].vx == 0.4);
+  CHECK(c.obstacles[0].vy == -0.3);
+  CHECK(c.obstacles[0].has_t);
+  CHECK(c.obstacles[0].t == 12.5);
+  // Defaults: static, no track id, no stamp (nmpcd stamps it at the next STATUS).
+  CHECK(c.obstacles[1].id == -1);
+  CHECK(c.obstacles[1].vx == 0.0);
+  CHECK(c.obstacles[1].vy == 0.0);
+  CHECK_FALSE(c.obstacles[1].has_t);
+  const std::vector<Obstacle> obs = make_obstacles(c.obstacles);
+  CHECK(obs[0].id == 7);
+  CHECK(obs[0].x_at(obs[0].t + 2.0) == Approx(1.8));
+  CHECK(obs[0].y_at(obs[0].t + 2.0) == Approx(1.4));
+  CHECK(obs[1].id == -1);
+
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": 0.5, "vx": 11}]})"),
+                    Catch::Contains("obstacles[0].vx") && Catch::Contains("11"));
+  // Each component plausible, the speed not: 8 and 8 is 11.3 m/s.
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": 0.5, "vx": 8, "vy": 8}]})"),
+                    Catch::Contains("obstacles[0].vx") && Catch::Contains("[8.0,8.0]") && Catch::Contains("10 m/s"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": 0}]})"),
+                    Catch::Contains("obstacles[0].r") && Catch::Contains("0"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"id": 3, "x": 1, "y": 2, "r": 0.5}, {"id": 3, "x": 5, "y": 2, "r": 0.5}]})"),
+                    Catch::Contains("obstacles[1].id") && Catch::Contains("3") && Catch::Contains("obstacles[0]"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"id": -2, "x": 1, "y": 2, "r": 0.5}]})"),
+                    Catch::Contains("obstacles[0].id") && Catch::Contains("-2"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"id": 1.5, "x": 1, "y": 2, "r": 0.5}]})"),
+                    Catch::Contains("obstacles[0].id") && Catch::Contains("1.5"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": 0.5, "t": "now"}]})"),
+                    Catch::Contains("obstacles[0].t") && Catch::Contains("now"));
+  CHECK_THROWS_WITH(text(R"({"obstacles": [{"x": 1, "y": 2, "r": 0.5, "vz": 1}]})"),
+                    Catch::Contains("obstacles[0].vz") && Catch::Contains("unknown key"));
+}
+
+TEST_CASE("set_obstacles is parsed like the config: a bad set is refused whole, naming the key and the value") {
+  const config::ControlRequest r = config::parse_control_request(
+      R"({"cmd": "set_obstacles", "obstacles": [{"id": 1, "x": 1, "y": 0, "r": 0.3, "vx": -0.5, "t": 3.25}]})", "", "/base");
+  REQUIRE(r.obstacles.size() == 1);
+  CHECK(r.obstacles[0].vx == -0.5);
+  CHECK(r.obstacles[0].t == 3.25);
+  // One bad obstacle among good ones: the whole request is refused.
+  CHECK_THROWS_WITH(config::parse_control_request(
+                        R"({"cmd": "set_obstacles", "obstacles": [{"x": 1, "y": 0, "r": 0.3}, {"x": 2, "y": 0, "r": 0.3, "vy": -12}]})",
+                        "", "/base"),
+                    Catch::Contains("obstacles[1].vy") && Catch::Contains("-12"));
+  // JSON has no NaN or infinity; a number too large for a double is refused as bad JSON.
+  CHECK_THROWS_AS(config::parse_control_request(
+                      R"({"cmd": "set_obstacles", "obstacles": [{"x": 1e999, "y": 0, "r": 0.3}]})", "", "/base"),
+                  ConfigError);
 }
