@@ -40,6 +40,7 @@ add_library(nmpc_solver
   solver/kkt_ldl.cpp
   solver/ipopt_solver.cpp
   solver/fallback.cpp
+  solver/command_check.cpp
   solver/estimator.cpp
   solver/mpc.cpp)
 target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

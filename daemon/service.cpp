@@ -26,10 +26,21 @@ json task_to_json(const config::TaskConfig& t) {
   return nullptr;
 }
 
+// Centres at their stamp t (controller time), as set.
 json obstacles_to_json(const std::vector<Obstacle>& obs) {
   json a = json::array();
-  for (const auto& o : obs) a.push_back({{"x", o.x}, {"y", o.y}, {"r", o.r}});
+  for (const auto& o : obs) {
+    json j = {{"x", o.x}, {"y", o.y}, {"r", o.r}, {"vx", o.vx}, {"vy", o.vy}, {"t", o.t}};
+    if (o.id >= 0) j["id"] = o.id;
+    a.push_back(j);
+  }
   return a;
+}
+
+std::vector<char> unstamped(const std::vector<config::ObstacleConfig>& obs) {
+  std::vector<char> u;
+  for (const auto& o : obs) u.push_back(!o.has_t);
+  return u;
 }
 
 json error(const std::string& what) { return {{"ok", false}, {"error", what}}; }
@@ -52,10 +63,14 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       base_dir_(folder_of(cfg_.file)),
       task_(cfg_.task),
       reference_(make_reference(cfg_.task)),
-      obstacles_(make_obstacles(cfg_.obstacles)),
+      world_(std::make_shared<const World>(World{0, make_obstacles(cfg_.obstacles)})),
+      unstamped_(unstamped(cfg_.obstacles)),
+      check_(mpc_settings(cfg_)),
       telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes)),
-      worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, obstacles_),
-              [this](long seq, const TickResult& r) { on_solved(seq, r); }),
+      worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, world_->obstacles),
+              [this](long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
+                on_solved(seq, r, std::move(plan));
+              }),
       link_(io, cfg_.robot.host, cfg_.robot.port, cfg_.robot.status_timeout_s, lockstep_,
             [this](const protocol::Status& s) { on_status(s); }),
       control_(io, cfg_.control.host, cfg_.control.port, [this](const std::string& r) { return on_control(r); }),
@@ -73,7 +88,7 @@ void Service::start() {
   spdlog::info("nmpcd {} starting: config {}, Ipopt {}, robot bridge {}:{}, control API {}:{}, telemetry {}",
                NMPCD_VERSION, cfg_.file, ipopt_version(), cfg_.robot.host, cfg_.robot.port,
                cfg_.control.host, control_.port(), cfg_.telemetry_csv.empty() ? "off" : cfg_.telemetry_csv);
-  spdlog::info("task: {}; {} obstacle(s); N = {}, dt = {} s; {}", reference_->describe(), obstacles_.size(),
+  spdlog::info("task: {}; {} obstacle(s); N = {}, dt = {} s; {}", reference_->describe(), world_->obstacles.size(),
                cfg_.steps, cfg_.dt_s,
                lockstep_ ? std::string("LOCKSTEP clock: no reply deadline, no solve budget (simulation only)")
                          : fmt::format("reply deadline {} s, solve budget {} s", cfg_.robot.reply_deadline_s,
@@ -134,9 +149,17 @@ void Service::reload() {
     spdlog::error("reload: {}; the running config stays", reload_error_);
     return;
   }
-  std::vector<Obstacle> obstacles = obstacles_changed ? make_obstacles(c.obstacles) : obstacles_;
-  worker_.reconfigure(settings, reference, obstacles, !task_changed,
-                      [this, c, reference, obstacles, task_changed](const std::string& error) {
+  // A changed set is a new world (generation + 1); stamped like a set_obstacles.
+  const WorldPtr base = world_;
+  WorldPtr world = world_;
+  if (obstacles_changed) {
+    World w{world_->generation + 1, make_obstacles(c.obstacles)};
+    for (std::size_t i = 0; i < w.obstacles.size(); ++i)
+      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t + clock_offset_ : last_ctrl_t_;
+    world = std::make_shared<const World>(std::move(w));
+  }
+  worker_.reconfigure(settings, reference, world, !task_changed,
+                      [this, c, reference, base, world, obstacles_changed, settings, task_changed](const std::string& error) {
                         if (!error.empty()) {
                           reload_error_ = error;
                           spdlog::error("reload: the controller refused the new config: {}; the running one stays",
@@ -147,7 +170,12 @@ void Service::reload() {
                         cfg_ = c;
                         task_ = task;
                         reference_ = reference;
-                        obstacles_ = obstacles;
+                        check_.configure(settings);
+                        accepted_.reset();  // the old plan was for the old problem
+                        if (obstacles_changed && world_ == base) {  // (a set_obstacles since is newer)
+                          world_ = world;
+                          unstamped_ = unstamped(c.obstacles);
+                        }
                         if (task_changed) {
                           have_task_t0_ = false;
                           task_seq_ = seq_;
@@ -156,7 +184,7 @@ void Service::reload() {
                         reload_error_.clear();
                         spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
                                      task_changed ? "from the file: " + reference_->describe() : "kept",
-                                     obstacles_.size());
+                                     world_->obstacles.size());
                         warn_if_goal_blocked();
                       });
 }
@@ -208,13 +236,20 @@ void Service::on_status(const protocol::Status& s) {
   // The link said STOP by itself since (stale, bad_status): the robot braked.
   if (link_.own_stops() != own_stops_seen_) {
     own_stops_seen_ = link_.own_stops();
-    have_sent_ = true;
-    sent_t_ = last_ctrl_t_;
-    sent_ = {0.0, 0.0};
+    note_sent(last_ctrl_t_, {0.0, 0.0});
   }
   const bool new_connection = link_.connections() != clock_connection_;
-  if (new_connection) have_sent_ = false;  // the robot may have stopped or been moved
   const double t = controller_time(s);
+  if (new_connection) {
+    // The robot may have stopped or been moved: nothing sent before is in
+    // flight, and no plan made before the link dropped is ever replayed
+    // (the controller clock goes on one dt, so it would look one interval old).
+    have_sent_ = false;
+    check_.reset();
+    accepted_.reset();
+    connection_t0_ = t;
+  }
+  stamp_pending(t);
   // Answered on arrival (above); kept for a STATUS handed over without one.
   if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
   Outstanding o;
@@ -259,65 +294,88 @@ bool Service::answer(const std::string& line) {
     sent = true;
     link_.reply(line);
     last_sent_ = line.substr(0, line.size() - 1);
-    if (line.rfind("STOP", 0) == 0) {
-      have_sent_ = true;
-      sent_t_ = outstanding_->t_s;
-      sent_ = {0.0, 0.0};
-    }
+    if (line.rfind("STOP", 0) == 0) note_sent(outstanding_->t_s, {0.0, 0.0});
   }
   outstanding_.reset();
   deadline_timer_.cancel();
   return sent;
 }
 
-void Service::answer_cmd(const Outstanding& o, const Command& c) {
-  if (!answer(protocol::format_cmd(o.status.t_text, c.v, c.omega))) return;
+void Service::note_sent(double t_s, const Command& c) {
   have_sent_ = true;
-  sent_t_ = o.t_s;
+  sent_t_ = t_s;
   sent_ = c;
+  check_.record_sent(t_s, c);
 }
 
-void Service::on_solved(long seq, const TickResult& r) {
+void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) {
+  const Measured m{o.t_s, {o.pose[0], o.pose[1], o.pose[2]}, o.status.v, o.status.omega};
+  const Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
+  r.command = out.command;
+  if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
+  if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Failed;
+  if (*out.reason) r.brake_reason = out.reason;
+  ++ticks_;
+  if (p.late) ++late_replies_;
+  if (r.status == TickStatus::Fallback) ++fallbacks_;
+  if (r.status == TickStatus::Failed) ++brakes_;
+  if (out.refused) {
+    ++refused_;
+    spdlog::debug("t={}: {} (world {} vs {}): {}; sent {} v={:.3f} omega={:.3f}", o.status.t_text, out.sent,
+                  p.world_generation, world_->generation, out.reason,
+                  out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
+  }
+  if (out.what == Outgoing::What::Plan && held_plan_ && p.plan == held_plan_.get()) accepted_ = held_plan_;
+  if (answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega))) note_sent(o.t_s, r.command);
+  log_transitions(o.status.t_text, r, p.late);
+  const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
+  if (telemetry_) telemetry_->row(measured, r, out.sent);
+}
+
+void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
   last_ = r;
   have_tick_ = true;
   if (seq > task_seq_) {  // a tick of the current task
     task_t0_ = r.t_s - r.task_time_s;
     have_task_t0_ = true;
   }
-  if (!outstanding_ || outstanding_->seq != seq) return;  // answered at its deadline: the result seeds the next tick
+  // A plan made on this connection for the current task may be replayed.
+  const bool replayable = plan && seq > task_seq_ && plan->t_s >= connection_t0_ - 1e-9;
+  if (!outstanding_ || outstanding_->seq != seq) {  // answered at its deadline: the result seeds the next tick
+    if (replayable && r.world_generation == world_->generation) accepted_ = plan;
+    return;
+  }
   const Outstanding o = *outstanding_;
-  ++ticks_;
-  if (r.status == TickStatus::Fallback) ++fallbacks_;
-  if (r.status == TickStatus::Failed) ++brakes_;
-  answer_cmd(o, r.command);
-  log_transitions(o.status.t_text, r, false);
-  const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
-  if (telemetry_) telemetry_->row(measured, r, r.status == TickStatus::Failed ? "brake" : "cmd");
+  Proposal p;
+  p.world_generation = r.world_generation;
+  if (plan) {
+    p.kind = Proposal::Kind::Plan;
+    p.plan = plan.get();
+    if (replayable) held_plan_ = plan;  // accepted_ becomes it if it passes
+  } else if (r.status == TickStatus::Fallback) {
+    p.kind = Proposal::Kind::Replay;
+  } else {
+    p.kind = Proposal::Kind::Brake;
+  }
+  answer_cmd(o, p, r);
+  held_plan_.reset();
 }
 
-// The solve is not done and the reply is due: the checked fallback, computed
-// here against the obstacles as they are now.
+// The solve is not done and the reply is due: the replay of the last accepted
+// plan, through the same check as every command.
 void Service::on_deadline(long seq) {
   if (!outstanding_ || outstanding_->seq != seq) return;
   const Outstanding o = *outstanding_;
-  const OcpSettings& ocp = worker_.settings().ocp;
-  const Command* last = have_sent_ ? &sent_ : nullptr;
-  const FallbackDecision d = checked_fallback(worker_.plan(), o.t_s, o.pose, obstacles_, cfg_.fallback_intervals, ocp,
-                                              last, cfg_.robot.dead_time_s);
   TickResult r;
   r.t_s = o.t_s;
-  describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, obstacles_, r);
+  describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, world_->obstacles, r);
   r.late = true;
-  r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
-  r.command = d.command;
-  r.brake_reason = d.reason;
-  ++ticks_;
-  ++late_replies_;
-  (d.replay ? fallbacks_ : brakes_)++;
-  answer_cmd(o, r.command);
-  log_transitions(o.status.t_text, r, true);
-  const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
-  if (telemetry_) telemetry_->row(measured, r, d.replay ? "late_replay" : "late_brake");
+  r.world_generation = world_->generation;
+  Proposal p;
+  p.kind = Proposal::Kind::Replay;
+  p.late = true;
+  p.world_generation = world_->generation;
+  answer_cmd(o, p, r);
 }
 
 // One log line when the controller degrades, misses its deadline or the robot
@@ -352,7 +410,7 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
 // the obstacle's edge. Say so once, when the task or the obstacles are set.
 void Service::warn_if_goal_blocked() const {
   if (task_.type != config::TaskConfig::Type::Point) return;
-  for (const Obstacle& o : obstacles_) {
+  for (const Obstacle& o : world_->obstacles) {
     const double d = std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y);
     if (d < o.r)
       spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}: "
@@ -369,7 +427,9 @@ json Service::state() const {
             {"reply_deadline_s", lockstep_ ? json(nullptr) : json(cfg_.robot.reply_deadline_s)},
             {"operator_stop", operator_stop_},
             {"task", task_to_json(task_)},
-            {"obstacles", obstacles_to_json(obstacles_)},
+            {"obstacles", obstacles_to_json(world_->obstacles)},
+            {"world_generation", world_->generation},
+            {"refused", refused_},
             {"last_sent", last_sent_},
             {"ticks", ticks_},
             {"fallbacks", fallbacks_},
@@ -419,10 +479,57 @@ void Service::operator_stop() {
   } else if (link_.connected()) {
     link_.send(stop);
     last_sent_ = stop.substr(0, stop.size() - 1);
-    have_sent_ = true;
-    sent_t_ = last_ctrl_t_;
-    sent_ = {0.0, 0.0};
+    note_sent(last_ctrl_t_, {0.0, 0.0});
   }
+}
+
+// A stamp says when the sensor saw the obstacle, in robot time: it must lie
+// between the newest STATUS and one horizon before it (a later one is from
+// the future, an older one predicted too far to mean anything).
+std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const {
+  const double horizon = cfg_.steps * cfg_.dt_s;
+  for (std::size_t i = 0; i < obs.size(); ++i) {
+    if (!obs[i].has_t) continue;
+    const std::string key = "obstacles[" + std::to_string(i) + "].t";
+    const std::string value = fmt::format("{}", obs[i].t);
+    if (!have_ctrl_t_)
+      return key + ": " + value + " is not allowed: no STATUS yet, so no robot time to relate it to (leave t out)";
+    const double newest = last_status_.t;
+    if (obs[i].t > newest + 1e-9)
+      return fmt::format("{}: {} is not allowed: later than the newest STATUS (robot time {})", key, value,
+                         last_status_.t_text);
+    if (obs[i].t < newest - horizon - 1e-9)
+      return fmt::format("{}: {} is not allowed: older than the horizon ({} s before the newest STATUS at {})", key,
+                         value, horizon, last_status_.t_text);
+  }
+  return "";
+}
+
+// A new World (generation + 1) for an accepted set: stamps in controller time
+// (robot time plus the clock offset of the current connection); an obstacle
+// without a stamp gets the newest STATUS's time until the next STATUS stamps it.
+void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
+  World w{world_->generation + 1, make_obstacles(obs)};
+  for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + clock_offset_ : last_ctrl_t_;
+  unstamped_ = unstamped(obs);
+  world_ = std::make_shared<const World>(std::move(w));
+  worker_.set_world(world_);
+}
+
+// The first STATUS after a set stamps its obstacles given without t. Only a
+// moving one's position depends on it: the world is republished (same
+// generation: the same set) only then.
+void Service::stamp_pending(double t_s) {
+  bool moving = false;
+  for (std::size_t i = 0; i < unstamped_.size(); ++i) moving = moving || (unstamped_[i] && world_->obstacles[i].moving());
+  if (moving) {
+    World w = *world_;
+    for (std::size_t i = 0; i < unstamped_.size(); ++i)
+      if (unstamped_[i]) w.obstacles[i].t = t_s;
+    world_ = std::make_shared<const World>(std::move(w));
+    worker_.set_world(world_);
+  }
+  unstamped_.clear();
 }
 
 ControlServer::Reply Service::on_control(const std::string& request) {
@@ -443,13 +550,20 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         warn_if_goal_blocked();
         reply["task"] = task_to_json(task_);
         break;
-      case Kind::SetObstacles:
-        obstacles_ = make_obstacles(r.obstacles);
-        worker_.set_obstacles(obstacles_);
-        spdlog::info("control: {} obstacle(s) set", r.obstacles.size());
+      case Kind::SetObstacles: {
+        // Refused whole: the previous set stays in force.
+        const std::string bad = refuse_stamps(r.obstacles);
+        if (!bad.empty()) {
+          reply = error(bad);
+          break;
+        }
+        publish_world(r.obstacles);
+        spdlog::debug("control: {} obstacle(s) set (world {})", r.obstacles.size(), world_->generation);
         warn_if_goal_blocked();
-        reply["obstacles"] = obstacles_to_json(obstacles_);
+        reply["obstacles"] = obstacles_to_json(world_->obstacles);
+        reply["world_generation"] = world_->generation;
         break;
+      }
       case Kind::Stop: operator_stop(); break;
       case Kind::Resume:
         operator_stop_ = false;

@@ -25,7 +25,9 @@
 #include "daemon/robot_link.hpp"
 #include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
+#include "solver/command_check.hpp"
 #include "solver/mpc.hpp"
+#include "solver/world.hpp"
 
 namespace nmpc {
 
@@ -47,10 +49,19 @@ class Service {
   };
 
   void on_status(const protocol::Status& s);
-  void on_solved(long seq, const TickResult& r);
+  void on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan);
   void on_deadline(long seq);
   bool answer(const std::string& line);  // true when it went out
-  void answer_cmd(const Outstanding& o, const Command& c);
+  // THE place a CMD is written: the proposal goes through the one check
+  // (CommandCheck::decide) against the newest world; what went out is logged
+  // and written to telemetry. r: the tick's figures (command and status are
+  // replaced by what went out).
+  void answer_cmd(const Outstanding& o, const Proposal& p, TickResult r);
+  void note_sent(double t_s, const Command& c);  // the robot acts on c from the STATUS at t_s
+  // The world: validation of a set at run time, and publishing a new one.
+  std::string refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const;
+  void publish_world(const std::vector<config::ObstacleConfig>& obs);
+  void stamp_pending(double t_s);
   double controller_time(const protocol::Status& s);
   void watch_period(double period_s);
   ControlServer::Reply on_control(const std::string& request);
@@ -68,7 +79,18 @@ class Service {
   std::string base_dir_;  // for relative trajectory files in set_task
   config::TaskConfig task_;  // the current task, as set (config or control API)
   std::shared_ptr<const Reference> reference_;  // immutable, shared with the worker
-  std::vector<Obstacle> obstacles_;              // the current set (the worker may lag a tick behind)
+  // The world: one immutable set with its generation, shared with the worker
+  // (the worker may lag a tick behind; every command is checked against this one).
+  WorldPtr world_;
+  // Obstacles of the newest set given without t: stamped at the next STATUS.
+  std::vector<char> unstamped_;
+  CommandCheck check_;
+  // The last plan that went out (or finished after its STATUS was answered):
+  // what a refused command or a deadline replays. Reset on a new connection.
+  std::shared_ptr<const Plan> accepted_;
+  std::shared_ptr<const Plan> held_plan_;  // the fresh plan being checked (answer_cmd)
+  long refused_ = 0;  // commands the check refused (reported by "state")
+  double connection_t0_ = 0.0;  // controller time of the current connection's first STATUS
   std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
   SolveWorker worker_;
   RobotLink link_;

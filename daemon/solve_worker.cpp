@@ -38,11 +38,10 @@ void SolveWorker::set_task(std::shared_ptr<const Reference> reference) {
   cv_.notify_one();
 }
 
-void SolveWorker::set_obstacles(std::vector<Obstacle> obstacles) {
+void SolveWorker::set_world(WorldPtr world) {
   {
     std::lock_guard<std::mutex> lock(m_);
-    new_obstacles_ = std::move(obstacles);
-    obstacles_changed_ = true;
+    new_world_ = std::move(world);
   }
   cv_.notify_one();
 }
@@ -59,10 +58,10 @@ void SolveWorker::stop() {
 }
 
 void SolveWorker::reconfigure(const MpcSettings& settings, std::shared_ptr<const Reference> reference,
-                              std::vector<Obstacle> obstacles, bool same_task, Reconfigured done) {
+                              WorldPtr world, bool same_task, Reconfigured done) {
   {
     std::lock_guard<std::mutex> lock(m_);
-    reconfigure_ = Reconfigure{settings, std::move(reference), std::move(obstacles), same_task, std::move(done)};
+    reconfigure_ = Reconfigure{settings, std::move(reference), std::move(world), same_task, std::move(done)};
   }
   cv_.notify_one();
 }
@@ -80,7 +79,7 @@ bool SolveWorker::busy() const {
 void SolveWorker::run() {
   for (;;) {
     std::unique_lock<std::mutex> lock(m_);
-    cv_.wait(lock, [&] { return stop_ || job_ || new_reference_ || obstacles_changed_ || reconfigure_; });
+    cv_.wait(lock, [&] { return stop_ || job_ || new_reference_ || new_world_ || reconfigure_; });
     if (stop_) return;
     if (reconfigure_) {
       Reconfigure rc = std::move(*reconfigure_);
@@ -88,7 +87,8 @@ void SolveWorker::run() {
       lock.unlock();
       std::string error;
       try {
-        auto fresh = std::make_unique<MpcController>(rc.settings, rc.reference, std::move(rc.obstacles));
+        auto fresh = std::make_unique<MpcController>(rc.settings, rc.reference);
+        fresh->set_world(rc.world);
         fresh->inherit(*mpc_, rc.same_task);
         mpc_ = std::move(fresh);
       } catch (const std::exception& e) {  // e.g. an Ipopt option it refuses: the old controller stays
@@ -105,10 +105,8 @@ void SolveWorker::run() {
     }
     std::shared_ptr<const Reference> reference = std::move(new_reference_);
     new_reference_.reset();
-    const bool obstacles_changed = obstacles_changed_;
-    std::vector<Obstacle> obstacles;
-    if (obstacles_changed) obstacles.swap(new_obstacles_);
-    obstacles_changed_ = false;
+    WorldPtr world = std::move(new_world_);
+    new_world_.reset();
     std::optional<Job> job = std::move(job_);
     job_.reset();
     std::vector<std::pair<double, Command>> unrecorded;
@@ -118,9 +116,9 @@ void SolveWorker::run() {
 
     for (const auto& [t, u] : unrecorded) mpc_->record_sent(t, u);
     if (reference) mpc_->set_reference(std::move(reference));
-    if (obstacles_changed) {
+    if (world) {
       try {
-        mpc_->set_obstacles(std::move(obstacles));
+        mpc_->set_world(std::move(world));
       } catch (const std::exception& e) {  // the old problem stays in place
         spdlog::error("controller: cannot rebuild the problem for the new obstacles: {}", e.what());
       }
@@ -148,11 +146,15 @@ void SolveWorker::run() {
       r.command = mpc_->brake();
       r.brake_reason = "controller error";
     }
+    // The plan behind a solved command, for the check where it is sent.
+    std::shared_ptr<const Plan> plan;
+    if (r.status == TickStatus::Solved || r.status == TickStatus::Truncated)
+      plan = std::make_shared<const Plan>(mpc_->plan());
     lock.lock();
     if (!new_reference_) plan_ = mpc_->plan();  // a task set meanwhile: its plan is not this one
     solving_ = false;
     lock.unlock();
-    boost::asio::post(io_, [this, seq = job->seq, r] { done_(seq, r); });
+    boost::asio::post(io_, [this, seq = job->seq, r, plan = std::move(plan)] { done_(seq, r, plan); });
   }
 }
 

@@ -3,9 +3,9 @@
 // and signals never wait for Ipopt.
 //
 //   I/O thread                         worker thread
-//   submit(job) ──────────────────────▶ apply queued task / obstacles
-//   set_task / set_obstacles (queued)   MpcController::tick(job)
-//   plan() (copy of the last accepted)  publish plan, post done(seq, result)
+//   submit(job) ──────────────────────▶ apply queued task / world
+//   set_task / set_world (queued)       MpcController::tick(job)
+//   plan() (copy of the last accepted)  publish plan, post done(seq, result, plan)
 //   stop(): abort the solve, join       ──────────────────────▶ I/O thread
 //
 // At most one job waits: a newer submit replaces it (the replaced STATUS is
@@ -37,8 +37,9 @@ class SolveWorker {
     TickInput input;  // controller time, measured state, command sent for the previous STATUS
     Clock::time_point deadline = Clock::time_point::max();  // reply due (max: lockstep)
   };
-  // Called on the I/O thread (posted to io) with every finished tick.
-  using Done = std::function<void(long seq, const TickResult& result)>;
+  // Called on the I/O thread (posted to io) with every finished tick and, when
+  // it solved (Solved, Truncated), the plan whose first control it reports.
+  using Done = std::function<void(long seq, const TickResult& result, std::shared_ptr<const Plan> plan)>;
 
   SolveWorker(boost::asio::io_context& io, std::unique_ptr<MpcController> mpc, Done done);
   ~SolveWorker();  // stop()
@@ -49,7 +50,9 @@ class SolveWorker {
   // Applied on the worker thread before the next solve. A new task also
   // drops the plan shown by plan() (it was for the old task).
   void set_task(std::shared_ptr<const Reference> reference);
-  void set_obstacles(std::vector<Obstacle> obstacles);
+  // The world the next solve is made against: the Service's own pointer
+  // (World is immutable), not a copy.
+  void set_world(WorldPtr world);
   // Replaces the controller (config reload): built on the worker thread
   // between solves (never blocking the I/O thread on Ipopt), it inherits the
   // old one's command history and, with same_task, its task time. done is
@@ -57,7 +60,7 @@ class SolveWorker {
   // kept the old controller in place.
   using Reconfigured = std::function<void(const std::string& error)>;
   void reconfigure(const MpcSettings& settings, std::shared_ptr<const Reference> reference,
-                   std::vector<Obstacle> obstacles, bool same_task, Reconfigured done);
+                   WorldPtr world, bool same_task, Reconfigured done);
   // Ends a running solve at its next Ipopt iteration and joins the thread.
   void stop();
 
@@ -79,12 +82,11 @@ class SolveWorker {
   std::optional<Job> job_;
   std::vector<std::pair<double, Command>> unrecorded_;  // commands of jobs replaced before they ran
   std::shared_ptr<const Reference> new_reference_;
-  bool obstacles_changed_ = false;
-  std::vector<Obstacle> new_obstacles_;
+  WorldPtr new_world_;  // set, not yet applied
   struct Reconfigure {
     MpcSettings settings;
     std::shared_ptr<const Reference> reference;
-    std::vector<Obstacle> obstacles;
+    WorldPtr world;
     bool same_task;
     Reconfigured done;
   };

@@ -15,6 +15,7 @@
 #include <ctime>
 #include <random>
 #include <filesystem>
+#include <cstdlib>
 #include <fstream>
 #include <stdexcept>
 #include <thread>
@@ -55,7 +56,13 @@ TempDir::~TempDir() {
 }
 
 std::string source_dir() { return NMPC_SOURCE_DIR; }
-std::string binary(const char* name) { return std::string(NMPC_BINARY_DIR) + "/" + name; }
+// NMPC_TEST_NMPCD: another nmpcd to run the wire tests against (e.g. a build
+// of an older commit, to show that a test fails there).
+std::string binary(const char* name) {
+  const char* other = std::getenv("NMPC_TEST_NMPCD");
+  if (other && *other && std::string(name) == "nmpcd") return other;
+  return std::string(NMPC_BINARY_DIR) + "/" + name;
+}
 
 std::string write_config(const std::string& dir, const std::string& name, const std::string& scenario,
                          int robot_port, int control_port, const nlohmann::json& patch) {
