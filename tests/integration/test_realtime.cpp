@@ -232,3 +232,201 @@ TEST_CASE("Reconnect: a circle task keeps its phase when the bridge comes back w
   INFO("worst position error: " << before << " m before the reconnect, " << after << " m after");
   CHECK(after <= before + 0.01);
 }
+
+namespace {
+
+// Closest approach to the centre (cx, cy) when (v, omega) is driven for h
+// seconds from pose p (exact unicycle, 100 samples).
+double closest_when_driven(const double p[3], double v, double omega, double h, double cx, double cy) {
+  double best = std::hypot(p[0] - cx, p[1] - cy);
+  for (int i = 1; i <= 100; ++i) {
+    const double s = h * i / 100.0, th = p[2] + omega * s;
+    const double x = std::fabs(omega) < 1e-9 ? p[0] + v * s * std::cos(p[2]) : p[0] + v / omega * (std::sin(th) - std::sin(p[2]));
+    const double y = std::fabs(omega) < 1e-9 ? p[1] + v * s * std::sin(p[2]) : p[1] - v / omega * (std::cos(th) - std::cos(p[2]));
+    best = std::min(best, std::hypot(x - cx, y - cy));
+  }
+  return best;
+}
+
+std::string obstacles_request(const std::string& list) {
+  return R"({"cmd": "set_obstacles", "obstacles": [)" + list + "]}";
+}
+
+}  // namespace
+
+TEST_CASE("World: an obstacle set while a solve runs is respected by the reply that follows") {
+  // N = 160 in real time: a warm solve takes tens of ms, the set arrives
+  // within a millisecond of the STATUS, so the solve that answers it was
+  // started against the old (empty) set. The reply goes out only through the
+  // check against the newest set.
+  json cfg = heavy();
+  cfg["obstacles"] = json::array();
+  cfg["task"] = {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}};
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  const double dt = 0.25, r = 0.3, edge = 0.10;
+  double t = 1.0;
+  auto drive = [&](const protocol::Cmd& c) {
+    plant.command(c.v, c.omega);
+    plant.advance(dt);
+    t += dt;
+  };
+  int unsafe = 0;
+  for (int trial = 0; trial < 3; ++trial) {
+    REQUIRE(ask(api, obstacles_request(""))["ok"] == true);
+    // Up to speed: the first (cold) solve may run past its deadlines.
+    for (int k = 0; k < 40 && !(k >= 6 && plant.truth().v > 0.59); ++k) {
+      s.link.send(status_line(t, plant.truth()));
+      const auto reply = s.link.line(5s);
+      REQUIRE(reply);
+      const auto msg = protocol::parse_nmpcd_line(*reply);
+      REQUIRE(as_cmd(msg));
+      drive(*as_cmd(msg));
+      if (k < 8) std::this_thread::sleep_for(trial == 0 ? 300ms : 0ms);  // let the cold solve end
+    }
+    INFO("speed before the test tick " << plant.truth().v);
+    REQUIRE(plant.truth().v == Approx(0.6).margin(0.01));
+    const sim::PlantState m = plant.truth();
+    // The STATUS, then at once an obstacle whose edge is 0.10 m ahead.
+    const double cx = m.x + (edge + r) * std::cos(m.theta), cy = m.y + (edge + r) * std::sin(m.theta);
+    s.link.send(status_line(t, m));
+    char obs[128];
+    std::snprintf(obs, sizeof obs, R"({"x": %.9f, "y": %.9f, "r": %.2f})", cx, cy, r);
+    const json ack = ask(api, obstacles_request(obs));
+    REQUIRE(ack["ok"] == true);
+    const auto reply = s.link.line(5s);
+    REQUIRE(reply);
+    const auto msg = protocol::parse_nmpcd_line(*reply);
+    REQUIRE(as_cmd(msg));
+    const protocol::Cmd c = *as_cmd(msg);
+    // The robot (a perfect plant: the command acts at once) over the next interval.
+    const double p[3] = {m.x, m.y, m.theta};
+    const double closest = closest_when_driven(p, c.v, c.omega, dt, cx, cy);
+    INFO("trial " << trial << ": reply " << *reply << ", closest approach to the centre " << closest << " (r " << r << ")");
+    if (closest < r - 1e-6) ++unsafe;
+    CHECK(closest >= r - 1e-6);
+    drive(c);
+  }
+  INFO("replies that drove into the obstacle: " << unsafe << " of 3; commands the check refused: "
+                                                  << ask(api, R"({"cmd": "state"})")["refused"]);
+  CHECK(unsafe == 0);
+}
+
+TEST_CASE("World: a bad obstacle set is refused whole, naming key and value; the old set stays and is driven against") {
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}},
+                  {"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  // Before any STATUS a stamp has nothing to relate to.
+  json e = ask(api, obstacles_request(R"({"x": 5, "y": 0, "r": 0.3, "t": 1.0})"));
+  CHECK(e["ok"] == false);
+  CHECK_THAT(e["error"].get<std::string>(), Catch::Contains("obstacles[0].t") && Catch::Contains("no STATUS"));
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  double t = 10.0;
+  auto tick = [&] {
+    s.link.send(status_line(t, plant.truth()));
+    const auto reply = s.link.line(10s);
+    REQUIRE(reply);
+    const auto msg = protocol::parse_nmpcd_line(*reply);
+    REQUIRE(as_cmd(msg));
+    plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
+    plant.advance(0.25);
+    t += 0.25;
+    std::this_thread::sleep_for(100ms);
+  };
+  tick();
+  // A good set: a static obstacle on the way (stamped, with a track id), a moving one off it.
+  const json ok = ask(api, obstacles_request(R"({"id": 4, "x": 2.0, "y": 0.3, "r": 0.4, "t": 10.0}, {"x": 5, "y": 6, "r": 0.5, "vx": -0.1})"));
+  REQUIRE(ok["ok"] == true);
+  const long generation = ok["world_generation"];
+  CHECK(generation == 1);
+  const json before = ask(api, R"({"cmd": "state"})")["obstacles"];
+  REQUIRE(before.size() == 2);
+  CHECK(before[0]["id"] == 4);
+  CHECK(before[1]["vx"] == -0.1);
+  CHECK(before[1].count("id") == 0);
+  const std::vector<std::pair<std::string, std::vector<std::string>>> bad = {
+      {R"({"x": 2, "y": 0, "r": 0.4}, {"x": 1, "y": 1, "r": 0.2, "vx": 11})", {"obstacles[1].vx", "11"}},
+      {R"({"x": 2, "y": 0, "r": 0}, {"x": 1, "y": 1, "r": 0.2})", {"obstacles[0].r", "0"}},
+      {R"({"id": 2, "x": 2, "y": 0, "r": 0.4}, {"id": 2, "x": 1, "y": 1, "r": 0.2})", {"obstacles[1].id", "2"}},
+      {R"({"x": 2, "y": 0, "r": 0.4, "t": 99.0})", {"obstacles[0].t", "99", "later than the newest STATUS"}},
+      {R"({"x": 2, "y": 0, "r": 0.4, "t": 1.0})", {"obstacles[0].t", "1", "older than the horizon"}},
+      {R"({"x": 2, "y": "0", "r": 0.4})", {"obstacles[0].y", "\"0\""}},
+  };
+  for (const auto& [list, words] : bad) {
+    const json reply = ask(api, obstacles_request(list));
+    INFO(list << " -> " << reply.dump());
+    CHECK(reply["ok"] == false);
+    for (const auto& w : words) CHECK_THAT(reply["error"].get<std::string>(), Catch::Contains(w));
+  }
+  const json st = ask(api, R"({"cmd": "state"})");
+  CHECK(st["world_generation"] == generation);
+  CHECK(st["obstacles"] == before);
+  // And the robot is still driven against the old set: it goes past the
+  // obstacle on its way without entering it.
+  double closest = 1e9;
+  for (int k = 0; k < 28; ++k) {
+    tick();
+    closest = std::min(closest, std::hypot(plant.truth().x - 2.0, plant.truth().y - 0.3) - 0.4);
+  }
+  INFO("closest clearance to the obstacle of the old set: " << closest << ", robot at " << plant.truth().x);
+  CHECK(closest >= -1e-3);
+  CHECK(plant.truth().x > 2.0);  // it went past
+}
+
+TEST_CASE("World: after a 5 s outage with the robot moved 1 m, the plan from before is never replayed") {
+  // A reply deadline shorter than any N = 160 solve: every reply after the
+  // first is the deadline's replay of the last plan, so the first reply after
+  // the reconnect is the replay — unless that plan was made before the outage.
+  json cfg = heavy(0.02);
+  cfg["solver"]["budget_s"] = 0.01;
+  cfg["obstacles"] = json::array();
+  cfg["task"] = {{"type", "point"}, {"goal", {10.0, 0.0, 0.0}}};
+  cfg["telemetry"] = {{"csv", "telemetry.csv"}};
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  s.link.send(status_line(50.0, plant.truth()));
+  REQUIRE(s.link.line(5s));  // the deadline's brake; the cold solve runs on
+  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  // With a plan now: the next reply replays it (the deadline comes first).
+  s.link.send(status_line(50.25, plant.truth()));
+  const auto replay = s.link.line(5s);
+  REQUIRE(replay);
+  const auto rm = protocol::parse_nmpcd_line(*replay);
+  REQUIRE(as_cmd(rm));
+  INFO("reply before the outage: " << *replay);
+  REQUIRE(as_cmd(rm)->v > 0.1);  // the plan drives towards the goal
+  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  s.link.close();
+  std::this_thread::sleep_for(5s);
+  Conn c = s.bridge.accept(10s);
+  REQUIRE(c.ok());
+  REQUIRE(c.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  // The bridge is back with its clock restarted, the robot carried 1 m sideways.
+  sim::Plant moved({}, 0.0, 1.0, 0.0);
+  c.send(status_line(0.5, moved.truth()));
+  const auto first = c.line(5s);
+  REQUIRE(first);
+  const auto fm = protocol::parse_nmpcd_line(*first);
+  REQUIRE(as_cmd(fm));
+  INFO("first reply after the reconnect: " << *first);
+  c.send(status_line(0.75, moved.truth()));
+  REQUIRE(c.line(5s));
+  std::this_thread::sleep_for(300ms);
+  const auto rows = read_csv(s.dir.path + "/telemetry.csv");
+  // The row of the first STATUS after the reconnect (robot time 0.5).
+  const std::vector<std::string>* row = nullptr;
+  for (const auto& r : rows)
+    if (!r.empty() && std::stod(r[0]) == 0.5) row = &r;
+  REQUIRE(row);
+  INFO("its telemetry: sent " << (*row)[16] << ", status " << (*row)[17]);
+  CHECK((*row)[16] != "late_replay");
+  CHECK((*row)[16] != "replay");
+  CHECK((*row)[17] != "fallback");
+  // What went out is the brake, or a fresh solve from where the robot is now.
+  CHECK(((as_cmd(fm)->v == 0.0 && as_cmd(fm)->omega == 0.0) || (*row)[16] == "cmd"));
+}
