@@ -367,7 +367,8 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   if (top.has("sim")) {
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
-            "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv"});
+            "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv",
+            "obstacles", "feed"});
     SimConfig& s = c.sim;
     o.numbers("start", s.start, -kBig, kBig);
     o.string("plant", s.plant, {"perfect", "mobilesim", "lagged"});
@@ -384,6 +385,35 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     s.seed = static_cast<unsigned>(seed);
     o.string("trajectory_csv", s.trajectory_csv);
     s.trajectory_csv = resolve(base_dir, s.trajectory_csv);
+    if (o.has("obstacles")) {
+      const json& a = o.at("obstacles");
+      if (!a.is_array()) o.fail("sim.obstacles", a, "an array of {x, y, r, vx, vy, walker}");
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        const Obj so(a[i], "sim.obstacles[" + std::to_string(i) + "]", origin);
+        so.only({"x", "y", "r", "vx", "vy", "walker"});
+        so.required("x");
+        so.required("y");
+        so.required("r");
+        SimObstacle ob;
+        so.number("x", ob.x, -kBig, kBig);
+        so.number("y", ob.y, -kBig, kBig);
+        so.number("r", ob.r, 0.0, 1e3, true);
+        so.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+        so.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+        if (so.has("walker")) {
+          const Obj w(so.at("walker"), so.key("walker"), origin);
+          w.only({"turn_every_s"});
+          w.required("turn_every_s");
+          w.number("turn_every_s", ob.turn_every_s, 0.0, 1e6, true);
+        }
+        s.obstacles.push_back(ob);
+      }
+    }
+    if (o.has("feed")) {
+      const Obj f(o.at("feed"), "sim.feed", origin);
+      f.only({"noise_m"});
+      f.number("noise_m", s.feed_noise_m, 0.0, 10.0);
+    }
   }
   check_timing(c, origin);
   return c;

@@ -76,6 +76,15 @@ struct ObstacleConfig {
 };
 constexpr double kMaxObstacleSpeed = 10.0;  // m/s: anything faster is a sensor error
 
+// An obstacle of the simulated world (the fake robot moves it and feeds it to
+// nmpcd over the control API, as a sensor would). A walker changes its
+// direction every turn_every_s (by a random angle, speed kept) without telling
+// anyone.
+struct SimObstacle {
+  double x = 0, y = 0, r = 0, vx = 0, vy = 0;
+  double turn_every_s = 0.0;  // > 0: a walker
+};
+
 struct SimConfig {
   std::array<double, 3> start{0, 0, 0};
   std::string plant = "perfect";  // perfect | mobilesim | lagged
@@ -85,6 +94,8 @@ struct SimConfig {
   double tau_v_s = -1, tau_omega_s = -1;
   unsigned seed = 1;
   std::string trajectory_csv;     // where the fake robot writes the true path
+  std::vector<SimObstacle> obstacles;  // moving obstacles, fed to nmpcd every tick
+  double feed_noise_m = 0.0;           // sim.feed.noise_m: position noise of the fed obstacles
 };
 
 using OptionValue = std::variant<std::string, int, double>;

@@ -14,6 +14,14 @@
 //           without one (as ARIA's watchdog does).
 // The plant outlives connections: a reconnecting nmpcd finds the robot where
 // it left it. After --duration of robot time it writes its files and exits 0.
+//
+// Moving obstacles (sim.obstacles): the fake robot moves them (constant
+// velocity; a walker turns by a random angle every turn_every_s, which nobody
+// is told) and, as a sensor would, feeds them to nmpcd's control API before
+// every STATUS: set_obstacles with the config's obstacles and the moving ones
+// at their true positions at the previous STATUS's time (plus sim.feed.noise_m
+// of position noise), stamped with that time. The reported min_clearance_m is
+// the true one, against every obstacle at its true position.
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
 
@@ -23,7 +31,9 @@
 #include <fstream>
 #include <limits>
 #include <memory>
+#include <random>
 #include <string>
+#include <vector>
 
 #include "config/config.hpp"
 #include "app/setup.hpp"
@@ -56,7 +66,10 @@ class FakeRobot {
         timer_(io),
         dt_(cfg.dt_s),
         ticks_total_(static_cast<long>(std::lround(opt.duration_s / cfg.dt_s))),
-        realtime_(opt.clock == "realtime") {
+        realtime_(opt.clock == "realtime"),
+        api_(io),
+        rng_(cfg.sim.seed + 7919) {
+    for (const auto& o : cfg.sim.obstacles) movers_.push_back({o.x, o.y, 0.0, o.vx, o.vy, o.r, o.turn_every_s});
     const tcp::endpoint ep(asio::ip::make_address(opt.host), static_cast<unsigned short>(opt.port));
     acceptor_.open(ep.protocol());
     acceptor_.set_option(tcp::acceptor::reuse_address(true));
@@ -75,10 +88,98 @@ class FakeRobot {
   }
 
  private:
-  double clearance(const sim::PlantState& s) const {
+  // A moving obstacle of the simulated world: at (x0, y0) at time t0, moving
+  // at (vx, vy) since; a walker starts a new segment every turn_every_s.
+  struct Mover {
+    double x0, y0, t0, vx, vy, r, turn_every_s;
+    double x_at(double t) const { return x0 + vx * (t - t0); }
+    double y_at(double t) const { return y0 + vy * (t - t0); }
+  };
+
+  // The walkers' turns up to time t (never backwards).
+  void move_obstacles(double t) {
+    std::uniform_real_distribution<double> turn(-M_PI, M_PI);
+    for (Mover& m : movers_) {
+      while (m.turn_every_s > 0.0 && t >= m.t0 + m.turn_every_s) {
+        const double t1 = m.t0 + m.turn_every_s, speed = std::hypot(m.vx, m.vy);
+        const double heading = std::atan2(m.vy, m.vx) + turn(rng_);
+        m.x0 = m.x_at(t1);
+        m.y0 = m.y_at(t1);
+        m.t0 = t1;
+        m.vx = speed * std::cos(heading);
+        m.vy = speed * std::sin(heading);
+        ++turns_;
+      }
+    }
+  }
+
+  // The true clearance: every obstacle at its true position at s.t.
+  double clearance(const sim::PlantState& s) {
     double c = std::numeric_limits<double>::infinity();
     for (const auto& o : cfg_.obstacles) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+    move_obstacles(s.t);
+    for (const Mover& m : movers_) c = std::min(c, std::hypot(s.x - m.x_at(s.t), s.y - m.y_at(s.t)) - m.r);
     return c;
+  }
+
+  // The sensor: the whole set (it replaces nmpcd's), measured at robot time
+  // t (a STATUS nmpcd has already been sent, so the stamp is never ahead of it).
+  void feed_obstacles(double t) {
+    if (movers_.empty()) return;
+    if (!api_.is_open()) {
+      boost::system::error_code ec;
+      api_.connect(tcp::endpoint(asio::ip::make_address(cfg_.control.host),
+                                 static_cast<unsigned short>(cfg_.control.port)), ec);
+      if (ec) {
+        api_.close(ec);
+        if (feed_failures_++ == 0) spdlog::warn("fake robot: control API not reachable yet; retrying every tick");
+        return;
+      }
+      read_api();
+    }
+    move_obstacles(t);
+    std::normal_distribution<double> noise(0.0, cfg_.sim.feed_noise_m);
+    auto jitter = [&] { return cfg_.sim.feed_noise_m > 0.0 ? noise(rng_) : 0.0; };
+    std::string req = R"({"cmd": "set_obstacles", )";
+    if (!cfg_.control.token.empty()) req += "\"token\": \"" + cfg_.control.token + "\", ";
+    req += R"("obstacles": [)";
+    char b[256];
+    long id = 0;
+    for (const auto& o : cfg_.obstacles) {
+      std::snprintf(b, sizeof b, R"(%s{"id": %ld, "x": %.9g, "y": %.9g, "r": %.9g})", id ? ", " : "", id, o.x,
+                    o.y, o.r);
+      req += b;
+      ++id;
+    }
+    for (const Mover& m : movers_) {
+      std::snprintf(b, sizeof b, R"(%s{"id": %ld, "x": %.9g, "y": %.9g, "r": %.9g, "vx": %.9g, "vy": %.9g, "t": %.6f})",
+                    id ? ", " : "", id, m.x_at(t) + jitter(), m.y_at(t) + jitter(), m.r, m.vx, m.vy, t);
+      req += b;
+      ++id;
+    }
+    req += "]}\n";
+    boost::system::error_code ec;
+    asio::write(api_, asio::buffer(req), ec);
+    if (ec) {
+      api_.close(ec);
+      return;
+    }
+    ++sets_sent_;
+  }
+
+  void read_api() {
+    api_.async_read_some(asio::buffer(api_buf_), [this](boost::system::error_code ec, std::size_t n) {
+      if (done_) return;
+      if (ec) {
+        api_.close(ec);
+        return;
+      }
+      api_lines_.feed(api_buf_, n, [this](const protocol::LineBuffer::Line& l) {
+        if (l.text.find("\"ok\": false") == std::string::npos && l.text.find("\"ok\":false") == std::string::npos) return;
+        if (sets_refused_++ == 0) spdlog::warn("fake robot: nmpcd refused an obstacle set: {}", l.text);
+      });
+      read_api();
+    });
   }
 
   void accept() {
@@ -178,6 +279,9 @@ class FakeRobot {
   void send_status() {
     if (!socket_.is_open()) return;
     const sim::PlantState m = plant_.measured();
+    if (have_status_t_) feed_obstacles(last_status_t_);  // measured at the previous STATUS, which nmpcd has
+    last_status_t_ = m.t;
+    have_status_t_ = true;
     const std::string line = protocol::format_status({m.t, m.x, m.y, m.theta, m.v, m.omega, ""});
     awaiting_answer_ = true;
     ++statuses_;
@@ -223,15 +327,17 @@ class FakeRobot {
     std::snprintf(b, sizeof b,
                   "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
                   "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"skips\": %d, "
-                  "\"statuses\": %ld, \"cmds\": %ld}\n",
+                  "\"statuses\": %ld, \"cmds\": %ld, \"obstacle_sets\": %ld, \"obstacle_sets_refused\": %ld, "
+                  "\"walker_turns\": %ld}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
-                  stops_, skips_, statuses_, cmds_);
+                  stops_, skips_, statuses_, cmds_, sets_sent_, sets_refused_, turns_);
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
     boost::system::error_code ec;
     socket_.close(ec);
+    api_.close(ec);
     acceptor_.close(ec);
     timer_.cancel();
     io_.stop();
@@ -256,6 +362,15 @@ class FakeRobot {
   protocol::LineBuffer lines_;
   char buf_[4096];
   std::ofstream csv_;
+  // The sensor feed (moving obstacles) over the control API.
+  tcp::socket api_;
+  protocol::LineBuffer api_lines_;
+  char api_buf_[4096];
+  std::mt19937 rng_;
+  std::vector<Mover> movers_;
+  long sets_sent_ = 0, sets_refused_ = 0, feed_failures_ = 0, turns_ = 0;
+  bool have_status_t_ = false;
+  double last_status_t_ = 0.0;
 };
 
 int usage() {

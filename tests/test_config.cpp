@@ -196,3 +196,20 @@ TEST_CASE("set_obstacles is parsed like the config: a bad set is refused whole, 
                       R"({"cmd": "set_obstacles", "obstacles": [{"x": 1e999, "y": 0, "r": 0.3}]})", "", "/base"),
                   ConfigError);
 }
+
+TEST_CASE("sim.obstacles: moving obstacles and walkers of the fake robot's world, validated like the rest") {
+  const config::Config c = text(R"({"sim": {"obstacles": [{"x": 1, "y": 2, "r": 0.3, "vy": -0.4},
+                                                         {"x": 0, "y": 0, "r": 0.2, "vx": 0.5, "walker": {"turn_every_s": 4}}],
+                                            "feed": {"noise_m": 0.01}}})");
+  REQUIRE(c.sim.obstacles.size() == 2);
+  CHECK(c.sim.obstacles[0].vy == -0.4);
+  CHECK(c.sim.obstacles[0].turn_every_s == 0.0);
+  CHECK(c.sim.obstacles[1].turn_every_s == 4.0);
+  CHECK(c.sim.feed_noise_m == 0.01);
+  CHECK(c.obstacles.empty());  // nmpcd is not told: the fake robot feeds them
+  CHECK_THROWS_WITH(text(R"({"sim": {"obstacles": [{"x": 1, "y": 2, "r": 0.3, "walker": {"turn_every_s": 0}}]}})"),
+                    Catch::Contains("sim.obstacles[0].walker.turn_every_s") && Catch::Contains("0"));
+  CHECK_THROWS_WITH(text(R"({"sim": {"obstacles": [{"x": 1, "y": 2, "r": 0.3, "vx": -20}]}})"),
+                    Catch::Contains("sim.obstacles[0].vx") && Catch::Contains("-20"));
+  CHECK_THROWS_WITH(text(R"({"sim": {"feed": {"noise": 1}}})"), Catch::Contains("sim.feed.noise") && Catch::Contains("unknown key"));
+}

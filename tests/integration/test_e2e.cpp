@@ -463,3 +463,51 @@ TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
   CHECK(version.find("Ipopt " NMPC_TEST_IPOPT_VERSION) != std::string::npos);
   CHECK(version.find("nmpcd " NMPC_TEST_PROJECT_VERSION) != std::string::npos);
 }
+
+TEST_CASE("Fake robot: moving obstacles are fed to nmpcd as a sensor would, and the clearance it reports is the true one") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  // Lockstep ps-mocap with one obstacle crossing ahead at 0.2 m/s and a
+  // walker that turns every 2 s (nobody tells nmpcd).
+  const json patch = {{"sim", {{"obstacles", {{{"x", 2.5}, {"y", 2.5}, {"r", 0.3}, {"vx", 0.0}, {"vy", -0.2}},
+                                              {{"x", 6.0}, {"y", 0.0}, {"r", 0.2}, {"vx", 0.3}, {"walker", {{"turn_every_s", 2.0}}}}}},
+                               {"feed", {{"noise_m", 0.002}}}}}};
+  const std::string cfg = write_config(dir.path, "ps-mocap.json", "ps-mocap", rp, cp, patch);
+  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--duration", "10", "--trajectory-csv",
+                 dir.path + "/truth.csv", "--summary-json", dir.path + "/summary.json"},
+                dir.path + "/robot.log");
+  std::this_thread::sleep_for(100ms);
+  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
+  REQUIRE(robot.wait(120s) == std::optional<int>(0));
+  const json s = json::parse(slurp(dir.path + "/summary.json"));
+  INFO(s.dump());
+  CHECK(s["ticks"] == 40);
+  // A set before every STATUS but the first, none refused.
+  CHECK(s["obstacle_sets"].get<int>() >= 38);
+  CHECK(s["obstacle_sets_refused"] == 0);
+  CHECK(s["walker_turns"].get<int>() >= 4);  // at 2, 4, 6, 8 s (and 10)
+  // nmpcd has the newest set: the crossing obstacle with its velocity, stamped.
+  Conn api = Conn::connect(cp, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const auto l = api.line(5s);
+  REQUIRE(l);
+  const json st = json::parse(*l);
+  REQUIRE(st["obstacles"].size() == 2);
+  CHECK(st["obstacles"][0]["id"] == 0);
+  CHECK(st["obstacles"][0]["vy"] == -0.2);
+  CHECK(st["world_generation"].get<int>() >= 38);
+  // The reported clearance is against the crossing obstacle's TRUE position
+  // (and the walker's): at the ticks of truth.csv it is at least that
+  // (between ticks it can only be smaller), by at most what robot and
+  // obstacles move in one interval.
+  double at_ticks = 1e9;
+  for (const auto& row : read_csv(dir.path + "/truth.csv")) {
+    const double t = std::stod(row[0]), x = std::stod(row[1]), y = std::stod(row[2]);
+    at_ticks = std::min(at_ticks, std::hypot(x - 2.5, y - (2.5 - 0.2 * t)) - 0.3);
+  }
+  const double reported = s["min_clearance_m"];
+  INFO("clearance at the ticks against the crossing obstacle " << at_ticks << ", reported " << reported);
+  CHECK(reported <= at_ticks + 1e-9);
+  CHECK(reported >= std::min(at_ticks, 0.0) - 1.0 * 0.25);
+}
