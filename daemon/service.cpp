@@ -543,6 +543,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
       case Kind::SetTask:
         reference_ = make_reference(r.task);
         worker_.set_task(reference_);
+        accepted_.reset();  // a plan for the old task is not replayed for the new one
         task_ = r.task;
         have_task_t0_ = false;
         task_seq_ = seq_;

@@ -430,3 +430,76 @@ TEST_CASE("World: after a 5 s outage with the robot moved 1 m, the plan from bef
   // What went out is the brake, or a fresh solve from where the robot is now.
   CHECK(((as_cmd(fm)->v == 0.0 && as_cmd(fm)->omega == 0.0) || (*row)[16] == "cmd"));
 }
+
+TEST_CASE("World: the deadline replay is checked with the actuated model from the measured v, omega (a lagging drive coasts)") {
+  // Actuated model (tau 0.3 s) on a plant with the same lag, every reply at
+  // the deadline (20 ms: no N = 160 solve is done by then). The robot drives
+  // at 0.6 m/s; an obstacle's edge appears 0.40 m ahead. Replaying the plan
+  // (0.6 m/s for fallback_intervals = 2 intervals, 0.30 m) and then stopping
+  // ends 0.10 m short of it for a drive that stops at once (unicycle arcs),
+  // but a drive that lags 0.3 s coasts ~0.18 m further: inside. So the replay
+  // must be refused and the robot braked now (coasting 0.18 m: clear).
+  // (On main's nmpcd the deadline replays the plan at 0.6 m/s.)
+  json cfg = heavy(0.02);
+  cfg["solver"]["budget_s"] = 0.01;
+  cfg["obstacles"] = json::array();
+  cfg["task"] = {{"type", "point"}, {"goal", {10.0, 0.0, 0.0}}};
+  cfg["model"] = {{"type", "actuated"}, {"tau_v_s", 0.3}, {"tau_omega_s", 0.3}};
+  cfg["telemetry"] = {{"csv", "telemetry.csv"}};
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::PlantSettings lag;
+  lag.tau_v_s = 0.3;
+  lag.tau_omega_s = 0.3;
+  sim::Plant plant(lag, -2.0, 0.0, 0.0);
+  plant.command(0.6, 0.0);  // driving under an earlier command
+  plant.advance(3.0);
+  REQUIRE(plant.truth().v == Approx(0.6).margin(0.01));
+  double t = 50.0;
+  // The setup tick: its reply is not applied (the cold solve runs on; the
+  // robot keeps the earlier command meanwhile).
+  s.link.send(status_line(t, plant.truth()));
+  REQUIRE(s.link.line(5s));
+  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  plant.advance(0.25);
+  t += 0.25;
+  const double r = 0.3, cx = plant.truth().x + 0.40 + r;
+  char obs[128];
+  std::snprintf(obs, sizeof obs, R"({"x": %.9f, "y": 0, "r": %.2f})", cx, r);
+  // With 40 more off the route, 2.5 m aside: the problem grows (a rebuild)
+  // and every solve runs past the 20 ms deadline for a few ticks.
+  std::string list = obs;
+  for (int j = 0; j < 40; ++j) {
+    std::snprintf(obs, sizeof obs, R"(, {"x": %.3f, "y": %.1f, "r": 0.1})", plant.truth().x - 1.0 + 0.5 * (j / 2), j % 2 ? 2.5 : -2.5);
+    list += obs;
+  }
+  REQUIRE(ask(api, obstacles_request(list))["ok"] == true);
+  double closest = 1e9;
+  std::string first;
+  for (int k = 0; k < 10; ++k) {
+    s.link.send(status_line(t, plant.truth()));
+    const auto reply = s.link.line(5s);
+    REQUIRE(reply);
+    if (k == 0) first = *reply;
+    const auto msg = protocol::parse_nmpcd_line(*reply);
+    REQUIRE(as_cmd(msg));
+    plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
+    plant.advance(0.25, [&](const sim::PlantState& p) { closest = std::min(closest, std::hypot(p.x - cx, p.y) - r); });
+    t += 0.25;
+    std::this_thread::sleep_for(50ms);
+  }
+  std::this_thread::sleep_for(300ms);
+  const auto rows = read_csv(s.dir.path + "/telemetry.csv");
+  REQUIRE(rows.size() >= 2);
+  INFO("reply to the first STATUS with the obstacle: " << first << " (sent " << rows[1][16] << ", status "
+                                                         << rows[1][17] << "); true clearance along the lagging plant "
+                                                         << closest);
+  // Not the replay at full speed (main's unicycle check let it go, 0.6 m/s
+  // for another interval): the brake, as the lag-aware check demands. Later
+  // replies come from solves that know the obstacle (they may approach it to
+  // go round it); none enters it.
+  CHECK(rows[1][16] != "late_replay");
+  CHECK(rows[1][17] != "fallback");
+  CHECK(closest >= 0.0);
+}
