@@ -347,6 +347,10 @@ TEST_CASE("World: a bad obstacle set is refused whole, naming key and value; the
   CHECK(before[0]["id"] == 4);
   CHECK(before[1]["vx"] == -0.1);
   CHECK(before[1].count("id") == 0);
+  // Stamps in controller time (the first connection: robot time). The one
+  // given without t carries the newest STATUS's time until the next STATUS.
+  CHECK(before[0]["t"] == 10.0);
+  CHECK(before[1]["t"] == 10.0);
   const std::vector<std::pair<std::string, std::vector<std::string>>> bad = {
       {R"({"x": 2, "y": 0, "r": 0.4}, {"x": 1, "y": 1, "r": 0.2, "vx": 11})", {"obstacles[1].vx", "11"}},
       {R"({"x": 2, "y": 0, "r": 0}, {"x": 1, "y": 1, "r": 0.2})", {"obstacles[0].r", "0"}},
@@ -364,6 +368,11 @@ TEST_CASE("World: a bad obstacle set is refused whole, naming key and value; the
   const json st = ask(api, R"({"cmd": "state"})");
   CHECK(st["world_generation"] == generation);
   CHECK(st["obstacles"] == before);
+  tick();  // the STATUS at 10.25: the first after the set stamps the moving obstacle given without t
+  const json stamped = ask(api, R"({"cmd": "state"})");
+  CHECK(stamped["obstacles"][1]["t"] == 10.25);
+  CHECK(stamped["obstacles"][0]["t"] == 10.0);
+  CHECK(stamped["world_generation"] == generation);  // the same set, stamped
   // And the robot is still driven against the old set: it goes past the
   // obstacle on its way without entering it.
   double closest = 1e9;
