@@ -342,7 +342,7 @@ void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Pla
   // A plan made on this connection for the current task may be replayed.
   const bool replayable = plan && seq > task_seq_ && plan->t_s >= connection_t0_ - 1e-9;
   if (!outstanding_ || outstanding_->seq != seq) {  // answered at its deadline: the result seeds the next tick
-    if (replayable && r.world_generation == world_->generation) accepted_ = plan;
+    if (replayable) accepted_ = plan;  // (a replay of it is checked against the newest world)
     return;
   }
   const Outstanding o = *outstanding_;
