@@ -11,6 +11,7 @@ add_executable(nmpc_unit_tests
   test_ocp.cpp
   test_mpc.cpp
   test_config.cpp
+  test_command_check.cpp
   test_protocol.cpp
   test_score.cpp
   test_periodic_pool.cpp)
