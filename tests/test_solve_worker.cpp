@@ -79,8 +79,8 @@ TEST_CASE("SolveWorker: stop() ends a long solve of the controller a reload put 
   Results res;
   const auto goal = std::make_shared<GoalReference>(8.0, 4.0, 0.0);
   SolveWorker w(io, std::make_unique<MpcController>(light(), goal),
-                [&](long, const TickResult& r) { res.ticks.push_back(r); });
-  w.reconfigure(heavy(), goal, obstacles(), false, [&](const std::string& e) { res.reconfigured.push_back(e); });
+                [&](long, const TickResult& r, std::shared_ptr<const Plan>) { res.ticks.push_back(r); });
+  w.reconfigure(heavy(), goal, std::make_shared<const World>(World{1, obstacles()}), false, [&](const std::string& e) { res.reconfigured.push_back(e); });
   {
     auto guard = boost::asio::make_work_guard(io);  // wait for the post, not return at once
     for (int i = 0; i < 6000 && res.reconfigured.empty(); ++i) io.run_one_for(10ms);
@@ -107,11 +107,11 @@ TEST_CASE("SolveWorker: stop() while a reload builds the new controller, many ti
     boost::asio::io_context io;
     Results res;
     SolveWorker w(io, std::make_unique<MpcController>(light(), goal),
-                  [&](long, const TickResult& r) { res.ticks.push_back(r); });
+                  [&](long, const TickResult& r, std::shared_ptr<const Plan>) { res.ticks.push_back(r); });
     w.submit(job(1));
     MpcSettings s = light();
     s.ocp.steps = 20 + 10 * round;
-    w.reconfigure(s, goal, {}, true, [&](const std::string& e) { res.reconfigured.push_back(e); });
+    w.reconfigure(s, goal, std::make_shared<const World>(), true, [&](const std::string& e) { res.reconfigured.push_back(e); });
     w.submit(job(2));
     if (round % 2) std::this_thread::sleep_for(std::chrono::milliseconds(round));
     w.stop();
