@@ -72,7 +72,17 @@ FallbackDecision CommandCheck::check(const Plan& plan, int intervals, const Meas
   double x0[kMaxStates];
   predict(m, x0);
   const Command last = last_sent(m);
-  return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0, {model_.get(), x0});
+  // x0 is the state at t + dead time: the obstacles are taken from there on.
+  return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0, {model_.get(), x0},
+                          m.t_s + s_.dead_time_s);
+}
+
+FallbackDecision CommandCheck::check_brake(const Measured& m, const World& world) const {
+  Plan stop;  // zero from now on: rate_limit ramps to it from the last command sent
+  stop.t_s = m.t_s;
+  stop.dt_s = s_.ocp.dt_s;
+  stop.u.assign(2, Command{0.0, 0.0});
+  return check(stop, 1, m, world);
 }
 
 Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const {
@@ -110,6 +120,18 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       } else {
         out.command = rate_limit(s_.ocp, {0.0, 0.0}, &last);
         out.what = Outgoing::What::Brake;
+      }
+      // Nothing that stops clear (an obstacle is coming at the robot faster than
+      // it can get out of the way by stopping): a fresh plan that stays clear
+      // over its whole horizon, and stops clear after it, is then the safer command.
+      if (out.what == Outgoing::What::Brake && p.plan && !check_brake(m, world).replay) {
+        const FallbackDecision whole = check(*p.plan, static_cast<int>(p.plan->u.size()), m, world);
+        if (whole.replay) {
+          out.command = whole.command;
+          out.what = Outgoing::What::Plan;
+          out.sent = kSentEvade;
+          out.refused = false;
+        }
       }
       return out;
     }

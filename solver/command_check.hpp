@@ -17,7 +17,9 @@
 //      clear after what it was sent, whether or not a later solve succeeds);
 //   3. passed: its first control goes out. Refused: the checked replay of the
 //      last accepted plan, else the brake (zero, as fast as the acceleration
-//      limits allow: the least a drive can do, never refused).
+//      limits allow: the least a drive can do). Only when the brake itself
+//      does not stop clear either (an obstacle coming at the robot) does a
+//      fresh plan that is clear over its whole horizon go out instead (evade).
 //
 // Outgoing::sent names what went out and, when the proposal was refused, why
 // (telemetry's `sent` column): see kSent* below.
@@ -73,6 +75,10 @@ inline constexpr const char* kSentStaleWorld = "stale_world";
 // A fresh plan solved against the newest set failed the check (the
 // measured state differs from what the solve predicted, or model mismatch).
 inline constexpr const char* kSentRefused = "refused";
+// A fresh plan failed the stop-clear check, and so did every alternative (the
+// replay, the brake itself: an obstacle is coming at the robot), but the plan
+// stays clear over its whole horizon and stops clear after it: the plan went out.
+inline constexpr const char* kSentEvade = "evade";
 // A replay proposed by the controller failed the check against the newest set.
 inline constexpr const char* kSentReplayRefused = "replay_refused";
 
@@ -93,6 +99,8 @@ class CommandCheck {
   void predict(const Measured& m, double* x0) const;
   // checked_fallback of `plan` from that state for `intervals` intervals.
   FallbackDecision check(const Plan& plan, int intervals, const Measured& m, const World& world) const;
+  // The same for braking now (zero, as fast as the acceleration limits allow).
+  FallbackDecision check_brake(const Measured& m, const World& world) const;
 
   // THE decision: the proposal if it passes, else the checked replay of
   // `accepted` (the last plan that went out; may be empty), else the brake.

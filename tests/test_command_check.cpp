@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 
 #include "solver/command_check.hpp"
 
@@ -118,4 +119,62 @@ TEST_CASE("Command check: the replay is simulated with the lag model from the me
   // (accelerating through the lag from 0) stays clear.
   const Measured rest{10.0, {0.0, 0.0, 0.0}, 0.0, 0.0};
   CHECK(CommandCheck(settings(ModelType::Actuated)).decide(late, old, rest, w).what == Outgoing::What::Replay);
+}
+
+TEST_CASE("Command check: obstacles are taken at the time the command acts (t + dead time), not at the STATUS's") {
+  // The robot stands; its plan is to stay. An obstacle comes at it at 1 m/s
+  // along +x: its edge is 0.7 m away at t, 0.2 m at t + 0.5 s (the dead time),
+  // and it reaches the robot 0.2 s later, inside the checked intervals.
+  const CommandCheck c(settings(ModelType::Kinematic, 0.5));
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.0, 0.0};
+  const Plan stay = straight(10.0, 0.0, 0.0);
+  Proposal p;
+  p.kind = Proposal::Kind::Plan;
+  p.plan = &stay;
+  Obstacle o{-1.0, 0.0, 0.3};
+  o.vx = 1.0;
+  o.t = 10.0;
+  const Outgoing out = c.decide(p, Plan{}, m, world(0, {o}));
+  CHECK(out.refused);
+  CHECK(std::string(out.reason) == "plan hits an obstacle");
+  // Taken at the STATUS's time the same 0.5 s would end with the edge 0.2 m away:
+  // the check would have passed. The same obstacle 0.5 s later in its stamp is clear.
+  o.t = 9.0;  // 1 s further back along its track: at t + d its edge is 0.7 m away
+  CHECK_FALSE(c.decide(p, Plan{}, m, world(0, {o})).refused);
+}
+
+TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear over its whole horizon goes out (evade)") {
+  // The robot drives +x at 0.6 m/s with 0.3 m/s^2 (it needs 2 s and 0.6 m to
+  // stop); an obstacle overtakes it from behind at 1 m/s. Braking now, or after
+  // the plan's first two intervals, it is caught before it stands; the fresh
+  // plan turns left off the obstacle's track and stays clear over its horizon.
+  MpcSettings s = settings();
+  s.ocp.accel = {0.3, std::numeric_limits<double>::infinity()};
+  const CommandCheck c(s);
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.6, 0.0};
+  Plan turn = straight(10.0, 0.0, 0.6);
+  for (auto& u : turn.u) u = {0.6, 0.7};
+  Proposal p;
+  p.kind = Proposal::Kind::Plan;
+  p.plan = &turn;
+  p.world_generation = 1;
+  Obstacle o{-1.2, 0.0, 0.3};
+  o.vx = 1.0;
+  o.t = 10.0;
+  const World w = world(1, {o});
+  REQUIRE_FALSE(c.check(turn, s.fallback_intervals, m, w).replay);  // stop after two intervals: caught
+  REQUIRE_FALSE(c.check_brake(m, w).replay);                         // brake now: caught
+  const Outgoing out = c.decide(p, Plan{}, m, w);
+  CHECK(std::string(out.sent) == kSentEvade);
+  CHECK(out.what == Outgoing::What::Plan);
+  CHECK_FALSE(out.refused);
+  CHECK(out.command.v == Approx(0.6));
+  CHECK(out.command.omega == Approx(0.7));
+  // A plan that is not clear over its horizon either (straight on, overtaken) is not sent: the brake is.
+  const Plan on = straight(10.0, 0.0, 0.6);
+  p.plan = &on;
+  const Outgoing braked = c.decide(p, Plan{}, m, w);
+  CHECK(braked.what == Outgoing::What::Brake);
+  CHECK(std::string(braked.sent) == kSentRefused);
+  CHECK(braked.command.v == Approx(0.6 - 0.3 * 0.25));
 }
