@@ -141,7 +141,7 @@ TEST_CASE("A bridge section is the robot bridge's: nmpcd accepts it and ignores 
   CHECK_THROWS_WITH(text(R"({"bridgE": {}})"), Catch::Contains("bridgE") && Catch::Contains("bridge"));
 }
 
-TEST_CASE("Moving obstacles: id, velocity and stamp are read; implausible values are refused, naming key and value") {
+TEST_CASE("Moving obstacles: id, velocity and stamp are read, and implausible values are refused naming key and value") {
   const config::Config c = text(R"({"obstacles": [{"id": 7, "x": 1, "y": 2, "r": 0.5, "vx": 0.4, "vy": -0.3, "t": 12.5},
                                                    {"x": 3, "y": 4, "r": 0.2}]})");
   REQUIRE(c.obstacles.size() == 2);

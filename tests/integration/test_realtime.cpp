@@ -314,7 +314,7 @@ TEST_CASE("World: an obstacle set while a solve runs is respected by the reply t
   CHECK(unsafe == 0);
 }
 
-TEST_CASE("World: a bad obstacle set is refused whole, naming key and value; the old set stays and is driven against") {
+TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and the old set stays and is driven against") {
   Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}},
                   {"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}}});
   Conn api = Conn::connect(s.control_port, 5s);
