@@ -122,9 +122,11 @@ TEST_CASE("Command check: the replay is simulated with the lag model from the me
 }
 
 TEST_CASE("Command check: obstacles are taken at the time the command acts (t + dead time), not at the STATUS's") {
-  // The robot stands; its plan is to stay. An obstacle comes at it at 1 m/s
-  // along +x: its edge is 0.7 m away at t, 0.2 m at t + 0.5 s (the dead time),
-  // and it reaches the robot 0.2 s later, inside the checked intervals.
+  // The robot stands; its plan is to stay. An obstacle comes at it along +x at
+  // 0.8 m/s. The check simulates the three intervals after the command acts,
+  // t + 0.5 s (the dead time) to t + 1.25 s: the obstacle's centre reaches the
+  // robot at t + 1.25 s. Taken from the STATUS's time instead (t to t + 0.75 s)
+  // its edge would stay 0.10 m away and the plan would pass.
   const CommandCheck c(settings(ModelType::Kinematic, 0.5));
   const Measured m{10.0, {0.0, 0.0, 0.0}, 0.0, 0.0};
   const Plan stay = straight(10.0, 0.0, 0.0);
@@ -132,22 +134,23 @@ TEST_CASE("Command check: obstacles are taken at the time the command acts (t + 
   p.kind = Proposal::Kind::Plan;
   p.plan = &stay;
   Obstacle o{-1.0, 0.0, 0.3};
-  o.vx = 1.0;
+  o.vx = 0.8;
   o.t = 10.0;
   const Outgoing out = c.decide(p, Plan{}, m, world(0, {o}));
   CHECK(out.refused);
   CHECK(std::string(out.reason) == "plan hits an obstacle");
-  // Taken at the STATUS's time the same 0.5 s would end with the edge 0.2 m away:
-  // the check would have passed. The same obstacle 0.5 s later in its stamp is clear.
-  o.t = 9.0;  // 1 s further back along its track: at t + d its edge is 0.7 m away
+  // The same track stamped 0.5 s later (0.4 m further back at t): its edge
+  // ends 0.10 m away, and the plan passes.
+  o.t = 10.5;
   CHECK_FALSE(c.decide(p, Plan{}, m, world(0, {o})).refused);
 }
 
 TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear over its whole horizon goes out (evade)") {
   // The robot drives +x at 0.6 m/s with 0.3 m/s^2 (it needs 2 s and 0.6 m to
-  // stop); an obstacle overtakes it from behind at 1 m/s. Braking now, or after
-  // the plan's first two intervals, it is caught before it stands; the fresh
-  // plan turns left off the obstacle's track and stays clear over its horizon.
+  // stop); an obstacle (edge 0.7 m behind) overtakes it at 1.2 m/s. Braking
+  // now (by 0.30 m), or after the plan's first intervals (by 0.04 m), it is
+  // caught before it stands; the fresh plan turns left off the obstacle's
+  // track and stays clear over its horizon and the stop after it (by 0.05 m).
   MpcSettings s = settings();
   s.ocp.accel = {0.3, std::numeric_limits<double>::infinity()};
   const CommandCheck c(s);
@@ -158,8 +161,8 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   p.kind = Proposal::Kind::Plan;
   p.plan = &turn;
   p.world_generation = 1;
-  Obstacle o{-1.2, 0.0, 0.3};
-  o.vx = 1.0;
+  Obstacle o{-1.0, 0.0, 0.3};
+  o.vx = 1.2;
   o.t = 10.0;
   const World w = world(1, {o});
   REQUIRE_FALSE(c.check(turn, s.fallback_intervals, m, w).replay);  // stop after two intervals: caught
