@@ -6,6 +6,7 @@
 #include <sched.h>
 #include <sys/mman.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <csignal>
@@ -214,7 +215,7 @@ void Service::reload() {
   if (obstacles_changed) {
     World w{world_->generation + 1, make_obstacles(c.obstacles)};
     for (std::size_t i = 0; i < w.obstacles.size(); ++i)
-      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t + clock_offset_ : last_ctrl_t_;
+      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t : last_ctrl_t_;  // a config's t is controller time
     world = std::make_shared<const World>(std::move(w));
   }
   worker_.reconfigure(settings, reference, world, !task_changed,
@@ -264,12 +265,16 @@ void Service::shutdown(int sig) {
 // restarted bridge starts again near 0): the reference does not jump and a
 // time-varying task keeps its phase; the outage itself is not counted.
 double Service::controller_time(const protocol::Status& s) {
+  const Clock::time_point arrival = Clock::now();
   if (link_.connections() != clock_connection_) {
     clock_connection_ = link_.connections();
     const double offset = have_ctrl_t_ ? last_ctrl_t_ + cfg_.dt_s - s.t : 0.0;
-    if (have_ctrl_t_)
+    if (have_ctrl_t_) {
       spdlog::info("robot link: new connection, robot time {}: controller time continues at {:.3f} s", s.t_text,
                    s.t + offset);
+      // The controller clock skipped the outage; the obstacles did not.
+      if (!lockstep_) restamp_after_outage(std::chrono::duration<double>(arrival - last_status_arrival_).count() - cfg_.dt_s);
+    }
     clock_offset_ = offset;
     period_s_ = 0.0;  // unknown until the second STATUS of this connection
   } else {
@@ -277,7 +282,23 @@ double Service::controller_time(const protocol::Status& s) {
   }
   last_ctrl_t_ = s.t + clock_offset_;
   have_ctrl_t_ = true;
+  last_status_arrival_ = arrival;
   return last_ctrl_t_;
+}
+
+// An outage of the link is not counted by the controller clock (it goes on one
+// dt after the last STATUS), but a moving obstacle went on moving for all of
+// it: its stamp moves back by the time the clock skipped (the wall time of the
+// outage less dt), so that it is predicted where it is now. A new world.
+void Service::restamp_after_outage(double skipped_s) {
+  const auto& obs = world_->obstacles;
+  if (!(skipped_s > 0.0) || std::none_of(obs.begin(), obs.end(), [](const Obstacle& o) { return o.moving(); })) return;
+  World w{world_->generation + 1, obs};
+  for (Obstacle& o : w.obstacles) o.t -= skipped_s;
+  world_ = std::make_shared<const World>(std::move(w));
+  worker_.set_world(world_);
+  spdlog::info("robot link: moving obstacles advanced by the {:.3f} s the controller clock skipped (world {})",
+               skipped_s, world_->generation);
 }
 
 // The bridge should send a STATUS every dt; say so once when it does not.

@@ -64,6 +64,7 @@ class Service {
   void publish_world(const std::vector<config::ObstacleConfig>& obs);
   void stamp_pending(double t_s);
   double controller_time(const protocol::Status& s);
+  void restamp_after_outage(double skipped_s);
   void watch_period(double period_s);
   ControlServer::Reply on_control(const std::string& request);
   void operator_stop();
@@ -122,6 +123,7 @@ class Service {
   int clock_connection_ = 0;
   double clock_offset_ = 0.0, last_ctrl_t_ = 0.0;
   bool have_ctrl_t_ = false;
+  Clock::time_point last_status_arrival_{};  // of the newest STATUS (wall clock: outages)
   // STATUS period (robot time between two STATUS of one connection).
   double period_s_ = 0.0;
   bool period_off_ = false;

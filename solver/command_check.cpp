@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace nmpc {
 
@@ -138,8 +139,10 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
     case Proposal::Kind::Replay: {
       replay_or_brake(p.late ? kSentLateReplay : kSentReplay, p.late ? kSentLateBrake : kSentReplayRefused);
       if (!p.late && out.what == Outgoing::What::Brake) {
-        out.refused = !accepted.empty();
-        if (accepted.empty()) out.sent = kSentBrake;  // nothing to replay
+        // Refused only when the replay would hit: none, or one too old to replay, is no refusal.
+        const std::string why = out.reason;
+        out.refused = why != "no plan" && why != "plan too old";
+        if (!out.refused) out.sent = kSentBrake;
       }
       return out;
     }

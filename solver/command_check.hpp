@@ -72,8 +72,10 @@ inline constexpr const char* kSentLateBrake = "late_brake";     // at the deadli
 // A fresh plan solved against an older obstacle set than the newest failed
 // the check (what went out instead: status Fallback = replay, Failed = brake).
 inline constexpr const char* kSentStaleWorld = "stale_world";
-// A fresh plan solved against the newest set failed the check (the
-// measured state differs from what the solve predicted, or model mismatch).
+// A fresh plan solved against the newest set failed the check: the robot
+// could not stop clear after its first intervals (its own horizon may be
+// clear: e.g. a moving obstacle alongside, or the measured state differs from
+// what the solve predicted).
 inline constexpr const char* kSentRefused = "refused";
 // A fresh plan failed the stop-clear check, and so did every alternative (the
 // replay, the brake itself: an obstacle is coming at the robot), but the plan

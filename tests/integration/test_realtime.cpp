@@ -512,3 +512,41 @@ TEST_CASE("World: the deadline replay is checked with the actuated model from th
   CHECK(rows[1][17] != "fallback");
   CHECK(closest >= 0.0);
 }
+
+TEST_CASE("World: after an outage a moving obstacle is predicted where it is now, not where it was when the link dropped") {
+  // A set given once (an operator, not a sensor feeding every tick): one
+  // obstacle far off the route moving at 0.5 m/s, stamped at the last STATUS
+  // before a ~3 s outage. The controller clock goes on one dt after the
+  // outage; the obstacle's stamp must move back by the time it skipped.
+  json cfg = {{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}},
+              {"obstacles", json::array()},
+              {"task", {{"type", "point"}, {"goal", {1.0, 0.0, 0.0}}}}};
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  s.link.send(status_line(50.0, plant.truth()));
+  REQUIRE(s.link.line(5s));
+  REQUIRE(ask(api, obstacles_request(R"({"id": 1, "x": 20, "y": 20, "r": 0.3, "vy": -0.5, "t": 50.0})"))["ok"] == true);
+  s.link.send(status_line(50.25, plant.truth()));
+  REQUIRE(s.link.line(5s));
+  const auto dropped = std::chrono::steady_clock::now();
+  s.link.close();
+  std::this_thread::sleep_for(3s);
+  Conn c = s.bridge.accept(10s);
+  REQUIRE(c.ok());
+  REQUIRE(c.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  c.send(status_line(0.5, plant.truth()));  // the bridge's clock restarted
+  const double outage_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - dropped).count();
+  REQUIRE(c.line(5s));
+  const json st = ask(api, R"({"cmd": "state"})");
+  const double now = st["controller_t"].get<double>();
+  REQUIRE(now == Approx(50.5).margin(1e-9));  // one dt after the last STATUS
+  const json& o = st["obstacles"][0];
+  // Time since the measurement, as the controller now predicts it: the 0.25 s
+  // of the first connection after the stamp, plus the outage.
+  const double since = now - o["t"].get<double>();
+  INFO("outage " << outage_s << " s; the controller predicts from " << since << " s after the stamp");
+  CHECK(since == Approx(0.25 + outage_s).margin(0.3));
+  CHECK(st["world_generation"].get<long>() >= 2);  // a new world
+}
