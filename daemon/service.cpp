@@ -653,6 +653,8 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         warn_if_goal_blocked();
         reply["obstacles"] = obstacles_to_json(world_->obstacles);
         reply["world_generation"] = world_->generation;
+        // The STATUS still waiting for its reply: that reply is the first checked against this set.
+        reply["pending_status_t"] = outstanding_ ? json(outstanding_->status.t_text) : json(nullptr);
         break;
       }
       case Kind::Stop: operator_stop(); break;

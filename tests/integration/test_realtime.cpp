@@ -273,8 +273,11 @@ TEST_CASE("World: an obstacle set while a solve runs is respected by the reply t
     plant.advance(dt);
     t += dt;
   };
-  int unsafe = 0;
-  for (int trial = 0; trial < 3; ++trial) {
+  // A trial counts when the set was applied while its STATUS still waited for
+  // the reply (the ack names it); on a loaded machine the solve may have
+  // answered first, and then the trial tests nothing: up to 8 trials for 3.
+  int unsafe = 0, tested = 0;
+  for (int trial = 0; trial < 8 && tested < 3; ++trial) {
     REQUIRE(ask(api, obstacles_request(""))["ok"] == true);
     // Up to speed: the first (cold) solve may run past its deadlines.
     for (int k = 0; k < 40 && !(k >= 6 && plant.truth().v > 0.59); ++k) {
@@ -301,16 +304,24 @@ TEST_CASE("World: an obstacle set while a solve runs is respected by the reply t
     const auto msg = protocol::parse_nmpcd_line(*reply);
     REQUIRE(as_cmd(msg));
     const protocol::Cmd c = *as_cmd(msg);
+    const bool pending = ack["pending_status_t"].is_string();
+    if (pending) {
+      CHECK(std::stod(ack["pending_status_t"].get<std::string>()) == c.t);  // the reply that followed answers it
+      ++tested;
+    }
     // The robot (a perfect plant: the command acts at once) over the next interval.
     const double p[3] = {m.x, m.y, m.theta};
     const double closest = closest_when_driven(p, c.v, c.omega, dt, cx, cy);
     INFO("trial " << trial << ": reply " << *reply << ", closest approach to the centre " << closest << " (r " << r << ")");
-    if (closest < r - 1e-6) ++unsafe;
-    CHECK(closest >= r - 1e-6);
+    INFO("the set was applied " << (pending ? "while the STATUS waited" : "after the reply (not counted)"));
+    if (pending && closest < r - 1e-6) ++unsafe;
+    if (pending) CHECK(closest >= r - 1e-6);
     drive(c);
   }
-  INFO("replies that drove into the obstacle: " << unsafe << " of 3; commands the check refused: "
+  INFO("replies that drove into the obstacle: " << unsafe << " of " << tested
+                                                  << "; commands the check refused: "
                                                   << ask(api, R"({"cmd": "state"})")["refused"]);
+  CHECK(tested >= 1);
   CHECK(unsafe == 0);
 }
 
