@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "protocol/seconds.hpp"
+
 namespace nmpc::bridge {
 namespace asio = boost::asio;
 using asio::ip::tcp;
@@ -12,23 +14,6 @@ using asio::ip::tcp;
 namespace {
 
 constexpr std::size_t kMaxOpen = 16;  // STATUS lines awaiting an answer; more means nmpcd is gone
-
-asio::steady_timer::duration seconds(double s) {
-  return std::chrono::duration_cast<asio::steady_timer::duration>(std::chrono::duration<double>(s));
-}
-
-// "SKIP <t>": the answer, from protocol v1.1 on, to a STATUS that a newer one overtook. The
-// codec (protocol/robot_link.*) does not know it yet; it is recognized here with the codec's
-// own number grammar, and only if the codec rejected the line as unknown.
-std::optional<double> parse_skip(const std::string& line) {
-  if (line.rfind("SKIP ", 0) != 0) return std::nullopt;
-  std::string_view rest(line);
-  rest.remove_prefix(5);
-  while (!rest.empty() && rest.front() == ' ') rest.remove_prefix(1);
-  while (!rest.empty() && rest.back() == ' ') rest.remove_suffix(1);
-  if (rest.find(' ') != std::string_view::npos) return std::nullopt;
-  return protocol::parse_number(rest);
-}
 
 }  // namespace
 
@@ -174,8 +159,8 @@ void Link::on_line(const std::string& line) {
     stop_drive("STOP " + st->reason, "stop");
     return;
   }
-  if (const auto skip = parse_skip(line)) {
-    const auto it = std::find_if(open_.begin(), open_.end(), [&](const Open& o) { return o.t == *skip; });
+  if (const auto* skip = std::get_if<protocol::Skip>(&m)) {
+    const auto it = std::find_if(open_.begin(), open_.end(), [&](const Open& o) { return o.t == skip->t; });
     if (it == open_.end()) {
       ++n_.late_or_unknown;
       return;

@@ -4,6 +4,8 @@
 
 #include <chrono>
 
+#include "protocol/seconds.hpp"
+
 namespace nmpc {
 
 namespace asio = boost::asio;
@@ -12,9 +14,6 @@ using asio::ip::tcp;
 namespace {
 constexpr double kBackoffMin_s = 0.2, kBackoffMax_s = 5.0;
 constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not read is dropped
-std::chrono::steady_clock::duration seconds(double s) {
-  return std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(s));
-}
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,

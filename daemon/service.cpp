@@ -14,6 +14,7 @@
 
 #include "config/control_request.hpp"
 #include "app/setup.hpp"
+#include "protocol/seconds.hpp"
 
 namespace nmpc {
 
@@ -57,9 +58,8 @@ std::string folder_of(const std::string& path) {
   return slash == std::string::npos ? "." : path.substr(0, slash);
 }
 
-std::chrono::steady_clock::duration seconds(double s) {
-  return std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(s));
-}
+// What a STOP leaves the robot doing: braking to rest (the next command ramps from zero).
+constexpr Command kBraking{0.0, 0.0};
 
 }  // namespace
 
@@ -88,7 +88,7 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       deadline_timer_(io) {
   // One reply per STATUS, in order: one still unanswered is overtaken by a newer one.
   link_.on_arrival([this] {
-    if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
+    if (link_state_.outstanding) answer(protocol::format_skip(link_state_.outstanding->status.t_text), nullptr);
   });
   if (const std::string w = config::drive_model_warning(cfg_); !w.empty()) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
@@ -215,7 +215,7 @@ void Service::reload() {
   if (obstacles_changed) {
     World w{world_->generation + 1, make_obstacles(c.obstacles)};
     for (std::size_t i = 0; i < w.obstacles.size(); ++i)
-      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t : last_ctrl_t_;  // a config's t is controller time
+      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t : link_state_.ctrl_t;  // a config's t is controller time
     world = std::make_shared<const World>(std::move(w));
   }
   worker_.reconfigure(settings, reference, world, !task_changed,
@@ -240,7 +240,7 @@ void Service::reload() {
                         }
                         if (task_changed) {
                           have_task_t0_ = false;
-                          task_seq_ = seq_;
+                          task_seq_ = link_state_.seq;
                         }
                         ++reloads_;
                         reload_error_.clear();
@@ -266,24 +266,24 @@ void Service::shutdown(int sig) {
 // time-varying task keeps its phase; the outage itself is not counted.
 double Service::controller_time(const protocol::Status& s) {
   const Clock::time_point arrival = Clock::now();
-  if (link_.connections() != clock_connection_) {
-    clock_connection_ = link_.connections();
-    const double offset = have_ctrl_t_ ? last_ctrl_t_ + cfg_.dt_s - s.t : 0.0;
-    if (have_ctrl_t_) {
+  if (link_.connections() != link_state_.clock_connection) {
+    link_state_.clock_connection = link_.connections();
+    const double offset = link_state_.have_ctrl_t ? link_state_.ctrl_t + cfg_.dt_s - s.t : 0.0;
+    if (link_state_.have_ctrl_t) {
       spdlog::info("robot link: new connection, robot time {}: controller time continues at {:.3f} s", s.t_text,
                    s.t + offset);
       // The controller clock skipped the outage; the obstacles did not.
-      if (!lockstep_) restamp_after_outage(std::chrono::duration<double>(arrival - last_status_arrival_).count() - cfg_.dt_s);
+      if (!lockstep_) restamp_after_outage(std::chrono::duration<double>(arrival - link_state_.arrival).count() - cfg_.dt_s);
     }
-    clock_offset_ = offset;
-    period_s_ = 0.0;  // unknown until the second STATUS of this connection
+    link_state_.clock_offset = offset;
+    link_state_.period_s = 0.0;  // unknown until the second STATUS of this connection
   } else {
-    watch_period(s.t + clock_offset_ - last_ctrl_t_);
+    watch_period(s.t + link_state_.clock_offset - link_state_.ctrl_t);
   }
-  last_ctrl_t_ = s.t + clock_offset_;
-  have_ctrl_t_ = true;
-  last_status_arrival_ = arrival;
-  return last_ctrl_t_;
+  link_state_.ctrl_t = s.t + link_state_.clock_offset;
+  link_state_.have_ctrl_t = true;
+  link_state_.arrival = arrival;
+  return link_state_.ctrl_t;
 }
 
 // An outage of the link is not counted by the controller clock (it goes on one
@@ -303,49 +303,48 @@ void Service::restamp_after_outage(double skipped_s) {
 
 // The bridge should send a STATUS every dt; say so once when it does not.
 void Service::watch_period(double period_s) {
-  period_s_ = period_s;
+  link_state_.period_s = period_s;
   const bool off = period_s < 0.5 * cfg_.dt_s || period_s > 1.5 * cfg_.dt_s;
-  if (off && !period_off_)
+  if (off && !link_state_.period_off)
     spdlog::warn("robot link: STATUS period {:.3f} s is outside [0.5, 1.5] x dt = {} s (until it is back)", period_s,
                  cfg_.dt_s);
-  else if (!off && period_off_)
+  else if (!off && link_state_.period_off)
     spdlog::info("robot link: STATUS period back to {:.3f} s", period_s);
-  period_off_ = off;
+  link_state_.period_off = off;
 }
 
 void Service::on_status(const protocol::Status& s) {
-  last_status_ = s;
+  link_state_.status = s;
   // The link said STOP by itself since (stale, bad_status): the robot braked.
-  if (link_.own_stops() != own_stops_seen_) {
-    own_stops_seen_ = link_.own_stops();
-    note_sent(last_ctrl_t_, {0.0, 0.0});
+  if (link_.own_stops() != link_state_.own_stops_seen) {
+    link_state_.own_stops_seen = link_.own_stops();
+    record_sent("", link_state_.ctrl_t, &kBraking);
   }
-  const bool new_connection = link_.connections() != clock_connection_;
+  const bool new_connection = link_.connections() != link_state_.clock_connection;
   const double t = controller_time(s);
   if (new_connection) {
     // The robot may have stopped or been moved: nothing sent before is in
     // flight, and no plan made before the link dropped is ever replayed
     // (the controller clock goes on one dt, so it would look one interval old).
-    have_sent_ = false;
     check_.reset();
     accepted_.reset();
-    connection_t0_ = t;
+    link_state_.connection_t0 = t;
   }
   stamp_pending(t);
   // Answered on arrival (above); kept for a STATUS handed over without one.
-  if (outstanding_) answer(protocol::format_skip(outstanding_->status.t_text));
+  if (link_state_.outstanding) answer(protocol::format_skip(link_state_.outstanding->status.t_text), nullptr);
   Outstanding o;
-  o.seq = ++seq_;
+  o.seq = ++link_state_.seq;
   o.connection = link_.connections();
   o.status = s;
   o.t_s = t;
   o.pose[0] = s.x;
   o.pose[1] = s.y;
   o.pose[2] = wrap_angle(s.theta);
-  outstanding_ = o;
+  link_state_.outstanding = o;
   link_.awaiting_reply();
   if (operator_stop_) {
-    answer(protocol::format_stop("operator", s.t_text));
+    answer(protocol::format_stop("operator", s.t_text), &kBraking);
     return;
   }
   SolveWorker::Job job;
@@ -355,9 +354,11 @@ void Service::on_status(const protocol::Status& s) {
   job.input.v = s.v;
   job.input.omega = s.omega;
   job.input.reset = new_connection;
-  job.input.has_previous = have_sent_;
-  job.input.previous_t_s = sent_t_;
-  job.input.previous = sent_;
+  if (const CommandCheck::Sent* sent = check_.last_recorded()) {
+    job.input.has_previous = true;
+    job.input.previous_t_s = sent->t_s;
+    job.input.previous = sent->u;
+  }
   if (!lockstep_) {
     job.deadline = Clock::now() + seconds(cfg_.robot.reply_deadline_s);
     deadline_timer_.expires_at(job.deadline);
@@ -370,24 +371,18 @@ void Service::on_status(const protocol::Status& s) {
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
 // After a STOP the robot brakes: the next command ramps from zero.
-bool Service::answer(const std::string& line) {
-  bool sent = false;
-  if (outstanding_ && outstanding_->connection == link_.connections() && link_.connected()) {
-    sent = true;
+void Service::answer(const std::string& line, const Command* acting) {
+  if (link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected()) {
     link_.reply(line);
-    last_sent_ = line.substr(0, line.size() - 1);
-    if (line.rfind("STOP", 0) == 0) note_sent(outstanding_->t_s, {0.0, 0.0});
+    record_sent(line, link_state_.outstanding->t_s, acting);
   }
-  outstanding_.reset();
+  link_state_.outstanding.reset();
   deadline_timer_.cancel();
-  return sent;
 }
 
-void Service::note_sent(double t_s, const Command& c) {
-  have_sent_ = true;
-  sent_t_ = t_s;
-  sent_ = c;
-  check_.record_sent(t_s, c);
+void Service::record_sent(const std::string& line, double t_s, const Command* acting) {
+  if (!line.empty()) link_state_.sent_line = line.substr(0, line.size() - 1);
+  if (acting) check_.record_sent(t_s, *acting);
 }
 
 void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) {
@@ -408,26 +403,26 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
                   out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
   }
   if (out.what == Outgoing::What::Plan && held_plan_ && p.plan == held_plan_.get()) accepted_ = held_plan_;
-  if (answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega))) note_sent(o.t_s, r.command);
+  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega), &r.command);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   if (telemetry_) telemetry_->row(measured, r, out.sent);
 }
 
 void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
-  last_ = r;
+  last_tick_ = r;
   have_tick_ = true;
   if (seq > task_seq_) {  // a tick of the current task
     task_t0_ = r.t_s - r.task_time_s;
     have_task_t0_ = true;
   }
   // A plan made on this connection for the current task may be replayed.
-  const bool replayable = plan && seq > task_seq_ && plan->t_s >= connection_t0_ - 1e-9;
-  if (!outstanding_ || outstanding_->seq != seq) {  // answered at its deadline: the result seeds the next tick
+  const bool replayable = plan && seq > task_seq_ && plan->t_s >= link_state_.connection_t0 - 1e-9;
+  if (!link_state_.outstanding || link_state_.outstanding->seq != seq) {  // answered at its deadline: the result seeds the next tick
     if (replayable) accepted_ = plan;  // (a replay of it is checked against the newest world)
     return;
   }
-  const Outstanding o = *outstanding_;
+  const Outstanding o = *link_state_.outstanding;
   Proposal p;
   p.world_generation = r.world_generation;
   if (plan) {
@@ -446,8 +441,8 @@ void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Pla
 // The solve is not done and the reply is due: the replay of the last accepted
 // plan, through the same check as every command.
 void Service::on_deadline(long seq) {
-  if (!outstanding_ || outstanding_->seq != seq) return;
-  const Outstanding o = *outstanding_;
+  if (!link_state_.outstanding || link_state_.outstanding->seq != seq) return;
+  const Outstanding o = *link_state_.outstanding;
   TickResult r;
   r.t_s = o.t_s;
   describe_tick(*reference_, have_task_t0_ ? o.t_s - task_t0_ : 0.0, o.pose, world_->obstacles, r);
@@ -482,7 +477,7 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
   const bool inside = r.min_clearance_m < 0.0;
   if (inside && !inside_obstacle_)
     spdlog::warn("t={}: robot at ({:.3f}, {:.3f}) is inside an obstacle (clearance {:.3f} m)", t_text,
-                 last_status_.x, last_status_.y, r.min_clearance_m);
+                 link_state_.status.x, link_state_.status.y, r.min_clearance_m);
   else if (!inside && inside_obstacle_)
     spdlog::info("t={}: robot is clear of all obstacles again", t_text);
   inside_obstacle_ = inside;
@@ -516,28 +511,28 @@ json Service::state() const {
             {"obstacles", obstacles_to_json(world_->obstacles)},
             {"world_generation", world_->generation},
             {"refused", refused_},
-            {"last_sent", last_sent_},
+            {"last_sent", link_state_.sent_line},
             {"ticks", ticks_},
             {"fallbacks", fallbacks_},
             {"brakes", brakes_},
             {"late_replies", late_replies_},
             {"solving", worker_.busy()},
-            {"controller_t", last_ctrl_t_},
-            {"status_period_s", period_s_ > 0.0 ? json(period_s_) : json(nullptr)},
-            {"status_period_ok", !period_off_},
+            {"controller_t", link_state_.ctrl_t},
+            {"status_period_s", link_state_.period_s > 0.0 ? json(link_state_.period_s) : json(nullptr)},
+            {"status_period_ok", !link_state_.period_off},
             {"reloads", reloads_},
             {"reload_error", reload_error_.empty() ? json(nullptr) : json(reload_error_)}};
-  const protocol::Status& s = last_status_;
+  const protocol::Status& s = link_state_.status;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {
-    j["command"] = {{"v", last_.command.v}, {"omega", last_.command.omega}};
-    j["status"] = to_string(last_.status);
-    j["solver_status"] = to_string(last_.solve.status);
-    j["iterations"] = last_.solve.iterations;
-    j["solve_ms"] = 1e3 * last_.solve.time_s;
-    j["task_time_s"] = last_.task_time_s;
-    j["error"] = {last_.error[0], last_.error[1], last_.error[2]};
-    j["min_clearance_m"] = std::isfinite(last_.min_clearance_m) ? json(last_.min_clearance_m) : json(nullptr);
+    j["command"] = {{"v", last_tick_.command.v}, {"omega", last_tick_.command.omega}};
+    j["status"] = to_string(last_tick_.status);
+    j["solver_status"] = to_string(last_tick_.solve.status);
+    j["iterations"] = last_tick_.solve.iterations;
+    j["solve_ms"] = 1e3 * last_tick_.solve.time_s;
+    j["task_time_s"] = last_tick_.task_time_s;
+    j["error"] = {last_tick_.error[0], last_tick_.error[1], last_tick_.error[2]};
+    j["min_clearance_m"] = std::isfinite(last_tick_.min_clearance_m) ? json(last_tick_.min_clearance_m) : json(nullptr);
   }
   json plan = json::array();
   const Plan p = worker_.plan();
@@ -560,13 +555,12 @@ json Service::state() const {
 void Service::operator_stop() {
   operator_stop_ = true;
   spdlog::info("control: operator stop");
-  if (outstanding_) {
-    answer(protocol::format_stop("operator", outstanding_->status.t_text));
+  if (link_state_.outstanding) {
+    answer(protocol::format_stop("operator", link_state_.outstanding->status.t_text), &kBraking);
   } else if (link_.connected()) {
     const std::string stop = protocol::format_stop("operator");
     link_.send(stop);
-    last_sent_ = stop.substr(0, stop.size() - 1);
-    note_sent(last_ctrl_t_, {0.0, 0.0});
+    record_sent(stop, link_state_.ctrl_t, &kBraking);
   }
   save_state();  // after the STOP went out: the robot brakes first, the disk follows
 }
@@ -580,15 +574,15 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
     if (!obs[i].has_t) continue;
     const std::string key = "obstacles[" + std::to_string(i) + "].t";
     const std::string value = fmt::format("{}", obs[i].t);
-    if (!have_ctrl_t_)
+    if (!link_state_.have_ctrl_t)
       return key + ": " + value + " is not allowed: no STATUS yet, so no robot time to relate it to (leave t out)";
-    const double newest = last_status_.t;
+    const double newest = link_state_.status.t;
     if (obs[i].t > newest + 1e-9)
       return fmt::format("{}: {} is not allowed: later than the newest STATUS (robot time {})", key, value,
-                         last_status_.t_text);
+                         link_state_.status.t_text);
     if (obs[i].t < newest - horizon - 1e-9)
       return fmt::format("{}: {} is not allowed: older than the horizon ({} s before the newest STATUS at {})", key,
-                         value, horizon, last_status_.t_text);
+                         value, horizon, link_state_.status.t_text);
   }
   return "";
 }
@@ -598,7 +592,7 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
 // without a stamp gets the newest STATUS's time until the next STATUS stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
   World w{world_->generation + 1, make_obstacles(obs)};
-  for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + clock_offset_ : last_ctrl_t_;
+  for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
   unstamped_ = unstamped(obs);
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);
@@ -636,7 +630,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         api_task_ = true;
         save_state();
         have_task_t0_ = false;
-        task_seq_ = seq_;
+        task_seq_ = link_state_.seq;
         spdlog::info("control: new task: {}", reference_->describe());
         warn_if_goal_blocked();
         reply["task"] = task_to_json(task_);
@@ -654,7 +648,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         reply["obstacles"] = obstacles_to_json(world_->obstacles);
         reply["world_generation"] = world_->generation;
         // The STATUS still waiting for its reply: that reply is the first checked against this set.
-        reply["pending_status_t"] = outstanding_ ? json(outstanding_->status.t_text) : json(nullptr);
+        reply["pending_status_t"] = link_state_.outstanding ? json(link_state_.outstanding->status.t_text) : json(nullptr);
         break;
       }
       case Kind::Stop: operator_stop(); break;

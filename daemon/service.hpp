@@ -52,13 +52,19 @@ class Service {
   void on_status(const protocol::Status& s);
   void on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan);
   void on_deadline(long seq);
-  bool answer(const std::string& line);  // true when it went out
+  // Answers the outstanding STATUS with `line`; `acting`: the command the robot
+  // acts on after it (null: a SKIP, the last one goes on).
+  void answer(const std::string& line, const Command* acting);
   // THE place a CMD is written: the proposal goes through the one check
   // (CommandCheck::decide) against the newest world; what went out is logged
   // and written to telemetry. r: the tick's figures (command and status are
   // replaced by what went out).
   void answer_cmd(const Outstanding& o, const Proposal& p, TickResult r);
-  void note_sent(double t_s, const Command& c);  // the robot acts on c from the STATUS at t_s
+  // THE record of what reached the robot: `line` as state's last_sent (empty:
+  // a line the link wrote itself), and `acting`, which the robot acts on from
+  // the STATUS at t_s, into the check's record of commands in flight (the one
+  // that the next tick's previous command and every rate limit read).
+  void record_sent(const std::string& line, double t_s, const Command* acting);
   // The world: validation of a set at run time, and publishing a new one.
   std::string refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const;
   void publish_world(const std::vector<config::ObstacleConfig>& obs);
@@ -97,7 +103,6 @@ class Service {
   std::shared_ptr<const Plan> accepted_;
   std::shared_ptr<const Plan> held_plan_;  // the fresh plan being checked (answer_cmd)
   long refused_ = 0;  // commands the check refused (reported by "state")
-  double connection_t0_ = 0.0;  // controller time of the current connection's first STATUS
   std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
   SolveWorker worker_;
   RobotLink link_;
@@ -106,35 +111,40 @@ class Service {
   boost::asio::signal_set hup_;  // SIGHUP: reload the config
   boost::asio::steady_timer deadline_timer_;
 
-  std::optional<Outstanding> outstanding_;
-  long seq_ = 0;
-  // The last command sent and the controller time of the STATUS it answered.
-  bool have_sent_ = false;
-  double sent_t_ = 0.0;
-  Command sent_;
-  long own_stops_seen_ = 0;  // STOPs the link sent itself (the robot brakes)
+  // The robot link as the controller sees it: the STATUS stream, the
+  // controller clock across connections, and what was sent (the commands
+  // themselves are recorded in check_, see record_sent).
+  struct LinkState {
+    std::optional<Outstanding> outstanding;  // the STATUS not answered yet
+    long seq = 0;                            // of the newest STATUS
+    protocol::Status status{};               // the newest STATUS
+    Clock::time_point arrival{};             // of the newest STATUS (wall clock: outages)
+    std::string sent_line = "none";          // the last line sent (state's last_sent)
+    long own_stops_seen = 0;                 // STOPs the link sent itself (the robot brakes)
+    // Controller clock: robot time plus an offset that keeps it continuous when
+    // a reconnected robot restarted its clock.
+    int clock_connection = 0;  // the connection the offset is for
+    double clock_offset = 0.0;
+    double ctrl_t = 0.0;  // controller time of the newest STATUS
+    bool have_ctrl_t = false;
+    double connection_t0 = 0.0;  // controller time of the current connection's first STATUS
+    // STATUS period (robot time between two STATUS of one connection).
+    double period_s = 0.0;
+    bool period_off = false;
+  };
+  LinkState link_state_;
+
   long task_seq_ = 0;        // seq of the last STATUS before the current task was set
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false, late_ = false;  // for log_transitions
   long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"
 
-  // Controller clock: robot time plus an offset that keeps it continuous when
-  // a reconnected robot restarted its clock.
-  int clock_connection_ = 0;
-  double clock_offset_ = 0.0, last_ctrl_t_ = 0.0;
-  bool have_ctrl_t_ = false;
-  Clock::time_point last_status_arrival_{};  // of the newest STATUS (wall clock: outages)
-  // STATUS period (robot time between two STATUS of one connection).
-  double period_s_ = 0.0;
-  bool period_off_ = false;
   // Task time of the newest finished tick, to place the reference at a deadline reply.
   double task_t0_ = 0.0;
   bool have_task_t0_ = false;
 
   bool have_tick_ = false;
-  protocol::Status last_status_{};
-  TickResult last_;
-  std::string last_sent_ = "none";
+  TickResult last_tick_;  // the newest finished tick (state)
   long reloads_ = 0;         // reloads (SIGHUP) that took effect
   std::string reload_error_;                // why the last reload did not (empty: it did)
 };

@@ -94,8 +94,15 @@ class CommandCheck {
   // A new connection: the robot may have stopped or been moved; nothing
   // sent before is known to be in flight.
   void reset();
-  // The command that went out for the STATUS at controller time t_s.
+  // The command that went out for the STATUS at controller time t_s. This is
+  // the daemon's one record of what was sent (it reads last_recorded()).
   void record_sent(double t_s, const Command& u);
+  struct Sent {
+    double t_s;  // controller time of the STATUS it answered
+    Command u;
+  };
+  // The newest command recorded since the last reset (null: none).
+  const Sent* last_recorded() const { return history_.empty() ? nullptr : &history_.back(); }
 
   // The state (model size) when a command for m would act, at m.t_s + dead time.
   void predict(const Measured& m, double* x0) const;
@@ -115,10 +122,6 @@ class CommandCheck {
 
   MpcSettings s_;
   std::unique_ptr<DiscreteModel> model_;
-  struct Sent {
-    double t_s;
-    Command u;
-  };
   std::vector<Sent> history_;  // oldest first; those that may still act
   std::size_t cap_ = 0;
 };
