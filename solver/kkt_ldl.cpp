@@ -34,6 +34,14 @@ struct Sizes {
   }
 };
 
+// The diagonal of the matrix: its diagonal triplets summed (Ipopt may split an entry).
+std::vector<double> diagonal_of(int n, int nz, const int* IRN, const int* ICN, const double* A) {
+  std::vector<double> diag(n, 0.0);
+  for (int t = 0; t < nz; ++t)
+    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
+  return diag;
+}
+
 std::int64_t lnz_of(int n, const int* counts) {
   std::int64_t s = 0;
   for (int k = 0; k < n; ++k) s += counts[k];
@@ -164,21 +172,18 @@ void put_flags(int n, const std::vector<char>& flags, const std::vector<char>& e
   }
 }
 
-// Which candidate rows may go early, from the values A (summed duplicates):
-// the pivot d_w = a_ww - sum a_wv^2 / a_vv over its private primals v must
-// pass |d_w| >= kEarlyPivot sum |a_wj| over its shared neighbours j. A
-// private primal's only neighbour is its row, so every entry between a
-// private primal and a candidate row is that row's own.
-std::vector<char> classify(int n, const std::vector<char>& flags, int nz, const int* IRN, const int* ICN,
-                           const double* A) {
-  std::vector<double> diag(n, 0.0), aux(n, 0.0);  // aux: coupling of a private, sum |a| of a row
+// Which candidate rows may go early, from the values A (summed duplicates;
+// diag: diagonal_of A): the pivot d_w = a_ww - sum a_wv^2 / a_vv over its
+// private primals v must pass |d_w| >= kEarlyPivot sum |a_wj| over its shared
+// neighbours j. A private primal's only neighbour is its row, so every entry
+// between a private primal and a candidate row is that row's own.
+std::vector<char> classify(int n, const std::vector<char>& flags, const std::vector<double>& diag, int nz,
+                           const int* IRN, const int* ICN, const double* A) {
+  std::vector<double> aux(n, 0.0);  // aux: coupling of a private, sum |a| of a row
   std::vector<int> owner(n, -1);
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
-    if (i == j) {
-      diag[i] += A[t];
-      continue;
-    }
+    if (i == j) continue;
     const int lo = std::min(i, j), hi = std::max(i, j);
     if (!(flags[hi] & kCand)) continue;
     if (flags[lo] & kPriv) {
@@ -300,57 +305,56 @@ void ma27ad(int* N, int* NZ, const int* IRN, const int* ICN, int* /*IW*/, int* /
 }
 
 namespace {
-void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
-             const std::vector<char>* zero_diag) {
+// MA27's checks of the triplets: INFO(1) = -1 (N < 1), -2 (NZ < 0), or the
+// warning +1 with INFO(2) bad indices, which Ipopt treats as fatal. True: fine.
+bool input_ok(int n, int nz, const int* IRN, const int* ICN, int* INFO) {
   if (n < 1) {
     INFO[0] = -1;
-    return;
+    return false;
   }
   if (nz < 0) {
     INFO[0] = -2;
-    return;
+    return false;
   }
   int bad = 0;
   for (int t = 0; t < nz; ++t) {
     const int i = IRN[t] - 1, j = ICN[t] - 1;
     if (i < 0 || i >= n || j < 0 || j >= n) ++bad;
   }
-  if (bad > 0) {  // MA27's warning +1 ("indices out of range"): Ipopt treats it as fatal
+  if (bad > 0) {
     INFO[0] = 1;
     INFO[1] = bad;
-    return;
+    return false;
   }
-  Pattern g;
-  build_pattern(n, nz, IRN, ICN, g);
-  const std::vector<int>& Ap = g.Ap;
-  const std::vector<int>& Ai = g.Ai;
-  Rows rows;
-  row_structure(n, nz, IRN, ICN, rows);
+  return true;
+}
 
-  // Fill-reducing order.
-  std::vector<int> amd(n);
+// The fill-reducing order of A + A' (SuiteSparse AMD). False: out of memory
+// or invalid input.
+bool amd_order_of(int n, const Pattern& g, std::vector<int>& amd) {
+  amd.resize(n);
   double control[AMD_CONTROL], info[AMD_INFO];
   amd_defaults(control);
-  const int st = amd_order(n, Ap.data(), Ai.data(), amd.data(), control, info);
-  if (st != AMD_OK && st != AMD_OK_BUT_JUMBLED) {
-    INFO[0] = -1;  // out of memory / invalid: fatal for Ipopt either way
-    return;
-  }
+  const int st = amd_order(n, g.Ap.data(), g.Ai.data(), amd.data(), control, info);
+  return st == AMD_OK || st == AMD_OK_BUT_JUMBLED;
+}
 
-  // The duals: the longest trailing range [p, n) with no edge inside it.
-  const int p = rows.p;
-  // Delay each dual until every column it touches is eliminated (its
-  // neighbours are all primal: the dual block has no edges). Then its pivot
-  // is -delta_c - a H_S^-1 a' over what was eliminated, and the duals
-  // eliminated so far have a Schur complement of full rank. (The candidate
-  // rows are then taken out of this order and put back by place_rows,
-  // early or late.)
-  //
-  // A primal with an exactly zero diagonal (a terminal state no cost
-  // weighs, seen by ma27bd) is a second kind that waits: for every
-  // neighbour that is not of its kind, duals included, so that its dual has
-  // formed a nonzero pivot first. Duals wait for the free primals only; no
-  // cycle is possible.
+// The AMD order with each dual [p, n) delayed until every column it touches
+// is eliminated (its neighbours are all primal: the dual block has no edges).
+// Then its pivot is -delta_c - a H_S^-1 a' over what was eliminated, and the
+// duals eliminated so far have a Schur complement of full rank. (The
+// candidate rows are then taken out of this order and put back by
+// place_rows, early or late.)
+//
+// A primal with an exactly zero diagonal (zero_diag: a terminal state no cost
+// weighs, seen by ma27bd) is a second kind that waits: for every neighbour
+// that is not of its kind, duals included, so that its dual has formed a
+// nonzero pivot first. Duals wait for the free primals only; no cycle is
+// possible.
+std::vector<int> delay_duals(int n, int p, const Pattern& g, const std::vector<int>& amd,
+                             const std::vector<char>* zero_diag) {
+  const std::vector<int>& Ap = g.Ap;
+  const std::vector<int>& Ai = g.Ai;
   enum Kind : char { kFree, kDual, kZero };
   std::vector<char> kind(n, kFree);
   for (int v = 0; v < n; ++v)
@@ -388,34 +392,57 @@ void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NST
   }
   for (int k = 0; k < n; ++k)  // not reached (no cycles), but the order must be complete
     if (!emitted[amd[k]]) emit(amd[k]);
+  return perm;
+}
 
-  // The candidate rows late (the order without values), and for the array
-  // sizes the larger nnz(L) of all-late and all-early.
-  double ops = 0;
-  std::int64_t lnz = 0;
+// Into IKEEP: the order `perm` with the candidate rows late (the order without
+// values), its elimination tree and column counts, and the flags. Returns,
+// for the array sizes, the larger nnz(L) of all rows late and all early.
+std::int64_t order_rows_late(int n, int nz, const int* IRN, const int* ICN, const Pattern& g, const Rows& rows,
+                             const std::vector<int>& perm, const std::vector<char>* zero_diag, int* IKEEP,
+                             double* ops) {
   std::vector<double> diag;
   if (zero_diag != nullptr) {  // a late row must not wait for a zero-diagonal primal
     diag.assign(n, 1.0);
-    for (int v = 0; v < p; ++v)
+    for (int v = 0; v < rows.p; ++v)
       if ((*zero_diag)[v]) diag[v] = 0.0;
   }
   const std::vector<double>* dg = zero_diag != nullptr ? &diag : nullptr;
-  if (n > kIndexMask) {  // IKEEP's flag bits (and far beyond any OCP nmpcd builds)
-    INFO[0] = -1;
-    return;
-  }
   const std::vector<char> flags = flags_of(rows), all_early(n, 1), all_late(n, 0);
+  std::int64_t lnz = 0;
   if (rows.candidates > 0) {
     std::vector<int> scratch(3 * n);
     lnz = symbolic(n, g, place_rows(n, flags, all_early, nz, IRN, ICN, perm.data(), dg), scratch.data(), nullptr);
   }
-  lnz = std::max(lnz, symbolic(n, g, place_rows(n, flags, all_late, nz, IRN, ICN, perm.data(), dg), IKEEP, &ops));
+  lnz = std::max(lnz, symbolic(n, g, place_rows(n, flags, all_late, nz, IRN, ICN, perm.data(), dg), IKEEP, ops));
+  put_flags(n, flags, all_late, IKEEP);
+  return lnz;
+}
+
+void analyse(int n, int nz, const int* IRN, const int* ICN, int* IKEEP, int* NSTEPS, int* INFO, double* OPS,
+             const std::vector<char>* zero_diag) {
+  if (!input_ok(n, nz, IRN, ICN, INFO)) return;
+  Pattern g;
+  build_pattern(n, nz, IRN, ICN, g);
+  Rows rows;
+  row_structure(n, nz, IRN, ICN, rows);
+  std::vector<int> amd;
+  if (!amd_order_of(n, g, amd)) {
+    INFO[0] = -1;  // out of memory / invalid: fatal for Ipopt either way
+    return;
+  }
+  const std::vector<int> perm = delay_duals(n, rows.p, g, amd, zero_diag);
+  if (n > kIndexMask) {  // IKEEP's flag bits (and far beyond any OCP nmpcd builds)
+    INFO[0] = -1;
+    return;
+  }
+  double ops = 0;
+  const std::int64_t lnz = order_rows_late(n, nz, IRN, ICN, g, rows, perm, zero_diag, IKEEP, &ops);
   const Sizes s = Sizes::of(n, nz, lnz);
   if (s.reals > INT_MAX || s.ints > INT_MAX) {
     INFO[0] = -1;
     return;
   }
-  put_flags(n, flags, all_late, IKEEP);
   *NSTEPS = 1;
   stats().last_lnz.store(lnz_of(n, IKEEP + 2 * n), std::memory_order_relaxed);
   stats().last_n.store(n, std::memory_order_relaxed);
@@ -444,16 +471,14 @@ void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int
     any = any || (f & kCand);
   }
   if (!any) return;
-  const std::vector<char> early = classify(n, flags, nz, IRN, ICN, A);
+  const std::vector<double> diag = diagonal_of(n, nz, IRN, ICN, A);
+  const std::vector<char> early = classify(n, flags, diag, nz, IRN, ICN, A);
   // The same rows early: keep the order (also the late rows' places, which
   // a zero diagonal could shift; if one does, the exact zero pivot makes
   // ma27bd analyse again).
   bool same = true;
   for (int v = 0; v < n && same; ++v) same = !(flags[v] & kCand) || early[v] == was_early[v];
   if (same) return;
-  std::vector<double> diag(n, 0.0);
-  for (int t = 0; t < nz; ++t)
-    if (IRN[t] == ICN[t]) diag[IRN[t] - 1] += A[t];
   const std::vector<int> perm = place_rows(n, flags, early, nz, IRN, ICN, perm_in.data(), &diag);
   if (perm == perm_in) {  // (an early row that lands where the late one was)
     std::copy(perm.begin(), perm.end(), IKEEP);
@@ -470,46 +495,44 @@ void reorder(int n, int nz, const int* IRN, const int* ICN, const double* A, int
 }  // namespace
 
 namespace {
-// One factorization in the order IKEEP holds. Returns true when it stopped at
-// an exact zero pivot that nothing was summed into (d_k = s_k = 0): a zero
-// diagonal that an order delaying it could have filled.
-bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
-                 const int* IKEEP, int* MAXFRT, int* IW1, const double* CNTL, int* INFO, int* zero_at) {
-  Stats& st = stats();
-  for (int i = 0; i < 20; ++i) INFO[i] = 0;
-  const int* parent = IKEEP + n;
-  const int* counts = IKEEP + 2 * n;
-  const std::int64_t lnz64 = lnz_of(n, counts);
-  const Sizes need = Sizes::of(n, nz, lnz64);
-  *MAXFRT = n;  // ma27cd's W: one permuted right-hand side
-  if (*LIW < need.ints) {
-    st.short_arrays.fetch_add(1, std::memory_order_relaxed);
-    INFO[0] = -3;
-    INFO[1] = static_cast<int>(need.ints);
-    return false;
-  }
-  if (*LA < need.reals) {
-    st.short_arrays.fetch_add(1, std::memory_order_relaxed);
-    INFO[0] = -4;
-    INFO[1] = static_cast<int>(need.reals);
-    return false;
-  }
-  const int lnz = static_cast<int>(lnz64);
-  // A: [input | Lx | D | Y | Cx]; IW: [header | P | Lp | Li | Cp | Ci | Lnz]
-  double* Lx = A + nz;
-  double* D = Lx + lnz;
-  double* Y = D + n;
-  double* Cx = Y + n;
-  int* h = IW;
-  int* Pk = IW + kHeader;
-  int* Lp = Pk + n;
-  int* Li = Lp + n + 1;
-  int* Cp = Li + lnz;
-  int* Ci = Cp + n + 1;
-  int* Lnz = Ci + nz;
-  int* flag = IW1;  // IW1 is Ipopt's 2N scratch
-  int* pattern = IW1 + n;
+// Where the factors live in Ipopt's arrays (0-based):
+//   A:  [input values NZ | Lx lnz | D N | Y N | Cx NZ]
+//   IW: [header | P N | Lp N+1 | Li lnz | Cp N+1 | Ci NZ | Lnz N]
+// L is stored by columns (Lp, Li, Lx), D its diagonal, P the order; C (Cp,
+// Ci, Cx) is the permuted upper triangle of the input, Y and Lnz scratch.
+struct Factors {
+  int n = 0, lnz = 0;
+  double *Lx, *D, *Y, *Cx;
+  int *P, *Lp, *Li, *Cp, *Ci, *Lnz;
+};
 
+// False (INFO(1) = -3 / -4, INFO(2) the size needed) when IW or A is too short.
+bool arrays_fit(const Sizes& need, const int* LA, const int* LIW, int* INFO) {
+  if (*LIW >= need.ints && *LA >= need.reals) return true;
+  stats().short_arrays.fetch_add(1, std::memory_order_relaxed);
+  const bool iw_short = *LIW < need.ints;
+  INFO[0] = iw_short ? -3 : -4;
+  INFO[1] = static_cast<int>(iw_short ? need.ints : need.reals);
+  return false;
+}
+
+// The layout above, its header (what ma27cd reads), the order from IKEEP and
+// L's column starts from IKEEP's column counts.
+Factors lay_out(int n, int nz, int lnz, double* A, int* IW, const int* IKEEP) {
+  Factors f;
+  f.n = n;
+  f.lnz = lnz;
+  f.Lx = A + nz;
+  f.D = f.Lx + lnz;
+  f.Y = f.D + n;
+  f.Cx = f.Y + n;
+  f.P = IW + kHeader;
+  f.Lp = f.P + n;
+  f.Li = f.Lp + n + 1;
+  f.Cp = f.Li + lnz;
+  f.Ci = f.Cp + n + 1;
+  f.Lnz = f.Ci + nz;
+  int* h = IW;
   h[hMagic] = kMagic;
   h[hN] = n;
   h[hLnz] = lnz;
@@ -518,57 +541,70 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
   h[hP] = kHeader;
   h[hLp] = kHeader + n;
   h[hLi] = kHeader + 2 * n + 1;
-  for (int k = 0; k < n; ++k) Pk[k] = IKEEP[k] & kIndexMask;  // (IKEEP's flags off)
-  const int* P = Pk;
-  Lp[0] = 0;
-  for (int k = 0; k < n; ++k) Lp[k + 1] = Lp[k] + counts[k];
+  const int* counts = IKEEP + 2 * n;
+  for (int k = 0; k < n; ++k) f.P[k] = IKEEP[k] & kIndexMask;  // (IKEEP's flags off)
+  f.Lp[0] = 0;
+  for (int k = 0; k < n; ++k) f.Lp[k + 1] = f.Lp[k] + counts[k];
+  return f;
+}
 
-  // Permuted upper triangle by a counting sort on the column (pinv in flag).
-  int* pinv = flag;
-  for (int k = 0; k < n; ++k) pinv[P[k]] = k;
-  std::fill(Lnz, Lnz + n, 0);
+// The permuted upper triangle C of the triplets by a counting sort on the
+// column (duplicates kept: the numeric phase scatter-adds them). pinv: N ints
+// of scratch. Returns max |a_ij| (the scale of the backward-error bound), or
+// NaN when an entry is not finite.
+double permute_upper(const Factors& f, int nz, const int* IRN, const int* ICN, const double* A, int* pinv) {
+  const int n = f.n;
+  for (int k = 0; k < n; ++k) pinv[f.P[k]] = k;
+  std::fill(f.Lnz, f.Lnz + n, 0);
   for (int t = 0; t < nz; ++t) {
     const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
-    ++Lnz[std::max(i, j)];
+    ++f.Lnz[std::max(i, j)];
   }
-  Cp[0] = 0;
+  f.Cp[0] = 0;
   for (int k = 0; k < n; ++k) {
-    Cp[k + 1] = Cp[k] + Lnz[k];
-    Lnz[k] = Cp[k];
+    f.Cp[k + 1] = f.Cp[k] + f.Lnz[k];
+    f.Lnz[k] = f.Cp[k];
   }
-  double amax = 0.0;  // max |a_ij|: the scale of the backward-error bound
+  double amax = 0.0;
   bool finite = true;
   for (int t = 0; t < nz; ++t) {
     const int i = pinv[IRN[t] - 1], j = pinv[ICN[t] - 1];
-    const int q = Lnz[std::max(i, j)]++;
-    Ci[q] = std::min(i, j);
-    Cx[q] = A[t];
+    const int q = f.Lnz[std::max(i, j)]++;
+    f.Ci[q] = std::min(i, j);
+    f.Cx[q] = A[t];
     amax = std::max(amax, std::fabs(A[t]));
     finite = finite && std::isfinite(A[t]);
   }
+  return finite ? amax : std::numeric_limits<double>::quiet_NaN();
+}
 
-  if (!finite) {  // Inf / NaN from the callbacks: fatal, not "singular" (Ipopt would perturb on)
-    INFO[0] = -1;
-    return false;
-  }
+enum class Numeric { Ok, Singular, ExactZero };
 
-  // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k.
-  const double u = std::clamp(CNTL[0], 1e-14, 0.5);
+// Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k, with the
+// pivot tests (a) and (b) of kkt_ldl.hpp. parent: the elimination tree;
+// flag, pattern: N ints of scratch each. Singular / ExactZero: INFO(1) = -5,
+// INFO(2) the step, *zero_at the vertex; ExactZero when the pivot was an exact
+// zero that nothing was summed into (d_k = s_k = 0).
+Numeric ldl_numeric(const Factors& f, const int* parent, int* flag, int* pattern, double u, double amax,
+                    int* INFO, int* zero_at, int* negative) {
+  const int n = f.n;
   const double growth_max = amax / u;  // bound on diag(|L||D||L'|)
   // d_k carries an absolute rounding error of about m eps s_k (m terms): below
   // 16 m eps s_k its value is noise. A raised pivtol (IncreaseQuality)
   // tightens the test to u^2 s_k.
   const double eps16 = 16.0 * std::numeric_limits<double>::epsilon();
   const double zero_u = u * u;
-  int negative = 0;
+  double* Y = f.Y;
+  *negative = 0;
   std::fill(Y, Y + n, 0.0);
   for (int k = 0; k < n; ++k) {
+    // The pattern of row k of L: the tree paths from the entries of column k of C.
     int top = n;
     flag[k] = k;
-    Lnz[k] = 0;
-    for (int q = Cp[k]; q < Cp[k + 1]; ++q) {
-      int i = Ci[q];
-      Y[i] += Cx[q];
+    f.Lnz[k] = 0;
+    for (int q = f.Cp[k]; q < f.Cp[k + 1]; ++q) {
+      int i = f.Ci[q];
+      Y[i] += f.Cx[q];
       int len = 0;
       for (; flag[i] != k; i = parent[i]) {
         pattern[len++] = i;
@@ -576,6 +612,7 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
       }
       while (len > 0) pattern[--top] = pattern[--len];
     }
+    // Its values, and d_k with s_k = |a_kk| + sum |l_ki y_i| over the terms subtracted.
     double dk = Y[k];
     double sk = std::fabs(dk);
     const int top_k = top;  // n - top_k terms are subtracted from a_kk
@@ -584,39 +621,67 @@ bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* 
       const int i = pattern[top];
       const double yi = Y[i];
       Y[i] = 0.0;
-      const int q2 = Lp[i] + Lnz[i];
-      for (int q = Lp[i]; q < q2; ++q) Y[Li[q]] -= Lx[q] * yi;
-      const double lki = yi / D[i];
+      const int q2 = f.Lp[i] + f.Lnz[i];
+      for (int q = f.Lp[i]; q < q2; ++q) Y[f.Li[q]] -= f.Lx[q] * yi;
+      const double lki = yi / f.D[i];
       dk -= lki * yi;
       sk += std::fabs(lki * yi);
-      Li[q2] = k;
-      Lx[q2] = lki;
-      ++Lnz[i];
+      f.Li[q2] = k;
+      f.Lx[q2] = lki;
+      ++f.Lnz[i];
     }
     if (!(sk <= growth_max)) {  // an earlier pivot was too small (or NaN): (b) in the header
-      st.singular_growth.fetch_add(1, std::memory_order_relaxed);
+      stats().singular_growth.fetch_add(1, std::memory_order_relaxed);
       INFO[0] = -5;
       INFO[1] = k + 1;
-      return false;
+      return Numeric::Singular;
     }
     const double zero_rel = std::max(eps16 * (n - top_k + 1), zero_u);
     if (!(std::fabs(dk) > zero_rel * sk)) {  // zero up to rounding: (a) in the header
       INFO[0] = -5;
       INFO[1] = k + 1;
-      *zero_at = P[k];
-      if (dk == 0.0 && sk == 0.0) return true;
-      st.singular_cancel.fetch_add(1, std::memory_order_relaxed);
-      return false;
+      *zero_at = f.P[k];
+      if (dk == 0.0 && sk == 0.0) return Numeric::ExactZero;
+      stats().singular_cancel.fetch_add(1, std::memory_order_relaxed);
+      return Numeric::Singular;
     }
-    D[k] = dk;
-    if (dk < 0) ++negative;
+    f.D[k] = dk;
+    if (dk < 0) ++*negative;
   }
-  {
-    std::int64_t flops = 0;
-    for (int k = 0; k < n; ++k) flops += std::int64_t(counts[k]) * counts[k];
-    st.factor_flops.fetch_add(flops, std::memory_order_relaxed);
-    st.factor_lnz.fetch_add(lnz, std::memory_order_relaxed);
+  return Numeric::Ok;
+}
+
+// One factorization in the order IKEEP holds. Returns true when it stopped at
+// an exact zero pivot that nothing was summed into (d_k = s_k = 0): a zero
+// diagonal that an order delaying it could have filled.
+bool factor_once(int n, int nz, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
+                 const int* IKEEP, int* MAXFRT, int* IW1, const double* CNTL, int* INFO, int* zero_at) {
+  for (int i = 0; i < 20; ++i) INFO[i] = 0;
+  const int* parent = IKEEP + n;
+  const int* counts = IKEEP + 2 * n;
+  const std::int64_t lnz64 = lnz_of(n, counts);
+  *MAXFRT = n;  // ma27cd's W: one permuted right-hand side
+  if (!arrays_fit(Sizes::of(n, nz, lnz64), LA, LIW, INFO)) return false;
+  const int lnz = static_cast<int>(lnz64);
+  const Factors f = lay_out(n, nz, lnz, A, IW, IKEEP);
+  int* flag = IW1;  // IW1 is Ipopt's 2N scratch
+  int* pattern = IW1 + n;
+  const double amax = permute_upper(f, nz, IRN, ICN, A, flag);
+  if (std::isnan(amax)) {  // Inf / NaN from the callbacks: fatal, not "singular" (Ipopt would perturb on)
+    INFO[0] = -1;
+    return false;
   }
+  const double u = std::clamp(CNTL[0], 1e-14, 0.5);
+  int negative = 0;
+  switch (ldl_numeric(f, parent, flag, pattern, u, amax, INFO, zero_at, &negative)) {
+    case Numeric::Ok: break;
+    case Numeric::Singular: return false;
+    case Numeric::ExactZero: return true;
+  }
+  std::int64_t flops = 0;
+  for (int k = 0; k < n; ++k) flops += std::int64_t(counts[k]) * counts[k];
+  stats().factor_flops.fetch_add(flops, std::memory_order_relaxed);
+  stats().factor_lnz.fetch_add(lnz, std::memory_order_relaxed);
   INFO[14] = negative;  // INFO(15): negative eigenvalues
   INFO[8] = lnz + n;    // NRLADU
   INFO[9] = lnz + 2 * n + 1;
@@ -631,13 +696,7 @@ bool reanalyse(int n, int nz, const int* IRN, const int* ICN, const double* A, i
   const int p = dual_start(nz, IRN, ICN);
   if (zero_at >= p) return false;
   try {
-    std::vector<double> diag(n, 0.0);
-    std::vector<char> has(n, 0);
-    for (int t = 0; t < nz; ++t)
-      if (IRN[t] == ICN[t]) {
-        diag[IRN[t] - 1] += A[t];
-        has[IRN[t] - 1] = 1;
-      }
+    const std::vector<double> diag = diagonal_of(n, nz, IRN, ICN, A);
     std::vector<char> zero(n, 0);
     for (int v = 0; v < p; ++v) zero[v] = diag[v] == 0.0;
     if (!zero[zero_at]) return false;

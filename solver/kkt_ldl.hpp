@@ -3,7 +3,15 @@
 // Ipopt 3.11 calls it with linear_solver=ma27 once register_with_ipopt() has
 // handed the four functions to LSL_setMA27 (coin/HSLLoader.h).
 //
-// How it works (issue 11; ANCHORS-REALTIME.md D has Ipopt's exact contract):
+// Ipopt's contract (what it relies on): ma27ad may be called once per
+// structure and its IKEEP is kept; ma27bd is called for every matrix with the
+// same IKEEP and must report the inertia in INFO(15) exactly (Ipopt corrects
+// it by regularising), -3 / -4 with the size needed when IW / A is short (it
+// calls again with bigger arrays), and -5 when the matrix is singular (it
+// then regularises with delta_c, then delta_w); ma27cd solves with what
+// ma27bd left in IW and A.
+//
+// How it works:
 //  - ma27ad (once per structure): a fill-reducing order (SuiteSparse AMD on the
 //    pattern of A + A'), then a pass that delays every "dual" row until all the
 //    columns it touches are eliminated (the duals are the trailing independent
@@ -12,18 +20,17 @@
 //    pivoted on before its primal neighbours), then the elimination tree and
 //    the column counts of L. All of it is written to IKEEP (perm, parent,
 //    column counts: 3N ints; three flag bits per vertex in the high bits of
-//    perm, see below) -- the only analysis output Ipopt keeps. NRLNEC is sized
-//    for the larger nnz(L) of the inequality rows all late and all early.
-//  - Inequality rows (issue 11, many obstacles per node). A "candidate" row is
-//    a dual with "private" primals -- primals whose only neighbour is that row:
-//    Ipopt's slack s of d(x) - s = 0 (diagonal Sigma_s + delta_w, entry -1)
-//    and nmpcd's soft-obstacle slack (Sigma + delta_w, entry 1e-6) -- and at
-//    least one shared neighbour (an obstacle row: the node's x_k, y_k). Its
-//    private primals always go right before it (no fill: they touch only it),
-//    and they give it the pivot d_w = -delta_c - sum a_wv^2 / a_vv, never zero.
-//    Late (after its node's states, as every dual in the ma27ad order), the
-//    rows of one node become a clique in L through x_k, y_k: nnz(L) grows with
-//    the square of the obstacles per node. Early (before the node's first
+//    perm) -- the only analysis output Ipopt keeps. NRLNEC is sized for the
+//    larger nnz(L) of the inequality rows all late and all early.
+//  - Inequality rows. A "candidate" row is a dual with "private" primals --
+//    primals whose only neighbour is that row: Ipopt's slack s of d(x) - s = 0
+//    (diagonal Sigma_s + delta_w, entry -1) and nmpcd's soft-obstacle slack --
+//    and at least one shared neighbour (an obstacle row: the node's x_k, y_k).
+//    Its private primals always go right before it (no fill: they touch only
+//    it), and they give it the pivot d_w = -delta_c - sum a_wv^2 / a_vv, never
+//    zero. Late (after its node's states, as every dual in the ma27ad order),
+//    the rows of one node become a clique in L through x_k, y_k: nnz(L) grows
+//    with the square of the obstacles per node. Early (before the node's first
 //    state) a row adds a rank-one term a a' / |d_w| among the two states it
 //    touches and no fill at all. Early is what makes an active row dangerous:
 //    with Sigma_s ~ 1e10 its d_w ~ -1e-10 and the node's states would get
@@ -35,55 +42,41 @@
 //    entries even where a triplet is split into duplicates). Inactive rows
 //    (Sigma_s ~ 1e-12, |d_w| ~ 1e12) go early, active ones late; only the
 //    active rows of a node form a clique. When the rows that pass differ from
-//    those early in IKEEP's order, ma27bd rebuilds the order (base vertices
-//    in IKEEP's order, rows placed early / late: linear time) and the
-//    elimination tree and column counts (O(nnz(L))) into IKEEP; otherwise it
-//    pays one pass over the triplets. Sylvester's law holds for any order, so
-//    the inertia is still the signs of D. Measured (nmpc-bench --lockstep,
-//    240 ticks; mean nnz(L) per factorization, multiply-adds per tick):
-//    N = 20 / 30 obstacles 6816 -> 2136, 0.92 -> 0.07 M; N = 80 / 30:
-//    67793 -> 13196, 48 -> 1.1 M; N = 160 / 30: 139366 -> 27210, 99 ->
-//    2.7 M; about the same iterations and singular reports (196 -> 186 at
-//    N = 80 / 30, 22 -> 4 at N = 160 / 30). Threshold 0.01 against 0 (every
-//    row early, once measured and rejected with 19 singular reports on the
-//    40-tick test loop): now 0 reports on the test loops either way, but
-//    4 against 23 at N = 160 / 30; 0.1 and 1 were no better.
-//  - ma27bd (every matrix): rebuilds the permuted upper-triangular CSC from the
-//    triplets by a counting sort (O(NZ + N), duplicates are summed because the
-//    numeric phase scatter-adds), then an up-looking LDL' with 1x1 pivots in
-//    the order IKEEP holds (T. Davis's LDL algorithm), after placing the
-//    inequality rows for these values as above. L's structure, L, D and the
-//    permutation stay in IW and A for ma27cd. By Sylvester's law of inertia the
-//    signs of D are the exact inertia of the matrix factored, so INFO(15) is
-//    the number of negative d_k. A pivot that a threshold-pivoting code would
-//    refuse is reported as singular (INFO(1) = -5, INFO(2) = step), so that
-//    Ipopt regularises (delta_c, then delta_w) instead of us reporting a sign
-//    that rounding decided: with u = CNTL(1) (Ipopt's ma27_pivtol),
+//    those early in IKEEP's order, ma27bd rebuilds the order (linear time) and
+//    the elimination tree and column counts (O(nnz(L))) into IKEEP; otherwise
+//    it pays one pass over the triplets. Sylvester's law holds for any order,
+//    so the inertia is still the signs of D.
+//  - ma27bd (every matrix): places the inequality rows for these values as
+//    above, rebuilds the permuted upper-triangular CSC from the triplets by a
+//    counting sort (O(NZ + N); duplicates are summed because the numeric phase
+//    scatter-adds), then an up-looking LDL' with 1x1 pivots in the order IKEEP
+//    holds (T. Davis's LDL algorithm). L's structure, L, D and the permutation
+//    stay in IW and A for ma27cd. By Sylvester's law of inertia the signs of D
+//    are the exact inertia of the matrix factored, so INFO(15) is the number
+//    of negative d_k. A pivot that a threshold-pivoting code would refuse is
+//    reported as singular (INFO(1) = -5, INFO(2) = step), so that Ipopt
+//    regularises instead of us reporting a sign that rounding decided: with
+//    u = CNTL(1) (Ipopt's ma27_pivtol),
 //      (a) |d_k| <= max(16 (m+1) eps, u^2) s_k, s_k = |a_kk| + sum_j
 //          |l_kj y_j| over the m terms subtracted: d_k is zero up to its
-//          rounding error (~ m eps s_k), or an exact zero. Not u s_k: with
-//          u = 1e-8 that refused pivots with |d_k| / s_k = 3e-10 (5 correct
-//          digits) and 1e-12 (3 digits) on every solve of the lagged-plant
-//          model with acceleration rows (1176 singular reports, max_iter
-//          reached, measured), where MUMPS needed no regularisation; or
+//          rounding error (~ m eps s_k), or an exact zero. (Not u s_k: that
+//          refuses pivots with several correct digits, and Ipopt then
+//          regularises solves that need none.) Or
 //      (b) s_k > max|a_ij| / u: s_k is also the diagonal of |L||D||L'|,
 //          which bounds every entry of it (Cauchy-Schwarz), so the backward
 //          error of the factorization stays below ~n eps/u relative to
-//          max|a_ij| (Higham, ch. 11). Not MA27's test on |l_jk| <= 1/u:
-//          an inactive inequality's slack has Sigma_s ~ 1e-10 and gives
-//          |l| ~ 1e10 that only feeds its own multiplier's diagonal, harmless
-//          against the 1e8..1e10 barrier entries of active bounds, while
-//          bounding |l| by 1/u made a third of nmpcd's factorizations
-//          "singular" and changed Ipopt's path (measured, issue 11).
-//    Besides the row placement, one more change to ma27ad's order: a primal
-//    pivot that is an exact zero with nothing summed into it (a terminal
-//    state that no cost weighs, in the actuated model) makes ma27bd analyse
-//    once more, with the primals whose diagonal is exactly zero delayed like
-//    duals (until their dual has formed a pivot), and write that order to
-//    IKEEP, which Ipopt keeps for every later ma27bd (measured: 1 such
-//    re-analysis per problem; before, ~950 singular reports and max_iter on
-//    the lag-model bench).
+//          max|a_ij| (Higham, ch. 11). (Not MA27's test |l_jk| <= 1/u: an
+//          inactive inequality's slack, Sigma_s ~ 1e-10, gives |l| ~ 1e10
+//          that only feeds its own multiplier's diagonal, harmless.)
+//    A primal pivot that is an exact zero with nothing summed into it (a
+//    terminal state that no cost weighs, in the actuated model) makes ma27bd
+//    analyse once more, with the primals whose diagonal is exactly zero
+//    delayed like duals (until their dual has formed a pivot), and write that
+//    order to IKEEP, which Ipopt keeps for every later ma27bd.
 //  - ma27cd: permute, L, D, L', permute back, from A and IW alone.
+//
+// The measurements behind the threshold 0.01, the tests (a) and (b) and the
+// re-analysis are in docs/benchmark.md ("MUMPS against nmpcd's LDLᵀ").
 //
 // Thread safety: the four functions keep no state between calls except in the
 // arrays Ipopt passes (IKEEP, IW, A), so two Ipopt instances in two threads
