@@ -14,28 +14,13 @@
 // check also covers obstacles set after the plan was made.
 #pragma once
 
-#include <array>
 #include <limits>
 #include <vector>
 
 #include "solver/ocp.hpp"
+#include "solver/plan.hpp"
 
 namespace nmpc {
-
-struct Command {
-  double v = 0.0;      // m/s
-  double omega = 0.0;  // rad/s
-};
-
-// An accepted plan: x[k] (k = 0..N) from controller time t_s, u[k] held over
-// [t_s + k dt, t_s + (k+1) dt).
-struct Plan {
-  double t_s = 0.0;
-  double dt_s = 0.0;
-  std::vector<std::array<double, 3>> x;
-  std::vector<Command> u;
-  bool empty() const { return u.empty(); }
-};
 
 struct FallbackDecision {
   bool replay = false;    // false: brake
