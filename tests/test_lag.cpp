@@ -24,7 +24,7 @@ config::Config load(const std::string& id) {
   return c;
 }
 
-// The goal tolerance of the lag runs: half of what issue #9 asks of the final
+// The goal tolerance of the lag runs: half of the 10 mm / 0.02 rad asked of the final
 // error, the other half left for the estimate's error and the stop.
 constexpr double kTolXy = 0.005, kTolTheta = 0.01;
 constexpr double kMargin = 0.04;  // clearance.margin_m of the lag runs (2 and 3 cm were not enough: README)
@@ -111,7 +111,7 @@ void check(const std::string& id, const std::string& plant, unsigned seed = 1) {
   CHECK(o.accel_ok);
   CHECK(o.log.min_clearance_m >= 0.0);
   if (c.task.type == config::TaskConfig::Type::Point) {
-    // Issue #9: 10 mm / 0.02 rad, on the true pose, stopped at the goal.
+    // 10 mm / 0.02 rad, on the true pose, stopped at the goal.
     CHECK(o.held_share >= 0.5);
     CHECK(o.err_pos <= 0.010);
     CHECK(o.err_theta <= 0.020);
@@ -155,7 +155,7 @@ TEST_CASE("Lagging plant (lagged: first-order lag, dead time, acceleration limit
   }
 }
 
-// Issue #9 item 6: the controller's dead time, time constants and acceleration
+// The controller's dead time, time constants and acceleration
 // limits all off by -50 % or +50 % from the lagged plant's.
 #ifdef NMPC_SANITIZED
 #define WRONG {0.5}
@@ -182,7 +182,7 @@ TEST_CASE("Lagging plant, wrong model (lag, dead time, limits off by 50 %): clea
   }
 }
 
-// Issue #9 item 5: fields of random obstacles across the route of ps-obst
+// Fields of random obstacles across the route of ps-obst
 // (3-5 circles, r_o 0.3-0.6 m, centres within 0.6 m of the straight line from
 // start to goal, none within 0.3 m of the start or the goal), on the lagged
 // plant with the matched controller, with and without pose noise. Asserted:

@@ -93,7 +93,7 @@ Outcome run(const Setup& su, std::array<double, 3> start, std::array<double, 3> 
 
 // The final error the task must reach: the tolerance on the true pose, and
 // with pose noise twice it (the hold is entered on the estimate, which is
-// a few mm off the truth: the lag runs' 10 mm of issue #9).
+// a few mm off the truth: the lag runs' 10 mm).
 double final_bound(const Setup& su) { return su.noise ? 2.0 * kTolXy : kTolXy; }
 
 void check_case(const char* name, const Setup& su, const Outcome& o) {

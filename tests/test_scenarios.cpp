@@ -227,7 +227,7 @@ TEST_CASE("DGPS scenarios give the same result at real coordinates and at the or
   }
 }
 
-// Obstacle pruning and slots (#11): obstacles the horizon cannot reach take
+// Obstacle pruning and slots: obstacles the horizon cannot reach take
 // no row, and so cannot change a single command; a changing obstacle count
 // does not rebuild the problem.
 TEST_CASE("Pruning: 60 unreachable obstacles beside ps-obst change no command, bit for bit") {

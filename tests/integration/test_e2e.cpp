@@ -283,7 +283,7 @@ TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") 
   CHECK(is_cmd_for(s.link.line(5s), "2"));
 }
 
-TEST_CASE("Link: nmpcd reconnects after the bridge goes away and sends nothing stale") {
+TEST_CASE("Link: nmpcd reconnects after the bridge goes away and sends nothing unasked") {
   Scripted s;
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
   REQUIRE(is_cmd_for(s.link.line(5s), "1"));
