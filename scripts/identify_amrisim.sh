@@ -31,42 +31,14 @@ last = open(c["task"]["file"]).read().strip().splitlines()[-1]
 print(float(last.split(",")[0]) + 2.0)  # the task, and 2 s of stop
 PY
 )
-pids=(); xvfb=""
-cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done
-  [ -n "$xvfb" ] && kill -TERM "$xvfb" 2>/dev/null || true
-  pids=(); xvfb=""
-}
-trap cleanup EXIT
-listening() { ss -ltn "sport = :$1" | grep -q LISTEN; }
-wait_listen() {  # port seconds what
-  for _ in $(seq 1 $(( $2 * 10 ))); do listening "$1" && return 0; sleep 0.1; done
-  echo "$3 did not listen on port $1 within $2 s" >&2; return 1
-}
+source scripts/amrisim_launch.sh
 echo "== excitation task on AMRISim (real time, ${duration%.*} s)"
-Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
-xvfb=$!
-for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
-[ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
-display=":$(head -1 "$out/display")"
-(cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
-    -r seekurjr:robot1 -p "$sport") > "$out/amrisim.log" 2>&1 &
-pids+=($!)
-wait_listen "$sport" 30 AMRISim
+launch_amrisim "$out" "$sim_dir" "$sport"
 # nmpcd sees the odometry, as on a robot; the bridge logs the odometry and the true pose.
-build/bridge/nmpc-aria-bridge --config "$out/config.json" --sim-start --sim-truth --duration "$duration" \
+run_bridge_and_nmpcd "$out" "$rport" --sim-start --sim-truth --duration "$duration" \
     --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" --summary-json "$out/robot.json" \
-    -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport" > "$out/bridge.log" 2>&1 &
-bridge=$!; pids+=($bridge)
-wait_listen "$rport" 30 nmpc-aria-bridge
-build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
-nmpcd=$!; pids+=($nmpcd)
-status=0
-wait "$bridge" || status=$?
-kill -TERM "$nmpcd" 2>/dev/null || true
-wait "$nmpcd" 2>/dev/null || true
-cleanup
-[ "$status" -eq 0 ] || { echo "nmpc-aria-bridge failed ($status); see $out/*.log" >&2; exit 1; }
+    -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport"
+[ "$bridge_status" -eq 0 ] || { echo "nmpc-aria-bridge failed ($bridge_status); see $out/*.log" >&2; exit 1; }
 echo "== nmpcd's telemetry"
 build/nmpc-identify "$out/telemetry.csv" | tee "$out/identify.txt"
 echo "== the bridge's log (odometry velocities, every SIP)"

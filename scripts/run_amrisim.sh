@@ -46,19 +46,7 @@ sim_dir="$tp/AMRISim"
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
 cmake --build build -j2 --target nmpcd nmpc-aria-bridge nmpc-score > /dev/null
 
-pids=(); xvfb=""
-cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done
-  [ -n "$xvfb" ] && kill -TERM "$xvfb" 2>/dev/null || true  # TERM: Xvfb removes its lock file
-  pids=(); xvfb=""
-}
-trap cleanup EXIT
-
-listening() { ss -ltn "sport = :$1" | grep -q LISTEN; }
-wait_listen() {  # port seconds what
-  for _ in $(seq 1 $(( $2 * 10 ))); do listening "$1" && return 0; sleep 0.1; done
-  echo "$3 did not listen on port $1 within $2 s" >&2; return 1
-}
+source scripts/amrisim_launch.sh
 
 for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
@@ -90,31 +78,12 @@ print(120.0 if t["type"] == "point" else 2 * 2 * math.pi / abs(t.get("w0", 0.15)
 PY
 )
   echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose)"
-  # A fresh simulator per run: after a client leaves, AMRISim offers the robot on the next port.
-  Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
-  xvfb=$!
-  for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
-  [ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
-  display=":$(head -1 "$out/display")"
-  (cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
-      -r seekurjr:robot1 -p "$sport") > "$out/amrisim.log" 2>&1 &
-  sim=$!; pids+=($sim)
-  wait_listen "$sport" 30 AMRISim
-  build/bridge/nmpc-aria-bridge --config "$out/config.json" --sim-start --sim-truth --pose-source "$pose" \
+  launch_amrisim "$out" "$sim_dir" "$sport"
+  run_bridge_and_nmpcd "$out" "$rport" --sim-start --sim-truth --pose-source "$pose" \
       --duration "$duration" --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" \
-      --summary-json "$out/robot.json" -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport" > "$out/bridge.log" 2>&1 &
-  bridge=$!; pids+=($bridge)
-  wait_listen "$rport" 30 nmpc-aria-bridge
-  build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
-  nmpcd=$!; pids+=($nmpcd)
-  status=0
-  wait "$bridge" || status=$?
-  kill -TERM "$nmpcd" 2>/dev/null || true
-  wait "$nmpcd" 2>/dev/null || true
-  cleanup
-  wait 2>/dev/null || true
-  if [ "$status" -ne 0 ]; then
-    echo "nmpc-aria-bridge failed ($status); see $out/bridge.log, $out/nmpcd.log, $out/amrisim.log" >&2
+      --summary-json "$out/robot.json" -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport"
+  if [ "$bridge_status" -ne 0 ]; then
+    echo "nmpc-aria-bridge failed ($bridge_status); see $out/bridge.log, $out/nmpcd.log, $out/amrisim.log" >&2
     exit 1
   fi
   # Scored twice by nmpc-score: on the true pose, and on the odometry.

@@ -1,0 +1,54 @@
+# shellcheck shell=bash
+# Sourced by scripts/run_amrisim.sh and scripts/identify_amrisim.sh (from the repository's
+# root): AMRISim headless on a virtual display, nmpc-aria-bridge and nmpcd for one run. Every
+# process it starts is recorded in pids (Xvfb in xvfb) and stopped by pid, at the end of the
+# run and on exit.
+
+pids=(); xvfb=""
+cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done
+  [ -n "$xvfb" ] && kill -TERM "$xvfb" 2>/dev/null || true  # TERM: Xvfb removes its lock file
+  pids=(); xvfb=""
+}
+trap cleanup EXIT
+
+listening() { ss -ltn "sport = :$1" | grep -q LISTEN; }
+wait_listen() {  # port seconds what
+  for _ in $(seq 1 $(( $2 * 10 ))); do listening "$1" && return 0; sleep 0.1; done
+  echo "$3 did not listen on port $1 within $2 s" >&2; return 1
+}
+
+# launch_amrisim OUT SIM_DIR PORT: a fresh Xvfb and AMRISim (a Seekur Jr., no map) serving
+# the robot on PORT, logs in OUT. A fresh simulator per run: after a client leaves, AMRISim
+# offers the robot on the next port.
+launch_amrisim() {
+  local out=$1 sim_dir=$2 port=$3 display
+  Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
+  xvfb=$!
+  for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
+  [ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
+  display=":$(head -1 "$out/display")"
+  (cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
+      -r seekurjr:robot1 -p "$port") > "$out/amrisim.log" 2>&1 &
+  pids+=($!)
+  wait_listen "$port" 30 AMRISim
+}
+
+# run_bridge_and_nmpcd OUT ROBOT_PORT BRIDGE_ARGS...: nmpc-aria-bridge on OUT/config.json with
+# BRIDGE_ARGS, then nmpcd once the bridge listens on ROBOT_PORT; when the bridge exits, nmpcd
+# is stopped and so is everything launched (cleanup). The bridge's exit status: bridge_status.
+run_bridge_and_nmpcd() {
+  local out=$1 rport=$2 bridge nmpcd
+  shift 2
+  build/bridge/nmpc-aria-bridge --config "$out/config.json" "$@" > "$out/bridge.log" 2>&1 &
+  bridge=$!; pids+=("$bridge")
+  wait_listen "$rport" 30 nmpc-aria-bridge
+  build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
+  nmpcd=$!; pids+=("$nmpcd")
+  bridge_status=0
+  wait "$bridge" || bridge_status=$?
+  kill -TERM "$nmpcd" 2>/dev/null || true
+  wait "$nmpcd" 2>/dev/null || true
+  cleanup
+  wait 2>/dev/null || true
+}
