@@ -90,6 +90,13 @@ struct Rig {
     link->publish({t, x, 2, 0.5, v, -0.2});
     return nmpcd.line(1s);
   }
+  // One exchange: the STATUS at t goes out (required), nmpcd answers `reply`;
+  // returns the drive's newest entry once it has more than `seen`.
+  std::string exchange(double t, const std::string& reply, std::size_t seen) {
+    REQUIRE(status(t));
+    nmpcd.send(reply + "\n");
+    return drive.after(seen);
+  }
 };
 
 }  // namespace
@@ -111,9 +118,7 @@ TEST_CASE("Bridge link: STATUS goes out, CMD comes back and drives the robot") {
   CHECK(r.drive.after(0) == "cmd 0.250000 -0.500000");
   // A CMD for a STATUS never sent is not applied.
   r.nmpcd.send("CMD 99 0.5 0.5\n");
-  REQUIRE(r.status(0.2));
-  r.nmpcd.send("CMD 0.2 0.1 0\n");
-  CHECK(r.drive.after(1) == "cmd 0.100000 0.000000");
+  CHECK(r.exchange(0.2, "CMD 0.2 0.1 0", 1) == "cmd 0.100000 0.000000");
   const auto c = r.counters();
   CHECK(c.statuses == 2);
   CHECK(c.cmds == 2);
@@ -124,23 +129,15 @@ TEST_CASE("Bridge link: STATUS goes out, CMD comes back and drives the robot") {
 
 TEST_CASE("Bridge link: a command outside the bounds is clipped and counted") {
   Rig r;
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 5 -3\n");
-  CHECK(r.drive.after(0) == "cmd 0.600000 -0.700000");
+  CHECK(r.exchange(1, "CMD 1 5 -3", 0) == "cmd 0.600000 -0.700000");
   CHECK(r.counters().out_of_bounds == 1);
 }
 
 TEST_CASE("Bridge link: STOP stops the robot, the next CMD drives again") {
   Rig r;
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0\n");
-  r.drive.after(0);
-  REQUIRE(r.status(2));
-  r.nmpcd.send("STOP operator 2\n");
-  CHECK(r.drive.after(1) == "stop STOP operator");
-  REQUIRE(r.status(3));
-  r.nmpcd.send("CMD 3 0.2 0\n");
-  CHECK(r.drive.after(2) == "cmd 0.200000 0.000000");
+  r.exchange(1, "CMD 1 0.3 0", 0);
+  CHECK(r.exchange(2, "STOP operator 2", 1) == "stop STOP operator");
+  CHECK(r.exchange(3, "CMD 3 0.2 0", 2) == "cmd 0.200000 0.000000");
   // Unsolicited STOP (stale, shutdown): stop at once too.
   r.nmpcd.send("STOP stale\n");
   CHECK(r.drive.after(3) == "stop STOP stale");
@@ -152,9 +149,7 @@ TEST_CASE("Bridge link: STOP stops the robot, the next CMD drives again") {
 
 TEST_CASE("Bridge link: SKIP and the old STOP superseded keep the last command, within the hold time") {
   Rig r(0.2, 0.5);
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0.1\n");
-  r.drive.after(0);
+  r.exchange(1, "CMD 1 0.3 0.1", 0);
   REQUIRE(r.status(2));
   r.nmpcd.send("SKIP 2\n");
   REQUIRE(r.status(3));
@@ -173,9 +168,7 @@ TEST_CASE("Bridge link: SKIP and the old STOP superseded keep the last command, 
 
 TEST_CASE("Bridge link: a STATUS not answered by the reply timeout stops the robot") {
   Rig r(0.15, 5.0);
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0\n");
-  r.drive.after(0);
+  r.exchange(1, "CMD 1 0.3 0", 0);
   const auto t0 = std::chrono::steady_clock::now();
   REQUIRE(r.status(2));  // nmpcd says nothing
   CHECK(r.drive.after(1, 1s) == "stop missed reply");
@@ -185,17 +178,13 @@ TEST_CASE("Bridge link: a STATUS not answered by the reply timeout stops the rob
   CHECK(r.counters().missed_replies == 1);
   // The late CMD is not applied; the next STATUS is served normally.
   r.nmpcd.send("CMD 2 0.3 0\n");
-  REQUIRE(r.status(3));
-  r.nmpcd.send("CMD 3 0.1 0\n");
-  CHECK(r.drive.after(2) == "cmd 0.100000 0.000000");
+  CHECK(r.exchange(3, "CMD 3 0.1 0", 2) == "cmd 0.100000 0.000000");
   CHECK(r.counters().late_or_unknown == 1);
 }
 
 TEST_CASE("Bridge link: nmpcd disconnecting stops the robot, a reconnect is served") {
   Rig r;
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0\n");
-  r.drive.after(0);
+  r.exchange(1, "CMD 1 0.3 0", 0);
   r.nmpcd.close();
   CHECK(r.drive.after(1) == "stop nmpcd disconnected");
   // While nobody is connected, no STATUS is sent.
@@ -216,9 +205,7 @@ TEST_CASE("Bridge link: nmpcd disconnecting stops the robot, a reconnect is serv
 TEST_CASE("Bridge link: garbage from nmpcd is ignored and counted") {
   Rig r;
   r.nmpcd.send("ERR number bad\n" + std::string(600, 'x') + "\nCMD\nSKIP a\n");
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.2 0\n");
-  CHECK(r.drive.after(0) == "cmd 0.200000 0.000000");
+  CHECK(r.exchange(1, "CMD 1 0.2 0", 0) == "cmd 0.200000 0.000000");
   CHECK(r.counters().bad_lines == 4);
 }
 
@@ -257,9 +244,7 @@ TEST_CASE("Bridge STATUS schedule: every k-th SIP where dt is a multiple, the ri
 
 TEST_CASE("Bridge link: a second nmpcd connection replaces the first, which stops the robot") {
   Rig r;
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0\n");
-  r.drive.after(0);
+  r.exchange(1, "CMD 1 0.3 0", 0);
   Conn second = Conn::connect(r.link->port(), 2s);
   REQUIRE(second.ok());
   CHECK(r.drive.after(1) == "stop nmpcd disconnected");
@@ -274,9 +259,7 @@ TEST_CASE("Bridge link: a second nmpcd connection replaces the first, which stop
 
 TEST_CASE("Bridge link: a STOP with t answers that STATUS, and a CMD for it afterwards is late") {
   Rig r(0.15, 5.0);
-  REQUIRE(r.status(1));
-  r.nmpcd.send("STOP operator 1\n");
-  CHECK(r.drive.after(0) == "stop STOP operator");
+  CHECK(r.exchange(1, "STOP operator 1", 0) == "stop STOP operator");
   std::this_thread::sleep_for(300ms);  // past the reply timeout: STATUS 1 was answered
   auto c = r.counters();
   CHECK(c.missed_replies == 0);
@@ -292,13 +275,9 @@ TEST_CASE("Bridge link: a STOP with t answers that STATUS, and a CMD for it afte
 
 TEST_CASE("Bridge link: an unsolicited STOP does not cost the next CMD") {
   Rig r(0.5, 5.0);
-  REQUIRE(r.status(1));
-  r.nmpcd.send("CMD 1 0.3 0\n");
-  r.drive.after(0);
+  r.exchange(1, "CMD 1 0.3 0", 0);
   // STATUS 2 is open when nmpcd stops of its own accord (no t), then answers STATUS 2.
-  REQUIRE(r.status(2));
-  r.nmpcd.send("STOP operator\n");
-  CHECK(r.drive.after(1) == "stop STOP operator");
+  CHECK(r.exchange(2, "STOP operator", 1) == "stop STOP operator");
   r.nmpcd.send("CMD 2 0.2 0\n");
   CHECK(r.drive.after(2) == "cmd 0.200000 0.000000");
   const auto c = r.counters();

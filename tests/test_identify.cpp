@@ -138,24 +138,31 @@ identify::Result identify_case(const Drive& d, const std::string& file_name) {
   return r;
 }
 
+// The plant's own dead time, lags and limits.
+Truth truth_of(const sim::PlantSettings& p) {
+  return {p.dead_time_s, p.tau_v_s, p.tau_omega_s, p.accel_v_mps2, p.accel_omega_radps2};
+}
+
+// Identifies d from its log (file_name), prints its table row and checks it against t.
+identify::Result identify_and_check(const Drive& d, const std::string& file_name, const std::string& row, const Truth& t) {
+  const identify::Result r = identify_case(d, file_name);
+  table_row(row, t, r);
+  check(t, r);
+  return r;
+}
+
 }  // namespace
 
 TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits", "[identify][table]") {
   SECTION("lagged profile, no noise") {
     Drive d{"lagged", sim::lagged_profile()};
-    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
-    const identify::Result r = identify_case(d, "lagged");
-    table_row("lagged (0 noise)", t, r);
-    check(t, r);
+    identify_and_check(d, "lagged", "lagged (0 noise)", truth_of(d.plant));
   }
   SECTION("lagged profile, pose noise 3 mm / 2 mrad and encoder noise 1 cm/s / 0.02 rad/s") {
     Drive d{"lagged-noise", sim::lagged_profile(), {0.01, 0.02}};
     d.plant.noise_xy_m = 0.003;
     d.plant.noise_theta_rad = 0.002;
-    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
-    const identify::Result r = identify_case(d, "lagged_noise");
-    table_row("lagged + noise", t, r);
-    check(t, r);
+    identify_and_check(d, "lagged_noise", "lagged + noise", truth_of(d.plant));
   }
   SECTION("another drive: AMRISim's limits, 0.35 s dead time, tau 0.15 / 0.25 s, pose noise 5 mm / 5 mrad") {
     Drive d{"other", sim::lagged_profile()};
@@ -166,19 +173,14 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
     d.plant.accel_omega_radps2 = 2.0;
     d.plant.noise_xy_m = 0.005;
     d.plant.noise_theta_rad = 0.005;
-    const Truth t{d.plant.dead_time_s, d.plant.tau_v_s, d.plant.tau_omega_s, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
-    const identify::Result r = identify_case(d, "other");
-    table_row("0.35 s, 0.15/0.25 s, 0.5/2.0 + noise", t, r);
-    check(t, r);
+    identify_and_check(d, "other", "0.35 s, 0.15/0.25 s, 0.5/2.0 + noise", truth_of(d.plant));
   }
   SECTION("mobilesim profile: dead time and limits, no lag") {
     Drive d{"mobilesim", sim::mobilesim_profile()};
     d.plant.noise_xy_m = 0.003;
     d.plant.noise_theta_rad = 0.002;
-    const Truth t{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
-    const identify::Result r = identify_case(d, "mobilesim");
-    table_row("mobilesim + noise", t, r);
-    check(t, r);
+    const Truth no_lag{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
+    const identify::Result r = identify_and_check(d, "mobilesim", "mobilesim + noise", no_lag);
     CHECK(identify::config_section(r).find("\"kinematic\"") != std::string::npos);
   }
 }
@@ -230,7 +232,7 @@ TEST_CASE("nmpc-identify on the bridge's log: the drive's own dead time, from th
   REQUIRE(log.format == "bridge");
   CHECK(log.period_s == Approx(sip));
   const identify::Result r = identify::identify(log);
-  const Truth t{p.dead_time_s, p.tau_v_s, p.tau_omega_s, p.accel_v_mps2, p.accel_omega_radps2};
+  const Truth t = truth_of(p);
   table_row("lagged + pose noise, bridge log (SIP 0.05 s)", t, r);
   check(t, r);
   CHECK(std::fabs(r.dead_time_s.value - p.dead_time_s) <= 0.5 * sip);
@@ -340,13 +342,10 @@ TEST_CASE("End to end: nmpcd's own telemetry of the fake robot's lagged drive, i
   const std::string cfg = dir.path + "/config.json";
   std::ofstream(cfg) << j.dump(2);
   const double duration = read_trajectory_csv(it::source_dir() + "/config/identify-excitation.csv").back().t + 2.0;
-  it::Process robot({it::binary("nmpc-fake-robot"), "--config", cfg, "--duration", std::to_string(duration)},
-                    dir.path + "/robot.log");
-  std::this_thread::sleep_for(100ms);
-  it::Process nmpcd({it::binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
-  REQUIRE(robot.wait(300s) == std::optional<int>(0));
-  nmpcd.signal(SIGTERM);
-  REQUIRE(nmpcd.wait(10s) == std::optional<int>(0));  // the telemetry is written out at exit
+  it::FakeRobotRun run(dir.path, cfg, {"--duration", std::to_string(duration)});
+  REQUIRE(run.robot.wait(300s) == std::optional<int>(0));
+  run.nmpcd.signal(SIGTERM);
+  REQUIRE(run.nmpcd.wait(10s) == std::optional<int>(0));  // the telemetry is written out at exit
 
   it::Process identify({it::binary("nmpc-identify"), dir.path + "/telemetry.csv"}, dir.path + "/identify.log");
   REQUIRE(identify.wait(120s) == std::optional<int>(0));

@@ -15,23 +15,12 @@
 #include <unistd.h>
 
 #include "solver/mpc.hpp"
+#include "tests/helpers.hpp"
 
 using namespace nmpc;
 
 namespace {
-// No wall-clock budget (as in lockstep): every result below is the same on a
-// slow (sanitizer, loaded) machine as on a fast one; max_iter bounds a solve.
-MpcSettings mocap_settings() {
-  MpcSettings s;
-  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
-  s.ocp.steps = 20;
-  s.ocp.dt_s = 0.25;
-  s.ocp.Q = {3, 2, 0.5};
-  s.ocp.R = {4, 5};
-  s.ocp.u_min = {-0.3, -0.7};
-  s.ocp.u_max = {0.6, 0.7};
-  return s;
-}
+using test::mocap_settings;  // no wall-clock budget: the same results on any machine
 bool in_bounds(const MpcController& m, const Command& c) {
   const auto& s = m.settings().ocp;
   return std::isfinite(c.v) && std::isfinite(c.omega) && c.v >= s.u_min[0] && c.v <= s.u_max[0] &&

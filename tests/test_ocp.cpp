@@ -10,6 +10,7 @@
 
 #include "solver/ipopt_solver.hpp"
 #include "solver/ocp.hpp"
+#include "tests/helpers.hpp"
 
 using namespace nmpc;
 
@@ -295,10 +296,7 @@ TEST_CASE("Lag rows keep every command within accel tau of the achieved velocity
 }
 
 TEST_CASE("Obstacle node radius keeps every arc between feasible nodes clear") {
-  OcpSettings s;
-  s.dt_s = 0.25;
-  s.u_min = {-0.3, -0.7};
-  s.u_max = {0.6, 0.7};
+  const OcpSettings s = test::seekur_bounds();
   const double r = 0.5;
   const double R = obstacle_node_radius(r, s);
   CHECK(R > r);
@@ -358,10 +356,7 @@ TEST_CASE("Moving obstacles: node k's row is against the centre predicted at t0 
 }
 
 TEST_CASE("Obstacle node radius with the relative motion keeps every arc clear of a moving obstacle") {
-  OcpSettings s;
-  s.dt_s = 0.25;
-  s.u_min = {-0.3, -0.7};
-  s.u_max = {0.6, 0.7};
+  const OcpSettings s = test::seekur_bounds();
   const double r = 0.5;
   // Closest approach to the moving centre of arcs whose two nodes keep the
   // radius from the centre at their own times; relative: the radius with the

@@ -16,23 +16,14 @@
 #include <vector>
 
 #include "daemon/solve_worker.hpp"
+#include "tests/helpers.hpp"
 
 using namespace nmpc;
 using namespace std::chrono_literals;
 
 namespace {
 
-MpcSettings light() {
-  MpcSettings s;
-  s.budget_s = s.first_budget_s = std::numeric_limits<double>::infinity();
-  s.ocp.steps = 20;
-  s.ocp.dt_s = 0.25;
-  s.ocp.Q = {3, 2, 0.5};
-  s.ocp.R = {4, 5};
-  s.ocp.u_min = {-0.3, -0.7};
-  s.ocp.u_max = {0.6, 0.7};
-  return s;
-}
+MpcSettings light() { return test::mocap_settings(); }  // a solve of milliseconds
 
 // A cold solve of seconds (N = 160, 30 obstacles beside the route, no budget).
 MpcSettings heavy() {

@@ -224,4 +224,21 @@ Conn Listener::accept(std::chrono::milliseconds timeout) {
   return Conn(c);
 }
 
+namespace {
+std::vector<std::string> fake_robot_argv(const std::string& cfg, const std::vector<std::string>& args) {
+  std::vector<std::string> argv{binary("nmpc-fake-robot"), "--config", cfg};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return argv;
+}
+// nmpcd starts a moment after the robot, so that its first connect finds the robot listening.
+std::vector<std::string> nmpcd_argv_after_robot(const std::string& cfg) {
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  return {binary("nmpcd"), "--config", cfg};
+}
+}  // namespace
+
+FakeRobotRun::FakeRobotRun(const std::string& dir, const std::string& cfg, const std::vector<std::string>& robot_args)
+    : robot(fake_robot_argv(cfg, robot_args), dir + "/robot.log"),
+      nmpcd(nmpcd_argv_after_robot(cfg), dir + "/nmpcd.log") {}
+
 }  // namespace nmpc::it

@@ -78,4 +78,12 @@ class Listener {
 std::string binary(const char* name);  // path of a built executable
 std::string source_dir();
 
+// nmpc-fake-robot on cfg (robot_args follow --config), then nmpcd on the same
+// config once the robot listens; their logs are dir/robot.log and dir/nmpcd.log.
+struct FakeRobotRun {
+  FakeRobotRun(const std::string& dir, const std::string& cfg, const std::vector<std::string>& robot_args);
+  Process robot;
+  Process nmpcd;
+};
+
 }  // namespace nmpc::it

@@ -25,12 +25,8 @@ TEST_CASE("End to end, lockstep: ps-obst reaches the goal and stays clear") {
   TempDir dir;
   const int rp = free_port(), cp = free_port();
   const std::string cfg = write_config(dir.path, "ps-obst.json", "ps-obst", rp, cp);
-  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv",
-                 "--summary-json", dir.path + "/summary.json"},
-                dir.path + "/robot.log");
-  std::this_thread::sleep_for(100ms);
-  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
-  REQUIRE(robot.wait(120s) == std::optional<int>(0));
+  FakeRobotRun run(dir.path, cfg, {"--trajectory-csv", dir.path + "/truth.csv", "--summary-json", dir.path + "/summary.json"});
+  REQUIRE(run.robot.wait(120s) == std::optional<int>(0));
   const json s = json::parse(slurp(dir.path + "/summary.json"));
   INFO(s.dump());
   CHECK(s["ticks"] == 480);
@@ -40,8 +36,8 @@ TEST_CASE("End to end, lockstep: ps-obst reaches the goal and stays clear") {
   CHECK(s["out_of_bounds"] == 0);
   CHECK(s["stops"] == 0);
   CHECK(read_csv(dir.path + "/truth.csv").size() == 480);
-  nmpcd.signal(SIGTERM);
-  CHECK(nmpcd.wait(5s) == std::optional<int>(0));
+  run.nmpcd.signal(SIGTERM);
+  CHECK(run.nmpcd.wait(5s) == std::optional<int>(0));
 }
 
 TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m, scored by nmpc-score") {
@@ -49,14 +45,10 @@ TEST_CASE("End to end, lockstep: tt-mocap tracks the circle to 1e-5 m, scored by
   const int rp = free_port(), cp = free_port();
   const std::string cfg = write_config(dir.path, "config.json", "tt-mocap", rp, cp,
                                        {{"telemetry", {{"csv", "telemetry.csv"}}}});
-  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--trajectory-csv", dir.path + "/truth.csv",
-                 "--summary-json", dir.path + "/robot.json"},
-                dir.path + "/robot.log");
-  std::this_thread::sleep_for(100ms);
-  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
-  REQUIRE(robot.wait(120s) == std::optional<int>(0));
-  nmpcd.signal(SIGTERM);
-  REQUIRE(nmpcd.wait(5s) == std::optional<int>(0));
+  FakeRobotRun run(dir.path, cfg, {"--trajectory-csv", dir.path + "/truth.csv", "--summary-json", dir.path + "/robot.json"});
+  REQUIRE(run.robot.wait(120s) == std::optional<int>(0));
+  run.nmpcd.signal(SIGTERM);
+  REQUIRE(run.nmpcd.wait(5s) == std::optional<int>(0));
   // nmpcd wrote one telemetry row per tick.
   CHECK(read_csv(dir.path + "/telemetry.csv").size() == read_csv(dir.path + "/truth.csv").size());
 
@@ -473,12 +465,9 @@ TEST_CASE("Fake robot: moving obstacles are fed to nmpcd as a sensor would, and 
                                               {{"x", 6.0}, {"y", 0.0}, {"r", 0.2}, {"vx", 0.3}, {"walker", {{"turn_every_s", 2.0}}}}}},
                                {"feed", {{"noise_m", 0.002}}}}}};
   const std::string cfg = write_config(dir.path, "ps-mocap.json", "ps-mocap", rp, cp, patch);
-  Process robot({binary("nmpc-fake-robot"), "--config", cfg, "--duration", "10", "--trajectory-csv",
-                 dir.path + "/truth.csv", "--summary-json", dir.path + "/summary.json"},
-                dir.path + "/robot.log");
-  std::this_thread::sleep_for(100ms);
-  Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd.log");
-  REQUIRE(robot.wait(120s) == std::optional<int>(0));
+  FakeRobotRun run(dir.path, cfg, {"--duration", "10", "--trajectory-csv", dir.path + "/truth.csv", "--summary-json",
+                                   dir.path + "/summary.json"});
+  REQUIRE(run.robot.wait(120s) == std::optional<int>(0));
   const json s = json::parse(slurp(dir.path + "/summary.json"));
   INFO(s.dump());
   CHECK(s["ticks"] == 40);

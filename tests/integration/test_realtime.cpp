@@ -40,6 +40,18 @@ std::string status_line(double t, const sim::PlantState& m) {
 
 const protocol::Cmd* as_cmd(const protocol::NmpcdMessage& m) { return std::get_if<protocol::Cmd>(&m); }
 
+// One tick of the plant against nmpcd: its STATUS at t, the CMD that must
+// answer it within timeout applied, then 0.25 s of motion.
+void drive_tick(Conn& link, sim::Plant& plant, double t, std::chrono::milliseconds timeout) {
+  link.send(status_line(t, plant.truth()));
+  const auto reply = link.line(timeout);
+  REQUIRE(reply);
+  const auto msg = protocol::parse_nmpcd_line(*reply);
+  REQUIRE(as_cmd(msg));
+  plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
+  plant.advance(0.25);
+}
+
 json ask(Conn& api, const std::string& request) {
   api.send(request + "\n");
   const auto l = api.line(10s);
@@ -165,15 +177,7 @@ TEST_CASE("Fallback: an obstacle set ahead of a robot driving at full speed is n
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   sim::Plant plant({}, 0.0, 0.0, 0.0);
-  auto tick = [&](int k) {
-    s.link.send(status_line(1 + 0.25 * k, plant.truth()));
-    const auto reply = s.link.line(30s);
-    REQUIRE(reply);
-    const auto msg = protocol::parse_nmpcd_line(*reply);
-    REQUIRE(as_cmd(msg));
-    plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
-    plant.advance(0.25);
-  };
+  auto tick = [&](int k) { drive_tick(s.link, plant, 1 + 0.25 * k, 30s); };
   for (int k = 0; k < 12; ++k) tick(k);
   REQUIRE(plant.truth().v == Approx(0.6).margin(0.01));  // full speed along +x
   // An obstacle (r = 0.5) appears 0.35 m ahead: the robot is inside it and no
@@ -337,13 +341,7 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   sim::Plant plant({}, 0.0, 0.0, 0.0);
   double t = 10.0;
   auto tick = [&] {
-    s.link.send(status_line(t, plant.truth()));
-    const auto reply = s.link.line(10s);
-    REQUIRE(reply);
-    const auto msg = protocol::parse_nmpcd_line(*reply);
-    REQUIRE(as_cmd(msg));
-    plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
-    plant.advance(0.25);
+    drive_tick(s.link, plant, t, 10s);
     t += 0.25;
     std::this_thread::sleep_for(100ms);
   };
