@@ -4,6 +4,16 @@
 # process it starts is recorded in pids (Xvfb in xvfb) and stopped by pid, at the end of the
 # run and on exit.
 
+# build_with_aria TARGET...: AriaCoda and AMRISim built from the tarballs (cached, see
+# scripts/build_third_party.sh), then TARGET... with the bridge; sim_dir: AMRISim's folder.
+build_with_aria() {
+  local tp
+  tp=$(bash scripts/build_third_party.sh)
+  sim_dir="$tp/AMRISim"
+  cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
+  cmake --build build -j2 --target "$@" > /dev/null
+}
+
 pids=(); xvfb=""
 cleanup() {  # our own children only, by pid: SIGKILL (AMRISim ignores SIGTERM with --no-gui)
   for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null && wait "$p" 2>/dev/null || true; done

@@ -12,10 +12,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 py=/usr/bin/python3
 rport=${NMPC_ROBOT_PORT:-27282}; cport=${NMPC_CONTROL_PORT:-27383}; sport=${NMPC_SIM_PORT:-28111}
-tp=$(bash scripts/build_third_party.sh)
-sim_dir="$tp/AMRISim"
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
-cmake --build build -j2 --target nmpcd nmpc-aria-bridge nmpc-identify > /dev/null
+source scripts/amrisim_launch.sh
+build_with_aria nmpcd nmpc-aria-bridge nmpc-identify
 
 out=runs/identify-amrisim; rm -rf "$out"; mkdir -p "$out"
 duration=$($py - config/identify-excitation.json "$out/config.json" "$rport" "$cport" <<'PY'
@@ -31,7 +29,6 @@ last = open(c["task"]["file"]).read().strip().splitlines()[-1]
 print(float(last.split(",")[0]) + 2.0)  # the task, and 2 s of stop
 PY
 )
-source scripts/amrisim_launch.sh
 echo "== excitation task on AMRISim (real time, ${duration%.*} s)"
 launch_amrisim "$out" "$sim_dir" "$sport"
 # nmpcd sees the odometry, as on a robot; the bridge logs the odometry and the true pose.

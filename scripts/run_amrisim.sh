@@ -41,12 +41,8 @@ done
 py=/usr/bin/python3
 rport=${NMPC_ROBOT_PORT:-27272}; cport=${NMPC_CONTROL_PORT:-27373}; sport=${NMPC_SIM_PORT:-28101}
 
-tp=$(bash scripts/build_third_party.sh)
-sim_dir="$tp/AMRISim"
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DARIA_ROOT="$tp/AriaCoda" -DNMPC_BUILD_ARIA_BRIDGE=ON > /dev/null
-cmake --build build -j2 --target nmpcd nmpc-aria-bridge nmpc-score > /dev/null
-
 source scripts/amrisim_launch.sh
+build_with_aria nmpcd nmpc-aria-bridge nmpc-score
 
 for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
