@@ -580,6 +580,26 @@ double permute_upper(const Factors& f, int nz, const int* IRN, const int* ICN, c
 
 enum class Numeric { Ok, Singular, ExactZero };
 
+// Step k's symbolic part: column k of C scattered into Y, and the pattern of
+// row k of L (the elimination-tree paths from the column's entries) in
+// pattern[top..n), in topological order. Returns top.
+int scatter_row(const Factors& f, int k, const int* parent, int* flag, int* pattern) {
+  int top = f.n;
+  flag[k] = k;
+  f.Lnz[k] = 0;
+  for (int q = f.Cp[k]; q < f.Cp[k + 1]; ++q) {
+    int i = f.Ci[q];
+    f.Y[i] += f.Cx[q];
+    int len = 0;
+    for (; flag[i] != k; i = parent[i]) {
+      pattern[len++] = i;
+      flag[i] = k;
+    }
+    while (len > 0) pattern[--top] = pattern[--len];
+  }
+  return top;
+}
+
 // Up-looking LDL' (Davis, LDL: ldl_numeric), row k of L at step k, with the
 // pivot tests (a) and (b) of kkt_ldl.hpp. parent: the elimination tree;
 // flag, pattern: N ints of scratch each. Singular / ExactZero: INFO(1) = -5,
@@ -598,21 +618,8 @@ Numeric ldl_numeric(const Factors& f, const int* parent, int* flag, int* pattern
   *negative = 0;
   std::fill(Y, Y + n, 0.0);
   for (int k = 0; k < n; ++k) {
-    // The pattern of row k of L: the tree paths from the entries of column k of C.
-    int top = n;
-    flag[k] = k;
-    f.Lnz[k] = 0;
-    for (int q = f.Cp[k]; q < f.Cp[k + 1]; ++q) {
-      int i = f.Ci[q];
-      Y[i] += f.Cx[q];
-      int len = 0;
-      for (; flag[i] != k; i = parent[i]) {
-        pattern[len++] = i;
-        flag[i] = k;
-      }
-      while (len > 0) pattern[--top] = pattern[--len];
-    }
-    // Its values, and d_k with s_k = |a_kk| + sum |l_ki y_i| over the terms subtracted.
+    int top = scatter_row(f, k, parent, flag, pattern);
+    // Row k's values, and d_k with s_k = |a_kk| + sum |l_ki y_i| over the terms subtracted.
     double dk = Y[k];
     double sk = std::fabs(dk);
     const int top_k = top;  // n - top_k terms are subtracted from a_kk
