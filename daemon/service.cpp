@@ -174,14 +174,48 @@ void Service::wait_for_hup() {
 // touch them). The new controller is built on the worker thread and takes over
 // between two ticks; the robot link stays up.
 void Service::reload() {
-  config::Config c;
+  Reload r;
   try {
-    c = config::load_file(cfg_.file);
+    r.c = config::load_file(cfg_.file);
   } catch (const std::exception& e) {
     reload_error_ = e.what();
     spdlog::error("reload: {}; the running config stays", reload_error_);
     return;
   }
+  keep_restart_values(r.c);
+  r.task_changed = task_to_json(r.c.task) != task_to_json(cfg_.task);
+  r.obstacles_changed =
+      obstacles_to_json(make_obstacles(r.c.obstacles)) != obstacles_to_json(make_obstacles(cfg_.obstacles));
+  try {
+    r.reference = r.task_changed ? make_reference(r.c.task) : reference_;
+    r.settings = mpc_settings(r.c);
+  } catch (const std::exception& e) {
+    reload_error_ = e.what();
+    spdlog::error("reload: {}; the running config stays", reload_error_);
+    return;
+  }
+  // A changed set is a new world (generation + 1); stamped like a set_obstacles.
+  r.base = world_;
+  r.world = world_;
+  if (r.obstacles_changed) {
+    World w{world_->generation + 1, make_obstacles(r.c.obstacles)};
+    for (std::size_t i = 0; i < w.obstacles.size(); ++i)  // a config's t is controller time
+      w.obstacles[i].t = r.c.obstacles[i].has_t ? r.c.obstacles[i].t : link_state_.ctrl_t;
+    r.world = std::make_shared<const World>(std::move(w));
+  }
+  worker_.reconfigure(r.settings, r.reference, r.world, !r.task_changed, [this, r](const std::string& error) {
+    if (!error.empty()) {
+      reload_error_ = error;
+      spdlog::error("reload: the controller refused the new config: {}; the running one stays", error);
+      return;
+    }
+    apply_reload(r);
+  });
+}
+
+// What takes a restart keeps its running value in c, with a warning for each
+// key the file changed.
+void Service::keep_restart_values(config::Config& c) const {
   auto keep = [](auto& field, const auto& running, const char* key) {
     if (field == running) return;
     spdlog::warn("reload: {} changed in the file: it takes a restart; running with the old value", key);
@@ -197,58 +231,31 @@ void Service::reload() {
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
   keep(c.state_file, cfg_.state_file, "state_file");
   keep(c.realtime_priority, cfg_.realtime_priority, "process.realtime_priority");
-  const bool task_changed = task_to_json(c.task) != task_to_json(cfg_.task);
-  const bool obstacles_changed = obstacles_to_json(make_obstacles(c.obstacles)) != obstacles_to_json(make_obstacles(cfg_.obstacles));
-  std::shared_ptr<const Reference> reference;
-  MpcSettings settings;
-  try {
-    reference = task_changed ? make_reference(c.task) : reference_;
-    settings = mpc_settings(c);
-  } catch (const std::exception& e) {
-    reload_error_ = e.what();
-    spdlog::error("reload: {}; the running config stays", reload_error_);
-    return;
+}
+
+// On the I/O thread, once the worker runs the new controller.
+void Service::apply_reload(const Reload& r) {
+  const config::TaskConfig task = r.task_changed ? r.c.task : task_;
+  cfg_ = r.c;
+  task_ = task;
+  if (r.task_changed) api_task_ = false;
+  save_state();  // the config's task as it is now
+  reference_ = r.reference;
+  check_.configure(r.settings);
+  accepted_.reset();  // the old plan was for the old problem
+  if (r.obstacles_changed && world_ == r.base) {  // (a set_obstacles since is newer)
+    world_ = r.world;
+    unstamped_ = unstamped(r.c.obstacles);
   }
-  // A changed set is a new world (generation + 1); stamped like a set_obstacles.
-  const WorldPtr base = world_;
-  WorldPtr world = world_;
-  if (obstacles_changed) {
-    World w{world_->generation + 1, make_obstacles(c.obstacles)};
-    for (std::size_t i = 0; i < w.obstacles.size(); ++i)
-      w.obstacles[i].t = c.obstacles[i].has_t ? c.obstacles[i].t : link_state_.ctrl_t;  // a config's t is controller time
-    world = std::make_shared<const World>(std::move(w));
+  if (r.task_changed) {
+    have_task_t0_ = false;
+    task_seq_ = link_state_.seq;
   }
-  worker_.reconfigure(settings, reference, world, !task_changed,
-                      [this, c, reference, base, world, obstacles_changed, settings, task_changed](const std::string& error) {
-                        if (!error.empty()) {
-                          reload_error_ = error;
-                          spdlog::error("reload: the controller refused the new config: {}; the running one stays",
-                                        error);
-                          return;
-                        }
-                        const config::TaskConfig task = task_changed ? c.task : task_;
-                        cfg_ = c;
-                        task_ = task;
-                        if (task_changed) api_task_ = false;
-                        save_state();  // the config's task as it is now
-                        reference_ = reference;
-                        check_.configure(settings);
-                        accepted_.reset();  // the old plan was for the old problem
-                        if (obstacles_changed && world_ == base) {  // (a set_obstacles since is newer)
-                          world_ = world;
-                          unstamped_ = unstamped(c.obstacles);
-                        }
-                        if (task_changed) {
-                          have_task_t0_ = false;
-                          task_seq_ = link_state_.seq;
-                        }
-                        ++reloads_;
-                        reload_error_.clear();
-                        spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
-                                     task_changed ? "from the file: " + reference_->describe() : "kept",
-                                     world_->obstacles.size());
-                        warn_if_goal_blocked();
-                      });
+  ++reloads_;
+  reload_error_.clear();
+  spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
+               r.task_changed ? "from the file: " + reference_->describe() : "kept", world_->obstacles.size());
+  warn_if_goal_blocked();
 }
 
 void Service::shutdown(int sig) {

@@ -82,6 +82,16 @@ class Service {
   void shutdown(int signal);
   void wait_for_hup();
   void reload();
+  // A reload read and built, waiting for the worker to take it over.
+  struct Reload {
+    config::Config c;
+    std::shared_ptr<const Reference> reference;
+    MpcSettings settings;
+    WorldPtr base, world;  // the world when it was read, and the one the file gives
+    bool task_changed = false, obstacles_changed = false;
+  };
+  void keep_restart_values(config::Config& c) const;
+  void apply_reload(const Reload& r);
 
   boost::asio::io_context& io_;
   config::Config cfg_;
