@@ -14,6 +14,11 @@ using asio::ip::tcp;
 namespace {
 constexpr double kBackoffMin_s = 0.2, kBackoffMax_s = 5.0;
 constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not read is dropped
+// Real time: a robot's clock runs at the wall clock's rate, so its t may run
+// ahead of the wall time since the previous STATUS only by the jitter of its
+// sending (a batch that waited in a buffer). A larger jump (a corrupt t such as
+// 1e300) is refused: accepted, it would make every later STATUS "not after" it.
+constexpr double kMaxClockLead_s = 1.0;
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
@@ -130,8 +135,18 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
     reject("t_not_increasing", "t " + s.t_text + " is not after the previous status");
     return;
   }
+  const auto now = std::chrono::steady_clock::now();
+  if (have_t_ && !lockstep_) {
+    const double wall_s = std::chrono::duration<double>(now - last_t_arrival_).count();
+    if (s.t - last_t_ > wall_s + kMaxClockLead_s) {
+      reject("t_jump", fmt::format("t {} is {:.3g} s after the previous status, which arrived {:.3f} s ago", s.t_text,
+                                   s.t - last_t_, wall_s));
+      return;
+    }
+  }
   have_t_ = true;
   last_t_ = s.t;
+  last_t_arrival_ = now;
   stale_sent_ = false;
   if (!lockstep_) arm_watchdog();  // lockstep: nmpcd owes the reply; armed again when it is sent
   if (on_arrival_) on_arrival_();  // the owner's older STATUS is answered first

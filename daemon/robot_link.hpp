@@ -15,6 +15,7 @@
 #pragma once
 
 #include <boost/asio.hpp>
+#include <chrono>
 
 #include <deque>
 #include <functional>
@@ -83,6 +84,7 @@ class RobotLink {
   bool stale_sent_ = false;
   bool have_t_ = false;
   double last_t_ = 0.0;
+  std::chrono::steady_clock::time_point last_t_arrival_;  // when the STATUS with last_t_ arrived
   protocol::LineBuffer lines_;
   bool pending_ = false;  // a valid STATUS of the current read awaits its solve
   protocol::Status pending_status_;

@@ -259,6 +259,32 @@ TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a
   CHECK(s.nmpcd->running());
 }
 
+TEST_CASE("Protocol: in real time a t far ahead of the wall clock is refused and does not block later STATUS lines") {
+  Scripted s(json{{"robot", {{"clock", "realtime"}}}});
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1"));
+  s.link.send("STATUS 1e300 1.15 1.55 0.02 0 0\n");
+  const auto err = s.link.line(5s);
+  REQUIRE(err);
+  CHECK(err->rfind("ERR t_jump ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  // The corrupt t was not taken as the newest: the robot's next STATUS is served.
+  s.link.send("STATUS 1.2 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "1.2"));
+  // A burst that waited in a buffer (t ahead of the wall time by less than 1 s) is not a jump.
+  s.link.send("STATUS 1.5 1.15 1.55 0.02 0 0\nSTATUS 1.8 1.15 1.55 0.02 0 0\n");
+  std::optional<std::string> l;
+  bool answered_18 = false;
+  while ((l = s.link.line(2s))) {
+    CHECK(l->rfind("ERR", 0) != 0);
+    if (is_cmd_for(l, "1.8")) {
+      answered_18 = true;
+      break;
+    }
+  }
+  CHECK(answered_18);
+}
+
 TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") {
   // Real-time clock: the timeout runs from the STATUS, whatever the solver does.
   Scripted s(json{{"robot", {{"status_timeout_s", 0.3}, {"clock", "realtime"}}}});

@@ -72,7 +72,9 @@ TEST_CASE("Real time: operator stop goes out at once while a long solve runs, an
   const json st = ask(api, R"({"cmd": "state"})");
   INFO("state answered in " << ms_since(t0) << " ms");
   CHECK(st["solving"] == true);
-  CHECK(ms_since(t0) < 100);
+  // solving == true already shows the answer came while the solve ran; the bound
+  // catches an API that waits for it (the solve takes seconds), with room for a loaded machine.
+  CHECK(ms_since(t0) < 1000);
   // stop before the reply deadline: STOP operator is the answer to STATUS 1
   t0 = Clock::now();
   api.send(R"({"cmd": "stop"})" "\n");
