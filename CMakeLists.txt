@@ -44,6 +44,7 @@ endif()
 # solver: model, OCP transcription, Ipopt adapter, receding-horizon controller.
 add_library(nmpc_solver
   solver/reference.cpp
+  solver/path.cpp
   solver/ocp.cpp
   solver/kkt_ldl.cpp
   solver/ipopt_solver.cpp

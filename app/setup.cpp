@@ -11,6 +11,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.ocp.dt_s = c.dt_s;
   s.ocp.Q = c.Q;
   s.ocp.R = c.R;
+  s.ocp.progress_weight = c.progress_weight;
   s.ocp.u_min = {c.v_mps[0], c.omega_radps[0]};
   s.ocp.u_max = {c.v_mps[1], c.omega_radps[1]};
   s.ocp.stabilizer = c.stabilizer == "none" ? Stabilizer::None : Stabilizer::TerminalCost;
@@ -65,6 +66,13 @@ std::shared_ptr<const Reference> make_reference(const config::TaskConfig& t) {
         return std::make_shared<TrajectoryReference>(read_trajectory_csv(t.file));
       } catch (const std::exception& e) {
         throw config::ConfigError(std::string("task.file: ") + e.what());
+      }
+    case T::Path:
+      try {
+        return std::make_shared<PathReference>(PathTask{std::make_shared<Path>(t.points, t.closed), t.speed_mps, t.reverse},
+                                               GoalTolerance{t.tolerance[0], t.tolerance[1]});
+      } catch (const std::exception& e) {
+        throw config::ConfigError(std::string("task.points: ") + e.what());
       }
   }
   throw config::ConfigError("task.type: unknown");

@@ -1,5 +1,7 @@
 #include "config/config.hpp"
 
+#include "solver/path.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <arpa/inet.h>
@@ -124,11 +126,85 @@ void read_endpoint(const Obj& o, Endpoint& e) {
   o.integer("port", e.port, 1, 65535);
 }
 
+// A path's points from a CSV file: header x,y, then one point per line.
+std::vector<std::array<double, 2>> read_path_csv(const std::string& path, const std::string& key) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(key + ": " + path + ": cannot open path file");
+  std::vector<std::array<double, 2>> out;
+  std::string line;
+  int lineno = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    const std::string where = key + ": " + path + ":" + std::to_string(lineno) + ": ";
+    if (!header) {
+      if (line != "x,y") throw ConfigError(where + "header must be 'x,y', got '" + line + "'");
+      header = true;
+      continue;
+    }
+    std::array<double, 2> p{};
+    std::istringstream ss(line);
+    std::string cell;
+    int n = 0;
+    while (std::getline(ss, cell, ',')) {
+      if (n == 2) throw ConfigError(where + "expected 2 columns (x,y)");
+      char* end = nullptr;
+      p[n] = std::strtod(cell.c_str(), &end);
+      if (cell.empty() || *end != '\0' || !std::isfinite(p[n]) || std::fabs(p[n]) > kBig)
+        throw ConfigError(where + "bad number '" + cell + "' in column " + std::to_string(n + 1));
+      ++n;
+    }
+    if (n != 2) throw ConfigError(where + "expected 2 columns (x,y)");
+    out.push_back(p);
+  }
+  return out;
+}
+
+void read_path_task(const Obj& o, const std::string& base_dir, TaskConfig& t) {
+  o.only({"type", "points", "file", "speed", "closed", "reverse", "tolerance"});
+  t.type = TaskConfig::Type::Path;
+  if (o.has("points") == o.has("file"))
+    throw ConfigError(o.origin() + ": " + o.key("points") + ": give exactly one of points and file");
+  if (o.has("points")) {
+    const json& a = o.at("points");
+    const char* what = "an array of at least 2 points [x, y] (finite numbers)";
+    if (!a.is_array()) o.fail(o.key("points"), a, what);
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string k = o.key("points") + "[" + std::to_string(i) + "]";
+      if (!a[i].is_array() || a[i].size() != 2 || !a[i][0].is_number() || !a[i][1].is_number())
+        o.fail(k, a[i], "a point [x, y] of two numbers");
+      const std::array<double, 2> p{a[i][0].get<double>(), a[i][1].get<double>()};
+      if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || std::fabs(p[0]) > kBig || std::fabs(p[1]) > kBig)
+        o.fail(k, a[i], "a point [x, y] of finite numbers within 1e6 m");
+      t.points.push_back(p);
+    }
+  } else {
+    o.string("file", t.file);
+    t.file = resolve(base_dir, t.file);
+    t.points = read_path_csv(t.file, o.origin() + ": " + o.key("file"));
+  }
+  o.number("speed", t.speed_mps, 0.0, 10.0, true);
+  o.boolean("closed", t.closed);
+  o.boolean("reverse", t.reverse);
+  o.numbers("tolerance", t.tolerance, 0.0, 10.0);
+  if ((t.tolerance[0] > 0.0) != (t.tolerance[1] > 0.0))
+    o.fail(o.key("tolerance"), o.at("tolerance"), "[m, rad] both > 0, or [0, 0] (never reached: keep regulating)");
+  const std::string why = why_path_invalid(t.points, t.closed);
+  if (!why.empty()) {
+    // Name the point with the key it was given by ("task.points[3]"), or the file.
+    const std::string where = o.has("file") ? o.key("file") + " (" + t.file + ")" : o.key("points");
+    const bool names_point = why.rfind("points[", 0) == 0;
+    throw ConfigError(o.origin() + ": " + (names_point && !o.has("file") ? o.key(why) : where + ": " + why));
+  }
+}
+
 TaskConfig read_task(const Obj& o, const std::string& base_dir) {
   TaskConfig t;
   o.required("type");
   std::string type;
-  o.string("type", type, {"point", "circle", "trajectory"});
+  o.string("type", type, {"point", "circle", "trajectory", "path"});
   if (type == "point") {
     o.only({"type", "goal", "tolerance"});
     o.required("goal");
@@ -144,6 +220,8 @@ TaskConfig read_task(const Obj& o, const std::string& base_dir) {
     o.numbers("center", t.center, -kBig, kBig);
     o.number("radius", t.radius_m, 0.0, 1e4, true);
     o.number("w0", t.w0_radps, -10.0, 10.0);
+  } else if (type == "path") {
+    read_path_task(o, base_dir, t);
   } else {
     o.only({"type", "file"});
     o.required("file");
@@ -305,8 +383,9 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("weights")) {
     const Obj o(top.at("weights"), "weights", origin);
-    o.only({"Q", "R"});
+    o.only({"Q", "R", "progress"});
     o.numbers("Q", c.Q, 0.0, 1e8);
+    o.number("progress", c.progress_weight, 0.0, 1e8);
     o.numbers("R", c.R, 0.0, 1e8);
     if (o.has("R") && !(c.R[0] > 0.0 && c.R[1] > 0.0))
       o.fail(o.key("R"), o.at("R"), "two numbers > 0 (R must be positive definite)");

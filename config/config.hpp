@@ -55,13 +55,20 @@ struct ControlConfig : Endpoint {
 };
 
 struct TaskConfig {
-  enum class Type { Point, Circle, Trajectory } type = Type::Point;
+  enum class Type { Point, Circle, Trajectory, Path } type = Type::Point;
   std::array<double, 3> goal{0, 0, 0};  // point: x, y, theta
-  std::array<double, 2> tolerance{0, 0};  // point: reached within m, rad (0, 0: never, keep regulating)
+  std::array<double, 2> tolerance{0, 0};  // point, open path's end: reached within m, rad (0, 0: never, keep regulating)
   std::array<double, 2> center{0, 0};   // circle
   double radius_m = 1.5;
   double w0_radps = 0.15;
-  std::string file;                     // trajectory CSV, absolute after loading
+  std::string file;                     // trajectory CSV (path: x,y CSV), absolute after loading
+  // path: the points (from "points", or read from "file"), joined by a C^2
+  // spline (solver/path.hpp), followed at speed_mps; closed: a loop; reverse:
+  // driven backwards. Validated: >= 2 distinct points (3 closed), finite, no
+  // repeated consecutive point, no cusp.
+  std::vector<std::array<double, 2>> points;
+  double speed_mps = 0.3;
+  bool closed = false, reverse = false;
 };
 
 // An obstacle as given (config or set_obstacles): centre (x, y) measured at
@@ -114,6 +121,7 @@ struct Config {
   EstimatorConfig estimator;
   std::array<double, 3> Q{1, 1, 1};
   std::array<double, 2> R{1, 1};
+  double progress_weight = 10.0;  // weights.progress: path following's (v_s - speed)^2
   std::string stabilizer = "terminal_cost";  // terminal_cost | none
   double terminal_factor = 1e4;
   bool continuous_clearance = true;

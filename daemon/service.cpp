@@ -29,6 +29,11 @@ json task_to_json(const config::TaskConfig& t) {
       return {{"type", "point"}, {"goal", t.goal}};
     case T::Circle: return {{"type", "circle"}, {"center", t.center}, {"radius", t.radius_m}, {"w0", t.w0_radps}};
     case T::Trajectory: return {{"type", "trajectory"}, {"file", t.file}};
+    case T::Path: {
+      json j = {{"type", "path"}, {"points", t.points}, {"speed", t.speed_mps}, {"closed", t.closed}, {"reverse", t.reverse}};
+      if (t.tolerance[0] > 0.0) j["tolerance"] = t.tolerance;
+      return j;
+    }
   }
   return nullptr;
 }

@@ -18,6 +18,10 @@ double scoring_duration_s(const config::Config& c) {
     case T::Point: return 120.0;
     case T::Circle: return 2.0 * 2.0 * kPi / std::fabs(c.task.w0_radps);
     case T::Trajectory: return read_trajectory_csv(c.task.file).back().t + 10.0;
+    case T::Path: {  // an open path's length at the task speed and 10 s to stop; a closed one: two laps
+      const Path p(c.task.points, c.task.closed);
+      return p.length() / c.task.speed_mps * (c.task.closed ? 2.0 : 1.0) + (c.task.closed ? 0.0 : 10.0);
+    }
   }
   return 120.0;
 }

@@ -64,7 +64,7 @@ MpcController::MpcController(const MpcSettings& settings,
 // rows start at zero. Exception-safe: the new problem is built before the old
 // one is replaced.
 void MpcController::build(int capacity) {
-  auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::vector<Obstacle>{}, capacity);
+  auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::vector<Obstacle>{}, capacity, reference_->path_task());
   auto solver = std::make_unique<IpoptSolver>(*ocp, s_.solver, &abort_);
   solver_ = std::move(solver);  // the old solver (which refers to the old Ocp) goes first
   ocp_ = std::move(ocp);
@@ -138,7 +138,11 @@ void MpcController::assign_slots(const double* x0, double t0) {
 
 void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   if (!reference) throw std::invalid_argument("MpcController: no reference");
+  const bool rebuild = reference->path_task() || reference_->path_task();  // the progress block comes or goes
   reference_ = std::move(reference);
+  progress_ = std::numeric_limits<double>::quiet_NaN();
+  have_guess_ = false;
+  if (rebuild) build(ocp_->capacity());
   task_started_ = false;
   holding_ = false;
   plan_.u.clear();
@@ -272,6 +276,56 @@ void MpcController::warm_start(int shift, const double* x0) {
   ocp_->init_slacks(z.data());  // the shifted nodes' own need (x_0 does not enter a row)
 }
 
+// Path following: s_0, the controller's progress state, is the latest
+// iterate's s at the intervals elapsed (the plan's s_1 a tick later), not
+// re-projected every tick (the robot may be off the path around an obstacle:
+// the progress goes on, and it rejoins further along). At the task's first
+// solve it is the nearest point of the path (heading breaking ties); later,
+// it is re-projected (near where it was) only when the robot is further than
+// kReprojectM from the path at s_0 (pushed, or a stall).
+void MpcController::start_progress(bool warm, int shift, const double* x0) {
+  constexpr double kReprojectM = 1.0;
+  const OcpLayout& L = ocp_->layout();
+  const PathTask& task = ocp_->path_task();
+  const Path& path = *task.path;
+  std::vector<double>& z = solver_->z();
+  const int th = model_->heading_index();
+  double s0 = progress_;
+  if (warm) {
+    std::vector<double>& lam = solver_->lambda();
+    std::vector<double>& zl = solver_->z_lower();
+    std::vector<double>& zu = solver_->z_upper();
+    for (int k = 0; k <= L.N; ++k) {
+      const int src = std::min(k + shift, L.N), usrc = std::min(k + shift, L.N - 1);
+      z[L.ps(k)] = k + shift <= L.N ? guess_z_[L.ps(src)] : z[L.ps(k - 1)] + s_.ocp.dt_s * z[L.pv(k - 1)];
+      if (!path.closed()) z[L.ps(k)] = std::min(z[L.ps(k)], path.length());
+      zl[L.ps(k)] = guess_zl_[L.ps(src)];
+      zu[L.ps(k)] = guess_zu_[L.ps(src)];
+      if (k < L.N) {
+        z[L.pv(k)] = guess_z_[L.pv(usrc)];
+        zl[L.pv(k)] = guess_zl_[L.pv(usrc)];
+        zu[L.pv(k)] = guess_zu_[L.pv(usrc)];
+        lam[L.g_prog(k)] = guess_lambda_[L.g_prog(usrc)];
+      }
+    }
+    s0 = z[L.ps(0)];
+  }
+  if (!std::isfinite(s0)) s0 = path.nearest(x0[kPoseX], x0[kPoseY], x0[th] + (task.reverse ? kPi : 0.0));
+  const Path::Pose at = path.pose(s0);
+  if (std::hypot(at.x - x0[kPoseX], at.y - x0[kPoseY]) > kReprojectM) {
+    double lo = s0 - kReprojectM, hi = s0 + 3.0 * kReprojectM;
+    if (!path.closed()) {
+      lo = std::max(lo, 0.0);
+      hi = std::min(hi, path.length());
+    }
+    s0 = path.nearest_in(x0[kPoseX], x0[kPoseY], lo, hi);
+  }
+  ocp_->set_progress_start(s0);
+  progress_ = ocp_->progress_start();
+  if (warm) z[L.ps(0)] = progress_;
+  else ocp_->init_progress(z.data());
+}
+
 void MpcController::keep_iterate(double t_s) {
   guess_z_ = solver_->z();  // same sizes: copies, no allocation
   guess_lambda_ = solver_->lambda();
@@ -285,7 +339,31 @@ void describe_tick(const Reference& ref, double task_time_s, const double pose[3
                    const std::vector<Obstacle>& obstacles, TickResult& r) {
   const double t = r.t_s;  // the clearance is against the obstacles where they are at the tick's time
   r.task_time_s = task_time_s;
-  r.reference = ref.at(task_time_s);
+  if (const PathTask* task = ref.path_task()) {
+    // The reference is the path at the progress state (the nearest point when
+    // there is none: a tick the controller did not solve).
+    const Path& path = *task->path;
+    const double s0 = r.progress_s;
+    double near;
+    if (std::isfinite(s0)) {
+      const double lo = path.closed() ? s0 - 1.0 : std::max(0.0, s0 - 1.0);
+      const double hi = path.closed() ? s0 + 1.0 : std::min(path.length(), s0 + 1.0);
+      near = path.nearest_in(pose[kPoseX], pose[kPoseY], lo, hi);
+    } else {
+      near = path.nearest(pose[kPoseX], pose[kPoseY], pose[kPoseTheta] + (task->reverse ? kPi : 0.0));
+    }
+    const double s = std::isfinite(s0) ? s0 : near;
+    const Path::Pose q = path.pose(near);
+    r.contouring_m = std::cos(q.theta) * (pose[kPoseY] - q.y) - std::sin(q.theta) * (pose[kPoseX] - q.x);
+    r.lag_m = s - near;
+    r.progress_s = s;
+    r.progress_fraction = s / path.length();
+    const Path::Pose at = path.pose(s);
+    const double sign = task->reverse ? -1.0 : 1.0;
+    r.reference = {at.x, at.y, at.theta + (task->reverse ? kPi : 0.0), sign * task->speed, at.kappa * task->speed};
+  } else {
+    r.reference = ref.at(task_time_s);
+  }
   r.reference.theta += unwrap_offset(r.reference.theta, pose[kPoseTheta]);
   const double dx = r.reference.x - pose[kPoseX], dy = r.reference.y - pose[kPoseY];
   const double c = std::cos(pose[kPoseTheta]), s = std::sin(pose[kPoseTheta]);
@@ -330,7 +408,10 @@ bool MpcController::threatened(const double* p, double t0) const {
 bool MpcController::update_hold(const double* x0, const Command& acting, double t0) {
   const GoalTolerance tol = reference_->tolerance();
   if (!tol.active()) return holding_ = false;
-  const RefPoint g = reference_->at(0.0);
+  // An open path's end is a goal once the progress has reached it.
+  const PathTask* path = reference_->path_task();
+  if (path && !(progress_ >= path->path->length() - 0.01)) return holding_ = false;
+  const RefPoint g = reference_->at(path ? std::numeric_limits<double>::infinity() : 0.0);
   const int th = model_->heading_index();
   auto within = [&](const double* x, double factor) {
     return std::hypot(x[0] - g.x, x[1] - g.y) <= factor * tol.xy_m &&
@@ -440,6 +521,7 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
 TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   TickResult r = step(in, max_budget_s);
   r.world_generation = world_generation_;
+  if (reference_->path_task()) r.progress_s = progress_;
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
   describe_tick(*reference_, r.task_time_s, in.pose, world_->obstacles, r);
   return r;
@@ -530,6 +612,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
     warm_start(shift, x0);
   else
     cold_start(x0, last);
+  if (L.progress) start_progress(warm, shift, x0);
   ocp_->set_initial_state(x0);
   const double u_prev[2] = {last.v, last.omega};
   ocp_->set_previous_control(u_prev);

@@ -113,6 +113,14 @@ struct TickResult {
   const char* brake_reason = "";  // why a Failed tick brakes
   double plan_slack = 0.0;        // largest obstacle-row slack of the applied plan (m^2; > 0: it enters a margin)
   long world_generation = 0;      // the obstacle set (World::generation) this tick was solved against
+  // Path following (NaN for the other tasks): the progress state s_0 (m along
+  // the path), s_0 / length (a closed path's counts laps), and the pose's
+  // errors against the path: contouring (signed lateral distance to the
+  // nearest point, left > 0) and lag (s_0 minus the nearest point's s).
+  double progress_s = std::numeric_limits<double>::quiet_NaN();
+  double progress_fraction = std::numeric_limits<double>::quiet_NaN();
+  double contouring_m = std::numeric_limits<double>::quiet_NaN();
+  double lag_m = std::numeric_limits<double>::quiet_NaN();
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -200,6 +208,7 @@ class MpcController {
   bool threatened(const double* p, double t0) const;
   void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
+  void start_progress(bool warm, int shift, const double* x0);
   void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s);
   void keep_plan(double t_s);
@@ -219,6 +228,8 @@ class MpcController {
   bool holding_ = false;  // at the point goal (see the top of this file)
   int outside_ = 0;       // consecutive ticks outside twice the tolerance while holding
   double task_t0_ = 0.0;
+  // Path following: the progress s_0 of the last solve (NaN before the first of a task).
+  double progress_ = std::numeric_limits<double>::quiet_NaN();
   // Last accepted plan: the fallback, never a failed solve's output.
   Plan plan_;
   Plan candidate_;  // a soft solve that enters a margin, checked before it becomes plan_

@@ -38,6 +38,67 @@ T terminal_cost_t(const T& px, const T& py, const T& th, const RefPoint& r,
 
 using Jet5 = Jet<5>;
 using Jet3 = Jet<3>;
+using Jet7 = Jet<7>;
+using Jet4 = Jet<4>;
+
+inline double inverse(double a) { return 1.0 / a; }
+template <int n>
+Jet<n> inverse(const Jet<n>& a) {
+  const double r = 1.0 / a.v;
+  return chain(a, r, -r * r, 2.0 * r * r * r);
+}
+
+// The path-following errors of a pose against the path at s (see ocp.hpp):
+// lag, contouring, and the heading target sigma t in the robot frame (hc, hs)
+// = (cos theta_e, sin theta_e); kappa the path's curvature at s.
+template <class T>
+struct PathErrors {
+  T lag, con, hc, hs, kappa;
+};
+template <class T>
+PathErrors<T> path_errors(const Path& path, double sigma, const T& px, const T& py, const T& th, const T& s) {
+  T p[2], d1[2], d2[2];
+  path.eval(s, p, d1, d2);
+  const T n2 = d1[0] * d1[0] + d1[1] * d1[1];
+  const T inv_n = inverse(sqrt(n2));
+  const T tx = d1[0] * inv_n, ty = d1[1] * inv_n;
+  const T ex = px - p[0], ey = py - p[1];
+  const T c = cos(th), sn = sin(th);
+  const T hx = sigma * tx, hy = sigma * ty;
+  return {tx * ex + ty * ey, tx * ey - ty * ex, c * hx + sn * hy, c * hy - sn * hx,
+          (d1[0] * d2[1] - d1[1] * d2[0]) * (inv_n * inv_n * inv_n)};
+}
+
+template <class T>
+T path_stage_t(const T& px, const T& py, const T& th, const T& v, const T& w, const T& s, const T& vs,
+               const PathTask& task, const OcpSettings& st) {
+  const double sigma = task.reverse ? -1.0 : 1.0;
+  const PathErrors<T> e = path_errors(*task.path, sigma, px, py, th, s);
+  const T ue1 = sigma * vs * e.hc - v;
+  const T ue2 = e.kappa * vs - w;
+  const T ds = vs - task.speed;
+  return st.Q[0] * (e.lag * e.lag) + st.Q[1] * (e.con * e.con) + (2.0 * st.Q[2]) * (1.0 - e.hc) +
+         st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + st.progress_weight * (ds * ds);
+}
+
+template <class T>
+T path_terminal_t(const T& px, const T& py, const T& th, const T& s, const PathTask& task,
+                  const std::array<double, 3>& P) {
+  const PathErrors<T> e = path_errors(*task.path, task.reverse ? -1.0 : 1.0, px, py, th, s);
+  return P[0] * (e.lag * e.lag) + P[1] * (e.con * e.con) + (2.0 * P[2]) * (1.0 - e.hc);
+}
+
+Jet7 path_stage_jet(const double* x, const double* u, double s, double vs, const PathTask& task,
+                    const OcpSettings& st) {
+  return path_stage_t(Jet7::variable(x[kPoseX], 0), Jet7::variable(x[kPoseY], 1), Jet7::variable(x[kPoseTheta], 2),
+                      Jet7::variable(u[0], 3), Jet7::variable(u[1], 4), Jet7::variable(s, 5),
+                      Jet7::variable(vs, 6), task, st);
+}
+
+Jet4 path_terminal_jet(const double* x, double s, const PathTask& task, const std::array<double, 3>& P) {
+  return path_terminal_t(Jet4::variable(x[kPoseX], 0), Jet4::variable(x[kPoseY], 1),
+                         Jet4::variable(x[kPoseTheta], 2), Jet4::variable(s, 3), task, P);
+}
 
 Jet5 stage_jet(const double* x, const double* u, const RefPoint& r, const OcpSettings& s) {
   return stage_cost_t(Jet5::variable(x[kPoseX], 0), Jet5::variable(x[kPoseY], 1), Jet5::variable(x[kPoseTheta], 2),
@@ -63,7 +124,7 @@ double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_spee
 }
 
 Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
-         std::vector<Obstacle> obstacles, int capacity)
+         std::vector<Obstacle> obstacles, int capacity, const PathTask* path)
     : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
   if (capacity < 0) throw std::invalid_argument("Ocp: capacity must be >= 0");
   active_.assign(obstacles_.size(), 1);
@@ -91,6 +152,13 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   if (!(s_.soft_obstacle_weight >= 0.0) || !std::isfinite(s_.soft_obstacle_weight))
     throw std::invalid_argument("Ocp: soft_obstacle_weight must be finite and >= 0");
   L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
+  if (!(s_.progress_weight >= 0.0) || !std::isfinite(s_.progress_weight))
+    throw std::invalid_argument("Ocp: progress_weight must be finite and >= 0");
+  if (path) {
+    L_.progress = true;
+    path_.path = path->path;
+    set_path(*path);
+  }
   // The slack variables are scaled so that their cost gradient is 100, not
   // the weight: Ipopt scales the objective by 100 / its largest gradient, and
   // a 1e8 entry shrank everything else by 1e-6 (ps-obst with noise: median 17
@@ -115,9 +183,52 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   for (int j = 0; j < L_.n_obstacles; ++j)
     if (!active_[j]) park(j);
   refs_.assign(L_.N + 1, RefPoint{});
+  if (L_.progress) path_jet_.resize(L_.N);
   dyn_next_.assign(L_.N * L_.nx, 0.0);
   dyn_jac_.assign(L_.N * L_.nx * L_.nz(), 0.0);
   dyn_hess_.assign(L_.N * L_.nx * L_.nz() * L_.nz(), 0.0);
+}
+
+void Ocp::set_path(const PathTask& task) {
+  if (!L_.progress) throw std::invalid_argument("Ocp: set_path on a problem built without a path");
+  if (!task.path) throw std::invalid_argument("Ocp: no path");
+  if (path_.path && path_.path->closed() != task.path->closed())
+    throw std::invalid_argument("Ocp: set_path: open and closed paths need a new problem");
+  if (!(task.speed > 0.0) || !std::isfinite(task.speed)) throw std::invalid_argument("Ocp: path speed must be > 0");
+  const double vmax = task.reverse ? -s_.u_min[0] : s_.u_max[0];
+  if (!(vmax > 0.0))
+    throw std::invalid_argument(task.reverse ? "Ocp: a reverse path needs a negative lower speed limit"
+                                             : "Ocp: a path needs a positive upper speed limit");
+  path_ = task;
+  // The progress rate may exceed the speed limit a little: |dC/ds| is not
+  // exactly 1, and an upper bound the robot cannot reach would only be slack.
+  vs_max_ = vmax;
+  path_.speed = std::min(task.speed, vmax);
+  set_progress_start(s0_);
+}
+
+void Ocp::set_progress_start(double s0) {
+  s0_ = path_.path && !path_.path->closed() ? std::clamp(s0, 0.0, path_.path->length()) : s0;
+}
+
+void Ocp::init_progress(double* z) const {
+  if (!L_.progress) return;
+  double s = s0_;
+  for (int k = 0; k <= L_.N; ++k) {
+    double vs = path_.speed;
+    if (!path_.path->closed()) vs = std::min(vs, (path_.path->length() - s) / s_.dt_s);
+    z[L_.ps(k)] = s;
+    if (k < L_.N) z[L_.pv(k)] = std::max(0.0, vs);
+    s += s_.dt_s * std::max(0.0, vs);
+  }
+}
+
+double Ocp::path_stage_cost(const double* x, const double* u, double s, double vs) const {
+  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_);
+}
+
+double Ocp::path_terminal_cost(const double* x, double s) const {
+  return path_terminal_t(x[kPoseX], x[kPoseY], x[kPoseTheta], s, path_, P_);
 }
 
 void Ocp::set_slot(int j, const Obstacle& o) {
@@ -194,6 +305,18 @@ void Ocp::bounds(double* z_l, double* z_u, double* g_l, double* g_u) const {
       z_u[L_.u(0) + i] = std::min(u0.hi, v0 + b);
     }
   }
+  if (L_.progress) {
+    const double s_hi = path_.path->closed() ? kInf : path_.path->length();
+    for (int k = 0; k <= L_.N; ++k) {
+      z_l[L_.ps(k)] = k == 0 ? s0_ : -kInf;
+      z_u[L_.ps(k)] = k == 0 ? s0_ : s_hi;
+      if (k < L_.N) {
+        z_l[L_.pv(k)] = 0.0;
+        z_u[L_.pv(k)] = vs_max_;
+      }
+    }
+    for (int k = 0; k < L_.N; ++k) g_l[L_.g_prog(k)] = g_u[L_.g_prog(k)] = 0.0;
+  }
   std::fill(g_l, g_l + L_.n_dyn(), 0.0);
   std::fill(g_u, g_u + L_.n_dyn(), 0.0);
   const int obs_end = L_.n_dyn() + L_.N * L_.n_obstacles;
@@ -245,8 +368,12 @@ double Ocp::terminal_cost(const double* x, const RefPoint& r) const {
 
 double Ocp::objective(const double* z) const {
   double J = 0.0;
-  for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
   for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) J += s_.soft_obstacle_weight * slack_unit_ * z[i];
+  if (L_.progress) {
+    for (int k = 0; k < L_.N; ++k) J += path_stage_cost(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)]);
+    return J + path_terminal_cost(z + L_.x(L_.N), z[L_.ps(L_.N)]);
+  }
+  for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
   return J + terminal_cost(z + L_.x(L_.N), refs_[L_.N]);
 }
 
@@ -273,6 +400,20 @@ double Ocp::max_slack(const double* z) const {
 
 void Ocp::gradient(const double* z, double* grad) const {
   std::fill(grad, grad + L_.n_vars(), 0.0);
+  std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
+  if (L_.progress) {
+    for (int k = 0; k < L_.N; ++k) {
+      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_);
+      for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
+      for (int i = 0; i < 2; ++i) grad[L_.u(k) + i] += l.g[3 + i];
+      grad[L_.ps(k)] += l.g[5];
+      grad[L_.pv(k)] += l.g[6];
+    }
+    const Jet4 vf = path_terminal_jet(z + L_.x(L_.N), z[L_.ps(L_.N)], path_, P_);
+    for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
+    grad[L_.ps(L_.N)] += vf.g[3];
+    return;
+  }
   for (int k = 0; k < L_.N; ++k) {
     const Jet5 l = stage_jet(z + L_.x(k), z + L_.u(k), refs_[k], s_);
     for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
@@ -280,7 +421,6 @@ void Ocp::gradient(const double* z, double* grad) const {
   }
   const Jet3 vf = terminal_jet(z + L_.x(L_.N), refs_[L_.N], P_);
   for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
-  std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
 }
 
 void Ocp::constraints(const double* z, double* g) const {
@@ -301,6 +441,8 @@ void Ocp::constraints(const double* z, double* g) const {
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
   for (int k = 1; k < L_.N && L_.lag_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_lag(k) + i] = z[L_.u(k) + i] - z[L_.x(k) + kPoseSize + i];
+  for (int k = 0; k < L_.N && L_.progress; ++k)
+    g[L_.g_prog(k)] = z[L_.ps(k)] + s_.dt_s * z[L_.pv(k)] - z[L_.ps(k + 1)];
 }
 
 void Ocp::jacobian_structure(int* rows, int* cols) const {
@@ -340,6 +482,11 @@ void Ocp::jacobian_structure(int* rows, int* cols) const {
       rows[n] = L_.g_lag(k) + i;
       cols[n++] = L_.x(k) + kPoseSize + i;
     }
+  for (int k = 0; k < L_.N && L_.progress; ++k)
+    for (int c : {L_.ps(k), L_.pv(k), L_.ps(k + 1)}) {  // s_k + dt v_s,k - s_{k+1}
+      rows[n] = L_.g_prog(k);
+      cols[n++] = c;
+    }
   if (n != L_.nnz_jac()) throw std::logic_error("Ocp: Jacobian structure count mismatch");
 }
 
@@ -378,6 +525,11 @@ void Ocp::jacobian_values(const double* z, double* vals) {
       vals[n++] = 1.0;
       vals[n++] = -1.0;
     }
+  for (int k = 0; k < L_.N && L_.progress; ++k) {
+    vals[n++] = 1.0;
+    vals[n++] = s_.dt_s;
+    vals[n++] = -1.0;
+  }
 }
 
 // The Hessian of the Lagrangian is block diagonal: one dense (nx+nu) block per
@@ -394,6 +546,23 @@ void Ocp::hessian_structure(int* rows, int* cols) const {
         cols[n++] = L_.x(k) + c;
       }
   }
+  // Path following: s_k and v_s,k against the pose and controls of their
+  // block, then against each other (lower triangle: they come after x_N).
+  for (int k = 0; k <= L_.N && L_.progress; ++k) {
+    const int base[5] = {L_.x(k), L_.x(k) + 1, L_.x(k) + 2, L_.u(k), L_.u(k) + 1};
+    const int nb = k < L_.N ? 5 : 3;
+    for (int row : {L_.ps(k), L_.pv(k)}) {
+      if (k == L_.N && row == L_.pv(k)) break;  // no v_s,N
+      for (int c = 0; c < nb; ++c) {
+        rows[n] = row;
+        cols[n++] = base[c];
+      }
+      for (int c = L_.ps(k); c <= row; ++c) {
+        rows[n] = row;
+        cols[n++] = c;
+      }
+    }
+  }
   if (n != L_.nnz_hess()) throw std::logic_error("Ocp: Hessian structure count mismatch");
 }
 
@@ -406,17 +575,27 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
     const int size = k < L_.N ? nz : nx;
     std::fill(H, H + size * size, 0.0);
     // Cost: pose entries map to block rows 0..2, controls to nx, nx+1.
-    if (k < L_.N) {
-      const Jet5 l = stage_jet(z + L_.x(k), z + L_.u(k), refs_[k], s_);
-      const int map[5] = {0, 1, 2, nx, nx + 1};
+    const int map[5] = {0, 1, 2, nx, nx + 1};
+    if (k < L_.N && L_.progress) {
+      const Jet7& l = path_jet_[k] = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_);
       for (int a = 0; a < 5; ++a)
         for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
+    } else if (k == L_.N && L_.progress) {
+      path_terminal_ = path_terminal_jet(z + L_.x(k), z[L_.ps(k)], path_, P_);
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) H[a * size + b] += obj_factor * path_terminal_.hess(a, b);
+    } else if (k < L_.N) {
+      const Jet5 l = stage_jet(z + L_.x(k), z + L_.u(k), refs_[k], s_);
+      for (int a = 0; a < 5; ++a)
+        for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
+    }
+    if (k < L_.N) {
       for (int i = 0; i < nx; ++i) {
         const double lam = lambda[L_.g_dyn(k) + i];
         const double* Hi = &dyn_hess_[(k * nx + i) * nz * nz];
         for (int a = 0; a < nz * nz; ++a) H[a] += lam * Hi[a];
       }
-    } else {
+    } else if (!L_.progress) {
       const Jet3 vf = terminal_jet(z + L_.x(k), refs_[k], P_);
       for (int a = 0; a < 3; ++a)
         for (int b = 0; b < 3; ++b) H[a * size + b] += obj_factor * vf.hess(a, b);
@@ -430,6 +609,18 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
       }
     for (int i = 0; i < size; ++i)
       for (int c = 0; c <= i; ++c) vals[n++] = H[i * size + c];
+  }
+  // The progress entries, in hessian_structure()'s order (Jet variables: the
+  // pose 0..2, controls 3, 4, s 5, v_s 6; terminal: the pose, s 3).
+  for (int k = 0; k < L_.N && L_.progress; ++k) {
+    const Jet7& l = path_jet_[k];
+    for (int row : {5, 6}) {
+      for (int c = 0; c < 5; ++c) vals[n++] = obj_factor * l.hess(row, c);
+      for (int c = 5; c <= row; ++c) vals[n++] = obj_factor * l.hess(row, c);
+    }
+  }
+  if (L_.progress) {
+    for (int c = 0; c < 4; ++c) vals[n++] = obj_factor * path_terminal_.hess(3, c);
   }
 }
 

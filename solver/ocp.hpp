@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "solver/model.hpp"
+#include "solver/path.hpp"
 #include "solver/reference.hpp"
 #include "solver/world.hpp"
 
@@ -61,6 +62,8 @@ struct OcpSettings {
   // Added to every r_o in the plan: room for what the model does not know
   // (the plant's path between ticks may differ from the predicted one).
   double obstacle_margin_m = 0.0;
+  // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
+  double progress_weight = 10.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
 };
 
@@ -88,33 +91,47 @@ struct OcpLayout {
   int n_obstacles = 0;     // obstacle slots (rows per node); an inactive slot's rows are free
   bool rate_rows = false;  // acceleration limits: (N-1) nu rows after the obstacle rows
   bool lag_rows = false;   // acceleration limits and lag states: (N-1) nu rows after the rate rows
-  bool slacks = false;     // soft obstacle rows: N n_obstacles slacks after x_N
+  bool slacks = false;     // soft obstacle rows: N n_obstacles slacks after x_N (and the progress block)
+  // Path following: the progress s_k (k = 0..N) and its rate v_s,k (k < N)
+  // after x_N, as (s_0, v_s0, s_1, v_s1, ..., s_N), and N progress rows
+  // s_k + dt v_s,k - s_{k+1} = 0 after every other row.
+  bool progress = false;
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
   int x(int k) const { return k * (nx + nu); }      // first index of x_k
   int u(int k) const { return k * (nx + nu) + nx; } // first index of u_k
+  int n_progress() const { return progress ? 2 * N + 1 : 0; }
+  int ps(int k) const { return N * (nx + nu) + nx + 2 * k; }      // s_k
+  int pv(int k) const { return N * (nx + nu) + nx + 2 * k + 1; }  // v_s,k
   int n_slacks() const { return slacks ? N * n_obstacles : 0; }
-  int s(int k, int j) const { return N * (nx + nu) + nx + (k - 1) * n_obstacles + j; }  // k = 1..N
-  int n_vars() const { return N * (nx + nu) + nx + n_slacks(); }
+  int s(int k, int j) const { return N * (nx + nu) + nx + n_progress() + (k - 1) * n_obstacles + j; }  // k = 1..N
+  int n_vars() const { return N * (nx + nu) + nx + n_progress() + n_slacks(); }
   int n_dyn() const { return N * nx; }
   int n_rate() const { return rate_rows ? (N - 1) * nu : 0; }
   int n_lag() const { return lag_rows ? (N - 1) * nu : 0; }
-  int n_cons() const { return n_dyn() + N * n_obstacles + n_rate() + n_lag(); }
+  int n_prog_rows() const { return progress ? N : 0; }
+  int n_cons() const { return n_dyn() + N * n_obstacles + n_rate() + n_lag() + n_prog_rows(); }
   int g_dyn(int k) const { return k * nx; }  // first gap row of interval k
   int g_obs(int k, int j) const { return n_dyn() + (k - 1) * n_obstacles + j; }  // k = 1..N
   int g_rate(int k) const { return n_dyn() + N * n_obstacles + (k - 1) * nu; }  // k = 1..N-1
   int g_lag(int k) const { return n_dyn() + N * n_obstacles + n_rate() + (k - 1) * nu; }  // k = 1..N-1
+  int g_prog(int k) const { return n_dyn() + N * n_obstacles + n_rate() + n_lag() + k; }  // k = 0..N-1
   int nnz_jac() const {
-    return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate() + 2 * n_lag();
+    return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate() + 2 * n_lag() + 3 * n_prog_rows();
   }
-  int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2; }
+  // Path following adds, per interval, s_k and v_s,k against the pose and
+  // controls of block k and each other (13), and s_N against x_N's pose (4).
+  int nnz_hess_progress() const { return progress ? 13 * N + 4 : 0; }
+  int nnz_hess() const { return N * nz() * (nz() + 1) / 2 + nx * (nx + 1) / 2 + nnz_hess_progress(); }
 };
 
 class Ocp {
  public:
   // capacity: obstacle slots (at least obstacles.size()); the first
   // obstacles.size() slots hold the obstacles, the others are inactive.
+  // path: a path-following problem (the progress block and rows, and the
+  // path cost below instead of the reference's); null: the thesis OCP.
   Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
-      std::vector<Obstacle> obstacles, int capacity = 0);
+      std::vector<Obstacle> obstacles, int capacity = 0, const PathTask* path = nullptr);
 
   const OcpLayout& layout() const { return L_; }
   const OcpSettings& settings() const { return s_; }
@@ -174,6 +191,31 @@ class Ocp {
   // The point z changed: cached model derivatives are stale.
   void invalidate() { derivs_valid_ = false; }
 
+  // Path following (layout().progress). The cost, per node k < N, with the
+  // path C at s_k, its unit tangent t, curvature kappa, the direction sign
+  // sigma (-1: reverse, the robot faces -t), e = p_k - C(s_k):
+  //   Q0 (t . e)^2                     lag error
+  // + Q1 (t x e)^2                     contouring error
+  // + Q2 2 (1 - cos theta_e)           heading: sigma t in the robot frame is (cos theta_e, sin theta_e), eq. (3.3)
+  // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa v_s
+  // + progress_weight (v_s - speed)^2
+  // and at x_N the first three with P = terminal_factor Q. s_0 is fixed (the
+  // controller's progress state); v_s in [0, the speed limit in the direction
+  // of travel]; an open path's s_k <= length() (it ends at the last point).
+  const Path* path() const { return path_.path.get(); }
+  const PathTask& path_task() const { return path_; }
+  // Another path for the same layout (throws if the problem has none, or if
+  // open / closed differ: the bounds' structure would change).
+  void set_path(const PathTask& path);
+  void set_progress_start(double s0);
+  double progress_start() const { return s0_; }
+  double progress_rate_max() const { return vs_max_; }
+  // z's progress block from s_0 (cold start): s_k advancing at the task speed
+  // (an open path's held at its end), v_s at that speed.
+  void init_progress(double* z) const;
+  double path_stage_cost(const double* x, const double* u, double s, double vs) const;
+  double path_terminal_cost(const double* x, double s) const;
+
   // Stage cost l(x_k, u_k) (eq. 3.11) and terminal cost, exposed for tests and telemetry.
   double stage_cost(const double* x, const double* u, const RefPoint& r) const;
   double terminal_cost(const double* x, const RefPoint& r) const;
@@ -198,6 +240,8 @@ class Ocp {
 
   std::vector<double> x0_;
   std::vector<RefPoint> refs_;
+  PathTask path_;
+  double s0_ = 0.0, vs_max_ = 0.0;
   bool have_u_prev_ = false;
   std::array<double, 2> u_prev_{};
 
@@ -207,6 +251,8 @@ class Ocp {
   // Workspaces sized from the model: one state, one (nx+nu)^2 block.
   mutable std::vector<double> work_next_;
   std::vector<double> work_hess_;
+  std::vector<Jet<7>> path_jet_;  // hessian_values()'s path stage jets, one per interval
+  Jet<4> path_terminal_;
 };
 
 }  // namespace nmpc

@@ -1,5 +1,6 @@
 #include "solver/reference.hpp"
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -64,6 +65,47 @@ std::string TrajectoryReference::describe() const {
   std::snprintf(buf, sizeof buf, "trajectory of %zu samples over %.2f s", samples_.size(),
                 samples_.back().t - samples_.front().t);
   return buf;
+}
+
+PathReference::PathReference(PathTask task, GoalTolerance tolerance) : task_(std::move(task)), tolerance_(tolerance) {
+  if (!task_.path) throw std::invalid_argument("path task without a path");
+  if (!(task_.speed > 0.0) || !std::isfinite(task_.speed)) throw std::invalid_argument("path task speed must be > 0");
+  if (task_.path->closed()) tolerance_ = {};  // a loop has no end to reach
+}
+
+RefPoint PathReference::at_progress(double s) const {
+  const Path::Pose q = task_.path->pose(s);
+  const double sign = task_.reverse ? -1.0 : 1.0;
+  return {q.x, q.y, q.theta + (task_.reverse ? kPi : 0.0), sign * task_.speed, q.kappa * task_.speed};
+}
+
+RefPoint PathReference::at(double t) const {
+  const Path& p = *task_.path;
+  const double s = task_.speed * std::max(0.0, t);
+  if (!p.closed() && s >= p.length()) {
+    RefPoint r = at_progress(p.length());
+    r.v = r.omega = 0.0;
+    return r;
+  }
+  return at_progress(s);
+}
+
+std::string PathReference::describe() const {
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "%s path of %zu points, %.3f m long, speed %.3f m/s%s", task_.path->closed() ? "closed" : "open",
+                task_.path->points().size(), task_.path->length(), task_.speed, task_.reverse ? ", reverse" : "");
+  return buf;
+}
+
+std::vector<TrajectoryReference::Sample> path_as_trajectory(const PathTask& task, double dt_s, double laps) {
+  const PathReference ref(task);
+  const double T = task.path->length() * (task.path->closed() ? laps : 1.0) / task.speed;
+  std::vector<TrajectoryReference::Sample> out;
+  for (int i = 0; i * dt_s <= T + 1e-9; ++i) {
+    const RefPoint r = ref.at(i * dt_s);
+    out.push_back({i * dt_s, r.x, r.y, r.theta, r.v, r.omega});
+  }
+  return out;  // TrajectoryReference unwraps the heading
 }
 
 std::vector<TrajectoryReference::Sample> read_trajectory_csv(const std::string& path) {

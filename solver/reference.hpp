@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "solver/path.hpp"
+
 namespace nmpc {
 
 constexpr double kPi = 3.14159265358979323846;
@@ -43,8 +45,10 @@ class Reference {
   virtual std::string describe() const = 0;
   // True when the reference is a fixed pose with zero velocity.
   virtual bool is_point() const { return false; }
-  // A point goal's tolerance (inactive for everything else).
+  // A point goal's (or an open path's end's) tolerance (inactive for everything else).
   virtual GoalTolerance tolerance() const { return {}; }
+  // A path to follow (the OCP gets a progress state): null for the others.
+  virtual const PathTask* path_task() const { return nullptr; }
 };
 
 class GoalReference final : public Reference {
@@ -92,6 +96,31 @@ class TrajectoryReference final : public Reference {
  private:
   std::vector<Sample> samples_;
 };
+
+// A path to follow (solver/path.hpp): the controller plans along it by its
+// own progress state, not by time. at(t) is the same curve as a trajectory
+// at the task speed (the pose at arc length speed t; an open path's last pose
+// with zero velocity after its end, a closed path's wraps): what tracking it
+// would follow, and the goal of an open path (at(+inf)).
+class PathReference final : public Reference {
+ public:
+  explicit PathReference(PathTask task, GoalTolerance tolerance = {});  // throws std::invalid_argument
+  RefPoint at(double t_s) const override;
+  // The pose at arc length s, heading that of the robot (the tangent's, or against it when reverse).
+  RefPoint at_progress(double s) const;
+  std::string describe() const override;
+  GoalTolerance tolerance() const override { return tolerance_; }
+  const PathTask* path_task() const override { return &task_; }
+
+ private:
+  PathTask task_;
+  GoalTolerance tolerance_;
+};
+
+// Samples of the curve as a time-stamped trajectory at the task speed, every
+// dt_s from t = 0 to the end of an open path (a closed one: `laps` laps),
+// heading unwrapped: tracking the same path, for comparison.
+std::vector<TrajectoryReference::Sample> path_as_trajectory(const PathTask& task, double dt_s, double laps = 1.0);
 
 // Reads t,x,y,theta,v,omega CSV (one header line). Throws std::runtime_error
 // naming the file and line on bad input.

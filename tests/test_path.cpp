@@ -1,0 +1,321 @@
+// Path following: the curve (arc length, exact derivatives), the task's
+// validation, the OCP's derivatives with the progress state, and closed loops.
+#include <catch2/catch.hpp>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "app/setup.hpp"
+#include "config/config.hpp"
+#include "sim/closed_loop.hpp"
+#include "sim/sim_setup.hpp"
+#include "solver/ipopt_solver.hpp"
+#include "solver/ocp.hpp"
+#include "solver/path.hpp"
+
+using namespace nmpc;
+
+namespace {
+
+using Pts = std::vector<std::array<double, 2>>;
+
+// The figure-eight of tt-figure8 (config/scenarios/figure8.csv), as points.
+Pts figure8_points() {
+  std::ifstream in(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/figure8.csv");
+  std::string line;
+  std::getline(in, line);
+  Pts out;
+  while (std::getline(in, line)) {
+    double t, x, y;
+    if (std::sscanf(line.c_str(), "%lf,%lf,%lf", &t, &x, &y) == 3) out.push_back({x, y});
+  }
+  out.pop_back();  // the last sample repeats the first
+  return out;
+}
+
+// A 2 x 1 m rectangle with corners rounded at radius r, anticlockwise from
+// (0, 0) heading +x: lines and quarter arcs, sampled every ~0.1 m.
+Pts rounded_rectangle(double w = 2.0, double h = 1.0, double r = 0.5) {
+  Pts out;
+  auto line = [&](double x0, double y0, double x1, double y1) {
+    const int n = static_cast<int>(std::ceil(std::hypot(x1 - x0, y1 - y0) / 0.1 - 1e-9));  // 0: a corner's arcs meet
+    for (int i = 0; i < n; ++i) out.push_back({x0 + (x1 - x0) * i / n, y0 + (y1 - y0) * i / n});
+  };
+  auto arc = [&](double cx, double cy, double a0) {
+    for (int i = 0; i < 8; ++i) {
+      const double a = a0 + 0.5 * kPi * i / 8;
+      out.push_back({cx + r * std::cos(a), cy + r * std::sin(a)});
+    }
+  };
+  line(0, 0, w - 2 * r, 0);
+  arc(w - 2 * r, r, -0.5 * kPi);
+  line(w - r, r, w - r, h - r);
+  arc(w - 2 * r, h - r, 0.0);
+  line(w - 2 * r, h, 0, h);
+  arc(0, h - r, 0.5 * kPi);
+  line(-r, h - r, -r, r);
+  arc(0, r, kPi);
+  return out;
+}
+
+// A route with a 90 deg corner: 2 m along +x, a quarter circle of radius
+// 0.5 m, 2 m along +y (the robot's turning radius at 0.3 m/s is 0.43 m).
+Pts corner_route() {
+  Pts out;
+  for (int i = 0; i < 20; ++i) out.push_back({0.1 * i, 0.0});
+  for (int i = 0; i < 8; ++i) {
+    const double a = -0.5 * kPi + 0.5 * kPi * i / 8;
+    out.push_back({2.0 + 0.5 * std::cos(a), 0.5 + 0.5 * std::sin(a)});
+  }
+  for (int i = 0; i <= 20; ++i) out.push_back({2.5, 0.5 + 0.1 * i});
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("path: the spline passes through the points, in (nearly) arc length, C^2, periodic when closed") {
+  const bool closed = GENERATE(false, true);
+  const Pts pts = closed ? figure8_points() : corner_route();
+  const Path p(pts, closed);
+  INFO((closed ? "figure-eight" : "corner route") << ", length " << p.length());
+  double worst_point = 0.0;
+  for (const auto& q : pts) worst_point = std::max(worst_point, p.distance(q[0], q[1]));
+  CHECK(worst_point < 1e-3);
+  // |dC/ds| - 1 over the whole path, and continuity of C, C', C'' at the knots.
+  double worst_speed = 0.0, worst_jump = 0.0;
+  for (double s = 0.0; s <= p.length(); s += 0.001) {
+    double a[2], da[2], dda[2];
+    p.eval(s, a, da, dda);
+    worst_speed = std::max(worst_speed, std::fabs(std::hypot(da[0], da[1]) - 1.0));
+  }
+  for (int i = 1; i * Path::kMaxKnotSpacing < p.length(); ++i) {
+    const double knot = p.length() * i / std::ceil(p.length() / Path::kMaxKnotSpacing);
+    double a[2], da[2], dda[2], b[2], db[2], ddb[2];
+    p.eval(knot - 1e-9, a, da, dda);
+    p.eval(knot + 1e-9, b, db, ddb);
+    for (int c = 0; c < 2; ++c)
+      worst_jump = std::max({worst_jump, std::fabs(a[c] - b[c]), std::fabs(da[c] - db[c]), std::fabs(dda[c] - ddb[c]) * 1e-3});
+  }
+  INFO("max | |C'| - 1 | = " << worst_speed << ", max jump " << worst_jump);
+  CHECK(worst_speed < 2e-3);
+  CHECK(worst_jump < 1e-6);
+  if (closed) {
+    double a[2], da[2], dda[2], b[2], db[2], ddb[2];
+    p.eval(0.0, a, da, dda);
+    p.eval(p.length() * (1 - 1e-12), b, db, ddb);
+    for (int c = 0; c < 2; ++c) {
+      CHECK(a[c] == Approx(b[c]).margin(1e-9));
+      CHECK(da[c] == Approx(db[c]).margin(1e-6));
+      CHECK(dda[c] == Approx(ddb[c]).margin(1e-3));
+    }
+    // A second lap is the first again.
+    double c1[2], dc1[2], ddc1[2];
+    p.eval(p.length() + 1.234, c1, dc1, ddc1);
+    p.eval(1.234, a, da, dda);
+    CHECK(c1[0] == Approx(a[0]).margin(1e-9));
+    CHECK(c1[1] == Approx(a[1]).margin(1e-9));
+  }
+  // The Jet evaluation's derivatives are the spline's: against differences of C.
+  const double s = 0.37 * p.length(), h = 1e-6;
+  const Jet<1> js = Jet<1>::variable(s, 0);
+  Jet<1> jp[2], jd[2], jdd[2];
+  p.eval(js, jp, jd, jdd);
+  double pp[2], pm[2], d[2], dd[2];
+  p.eval(s + h, pp, d, dd);
+  p.eval(s - h, pm, d, dd);
+  for (int c = 0; c < 2; ++c) CHECK(jp[c].g[0] == Approx((pp[c] - pm[c]) / (2 * h)).margin(1e-7));
+}
+
+TEST_CASE("path: nearest point, the figure-eight's crossing decided by the heading") {
+  const Path p(figure8_points(), true);
+  // The crossing of the lemniscate at the origin: both branches pass it; the
+  // one taken is the one the robot faces along.
+  for (double heading : {0.785398, 2.356194}) {
+    const double s = p.nearest(0.0, 0.0, heading);
+    const Path::Pose q = p.pose(s);
+    INFO("heading " << heading << ": s " << s << ", tangent " << q.theta);
+    CHECK(std::hypot(q.x, q.y) < 1e-3);
+    CHECK(std::cos(q.theta - heading) > 0.99);
+  }
+}
+
+TEST_CASE("path task: parsed from points and from a CSV file, refused with the key and the value") {
+  using nlohmann::json;
+  auto parse = [](const json& j) { return config::parse_task(j, "t.json", NMPC_SOURCE_DIR); };
+  const config::TaskConfig t = parse(json::parse(R"({"type":"path","points":[[0,0],[1,0],[2,1]],"speed":0.25})"));
+  CHECK(t.type == config::TaskConfig::Type::Path);
+  CHECK(t.points.size() == 3);
+  CHECK(t.speed_mps == 0.25);
+  CHECK_FALSE(t.closed);
+  CHECK_FALSE(t.reverse);
+  auto refused = [&](const char* text, const char* what) {
+    INFO(text);
+    try {
+      parse(json::parse(text));
+      FAIL("accepted");
+    } catch (const config::ConfigError& e) {
+      INFO(e.what());
+      CHECK(std::string(e.what()).find(what) != std::string::npos);
+    }
+  };
+  refused(R"({"type":"path","points":[[0,0]]})", "task.points: has 1 distinct points; an open path needs at least 2");
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"closed":true})", "a closed path needs at least 3");
+  refused(R"({"type":"path","points":[[0,0],[1,0],[1,0],[2,0]]})", "task.points[2] repeats points[1]");
+  refused(R"({"type":"path","points":[[0,0],[1,"a"]]})", "task.points[1]: [1,\"a\"] is not allowed");
+  refused(R"({"type":"path","points":[[0,0],[1e300,0]]})", "task.points[1]");
+  refused(R"({"type":"path","points":[[0,0],[1,0],[0,0.01]]})", "task.points[1] is a cusp");
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speed":0})", "task.speed: 0 is not allowed");
+  refused(R"({"type":"path"})", "give exactly one of points and file");
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speeed":1})", "task.speeed: unknown key");
+  refused(R"({"type":"path","file":"no-such-route.csv"})", "cannot open path file");
+  // A file: header x,y.
+  const std::string csv = std::string(NMPC_SOURCE_DIR) + "/config/scenarios/pf-corner.csv";
+  const config::TaskConfig f = parse(json{{"type", "path"}, {"file", csv}});
+  CHECK(f.points.size() > 10);
+}
+
+namespace {
+
+OcpSettings path_settings() {
+  OcpSettings s;
+  s.steps = 5;
+  s.dt_s = 0.3;
+  s.Q = {3, 2, 0.5};
+  s.R = {4, 5};
+  s.terminal_factor = 10.0;
+  s.soft_obstacle_weight = 3.0;
+  s.progress_weight = 2.0;
+  return s;
+}
+
+Ocp make_path_ocp(const PathTask& task, bool actuated) {
+  OcpSettings s = path_settings();
+  std::shared_ptr<const DiscreteModel> model;
+  if (actuated) {
+    model = std::make_shared<ActuatedUnicycleModel>(s.dt_s, 2, ActuatedUnicycleDynamics{0.3, 0.2});
+    s.accel = {0.3, 1.7};
+  } else {
+    model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  }
+  Ocp ocp(model, s, {{0.8, 0.3, 0.3}, {1.5, -0.2, 0.2, 0.1, 0.2, 0.0, 4}}, 0, &task);
+  const double x0[5] = {0.9, 0.1, 0.4, 0.3, -0.1};
+  ocp.set_initial_state(x0);
+  ocp.set_progress_start(task.path->closed() ? task.path->length() - 0.2 : 0.9);  // a closed path: across s = L
+  return ocp;
+}
+
+std::vector<double> path_point(const Ocp& ocp, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> d(-1.0, 1.0);
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z(L.n_vars());
+  for (double& v : z) v = 0.5 * d(rng);
+  for (int k = 0; k <= L.N; ++k) {
+    z[L.x(k)] = 0.9 + 0.2 * k + 0.1 * d(rng);
+    z[L.x(k) + 1] = 0.1 + 0.1 * d(rng);
+    z[L.x(k) + 2] = 0.4 + 0.3 * d(rng);
+    z[L.ps(k)] = ocp.progress_start() + 0.13 * k + 0.02 * d(rng);
+    if (k < L.N) z[L.pv(k)] = 0.3 + 0.1 * d(rng);
+  }
+  // Mid-way between knots: the third derivative of the curve jumps at a knot,
+  // so the Hessian is exact on each piece, and a difference straddling a knot is not.
+  const double knot = ocp.path()->length() / std::ceil(ocp.path()->length() / Path::kMaxKnotSpacing);
+  for (int k = 1; k <= L.N; ++k) z[L.ps(k)] = (std::floor(z[L.ps(k)] / knot) + 0.5) * knot;
+  std::copy(ocp.initial_state(), ocp.initial_state() + L.nx, z.begin());
+  z[L.ps(0)] = ocp.progress_start();
+  return z;
+}
+
+}  // namespace
+
+TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences; Ipopt's derivative checker") {
+  const bool closed = GENERATE(false, true);
+  const bool actuated = GENERATE(false, true);
+  const bool reverse = GENERATE(false, true);
+  INFO((closed ? "closed" : "open") << (actuated ? ", actuated" : ", kinematic") << (reverse ? ", reverse" : ""));
+  const PathTask task{std::make_shared<Path>(closed ? rounded_rectangle() : corner_route(), closed), 0.3, reverse};
+  Ocp ocp = make_path_ocp(task, actuated);
+  const OcpLayout& L = ocp.layout();
+  REQUIRE(L.progress);
+  const std::vector<double> z = path_point(ocp, 3);
+  // Gradient and Jacobian.
+  std::vector<double> grad(L.n_vars());
+  ocp.gradient(z.data(), grad.data());
+  std::vector<int> jr(L.nnz_jac()), jc(L.nnz_jac());
+  std::vector<double> jv(L.nnz_jac());
+  ocp.jacobian_structure(jr.data(), jc.data());
+  ocp.invalidate();
+  ocp.jacobian_values(z.data(), jv.data());
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(L.n_cons(), L.n_vars());
+  for (int i = 0; i < L.nnz_jac(); ++i) J(jr[i], jc[i]) += jv[i];
+  const double h = 1e-6;
+  auto lag_grad = [&](const std::vector<double>& zz, const Eigen::VectorXd& lam, double sigma) {
+    std::vector<double> g(L.n_vars());
+    ocp.gradient(zz.data(), g.data());
+    std::vector<int> r(L.nnz_jac()), c(L.nnz_jac());
+    std::vector<double> v(L.nnz_jac());
+    ocp.jacobian_structure(r.data(), c.data());
+    ocp.invalidate();
+    ocp.jacobian_values(zz.data(), v.data());
+    Eigen::VectorXd out = sigma * Eigen::Map<Eigen::VectorXd>(g.data(), L.n_vars());
+    for (int i = 0; i < L.nnz_jac(); ++i) out[c[i]] += v[i] * lam[r[i]];
+    return out;
+  };
+  double worst_g = 0.0, worst_j = 0.0;
+  for (int c = 0; c < L.n_vars(); ++c) {
+    std::vector<double> zp = z, zm = z;
+    zp[c] += h;
+    zm[c] -= h;
+    worst_g = std::max(worst_g, std::fabs(grad[c] - (ocp.objective(zp.data()) - ocp.objective(zm.data())) / (2 * h)));
+    std::vector<double> gp(L.n_cons()), gm(L.n_cons());
+    ocp.constraints(zp.data(), gp.data());
+    ocp.constraints(zm.data(), gm.data());
+    for (int r = 0; r < L.n_cons(); ++r) worst_j = std::max(worst_j, std::fabs(J(r, c) - (gp[r] - gm[r]) / (2 * h)));
+  }
+  CHECK(worst_g < 1e-5);
+  CHECK(worst_j < 1e-6);
+  // The progress variables carry cost: the check covers them.
+  CHECK(std::fabs(grad[L.ps(2)]) + std::fabs(grad[L.pv(2)]) > 1e-3);
+  // Hessian of the Lagrangian.
+  Eigen::VectorXd lam(L.n_cons());
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> d(-2.0, 2.0);
+  for (int i = 0; i < L.n_cons(); ++i) lam[i] = d(rng);
+  const double sigma = 0.7;
+  std::vector<int> hr(L.nnz_hess()), hc(L.nnz_hess());
+  std::vector<double> hv(L.nnz_hess());
+  ocp.hessian_structure(hr.data(), hc.data());
+  ocp.invalidate();
+  ocp.hessian_values(z.data(), sigma, lam.data(), hv.data());
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(L.n_vars(), L.n_vars());
+  for (int i = 0; i < L.nnz_hess(); ++i) {
+    REQUIRE(hr[i] >= hc[i]);
+    H(hr[i], hc[i]) += hv[i];
+    if (hr[i] != hc[i]) H(hc[i], hr[i]) += hv[i];
+  }
+  double worst_h = 0.0;
+  for (int c = 0; c < L.n_vars(); ++c) {
+    std::vector<double> zp = z, zm = z;
+    zp[c] += h;
+    zm[c] -= h;
+    const Eigen::VectorXd col = (lag_grad(zp, lam, sigma) - lag_grad(zm, lam, sigma)) / (2 * h);
+    worst_h = std::max(worst_h, (H.col(c) - col).cwiseAbs().maxCoeff());
+  }
+  INFO("worst gradient " << worst_g << ", Jacobian " << worst_j << ", Hessian " << worst_h);
+  CHECK(worst_h < 1e-5);
+  CHECK(std::fabs(H(L.ps(2), L.x(2))) + std::fabs(H(L.ps(2), L.ps(2))) > 1e-3);  // curve curvature terms present
+  // Ipopt's own second-order checker at the same point. It takes forward
+  // differences: their error, h/2 times the third derivative, is what limits
+  // the perturbation (the rounded rectangle's curvature climbs from 0 to 2/m
+  // within a few knots, and the cost's third derivative in s is ~1e3 there).
+  IpoptSolver solver(ocp, SolverSettings{});
+  std::copy(z.begin(), z.end(), solver.z().begin());
+  const std::string report = solver.derivative_test(1e-8, 1e-5);
+  INFO(report);
+  REQUIRE(report.find("Starting derivative checker for second derivatives") != std::string::npos);
+  CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
+}
