@@ -71,33 +71,50 @@ PathErrors<T> path_errors(const Path& path, double sigma, const T& px, const T& 
 
 template <class T>
 T path_stage_t(const T& px, const T& py, const T& th, const T& v, const T& w, const T& s, const T& vs,
-               const PathTask& task, const OcpSettings& st) {
+               const PathTask& task, const OcpSettings& st, bool pin_end) {
   const double sigma = task.reverse ? -1.0 : 1.0;
   const PathErrors<T> e = path_errors(*task.path, sigma, px, py, th, s);
   const T ue1 = sigma * vs * e.hc - v;
   const T ue2 = e.kappa * vs - w;
   const T ds = vs - task.speed;
-  return st.Q[0] * (e.lag * e.lag) + st.Q[1] * (e.con * e.con) + (2.0 * st.Q[2]) * (1.0 - e.hc) +
-         st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + st.progress_weight * (ds * ds);
+  T l = st.Q[0] * (e.lag * e.lag) + st.Q[1] * (e.con * e.con) + (2.0 * st.Q[2]) * (1.0 - e.hc) +
+        st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + st.progress_weight * (ds * ds);
+  if (pin_end) {
+    const T rest = task.path->length() - s;
+    l = l + st.Q[0] * (rest * rest);
+  }
+  return l;
 }
 
+// pin_end: a node that reaches an open path's end at the task speed (from
+// s_0: Ocp::pinned()); its progress is then held to the end, with the lag's
+// weight, and the lag error brings the robot there: the point-stabilization
+// cost at the end. (Without it the lag is measured against a free s_k, and
+// nothing but the terminal cost brings the robot onto the end: its plan
+// arrives at node N every tick, and it creeps, ever slower.)
 template <class T>
 T path_terminal_t(const T& px, const T& py, const T& th, const T& s, const PathTask& task,
-                  const std::array<double, 3>& P) {
+                  const std::array<double, 3>& P, bool pin_end) {
   const PathErrors<T> e = path_errors(*task.path, task.reverse ? -1.0 : 1.0, px, py, th, s);
-  return P[0] * (e.lag * e.lag) + P[1] * (e.con * e.con) + (2.0 * P[2]) * (1.0 - e.hc);
+  T V = P[0] * (e.lag * e.lag) + P[1] * (e.con * e.con) + (2.0 * P[2]) * (1.0 - e.hc);
+  if (pin_end) {
+    const T rest = task.path->length() - s;
+    V = V + P[0] * (rest * rest);
+  }
+  return V;
 }
 
 Jet7 path_stage_jet(const double* x, const double* u, double s, double vs, const PathTask& task,
-                    const OcpSettings& st) {
+                    const OcpSettings& st, bool pin_end) {
   return path_stage_t(Jet7::variable(x[kPoseX], 0), Jet7::variable(x[kPoseY], 1), Jet7::variable(x[kPoseTheta], 2),
                       Jet7::variable(u[0], 3), Jet7::variable(u[1], 4), Jet7::variable(s, 5),
-                      Jet7::variable(vs, 6), task, st);
+                      Jet7::variable(vs, 6), task, st, pin_end);
 }
 
-Jet4 path_terminal_jet(const double* x, double s, const PathTask& task, const std::array<double, 3>& P) {
+Jet4 path_terminal_jet(const double* x, double s, const PathTask& task, const std::array<double, 3>& P,
+                       bool pin_end) {
   return path_terminal_t(Jet4::variable(x[kPoseX], 0), Jet4::variable(x[kPoseY], 1),
-                         Jet4::variable(x[kPoseTheta], 2), Jet4::variable(s, 3), task, P);
+                         Jet4::variable(x[kPoseTheta], 2), Jet4::variable(s, 3), task, P, pin_end);
 }
 
 Jet5 stage_jet(const double* x, const double* u, const RefPoint& r, const OcpSettings& s) {
@@ -209,6 +226,9 @@ void Ocp::set_path(const PathTask& task) {
 
 void Ocp::set_progress_start(double s0) {
   s0_ = path_.path && !path_.path->closed() ? std::clamp(s0, 0.0, path_.path->length()) : s0;
+  pin_from_ = L_.N + 1;
+  if (path_.path && !path_.path->closed())
+    for (int k = L_.N; k >= 0 && s0_ + k * s_.dt_s * path_.speed >= path_.path->length(); --k) pin_from_ = k;
 }
 
 void Ocp::init_progress(double* z) const {
@@ -223,12 +243,12 @@ void Ocp::init_progress(double* z) const {
   }
 }
 
-double Ocp::path_stage_cost(const double* x, const double* u, double s, double vs) const {
-  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_);
+double Ocp::path_stage_cost(const double* x, const double* u, double s, double vs, int k) const {
+  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_, pinned(k));
 }
 
 double Ocp::path_terminal_cost(const double* x, double s) const {
-  return path_terminal_t(x[kPoseX], x[kPoseY], x[kPoseTheta], s, path_, P_);
+  return path_terminal_t(x[kPoseX], x[kPoseY], x[kPoseTheta], s, path_, P_, pinned(L_.N));
 }
 
 void Ocp::set_slot(int j, const Obstacle& o) {
@@ -370,7 +390,7 @@ double Ocp::objective(const double* z) const {
   double J = 0.0;
   for (int i = L_.n_vars() - L_.n_slacks(); i < L_.n_vars(); ++i) J += s_.soft_obstacle_weight * slack_unit_ * z[i];
   if (L_.progress) {
-    for (int k = 0; k < L_.N; ++k) J += path_stage_cost(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)]);
+    for (int k = 0; k < L_.N; ++k) J += path_stage_cost(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], k);
     return J + path_terminal_cost(z + L_.x(L_.N), z[L_.ps(L_.N)]);
   }
   for (int k = 0; k < L_.N; ++k) J += stage_cost(z + L_.x(k), z + L_.u(k), refs_[k]);
@@ -403,13 +423,13 @@ void Ocp::gradient(const double* z, double* grad) const {
   std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
   if (L_.progress) {
     for (int k = 0; k < L_.N; ++k) {
-      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_);
+      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k));
       for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
       for (int i = 0; i < 2; ++i) grad[L_.u(k) + i] += l.g[3 + i];
       grad[L_.ps(k)] += l.g[5];
       grad[L_.pv(k)] += l.g[6];
     }
-    const Jet4 vf = path_terminal_jet(z + L_.x(L_.N), z[L_.ps(L_.N)], path_, P_);
+    const Jet4 vf = path_terminal_jet(z + L_.x(L_.N), z[L_.ps(L_.N)], path_, P_, pinned(L_.N));
     for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
     grad[L_.ps(L_.N)] += vf.g[3];
     return;
@@ -577,11 +597,12 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
     // Cost: pose entries map to block rows 0..2, controls to nx, nx+1.
     const int map[5] = {0, 1, 2, nx, nx + 1};
     if (k < L_.N && L_.progress) {
-      const Jet7& l = path_jet_[k] = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_);
+      const Jet7& l = path_jet_[k] =
+          path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k));
       for (int a = 0; a < 5; ++a)
         for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
     } else if (k == L_.N && L_.progress) {
-      path_terminal_ = path_terminal_jet(z + L_.x(k), z[L_.ps(k)], path_, P_);
+      path_terminal_ = path_terminal_jet(z + L_.x(k), z[L_.ps(k)], path_, P_, pinned(L_.N));
       for (int a = 0; a < 3; ++a)
         for (int b = 0; b < 3; ++b) H[a * size + b] += obj_factor * path_terminal_.hess(a, b);
     } else if (k < L_.N) {

@@ -199,7 +199,9 @@ class Ocp {
   // + Q2 2 (1 - cos theta_e)           heading: sigma t in the robot frame is (cos theta_e, sin theta_e), eq. (3.3)
   // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa v_s
   // + progress_weight (v_s - speed)^2
-  // and at x_N the first three with P = terminal_factor Q. s_0 is fixed (the
+  // and at x_N the first three with P = terminal_factor Q; on an open path,
+  // at the nodes k that reach its end L at the task speed (s_0 + k dt speed
+  // >= L: pinned(k)), Q0 (L - s_k)^2 too (P0 at x_N). s_0 is fixed (the
   // controller's progress state); v_s in [0, the speed limit in the direction
   // of travel]; an open path's s_k <= length() (it ends at the last point).
   const Path* path() const { return path_.path.get(); }
@@ -213,7 +215,8 @@ class Ocp {
   // z's progress block from s_0 (cold start): s_k advancing at the task speed
   // (an open path's held at its end), v_s at that speed.
   void init_progress(double* z) const;
-  double path_stage_cost(const double* x, const double* u, double s, double vs) const;
+  bool pinned(int k) const { return k >= pin_from_; }
+  double path_stage_cost(const double* x, const double* u, double s, double vs, int k) const;
   double path_terminal_cost(const double* x, double s) const;
 
   // Stage cost l(x_k, u_k) (eq. 3.11) and terminal cost, exposed for tests and telemetry.
@@ -242,6 +245,7 @@ class Ocp {
   std::vector<RefPoint> refs_;
   PathTask path_;
   double s0_ = 0.0, vs_max_ = 0.0;
+  int pin_from_ = 0;  // the first node pinned to an open path's end (N + 1: none)
   bool have_u_prev_ = false;
   std::array<double, 2> u_prev_{};
 

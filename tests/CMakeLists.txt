@@ -34,7 +34,7 @@ target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJEC
 catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "scenario: ")
 
 # Closed loop on lagging plants: dead time, acceleration limits, actuator lag, noise.
-add_executable(nmpc_lag_tests test_lag.cpp test_moving.cpp)
+add_executable(nmpc_lag_tests test_lag.cpp test_moving.cpp test_path_loop.cpp)
 target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)

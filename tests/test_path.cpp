@@ -204,7 +204,9 @@ Ocp make_path_ocp(const PathTask& task, bool actuated) {
   Ocp ocp(model, s, {{0.8, 0.3, 0.3}, {1.5, -0.2, 0.2, 0.1, 0.2, 0.0, 4}}, 0, &task);
   const double x0[5] = {0.9, 0.1, 0.4, 0.3, -0.1};
   ocp.set_initial_state(x0);
-  ocp.set_progress_start(task.path->closed() ? task.path->length() - 0.2 : 0.9);  // a closed path: across s = L
+  // A closed path: across s = L; an open one: near its end, the last nodes
+  // pinned to it (s_0 + k dt speed >= L from k = 4).
+  ocp.set_progress_start(task.path->length() - (task.path->closed() ? 0.1 : 0.3));
   return ocp;
 }
 
@@ -218,7 +220,7 @@ std::vector<double> path_point(const Ocp& ocp, unsigned seed) {
     z[L.x(k)] = 0.9 + 0.2 * k + 0.1 * d(rng);
     z[L.x(k) + 1] = 0.1 + 0.1 * d(rng);
     z[L.x(k) + 2] = 0.4 + 0.3 * d(rng);
-    z[L.ps(k)] = ocp.progress_start() + 0.13 * k + 0.02 * d(rng);
+    z[L.ps(k)] = ocp.progress_start() + 0.05 * k + 0.01 * d(rng);
     if (k < L.N) z[L.pv(k)] = 0.3 + 0.1 * d(rng);
   }
   // Mid-way between knots: the third derivative of the curve jumps at a knot,
@@ -241,6 +243,8 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences; Ipopt's
   Ocp ocp = make_path_ocp(task, actuated);
   const OcpLayout& L = ocp.layout();
   REQUIRE(L.progress);
+  CHECK(ocp.pinned(4) == !closed);
+  CHECK_FALSE(ocp.pinned(3));
   const std::vector<double> z = path_point(ocp, 3);
   // Gradient and Jacobian.
   std::vector<double> grad(L.n_vars());
