@@ -543,6 +543,9 @@ json Service::state() const {
     j["task_time_s"] = last_.task_time_s;
     j["error"] = {last_.error[0], last_.error[1], last_.error[2]};
     j["min_clearance_m"] = std::isfinite(last_.min_clearance_m) ? json(last_.min_clearance_m) : json(nullptr);
+    if (std::isfinite(last_.progress_s))  // path following
+      j["path"] = {{"progress_s", last_.progress_s}, {"progress_fraction", last_.progress_fraction},
+                   {"contouring_m", last_.contouring_m}, {"lag_m", last_.lag_m}};
   }
   json plan = json::array();
   const Plan p = worker_.plan();

@@ -25,7 +25,8 @@ class Telemetry {
  public:
   static constexpr const char* kHeader =
       "t,x,y,theta,v,omega,ref_x,ref_y,ref_theta,ref_v,ref_omega,err_x,err_y,err_theta,"
-      "cmd_v,cmd_omega,sent,status,solver_status,iterations,solve_ms,min_clearance_m,plan_slack\n";
+      "cmd_v,cmd_omega,sent,status,solver_status,iterations,solve_ms,min_clearance_m,plan_slack,"
+      "progress_s,progress_fraction,contouring_m,lag_m\n";  // the last four: path following (nan otherwise)
   static constexpr std::size_t kMaxQueued = 10000;
 
   // max_bytes 0: never rotate. Throws std::runtime_error if the file cannot be opened.

@@ -38,6 +38,9 @@ def fmt(vals):
 def ours(summary):
     if summary["kind"] == "point":
         return fmt([summary["err_x"], summary["err_y"], summary["err_theta"]])
+    if summary["kind"] == "path":
+        return "contouring RMS {:.2g} / max {:.2g} m, end {:.2g} m / {:.2g} rad".format(
+            summary["rms_contour"], summary["max_contour"], summary["end_err"], summary["end_err_theta"])
     return fmt([summary[k] for k in ("rms_x", "rms_y", "rms_theta", "rms_v", "rms_omega")])
 
 
@@ -88,11 +91,20 @@ def main():
     ax.grid(alpha=0.3)
 
     ax = fig.add_subplot(gs[0, 1:])
-    ax.plot(t, col("err_x"), label="x_e [m]")
-    ax.plot(t, col("err_y"), label="y_e [m]")
-    ax.plot(t, col("err_theta"), label="θ_e [rad]")
-    ax.set_title("(b) robot-frame error state (eq. 3.3)")
-    ax.legend(fontsize=8)
+    if task["type"] == "path":  # contouring and lag error, and the progress along the path
+        ax.plot(t, col("contouring_m"), label="contouring [m]")
+        ax.plot(t, col("lag_m"), label="lag [m]")
+        ax.set_title("(b) path errors and progress (s / length, right)")
+        ax.legend(fontsize=8, loc="upper left")
+        ax2 = ax.twinx()
+        ax2.plot(t, col("progress_fraction"), color="0.4", label="progress")
+        ax2.set_ylabel("progress")
+    else:
+        ax.plot(t, col("err_x"), label="x_e [m]")
+        ax.plot(t, col("err_y"), label="y_e [m]")
+        ax.plot(t, col("err_theta"), label="θ_e [rad]")
+        ax.set_title("(b) robot-frame error state (eq. 3.3)")
+        ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
 
     for cell, key, title in ((gs[1, 1], "v", "(c) linear velocity [m/s]"),
@@ -117,6 +129,7 @@ def main():
         f.write(HEADER + "\n" + result_row(scenario, summary) + "\n\n")
         f.write("Thesis ({}):\n\n| source | x / y / θ (v / ω) |\n|---|---|\n".format(
             "steady-state |final − goal|" if summary["kind"] == "point" else "second-lap RMS"))
+        # (the thesis has no path-following runs: pf-* scenarios list none)
         for src, val in THESIS.get(scenario, {}).items():
             f.write("| {} | {} |\n".format(src, fmt(val)))
     print("plot_run: {}/run.png, {}/result.md".format(run_dir, run_dir))

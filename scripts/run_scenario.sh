@@ -53,7 +53,7 @@ c = json.load(open(src))
 c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
 c["robot"]["clock"] = clock  # nmpcd and the fake robot read the same clock
 c["telemetry"] = {"csv": "telemetry.csv"}
-if c["task"]["type"] == "trajectory":  # the copy lives in runs/ID: keep the file where it is
+if c["task"]["type"] in ("trajectory", "path") and "file" in c["task"]:  # the copy lives in runs/ID: keep the file where it is
     c["task"]["file"] = os.path.abspath(os.path.join(os.path.dirname(src), c["task"]["file"]))
 if plant: c.setdefault("sim", {})["plant"] = plant
 p = c.get("sim", {}).get("plant", "perfect")

@@ -27,7 +27,31 @@ double scoring_duration_s(const config::Config& c) {
 }
 
 double tracking_from_s(const config::Config& c) {
+  if (c.task.type == config::TaskConfig::Type::Path && c.task.closed)  // the second lap, at the task speed
+    return Path(c.task.points, true).length() / c.task.speed_mps;
   return c.task.type == config::TaskConfig::Type::Circle ? 2.0 * kPi / std::fabs(c.task.w0_radps) : 0.0;
+}
+
+PathScore score_path(const std::vector<PathSample>& path, const config::TaskConfig& task, double from_s) {
+  const Path p(task.points, task.closed);
+  PathScore s{0, 0, 0, 0, 0};
+  double sum = 0.0;
+  const double t0 = path.empty() ? 0.0 : path.front().t;
+  for (const PathSample& q : path) {
+    if (q.t - t0 < from_s) continue;
+    const double d = p.distance(q.x, q.y);
+    sum += d * d;
+    s.max_contour_m = std::max(s.max_contour_m, d);
+    ++s.samples;
+  }
+  s.rms_contour_m = s.samples > 0 ? std::sqrt(sum / s.samples) : 0.0;
+  if (!task.closed && !path.empty()) {
+    const Path::Pose end = p.pose(p.length());
+    const double th = end.theta + (task.reverse ? kPi : 0.0);
+    s.end_err_m = std::hypot(path.back().x - end.x, path.back().y - end.y);
+    s.end_err_theta = std::fabs(wrap_angle(path.back().theta - th));
+  }
+  return s;
 }
 
 PointScore score_point(const PathSample& f, double gx, double gy, double gtheta) {
@@ -92,6 +116,9 @@ RunScore score_run(const config::Config& c, const std::vector<PathSample>& path,
   if (c.task.type == config::TaskConfig::Type::Point) {
     s.kind = "point";
     s.point = score_point(final_state, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
+  } else if (c.task.type == config::TaskConfig::Type::Path) {
+    s.kind = "path";
+    s.path = score_path(path, c.task, tracking_from_s(c));
   } else {
     s.kind = "tracking";
     s.tracking = score_tracking(path, *make_reference(c.task), tracking_from_s(c));
@@ -115,6 +142,9 @@ nlohmann::json to_json(const RunScore& s) {
     j.update({{"rms_x", s.tracking->rms_x}, {"rms_y", s.tracking->rms_y}, {"rms_theta", s.tracking->rms_theta},
               {"rms_v", s.tracking->rms_v}, {"rms_omega", s.tracking->rms_omega},
               {"samples", s.tracking->samples}});
+  if (s.path)
+    j.update({{"rms_contour", s.path->rms_contour_m}, {"max_contour", s.path->max_contour_m},
+              {"end_err", s.path->end_err_m}, {"end_err_theta", s.path->end_err_theta}, {"samples", s.path->samples}});
   const TimingScore& t = s.timing;
   j.update({{"fallbacks", t.fallbacks}, {"holding_ticks", t.holding_ticks}, {"median_ms", t.median_ms},
             {"p90_ms", t.p90_ms}, {"p99_ms", t.p99_ms}, {"max_ms", t.max_ms}, {"iters_median", t.iters_median},

@@ -33,6 +33,13 @@ struct TrackScore {
   double rms_x, rms_y, rms_theta, rms_v, rms_omega;  // robot-frame error, v - v_r, w - w_r
   int samples;
 };
+// Path following: the true path's distance to the task's path (contouring
+// error), and for an open path the final pose against its end.
+struct PathScore {
+  double rms_contour_m, max_contour_m;
+  double end_err_m, end_err_theta;  // open path (0 for a closed one)
+  int samples;
+};
 struct TimingScore {
   double median_ms = 0, p90_ms = 0, p99_ms = 0, max_ms = 0;
   int iters_median = 0, iters_max = 0;
@@ -54,14 +61,17 @@ PointScore score_point(const PathSample& final_state, double gx, double gy, doub
 TrackScore score_tracking(const std::vector<PathSample>& path, const Reference& ref, double from_s);
 // Compute times over the ticks after the first skip_first (the cold start) that solved.
 TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first = 1);
+// From task time from_s on (a closed path: its second lap).
+PathScore score_path(const std::vector<PathSample>& path, const config::TaskConfig& task, double from_s);
 
 // A whole run, scored as docs/scenarios.md says for its task.
 struct RunScore {
-  std::string kind;  // "point" or "tracking"
+  std::string kind;  // "point", "tracking" or "path"
   std::string plant;
   int ticks = 0;
   std::optional<PointScore> point;
   std::optional<TrackScore> tracking;
+  std::optional<PathScore> path;
   std::optional<double> min_clearance_m;  // none without obstacles
   bool commands_in_bounds = true;
   TimingScore timing;
