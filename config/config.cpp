@@ -298,29 +298,8 @@ void check_timing(const Config& c, const std::string& origin) {
          ": a STATUS every dt would otherwise be called stale");
 }
 
-}  // namespace
-
-TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
-  return read_task(Obj(j, "task", origin), base_dir);
-}
-
-std::vector<ObstacleConfig> parse_obstacles(const json& j, const std::string& origin) {
-  return read_obstacles(j, "obstacles", origin);
-}
-
-Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir) {
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
-    throw ConfigError(origin + ": not valid JSON: " + e.what());
-  }
-  Config c;
-  c.file = origin;
-  const Obj top(j, "", origin);
-  top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
-  // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
+// Horizon (first: the robot's defaults depend on dt), robot, control.
+void read_connection(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
     o.only({"dt_s", "steps", "substeps"});
@@ -350,6 +329,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
     o.string("token", c.control.token);
   }
+}
+
+// Limits, estimator, model.
+void read_drive(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("limits")) {
     const Obj o(top.at("limits"), "limits", origin);
     o.only({"v_mps", "omega_radps", "accel_v_mps2", "accel_omega_radps2"});
@@ -381,6 +364,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.number("tau_v_s", c.model.tau_v_s, 0.0, 100.0, true);
     o.number("tau_omega_s", c.model.tau_omega_s, 0.0, 100.0, true);
   }
+}
+
+// Weights, stabilizer, clearance.
+void read_cost(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("weights")) {
     const Obj o(top.at("weights"), "weights", origin);
     o.only({"Q", "R", "progress"});
@@ -403,8 +390,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.number("soft_weight", c.soft_obstacle_weight, 0.0, 1e12);
     o.number("margin_m", c.obstacle_margin_m, 0.0, 10.0);
   }
-  if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
-  if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
+}
+
+// Solver.
+void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
     o.only({"tol", "max_iter", "linear_solver", "budget_s", "first_budget_s", "accept_violation",
@@ -429,6 +418,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       }
     }
   }
+}
+
+// Telemetry, state_file, process, log, description.
+void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("telemetry")) {
     const Obj o(top.at("telemetry"), "telemetry", origin);
     o.only({"csv", "max_bytes"});
@@ -457,6 +450,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("description") && !top.at("description").is_string())
     top.fail("description", top.at("description"), "a string");
+}
+
+// Sim (the fake robot's world).
+void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("sim")) {
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
@@ -508,6 +505,39 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       f.number("noise_m", s.feed_noise_m, 0.0, 10.0);
     }
   }
+}
+
+}  // namespace
+
+TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
+  return read_task(Obj(j, "task", origin), base_dir);
+}
+
+std::vector<ObstacleConfig> parse_obstacles(const json& j, const std::string& origin) {
+  return read_obstacles(j, "obstacles", origin);
+}
+
+Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
+    throw ConfigError(origin + ": not valid JSON: " + e.what());
+  }
+  Config c;
+  c.file = origin;
+  const Obj top(j, "", origin);
+  top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
+            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
+  // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
+  read_connection(top, c, origin, base_dir);
+  read_drive(top, c, origin, base_dir);
+  read_cost(top, c, origin, base_dir);
+  if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
+  if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
+  read_solver(top, c, origin, base_dir);
+  read_output(top, c, origin, base_dir);
+  read_sim(top, c, origin, base_dir);
   check_timing(c, origin);
   return c;
 }
