@@ -1,0 +1,71 @@
+// A path task set over the control API of the real nmpcd, driven by a
+// scripted bridge over loopback TCP (lockstep): refused with the key when
+// invalid, followed when valid, its progress reported by the state request.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "protocol/robot_link.hpp"
+#include "sim/plant.hpp"
+#include "solver/path.hpp"
+#include "tests/integration/scripted.hpp"
+
+using namespace nmpc;
+using namespace nmpc::it;
+using namespace std::chrono_literals;
+
+TEST_CASE("Control API: set_task path is validated, followed to its end, and its progress reported") {
+  Scripted s;  // ps-mocap's config (lockstep)
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto request = [&](const std::string& r) {
+    api.send(r + "\n");
+    const auto l = api.line(5s);
+    REQUIRE(l);
+    return json::parse(*l);
+  };
+  CHECK(request(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [1, 0], [1, 0]]}})")["error"]
+            .get<std::string>()
+            .find("task.points[2] repeats points[1]") != std::string::npos);
+  CHECK(request(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0]]}})")["error"]
+            .get<std::string>()
+            .find("task.points") != std::string::npos);
+  // An L-shaped route from beside the robot, rounded at its corner, with a tolerance at its end.
+  const char* task =
+      R"({"type": "path", "points": [[0, 0], [0.5, 0], [1, 0], [1.35, 0.15], [1.5, 0.5], [1.5, 1], [1.5, 1.5]],)"
+      R"( "speed": 0.25, "tolerance": [0.005, 0.01]})";
+  REQUIRE(request(std::string(R"({"cmd": "set_task", "task": )") + task + "}")["ok"] == true);
+  const Path path({{0, 0}, {0.5, 0}, {1, 0}, {1.35, 0.15}, {1.5, 0.5}, {1.5, 1}, {1.5, 1.5}}, false);
+  sim::Plant plant({}, 0.3, -0.05, 0.0);  // beside the route, 0.3 m along it
+  const double dt = 0.25;
+  double worst = 0.0, first_progress = -1.0;
+  for (int k = 0; k < 160; ++k) {  // 40 s: the route is ~2.7 m at 0.25 m/s
+    const sim::PlantState m = plant.truth();
+    char line[160];
+    std::snprintf(line, sizeof line, "STATUS %.2f %.9f %.9f %.9f %.6f %.6f\n", k * dt, m.x, m.y, m.theta, m.v, m.omega);
+    s.link.send(line);
+    const auto reply = s.link.line(30s);
+    REQUIRE(reply);
+    const auto msg = protocol::parse_nmpcd_line(*reply);
+    REQUIRE(std::holds_alternative<protocol::Cmd>(msg));
+    const auto& c = std::get<protocol::Cmd>(msg);
+    plant.command(c.v, c.omega);
+    plant.advance(dt);
+    if (k == 0) {
+      const json st = request(R"({"cmd": "state"})");
+      REQUIRE(st.contains("path"));
+      first_progress = st["path"]["progress_s"].get<double>();
+    }
+    if (k > 12) worst = std::max(worst, path.distance(plant.truth().x, plant.truth().y));
+  }
+  const sim::PlantState f = plant.truth();
+  const Path::Pose end = path.pose(path.length());
+  const json st = request(R"({"cmd": "state"})");
+  INFO("first progress " << first_progress << ", worst contouring " << worst << ", final " << f.x << ", " << f.y);
+  CHECK(std::fabs(first_progress - 0.3) < 0.03);  // joined at the nearest point, not the first
+  CHECK(worst < 0.03);
+  CHECK(std::hypot(f.x - end.x, f.y - end.y) <= 0.005);
+  CHECK(st["task"]["type"] == "path");
+  CHECK(st["path"]["progress_fraction"].get<double>() > 0.99);
+  CHECK(st["status"] == "holding");
+}
