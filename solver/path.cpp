@@ -165,21 +165,28 @@ double Path::nearest_in(double x, double y, double s_lo, double s_hi) const {
 }
 
 double Path::nearest(double x, double y, double theta, double tie_m) const {
-  std::vector<double> d(segments_ + 1);
-  for (int i = 0; i <= segments_; ++i) {
+  // Two passes over the knots, nothing stored (no allocation: the controller
+  // calls this on a task's first tick).
+  auto dist = [&](int i) {
     const Pose q = pose(i * h_);
-    d[i] = std::hypot(q.x - x, q.y - y);
-  }
-  const double dmin = *std::min_element(d.begin(), d.end());
+    return std::hypot(q.x - x, q.y - y);
+  };
+  double dmin = std::numeric_limits<double>::infinity();
+  for (int i = 0; i <= segments_; ++i) dmin = std::min(dmin, dist(i));
   double best = 0.0, best_align = -2.0;
+  double prev = std::numeric_limits<double>::infinity(), cur = dist(0);
   for (int i = 0; i <= segments_; ++i) {
-    const bool local_min = (i == 0 || d[i] <= d[i - 1]) && (i == segments_ || d[i] <= d[i + 1]);
-    if (!local_min || d[i] > dmin + tie_m) continue;
-    const double align = std::cos(pose(i * h_).theta - theta);
-    if (align > best_align) {
-      best_align = align;
-      best = i * h_;
+    const double next = i < segments_ ? dist(i + 1) : std::numeric_limits<double>::infinity();
+    const bool local_min = cur <= prev && cur <= next;
+    if (local_min && cur <= dmin + tie_m) {
+      const double align = std::cos(pose(i * h_).theta - theta);
+      if (align > best_align) {
+        best_align = align;
+        best = i * h_;
+      }
     }
+    prev = cur;
+    cur = next;
   }
   const double lo = closed_ ? best - h_ : std::max(0.0, best - h_);
   const double hi = closed_ ? best + h_ : std::min(length_, best + h_);

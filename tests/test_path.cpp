@@ -234,7 +234,7 @@ std::vector<double> path_point(const Ocp& ocp, unsigned seed) {
 
 }  // namespace
 
-TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences; Ipopt's derivative checker") {
+TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipopt's derivative checker") {
   const bool closed = GENERATE(false, true);
   const bool actuated = GENERATE(false, true);
   const bool reverse = GENERATE(false, true);
