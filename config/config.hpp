@@ -121,7 +121,7 @@ struct Config {
   EstimatorConfig estimator;
   std::array<double, 3> Q{1, 1, 1};
   std::array<double, 2> R{1, 1};
-  double progress_weight = 10.0;  // weights.progress: path following's (v_s - speed)^2
+  double progress_weight = 100.0;  // weights.progress: path following's (v_s - speed)^2
   std::string stabilizer = "terminal_cost";  // terminal_cost | none
   double terminal_factor = 1e4;
   bool continuous_clearance = true;

@@ -324,6 +324,7 @@ void MpcController::start_progress(bool warm, int shift, const double* x0) {
   progress_ = ocp_->progress_start();
   if (warm) z[L.ps(0)] = progress_;
   else ocp_->init_progress(z.data());
+  ocp_->set_curvatures(z.data());
 }
 
 void MpcController::keep_iterate(double t_s) {

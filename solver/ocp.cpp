@@ -50,10 +50,10 @@ Jet<n> inverse(const Jet<n>& a) {
 
 // The path-following errors of a pose against the path at s (see ocp.hpp):
 // lag, contouring, and the heading target sigma t in the robot frame (hc, hs)
-// = (cos theta_e, sin theta_e); kappa the path's curvature at s.
+// = (cos theta_e, sin theta_e).
 template <class T>
 struct PathErrors {
-  T lag, con, hc, hs, kappa;
+  T lag, con, hc, hs;
 };
 template <class T>
 PathErrors<T> path_errors(const Path& path, double sigma, const T& px, const T& py, const T& th, const T& s) {
@@ -65,17 +65,19 @@ PathErrors<T> path_errors(const Path& path, double sigma, const T& px, const T& 
   const T ex = px - p[0], ey = py - p[1];
   const T c = cos(th), sn = sin(th);
   const T hx = sigma * tx, hy = sigma * ty;
-  return {tx * ex + ty * ey, tx * ey - ty * ex, c * hx + sn * hy, c * hy - sn * hx,
-          (d1[0] * d2[1] - d1[1] * d2[0]) * (inv_n * inv_n * inv_n)};
+  return {tx * ex + ty * ey, tx * ey - ty * ex, c * hx + sn * hy, c * hy - sn * hx};
 }
 
+// kappa: the path's curvature at the node, a constant of the solve (see
+// Ocp::set_curvatures()): as a function of s it would bring the curve's third
+// derivative, which jumps at every knot, into the gradient.
 template <class T>
 T path_stage_t(const T& px, const T& py, const T& th, const T& v, const T& w, const T& s, const T& vs,
-               const PathTask& task, const OcpSettings& st, bool pin_end) {
+               const PathTask& task, const OcpSettings& st, bool pin_end, double kappa) {
   const double sigma = task.reverse ? -1.0 : 1.0;
   const PathErrors<T> e = path_errors(*task.path, sigma, px, py, th, s);
   const T ue1 = sigma * vs * e.hc - v;
-  const T ue2 = e.kappa * vs - w;
+  const T ue2 = kappa * vs - w;
   const T ds = vs - task.speed;
   T l = st.Q[0] * (e.lag * e.lag) + st.Q[1] * (e.con * e.con) + (2.0 * st.Q[2]) * (1.0 - e.hc) +
         st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + st.progress_weight * (ds * ds);
@@ -105,10 +107,10 @@ T path_terminal_t(const T& px, const T& py, const T& th, const T& s, const PathT
 }
 
 Jet7 path_stage_jet(const double* x, const double* u, double s, double vs, const PathTask& task,
-                    const OcpSettings& st, bool pin_end) {
+                    const OcpSettings& st, bool pin_end, double kappa) {
   return path_stage_t(Jet7::variable(x[kPoseX], 0), Jet7::variable(x[kPoseY], 1), Jet7::variable(x[kPoseTheta], 2),
                       Jet7::variable(u[0], 3), Jet7::variable(u[1], 4), Jet7::variable(s, 5),
-                      Jet7::variable(vs, 6), task, st, pin_end);
+                      Jet7::variable(vs, 6), task, st, pin_end, kappa);
 }
 
 Jet4 path_terminal_jet(const double* x, double s, const PathTask& task, const std::array<double, 3>& P,
@@ -200,7 +202,10 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   for (int j = 0; j < L_.n_obstacles; ++j)
     if (!active_[j]) park(j);
   refs_.assign(L_.N + 1, RefPoint{});
-  if (L_.progress) path_jet_.resize(L_.N);
+  if (L_.progress) {
+    path_jet_.resize(L_.N);
+    kappa_.assign(L_.N, 0.0);
+  }
   dyn_next_.assign(L_.N * L_.nx, 0.0);
   dyn_jac_.assign(L_.N * L_.nx * L_.nz(), 0.0);
   dyn_hess_.assign(L_.N * L_.nx * L_.nz() * L_.nz(), 0.0);
@@ -231,6 +236,10 @@ void Ocp::set_progress_start(double s0) {
     for (int k = L_.N; k >= 0 && s0_ + k * s_.dt_s * path_.speed >= path_.path->length(); --k) pin_from_ = k;
 }
 
+void Ocp::set_curvatures(const double* z) {
+  for (int k = 0; k < L_.N && L_.progress; ++k) kappa_[k] = path_.path->pose(z[L_.ps(k)]).kappa;
+}
+
 void Ocp::init_progress(double* z) const {
   if (!L_.progress) return;
   double s = s0_;
@@ -244,7 +253,7 @@ void Ocp::init_progress(double* z) const {
 }
 
 double Ocp::path_stage_cost(const double* x, const double* u, double s, double vs, int k) const {
-  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_, pinned(k));
+  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_, pinned(k), kappa_[k]);
 }
 
 double Ocp::path_terminal_cost(const double* x, double s) const {
@@ -423,7 +432,7 @@ void Ocp::gradient(const double* z, double* grad) const {
   std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
   if (L_.progress) {
     for (int k = 0; k < L_.N; ++k) {
-      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k));
+      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), kappa_[k]);
       for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
       for (int i = 0; i < 2; ++i) grad[L_.u(k) + i] += l.g[3 + i];
       grad[L_.ps(k)] += l.g[5];
@@ -598,7 +607,7 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
     const int map[5] = {0, 1, 2, nx, nx + 1};
     if (k < L_.N && L_.progress) {
       const Jet7& l = path_jet_[k] =
-          path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k));
+          path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), kappa_[k]);
       for (int a = 0; a < 5; ++a)
         for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
     } else if (k == L_.N && L_.progress) {

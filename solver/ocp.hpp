@@ -63,7 +63,7 @@ struct OcpSettings {
   // (the plant's path between ticks may differ from the predicted one).
   double obstacle_margin_m = 0.0;
   // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
-  double progress_weight = 10.0;
+  double progress_weight = 100.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
 };
 
@@ -197,7 +197,7 @@ class Ocp {
   //   Q0 (t . e)^2                     lag error
   // + Q1 (t x e)^2                     contouring error
   // + Q2 2 (1 - cos theta_e)           heading: sigma t in the robot frame is (cos theta_e, sin theta_e), eq. (3.3)
-  // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa v_s
+  // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa_k v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa_k v_s
   // + progress_weight (v_s - speed)^2
   // and at x_N the first three with P = terminal_factor Q; on an open path,
   // at the nodes k that reach its end L at the task speed (s_0 + k dt speed
@@ -215,6 +215,12 @@ class Ocp {
   // z's progress block from s_0 (cold start): s_k advancing at the task speed
   // (an open path's held at its end), v_s at that speed.
   void init_progress(double* z) const;
+  // kappa_k, the curvature in the cost's omega_r, per node: the path's at z's
+  // s_k (the warm start's), a constant of the solve. (As a function of s it
+  // would bring the spline's third derivative, which jumps at every knot, into
+  // the gradient: Ipopt then ran into max_iter along the bends.)
+  void set_curvatures(const double* z);
+  double curvature(int k) const { return kappa_[k]; }
   bool pinned(int k) const { return k >= pin_from_; }
   double path_stage_cost(const double* x, const double* u, double s, double vs, int k) const;
   double path_terminal_cost(const double* x, double s) const;
@@ -255,6 +261,7 @@ class Ocp {
   // Workspaces sized from the model: one state, one (nx+nu)^2 block.
   mutable std::vector<double> work_next_;
   std::vector<double> work_hess_;
+  std::vector<double> kappa_;     // set_curvatures()
   std::vector<Jet<7>> path_jet_;  // hessian_values()'s path stage jets, one per interval
   Jet<4> path_terminal_;
 };

@@ -246,6 +246,8 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipo
   CHECK(ocp.pinned(4) == !closed);
   CHECK_FALSE(ocp.pinned(3));
   const std::vector<double> z = path_point(ocp, 3);
+  ocp.set_curvatures(z.data());
+  if (closed) CHECK(std::fabs(ocp.curvature(2)) + std::fabs(ocp.curvature(4)) > 0.1);  // in a bend (the open end is straight)
   // Gradient and Jacobian.
   std::vector<double> grad(L.n_vars());
   ocp.gradient(z.data(), grad.data());

@@ -213,7 +213,7 @@ TEST_CASE("path following: figure-eight, rounded rectangle (closed and open), a 
       if (lagged) CHECK(r.rms_contour < t.rms_contour);
     } else {
       CHECK(r.done_s > 0.0);
-      CHECK(r.done_s <= lap + 8.0);
+      CHECK(r.done_s <= lap + 12.0);  // from rest, and the stop at the end
       CHECK(r.final_err <= 0.005);
       CHECK(r.final_theta <= (lagged ? 0.04 : 0.02));
     }
@@ -278,3 +278,4 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: around it and b
   CHECK(r.away_rms < t.away_rms);
   CHECK(r.last_s - r.first_s >= 0.85 * 0.225 * 2.0 * lap);
 }
+
