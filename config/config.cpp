@@ -1,5 +1,7 @@
 #include "config/config.hpp"
 
+#include "solver/path.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <arpa/inet.h>
@@ -124,11 +126,85 @@ void read_endpoint(const Obj& o, Endpoint& e) {
   o.integer("port", e.port, 1, 65535);
 }
 
+// A path's points from a CSV file: header x,y, then one point per line.
+std::vector<std::array<double, 2>> read_path_csv(const std::string& path, const std::string& key) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(key + ": " + path + ": cannot open path file");
+  std::vector<std::array<double, 2>> out;
+  std::string line;
+  int lineno = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    const std::string where = key + ": " + path + ":" + std::to_string(lineno) + ": ";
+    if (!header) {
+      if (line != "x,y") throw ConfigError(where + "header must be 'x,y', got '" + line + "'");
+      header = true;
+      continue;
+    }
+    std::array<double, 2> p{};
+    std::istringstream ss(line);
+    std::string cell;
+    int n = 0;
+    while (std::getline(ss, cell, ',')) {
+      if (n == 2) throw ConfigError(where + "expected 2 columns (x,y)");
+      char* end = nullptr;
+      p[n] = std::strtod(cell.c_str(), &end);
+      if (cell.empty() || *end != '\0' || !std::isfinite(p[n]) || std::fabs(p[n]) > kBig)
+        throw ConfigError(where + "bad number '" + cell + "' in column " + std::to_string(n + 1));
+      ++n;
+    }
+    if (n != 2) throw ConfigError(where + "expected 2 columns (x,y)");
+    out.push_back(p);
+  }
+  return out;
+}
+
+void read_path_task(const Obj& o, const std::string& base_dir, TaskConfig& t) {
+  o.only({"type", "points", "file", "speed", "closed", "reverse", "tolerance"});
+  t.type = TaskConfig::Type::Path;
+  if (o.has("points") == o.has("file"))
+    throw ConfigError(o.origin() + ": " + o.key("points") + ": give exactly one of points and file");
+  if (o.has("points")) {
+    const json& a = o.at("points");
+    const char* what = "an array of at least 2 points [x, y] (finite numbers)";
+    if (!a.is_array()) o.fail(o.key("points"), a, what);
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string k = o.key("points") + "[" + std::to_string(i) + "]";
+      if (!a[i].is_array() || a[i].size() != 2 || !a[i][0].is_number() || !a[i][1].is_number())
+        o.fail(k, a[i], "a point [x, y] of two numbers");
+      const std::array<double, 2> p{a[i][0].get<double>(), a[i][1].get<double>()};
+      if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || std::fabs(p[0]) > kBig || std::fabs(p[1]) > kBig)
+        o.fail(k, a[i], "a point [x, y] of finite numbers within 1e6 m");
+      t.points.push_back(p);
+    }
+  } else {
+    o.string("file", t.file);
+    t.file = resolve(base_dir, t.file);
+    t.points = read_path_csv(t.file, o.origin() + ": " + o.key("file"));
+  }
+  o.number("speed", t.speed_mps, 0.0, 10.0, true);
+  o.boolean("closed", t.closed);
+  o.boolean("reverse", t.reverse);
+  o.numbers("tolerance", t.tolerance, 0.0, 10.0);
+  if ((t.tolerance[0] > 0.0) != (t.tolerance[1] > 0.0))
+    o.fail(o.key("tolerance"), o.at("tolerance"), "[m, rad] both > 0, or [0, 0] (never reached: keep regulating)");
+  const std::string why = why_path_invalid(t.points, t.closed);
+  if (!why.empty()) {
+    // Name the point with the key it was given by ("task.points[3]"), or the file.
+    const std::string where = o.has("file") ? o.key("file") + " (" + t.file + ")" : o.key("points");
+    const bool names_point = why.rfind("points[", 0) == 0;
+    throw ConfigError(o.origin() + ": " + (names_point && !o.has("file") ? o.key(why) : where + ": " + why));
+  }
+}
+
 TaskConfig read_task(const Obj& o, const std::string& base_dir) {
   TaskConfig t;
   o.required("type");
   std::string type;
-  o.string("type", type, {"point", "circle", "trajectory"});
+  o.string("type", type, {"point", "circle", "trajectory", "path"});
   if (type == "point") {
     o.only({"type", "goal", "tolerance"});
     o.required("goal");
@@ -144,6 +220,8 @@ TaskConfig read_task(const Obj& o, const std::string& base_dir) {
     o.numbers("center", t.center, -kBig, kBig);
     o.number("radius", t.radius_m, 0.0, 1e4, true);
     o.number("w0", t.w0_radps, -10.0, 10.0);
+  } else if (type == "path") {
+    read_path_task(o, base_dir, t);
   } else {
     o.only({"type", "file"});
     o.required("file");
@@ -220,29 +298,8 @@ void check_timing(const Config& c, const std::string& origin) {
          ": a STATUS every dt would otherwise be called stale");
 }
 
-}  // namespace
-
-TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
-  return read_task(Obj(j, "task", origin), base_dir);
-}
-
-std::vector<ObstacleConfig> parse_obstacles(const json& j, const std::string& origin) {
-  return read_obstacles(j, "obstacles", origin);
-}
-
-Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir) {
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
-    throw ConfigError(origin + ": not valid JSON: " + e.what());
-  }
-  Config c;
-  c.file = origin;
-  const Obj top(j, "", origin);
-  top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
-  // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
+// Horizon (first: the robot's defaults depend on dt), robot, control.
+void read_connection(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("horizon")) {
     const Obj o(top.at("horizon"), "horizon", origin);
     o.only({"dt_s", "steps", "substeps"});
@@ -272,6 +329,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
     o.string("token", c.control.token);
   }
+}
+
+// Limits, estimator, model.
+void read_drive(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("limits")) {
     const Obj o(top.at("limits"), "limits", origin);
     o.only({"v_mps", "omega_radps", "accel_v_mps2", "accel_omega_radps2"});
@@ -303,10 +364,15 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.number("tau_v_s", c.model.tau_v_s, 0.0, 100.0, true);
     o.number("tau_omega_s", c.model.tau_omega_s, 0.0, 100.0, true);
   }
+}
+
+// Weights, stabilizer, clearance.
+void read_cost(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("weights")) {
     const Obj o(top.at("weights"), "weights", origin);
-    o.only({"Q", "R"});
+    o.only({"Q", "R", "progress"});
     o.numbers("Q", c.Q, 0.0, 1e8);
+    o.number("progress", c.progress_weight, 0.0, 1e8);
     o.numbers("R", c.R, 0.0, 1e8);
     if (o.has("R") && !(c.R[0] > 0.0 && c.R[1] > 0.0))
       o.fail(o.key("R"), o.at("R"), "two numbers > 0 (R must be positive definite)");
@@ -324,8 +390,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
     o.number("soft_weight", c.soft_obstacle_weight, 0.0, 1e12);
     o.number("margin_m", c.obstacle_margin_m, 0.0, 10.0);
   }
-  if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
-  if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
+}
+
+// Solver.
+void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
     o.only({"tol", "max_iter", "linear_solver", "budget_s", "first_budget_s", "accept_violation",
@@ -350,6 +418,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       }
     }
   }
+}
+
+// Telemetry, state_file, process, log, description.
+void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("telemetry")) {
     const Obj o(top.at("telemetry"), "telemetry", origin);
     o.only({"csv", "max_bytes"});
@@ -378,6 +450,10 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   }
   if (top.has("description") && !top.at("description").is_string())
     top.fail("description", top.at("description"), "a string");
+}
+
+// Sim (the fake robot's world).
+void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("sim")) {
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
@@ -429,6 +505,39 @@ Config load_text(const std::string& text, const std::string& origin, const std::
       f.number("noise_m", s.feed_noise_m, 0.0, 10.0);
     }
   }
+}
+
+}  // namespace
+
+TaskConfig parse_task(const json& j, const std::string& origin, const std::string& base_dir) {
+  return read_task(Obj(j, "task", origin), base_dir);
+}
+
+std::vector<ObstacleConfig> parse_obstacles(const json& j, const std::string& origin) {
+  return read_obstacles(j, "obstacles", origin);
+}
+
+Config load_text(const std::string& text, const std::string& origin, const std::string& base_dir) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
+    throw ConfigError(origin + ": not valid JSON: " + e.what());
+  }
+  Config c;
+  c.file = origin;
+  const Obj top(j, "", origin);
+  top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
+            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
+  // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
+  read_connection(top, c, origin, base_dir);
+  read_drive(top, c, origin, base_dir);
+  read_cost(top, c, origin, base_dir);
+  if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
+  if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
+  read_solver(top, c, origin, base_dir);
+  read_output(top, c, origin, base_dir);
+  read_sim(top, c, origin, base_dir);
   check_timing(c, origin);
   return c;
 }

@@ -30,6 +30,11 @@ json task_to_json(const config::TaskConfig& t) {
       return {{"type", "point"}, {"goal", t.goal}};
     case T::Circle: return {{"type", "circle"}, {"center", t.center}, {"radius", t.radius_m}, {"w0", t.w0_radps}};
     case T::Trajectory: return {{"type", "trajectory"}, {"file", t.file}};
+    case T::Path: {
+      json j = {{"type", "path"}, {"points", t.points}, {"speed", t.speed_mps}, {"closed", t.closed}, {"reverse", t.reverse}};
+      if (t.tolerance[0] > 0.0) j["tolerance"] = t.tolerance;
+      return j;
+    }
   }
   return nullptr;
 }
@@ -540,6 +545,9 @@ json Service::state() const {
     j["task_time_s"] = last_tick_.task_time_s;
     j["error"] = {last_tick_.error[0], last_tick_.error[1], last_tick_.error[2]};
     j["min_clearance_m"] = std::isfinite(last_tick_.min_clearance_m) ? json(last_tick_.min_clearance_m) : json(nullptr);
+    if (std::isfinite(last_tick_.progress_s))  // path following
+      j["path"] = {{"progress_s", last_tick_.progress_s}, {"progress_fraction", last_tick_.progress_fraction},
+                   {"contouring_m", last_tick_.contouring_m}, {"lag_m", last_tick_.lag_m}};
   }
   json plan = json::array();
   const Plan p = worker_.plan();
