@@ -50,6 +50,7 @@ add_library(nmpc_solver
   solver/fallback.cpp
   solver/command_check.cpp
   solver/estimator.cpp
+  solver/initial_guess.cpp
   solver/mpc.cpp)
 target_include_directories(nmpc_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(nmpc_solver PRIVATE ${AMD_INCLUDE_DIR})

@@ -2,8 +2,10 @@
 // simulated plant, one JSON line per case.
 //
 //   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
-//              [--lockstep] [--ipopt NAME=VALUE]... [--terminal-factor F] [--trace] [--profile]
+//              [--lockstep] [--max-iter K] [--ipopt NAME=VALUE]... [--terminal-factor F] [--trace] [--profile]
 //
+// --max-iter sets every case's solver.max_iter: with --lockstep, an iteration
+// budget per tick in place of the wall-clock one (the standstill cases);
 // --ipopt adds an Ipopt option to every case's solver.ipopt (a value that parses
 // as an integer is an int, as a number a double, else a string); --terminal-factor
 // sets stabilizer.factor; --trace prints one line per tick (iterations, status);
@@ -33,7 +35,8 @@
 // (static-*), then the cost of the lag model: ps-obst on the lagged plant (2 mm
 // noise) with dead time and acceleration limits, kinematic vs actuated model
 // (and their ratio), then the control-API test's goal set mid-run (midrun-goal,
-// perfect plant, and midrun-goal-noise).
+// perfect plant, and midrun-goal-noise), then the standstill starts
+// (standstill-N*-obs*: a goal 9.5 m ahead, obstacles off the route).
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <algorithm>
@@ -84,6 +87,7 @@ std::vector<std::pair<std::string, config::OptionValue>> g_ipopt;  // --ipopt, a
 double g_terminal_factor = -1;                                       // --terminal-factor (< 0: the case's)
 bool g_trace = false;
 bool g_profile = false;  // --profile: a line per case splitting the tick into callbacks, linear solver, Ipopt
+int g_max_iter = 0;      // --max-iter: solver.max_iter of every case (0: the case's); with --lockstep, a per-tick iteration budget
 
 config::OptionValue parse_option_value(const std::string& v) {
   char* end = nullptr;
@@ -187,10 +191,16 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
   std::fflush(stdout);
 }
 
-sim::RunLog run_one(config::Config c, double duration_s) {
+// The command-line overrides every case takes (--lockstep, --ipopt, --terminal-factor, --max-iter).
+void apply_overrides(config::Config& c) {
   c.robot.clock = g_lockstep ? "lockstep" : "realtime";  // the scenario files are lockstep: measure with the budgets
   c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
   if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
+  if (g_max_iter > 0) c.max_iter = g_max_iter;
+}
+
+sim::RunLog run_one(config::Config c, double duration_s) {
+  apply_overrides(c);
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
@@ -224,9 +234,7 @@ sim::RunLog run_moving(const std::string& name, config::Config c, const std::vec
   for (const std::string& ls : g_solvers) {
     c.linear_solver = ls;
     config::Config run = c;
-    run.robot.clock = g_lockstep ? "lockstep" : "realtime";
-    run.ipopt.insert(run.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
-    if (g_terminal_factor >= 0) run.terminal_factor = g_terminal_factor;
+    apply_overrides(run);
     run.obstacles.clear();
     g_kkt0 = KktCounts::now();
     auto mpc = make_controller(run);
@@ -243,11 +251,225 @@ sim::RunLog run_moving(const std::string& name, config::Config c, const std::vec
   return log;
 }
 
-}  // namespace
+// Sweep obstacles: ps-obst's three, then further ones away from the route
+// (drawn from the case's seed), so the problem stays the same task with more
+// (mostly inactive) constraints.
+void add_sweep_obstacles(config::Config& c, int n_obs, std::mt19937& rng) {
+  c.obstacles.resize(std::min(n_obs, 3));
+  std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
+  while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
+}
 
-int main(int argc, char** argv) {
-  std::string dir = std::string(NMPC_SOURCE_DIR) + "/config/scenarios";
-  bool quick = false;
+void with_sweep_noise(config::Config& c) {
+  c.sim.noise_xy_m = 0.002;
+  c.sim.noise_theta_rad = 0.002;
+}
+
+void run_scenarios(const std::string& dir, bool quick) {
+  for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
+    if (!selected(id)) continue;
+    const config::Config c = config::load_file(dir + "/" + id + ".json");
+    const double d = sim::scoring_duration_s(c);
+    run(id, c, quick ? std::min(d, 20.0) : d);
+  }
+}
+
+void run_sweep(const config::Config& base, bool quick) {
+  for (int N : {10, 20, 40, 80, 160}) {
+    for (int n_obs : {0, 3, 10, 30}) {
+      const std::string name = "sweep-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
+      if (!selected(name)) continue;
+      config::Config c = base;
+      c.steps = N;
+      with_sweep_noise(c);
+      std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
+      add_sweep_obstacles(c, n_obs, rng);
+      run(name, c, quick ? 10.0 : 60.0);
+    }
+  }
+}
+
+// A laser scan's worth of obstacles, few of them reachable: sweep-N20-obs10's
+// ten plus 190 scattered 10-30 m from the route's middle (pruned: never
+// within max|v| (N + 1) dt of the robot). Pruning makes it cost what the ten do.
+void run_field(const config::Config& base, bool quick) {
+  if (!selected("field200-N20")) return;
+  config::Config c = base;
+  with_sweep_noise(c);
+  std::mt19937 rng(20 * 100 + 10);  // the sweep's N = 20, 10-obstacle draw, continued
+  add_sweep_obstacles(c, 10, rng);
+  const sim::TimingScore ten = sim::score_timing(run("field10-N20", c, quick ? 10.0 : 60.0));
+  std::uniform_real_distribution<double> ua(0.0, 2 * kPi), ur(10.0, 30.0);
+  while (c.obstacles.size() < 200) {
+    const double a = ua(rng), r = ur(rng);
+    c.obstacles.push_back({2.5 + r * std::cos(a), -0.5 + r * std::sin(a), 0.3});
+  }
+  const sim::TimingScore many = sim::score_timing(run("field200-N20", c, quick ? 10.0 : 60.0));
+  std::printf("{\"case\": \"field200-over-field10\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f}\n",
+              g_solvers.back().c_str(), ten.median_ms > 0 ? many.median_ms / ten.median_ms : 0.0);
+}
+
+// Moving obstacles, N = 20: ps-obst's three (and seven more away from the
+// route, as sweep-N20-obs10) each given a velocity (0.05 to 0.15 m/s, any
+// direction), fed every tick with and without ids (shuffled order), against
+// the same obstacles static and known from the start. Ratio lines: moving
+// (with ids) over static, median and p99, per linear solver run last.
+void run_moving_cases(const config::Config& base, bool quick) {
+  for (int n_obs : {3, 10}) {
+    const std::string tag = "N20-obs" + std::to_string(n_obs);
+    if (!selected("moving-" + tag) && !selected("static-" + tag) && !selected("moving-noids-" + tag)) continue;
+    config::Config c = base;
+    with_sweep_noise(c);
+    std::mt19937 rng(static_cast<unsigned>(20 * 100 + n_obs));  // the sweep's draw
+    add_sweep_obstacles(c, n_obs, rng);
+    std::mt19937 vr(7 + n_obs);
+    std::uniform_real_distribution<double> us(0.05, 0.15), ua(-kPi, kPi);
+    std::vector<sim::TrueObstacle> moving;
+    for (std::size_t i = 0; i < c.obstacles.size(); ++i) {
+      const double sp = us(vr), a = ua(vr);
+      const auto& o = c.obstacles[i];
+      moving.push_back({o.x, o.y, o.r, sp * std::cos(a), sp * std::sin(a), 0.0, static_cast<long>(i)});
+    }
+    const double d = quick ? 10.0 : 60.0;
+    const sim::TimingScore st = sim::score_timing(run("static-" + tag, c, d));
+    const sim::TimingScore mv = sim::score_timing(run_moving("moving-" + tag, c, moving, true, d));
+    const sim::TimingScore no = sim::score_timing(run_moving("moving-noids-" + tag, c, moving, false, d));
+    std::printf("{\"case\": \"moving-over-static-%s\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f, "
+                "\"p99_ratio\": %.2f, \"noids_median_ratio\": %.2f}\n",
+                tag.c_str(), g_solvers.back().c_str(), st.median_ms > 0 ? mv.median_ms / st.median_ms : 0.0,
+                st.p99_ms > 0 ? mv.p99_ms / st.p99_ms : 0.0, st.median_ms > 0 ? no.median_ms / st.median_ms : 0.0);
+  }
+}
+
+// Two controllers ticking at once in two threads (ps-obst, N = 20, 3
+// obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
+// takes none. Each controller's ticks are reported.
+void run_threads(const config::Config& base, bool quick) {
+  if (!selected("threads2-N20-obs3")) return;
+  config::Config c = base;
+  with_sweep_noise(c);
+  for (const std::string& ls : g_solvers) {
+    c.linear_solver = ls;
+    sim::RunLog logs[2];
+    std::thread t0([&] { logs[0] = run_one(c, quick ? 10.0 : 60.0); });
+    std::thread t1([&] { logs[1] = run_one(c, quick ? 10.0 : 60.0); });
+    t0.join();
+    t1.join();
+    report("threads2-N20-obs3-a", c, logs[0]);
+    report("threads2-N20-obs3-b", c, logs[1]);
+  }
+}
+
+// The control-API test's new goal mid-run (tests/integration/test_e2e.cpp,
+// "a goal set mid-run is reached"): ps-mocap from (1.1508, 1.5571, 0.0195)
+// for 60 ticks, then the goal (2, 0, 1) for 480, perfect plant; and the
+// same with the sweep's pose noise. err_mm is the final distance to (2, 0).
+void run_midrun(const std::string& dir) {
+  for (const double noise : {0.0, 0.002}) {
+    const std::string name = noise > 0 ? "midrun-goal-noise" : "midrun-goal";
+    if (!selected(name)) continue;
+    config::Config c = config::load_file(dir + "/ps-mocap.json");
+    c.sim.noise_xy_m = noise;
+    c.sim.noise_theta_rad = noise;
+    c.sim.start = {1.1508, 1.5571, 0.0195};
+    for (const std::string& ls : g_solvers) {
+      config::Config run = c;
+      run.linear_solver = ls;
+      apply_overrides(run);
+      auto mpc = make_controller(run);
+      sim::Plant plant(sim::plant_settings(run.sim), run.sim.start[0], run.sim.start[1], run.sim.start[2]);
+      sim::RunLog first = sim::run_closed_loop(*mpc, plant, 60 * run.dt_s);
+      config::TaskConfig goal = run.task;
+      goal.goal = {2.0, 0.0, 1.0};
+      mpc->set_reference(make_reference(goal));
+      sim::RunLog log = sim::run_closed_loop(*mpc, plant, 480 * run.dt_s);
+      run.task = goal;
+      report(name, run, log);
+    }
+  }
+}
+
+// The cost of the lag model: ps-obst on the lagged plant (2 mm noise) with
+// dead time and acceleration limits, kinematic vs actuated model.
+void run_lag_model(const config::Config& base, bool quick) {
+  double median[2] = {0, 0};
+  for (const char* model : {"kinematic", "actuated"}) {
+    const std::string name = std::string("lag-model-") + model;
+    if (!selected(name)) continue;
+    config::Config c = base;
+    c.sim.plant = "lagged";
+    with_sweep_noise(c);
+    const sim::PlantSettings p = sim::plant_settings(c.sim);
+    c.robot.dead_time_s = p.dead_time_s;
+    c.accel_v_mps2 = p.accel_v_mps2;
+    c.accel_omega_radps2 = p.accel_omega_radps2;
+    c.model.type = model;
+    c.model.tau_v_s = p.tau_v_s;
+    c.model.tau_omega_s = p.tau_omega_s;
+    const sim::RunLog log = run(name, c, quick ? 20.0 : 60.0);
+    median[name == "lag-model-actuated"] = sim::score_timing(log).median_ms;
+  }
+  if (median[0] > 0 && median[1] > 0)
+    std::printf("{\"case\": \"lag-model-ratio\", \"actuated_over_kinematic_median\": %.2f}\n", median[1] / median[0]);
+}
+
+// From standstill at the origin, point goal 9.5 m straight ahead, obstacles
+// off the route (centres 0.9-3.5 m to either side, r 0.3: their surface at
+// least 0.6 m from y = 0), N = 20 / 80 / 160 with 0 / 12 / 30 obstacles, 10 s,
+// budget 0.15 s. One line per case: the cold solve's iterations, the first tick
+// that commands a non-zero velocity, the first converged tick, the longest run
+// of ticks continuing a solve that was cut short, and the final error.
+void run_standstill(const config::Config& base) {
+  for (int N : {20, 80, 160}) {
+    for (int n_obs : {0, 12, 30}) {
+      const std::string name = "standstill-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
+      if (!selected(name)) continue;
+      config::Config c = base;
+      c.steps = N;
+      c.budget_s = 0.15;
+      c.sim.start = {0.0, 0.0, 0.0};
+      c.task.goal = {9.5, 0.0, 0.0};
+      c.obstacles.clear();
+      std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
+      std::uniform_real_distribution<double> ux(1.0, 10.0), uy(0.9, 3.5);
+      for (int i = 0; i < n_obs; ++i) c.obstacles.push_back({ux(rng), (i % 2 ? -1.0 : 1.0) * uy(rng), 0.3});
+      for (const std::string& ls : g_solvers) {
+        config::Config run = c;
+        run.linear_solver = ls;
+        const sim::RunLog log = run_one(run, 10.0);
+        int first_move = -1, first_converged = -1, longest_cut = 0, cut = 0, fallbacks = 0;
+        for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+          const TickResult& k = log.ticks[i].result;
+          if (first_move < 0 && (std::fabs(k.command.v) > 1e-6 || std::fabs(k.command.omega) > 1e-6))
+            first_move = static_cast<int>(i);
+          const bool converged = k.solve.status == SolveStatus::Converged;
+          if (first_converged < 0 && converged) first_converged = static_cast<int>(i);
+          cut = converged || k.status == TickStatus::Holding ? 0 : cut + 1;
+          longest_cut = std::max(longest_cut, cut);
+          fallbacks += k.status == TickStatus::Fallback || k.status == TickStatus::Failed;
+        }
+        const TickResult& cold = log.ticks.front().result;
+        const sim::PlantState& f = log.final_state;
+        std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %d, "
+                    "\"cold_iters\": %d, \"cold_status\": \"%s\", \"first_move_tick\": %d, "
+                    "\"first_converged_tick\": %d, \"longest_unconverged_run\": %d, \"fallbacks\": %d, "
+                    "\"final_x\": %.3f, \"final_y\": %.3f}\n",
+                    name.c_str(), ls.c_str(), N, n_obs, cold.solve.iterations, to_string(cold.solve.status),
+                    first_move, first_converged, longest_cut, fallbacks, f.x, f.y);
+        if (g_trace)
+          for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+            const TickResult& k = log.ticks[i].result;
+            std::printf("  tick %zu iters=%d status=%s solve=%s v=%.3f w=%.3f\n", i, k.solve.iterations,
+                        to_string(k.status), to_string(k.solve.status), k.command.v, k.command.omega);
+          }
+        std::fflush(stdout);
+      }
+    }
+  }
+}
+
+// Returns false (after printing the usage) for an unknown argument.
+bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--quick")) {
       quick = true;
@@ -261,6 +483,8 @@ int main(int argc, char** argv) {
       g_ipopt.emplace_back(kv.substr(0, eq), parse_option_value(kv.substr(eq + 1)));
     } else if (!std::strcmp(argv[i], "--terminal-factor") && i + 1 < argc) {
       g_terminal_factor = std::strtod(argv[++i], nullptr);
+    } else if (!std::strcmp(argv[i], "--max-iter") && i + 1 < argc) {
+      g_max_iter = std::atoi(argv[++i]);
     } else if (!std::strcmp(argv[i], "--trace")) {
       g_trace = true;
     } else if (!std::strcmp(argv[i], "--profile")) {
@@ -275,156 +499,30 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
-                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--ipopt NAME=VALUE]... "
+                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--max-iter K] [--ipopt NAME=VALUE]... "
                    "[--terminal-factor F] [--trace] [--profile]\n");
-      return 2;
+      return false;
     }
   }
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string dir = std::string(NMPC_SOURCE_DIR) + "/config/scenarios";
+  bool quick = false;
+  if (!parse_args(argc, argv, dir, quick)) return 2;
   try {
-    for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
-      if (!selected(id)) continue;
-      const config::Config c = config::load_file(dir + "/" + id + ".json");
-      const double d = sim::scoring_duration_s(c);
-      run(id, c, quick ? std::min(d, 20.0) : d);
-    }
+    run_scenarios(dir, quick);
     const config::Config base = config::load_file(dir + "/ps-obst.json");
-    for (int N : {10, 20, 40, 80, 160}) {
-      for (int n_obs : {0, 3, 10, 30}) {
-        const std::string name = "sweep-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
-        if (!selected(name)) continue;
-        config::Config c = base;
-        c.steps = N;
-        c.sim.noise_xy_m = 0.002;
-        c.sim.noise_theta_rad = 0.002;
-        c.obstacles.resize(std::min(n_obs, 3));
-        // Further obstacles away from the route, so the problem stays the same
-        // task with more (mostly inactive) constraints.
-        std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
-        std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
-        while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
-        run(name, c, quick ? 10.0 : 60.0);
-      }
-    }
-    // A laser scan's worth of obstacles, few of them reachable: sweep-N20-obs10's
-    // ten plus 190 scattered 10-30 m from the route's middle (pruned: never
-    // within max|v| (N + 1) dt of the robot). Pruning makes it cost what the ten do.
-    if (selected("field200-N20")) {
-      config::Config c = base;
-      c.sim.noise_xy_m = 0.002;
-      c.sim.noise_theta_rad = 0.002;
-      c.obstacles.resize(3);
-      std::mt19937 rng(20 * 100 + 10);  // the sweep's N = 20, 10-obstacle draw
-      std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
-      while (c.obstacles.size() < 10) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
-      const sim::TimingScore ten = sim::score_timing(run("field10-N20", c, quick ? 10.0 : 60.0));
-      std::uniform_real_distribution<double> ua(0.0, 2 * kPi), ur(10.0, 30.0);
-      while (c.obstacles.size() < 200) {
-        const double a = ua(rng), r = ur(rng);
-        c.obstacles.push_back({2.5 + r * std::cos(a), -0.5 + r * std::sin(a), 0.3});
-      }
-      const sim::TimingScore many = sim::score_timing(run("field200-N20", c, quick ? 10.0 : 60.0));
-      std::printf("{\"case\": \"field200-over-field10\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f}\n",
-                  g_solvers.back().c_str(), ten.median_ms > 0 ? many.median_ms / ten.median_ms : 0.0);
-    }
-    // Moving obstacles, N = 20: ps-obst's three (and seven more away from the
-    // route, as sweep-N20-obs10) each given a velocity (0.05 to 0.15 m/s, any
-    // direction), fed every tick with and without ids (shuffled order), against
-    // the same obstacles static and known from the start. Ratio lines: moving
-    // (with ids) over static, median and p99, per linear solver run last.
-    for (int n_obs : {3, 10}) {
-      const std::string tag = "N20-obs" + std::to_string(n_obs);
-      if (!selected("moving-" + tag) && !selected("static-" + tag) && !selected("moving-noids-" + tag)) continue;
-      config::Config c = base;
-      c.sim.noise_xy_m = 0.002;
-      c.sim.noise_theta_rad = 0.002;
-      c.obstacles.resize(3);
-      std::mt19937 rng(20 * 100 + n_obs);  // the sweep's draw
-      std::uniform_real_distribution<double> ux(5.5, 9.0), uy(-4.0, 4.0);
-      while (static_cast<int>(c.obstacles.size()) < n_obs) c.obstacles.push_back({ux(rng), uy(rng), 0.3});
-      std::mt19937 vr(7 + n_obs);
-      std::uniform_real_distribution<double> us(0.05, 0.15), ua(-kPi, kPi);
-      std::vector<sim::TrueObstacle> moving;
-      for (std::size_t i = 0; i < c.obstacles.size(); ++i) {
-        const double sp = us(vr), a = ua(vr);
-        const auto& o = c.obstacles[i];
-        moving.push_back({o.x, o.y, o.r, sp * std::cos(a), sp * std::sin(a), 0.0, static_cast<long>(i)});
-      }
-      const double d = quick ? 10.0 : 60.0;
-      const sim::TimingScore st = sim::score_timing(run("static-" + tag, c, d));
-      const sim::TimingScore mv = sim::score_timing(run_moving("moving-" + tag, c, moving, true, d));
-      const sim::TimingScore no = sim::score_timing(run_moving("moving-noids-" + tag, c, moving, false, d));
-      std::printf("{\"case\": \"moving-over-static-%s\", \"linear_solver\": \"%s\", \"median_ratio\": %.2f, "
-                  "\"p99_ratio\": %.2f, \"noids_median_ratio\": %.2f}\n",
-                  tag.c_str(), g_solvers.back().c_str(), st.median_ms > 0 ? mv.median_ms / st.median_ms : 0.0,
-                  st.p99_ms > 0 ? mv.p99_ms / st.p99_ms : 0.0, st.median_ms > 0 ? no.median_ms / st.median_ms : 0.0);
-    }
-    // Two controllers ticking at once in two threads (ps-obst, N = 20, 3
-    // obstacles, noise): MUMPS's mutex serialises their solves, nmpc's LDL'
-    // takes none. Each controller's ticks are reported.
-    if (selected("threads2-N20-obs3")) {
-      config::Config c = base;
-      c.sim.noise_xy_m = 0.002;
-      c.sim.noise_theta_rad = 0.002;
-      for (const std::string& ls : g_solvers) {
-        c.linear_solver = ls;
-        sim::RunLog logs[2];
-        std::thread t0([&] { logs[0] = run_one(c, quick ? 10.0 : 60.0); });
-        std::thread t1([&] { logs[1] = run_one(c, quick ? 10.0 : 60.0); });
-        t0.join();
-        t1.join();
-        report("threads2-N20-obs3-a", c, logs[0]);
-        report("threads2-N20-obs3-b", c, logs[1]);
-      }
-    }
-    // The control-API test's new goal mid-run (tests/integration/test_e2e.cpp,
-    // "a goal set mid-run is reached"): ps-mocap from (1.1508, 1.5571, 0.0195)
-    // for 60 ticks, then the goal (2, 0, 1) for 480, perfect plant; and the
-    // same with the sweep's pose noise. err_mm is the final distance to (2, 0).
-    for (const double noise : {0.0, 0.002}) {
-      const std::string name = noise > 0 ? "midrun-goal-noise" : "midrun-goal";
-      if (!selected(name)) continue;
-      config::Config c = config::load_file(dir + "/ps-mocap.json");
-      c.sim.noise_xy_m = noise;
-      c.sim.noise_theta_rad = noise;
-      c.sim.start = {1.1508, 1.5571, 0.0195};
-      for (const std::string& ls : g_solvers) {
-        c.linear_solver = ls;
-        c.robot.clock = g_lockstep ? "lockstep" : "realtime";
-        c.ipopt.insert(c.ipopt.end(), g_ipopt.begin(), g_ipopt.end());
-        if (g_terminal_factor >= 0) c.terminal_factor = g_terminal_factor;
-        auto mpc = make_controller(c);
-        sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
-        sim::RunLog first = sim::run_closed_loop(*mpc, plant, 60 * c.dt_s);
-        config::TaskConfig goal = c.task;
-        goal.goal = {2.0, 0.0, 1.0};
-        mpc->set_reference(make_reference(goal));
-        sim::RunLog log = sim::run_closed_loop(*mpc, plant, 480 * c.dt_s);
-        config::Config scored = c;
-        scored.task = goal;
-        report(name, scored, log);
-        c.ipopt.resize(c.ipopt.size() - g_ipopt.size());
-      }
-    }
-    double median[2] = {0, 0};
-    for (const char* model : {"kinematic", "actuated"}) {
-      const std::string name = std::string("lag-model-") + model;
-      if (!selected(name)) continue;
-      config::Config c = base;
-      c.sim.plant = "lagged";
-      c.sim.noise_xy_m = 0.002;
-      c.sim.noise_theta_rad = 0.002;
-      const sim::PlantSettings p = sim::plant_settings(c.sim);
-      c.robot.dead_time_s = p.dead_time_s;
-      c.accel_v_mps2 = p.accel_v_mps2;
-      c.accel_omega_radps2 = p.accel_omega_radps2;
-      c.model.type = model;
-      c.model.tau_v_s = p.tau_v_s;
-      c.model.tau_omega_s = p.tau_omega_s;
-      const sim::RunLog log = run(name, c, quick ? 20.0 : 60.0);
-      median[name == "lag-model-actuated"] = sim::score_timing(log).median_ms;
-    }
-    if (median[0] > 0 && median[1] > 0)
-      std::printf("{\"case\": \"lag-model-ratio\", \"actuated_over_kinematic_median\": %.2f}\n", median[1] / median[0]);
+    run_sweep(base, quick);
+    run_field(base, quick);
+    run_moving_cases(base, quick);
+    run_threads(base, quick);
+    run_midrun(dir);
+    run_lag_model(base, quick);
+    run_standstill(base);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
     return 1;

@@ -163,6 +163,7 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
   double final_cost = 0.0;
   double max_violation = 0.0;
   double linear_solver_s = 0.0;  // Ipopt's total for this solve, read at its end
+  double mu = 0.0;               // barrier parameter of the last iteration
 
   bool get_nlp_info(Index& n, Index& m, Index& nnz_jac, Index& nnz_h,
                     IndexStyleEnum& style) override {
@@ -238,10 +239,11 @@ class IpoptSolver::Nlp final : public Ipopt::TNLP {
       max_violation = std::max({max_violation, g_l_[i] - g[i], g[i] - g_u_[i]});
   }
 
-  bool intermediate_callback(Ipopt::AlgorithmMode, Index iter, Number, Number, Number, Number,
+  bool intermediate_callback(Ipopt::AlgorithmMode mode, Index iter, Number, Number, Number, Number mu_now,
                              Number, Number, Number, Number, Index, const Ipopt::IpoptData*,
                              Ipopt::IpoptCalculatedQuantities*) override {
     iterations = iter;
+    if (mode == Ipopt::RegularMode) mu = mu_now;  // restoration's own barrier is not the problem's
     if (abort && abort->load(std::memory_order_relaxed)) return false;
     // Stop when the next iteration, if it takes as long as the last one,
     // would end past the deadline.
@@ -342,7 +344,7 @@ IpoptSolver::~IpoptSolver() {
   impl_.reset();
 }
 
-SolveReport IpoptSolver::solve(double budget_s, bool warm) {
+SolveReport IpoptSolver::solve(double budget_s, bool warm, double mu_init) {
   const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   Nlp& nlp = *impl_->nlp;
   Ipopt::OptionsList& o = *impl_->app->Options();
@@ -351,7 +353,8 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
   // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
   // iterations than 1e-4, the same results.
-  o.SetNumericValue("mu_init", warm ? 1e-6 : 0.1);
+  if (!(mu_init > 0.0)) mu_init = warm ? kWarmMu : 0.1;
+  o.SetNumericValue("mu_init", mu_init);
 
   const auto t0 = Clock::now();
   nlp.deadline = std::isfinite(budget_s)
@@ -364,6 +367,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   nlp.max_violation = 0.0;
   nlp.final_cost = 0.0;
   nlp.linear_solver_s = 0.0;
+  nlp.mu = mu_init;
   Ipopt::ApplicationReturnStatus code;
   try {
     // Re-optimizing the same TNLP keeps Ipopt's structures and MUMPS's symbolic
@@ -389,6 +393,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm) {
   r.linear_solver_time_s = nlp.linear_solver_s;
   r.cost = nlp.final_cost;
   r.max_violation = nlp.max_violation;
+  r.final_mu = nlp.mu;
   return r;
 }
 

@@ -83,6 +83,7 @@ struct SolveReport {
   double linear_solver_time_s = 0.0;
   double cost = 0.0;
   double max_violation = 0.0; // largest constraint violation at the returned point
+  double final_mu = 0.0;      // barrier parameter of the last iteration (where a continued solve resumes)
 };
 
 class IpoptSolver {
@@ -103,8 +104,13 @@ class IpoptSolver {
   const std::vector<double>& z() const { return z_; }
 
   // Solve from the current start; warm also starts from the stored multipliers.
-  // budget_s: wall-clock budget, +inf for none.
-  SolveReport solve(double budget_s, bool warm);
+  // budget_s: wall-clock budget, +inf for none. mu_init: the barrier parameter
+  // to start from (<= 0: 0.1 cold, kWarmMu warm). A solve cut short continues
+  // at the barrier it had reached, not at kWarmMu: its iterate is centred for
+  // that barrier, far from the optimum, and at a tiny barrier Ipopt takes
+  // short steps (the fraction to the boundary) for tens of iterations.
+  SolveReport solve(double budget_s, bool warm, double mu_init = 0.0);
+  static constexpr double kWarmMu = 1e-6;
 
   // Run Ipopt's second-order derivative checker at the current start point and
   // return its printed report (used by tests).

@@ -1,5 +1,7 @@
 #include "solver/mpc.hpp"
 
+#include "solver/initial_guess.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -216,11 +218,15 @@ void MpcController::fill_references(double tau, double theta) {
   for (RefPoint& r : refs) r.theta += off;
 }
 
-// Every node at x0, every control holding the last command (zero at rest),
-// which also satisfies the acceleration limits.
+// The rollout of a feedback law (initial_guess.hpp); or, ColdGuess::Hold,
+// every node at x0 and every control holding the last command (zero at rest).
 void MpcController::cold_start(const double* x0, const Command& last) {
   const OcpLayout& L = ocp_->layout();
   std::vector<double>& z = solver_->z();
+  if (s_.cold_guess == ColdGuess::Rollout) {
+    rollout_guess(*ocp_, x0, last, z.data());
+    return;
+  }
   const Command u = clip(last);
   for (int k = 0; k <= L.N; ++k) std::copy(x0, x0 + L.nx, &z[L.x(k)]);
   for (int k = 0; k < L.N; ++k) {
@@ -272,13 +278,16 @@ void MpcController::warm_start(int shift, const double* x0) {
   ocp_->init_slacks(z.data());  // the shifted nodes' own need (x_0 does not enter a row)
 }
 
-void MpcController::keep_iterate(double t_s) {
+void MpcController::keep_iterate(double t_s, const TickResult& r) {
   guess_z_ = solver_->z();  // same sizes: copies, no allocation
   guess_lambda_ = solver_->lambda();
   guess_zl_ = solver_->z_lower();
   guess_zu_ = solver_->z_upper();
   guess_t_ = t_s;
   have_guess_ = true;
+  const bool converged = r.solve.status == SolveStatus::Converged || r.solve.status == SolveStatus::Acceptable;
+  guess_mu_ = converged ? 0.0 : std::max(r.solve.final_mu, IpoptSolver::kWarmMu);
+  guess_continued_ = converged ? 0 : r.continued_ticks + 1;
 }
 
 void describe_tick(const Reference& ref, double task_time_s, const double pose[3],
@@ -524,7 +533,8 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   // Intervals elapsed since the latest iterate and since the accepted plan.
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
   const OcpLayout& L = ocp_->layout();
-  const int shift = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
+  // A guess not acted on is not shifted: the robot is still at its x_0.
+  const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N;
   if (warm)
     warm_start(shift, x0);
@@ -536,7 +546,9 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
 
   // Only a task's very first solve gets the long budget; a later cold start
   // (after a failed solve) must still answer within the tick.
-  r.solve = solver_->solve(std::min(first_of_task ? s_.first_budget_s : s_.budget_s, max_budget_s), warm);
+  r.continued_ticks = warm ? guess_continued_ : 0;
+  r.solve = solver_->solve(std::min(first_of_task ? s_.first_budget_s : s_.budget_s, max_budget_s), warm,
+                           warm ? guess_mu_ : 0.0);
   const SolveStatus st = r.solve.status;
   const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
                                st == SolveStatus::TinyStep) &&
@@ -549,7 +561,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   const bool progress = st == SolveStatus::Converged || st == SolveStatus::Acceptable ||
                         st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
                         (st == SolveStatus::TinyStep && usable_iterate);
-  if (finite && progress) keep_iterate(t_s);
+  if (finite && progress) keep_iterate(t_s, r);  // guess_applied_ is set below
   else if (!progress) have_guess_ = false;
   // Ipopt's "acceptable" level allows a constraint violation of
   // acceptable_constr_viol_tol (1e-2 by default): such a result must pass the
@@ -571,7 +583,9 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);
     r.plan_slack = slack;
     keep_plan(t_s);
+    guess_applied_ = true;
   } else {
+    guess_applied_ = false;
     // Never apply a failed solve: replay the accepted plan if that is safe.
     const FallbackDecision d = check_plan(plan_, t_s, x0, last);
     r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;

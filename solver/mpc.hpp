@@ -53,6 +53,12 @@ enum class ModelType {
   Actuated,   // unicycle with first-order lag of v and omega (states x, y, theta, v, omega)
 };
 
+// The first solve of a task (and one after a failed solve) starts from:
+enum class ColdGuess {
+  Rollout,  // a rollout of a feedback law toward the reference, around the obstacles (initial_guess.hpp)
+  Hold,     // every node at x_0, every control the last command (for comparison)
+};
+
 struct MpcSettings {
   OcpSettings ocp;
   ModelType model = ModelType::Kinematic;
@@ -65,6 +71,7 @@ struct MpcSettings {
   double budget_s = 0.1;          // wall-clock budget of one tick's solve (+inf: none)
   double first_budget_s = 1.0;    // budget of the first solve of a task (cold start)
   double accept_violation = 1e-5; // max constraint violation to apply a truncated solve
+  ColdGuess cold_guess = ColdGuess::Rollout;
   int fallback_intervals = 2;     // a plan is replayed for at most this many intervals
   // Obstacle slots the problem starts with (it grows, by rebuilding, only when
   // more obstacles are reachable at once); prune: only reachable ones take one.
@@ -113,6 +120,10 @@ struct TickResult {
   const char* brake_reason = "";  // why a Failed tick brakes
   double plan_slack = 0.0;        // largest obstacle-row slack of the applied plan (m^2; > 0: it enters a margin)
   long world_generation = 0;      // the obstacle set (World::generation) this tick was solved against
+  // Ticks in a row before this one whose solves were cut short (budget,
+  // max_iter, a tiny step) and continued into this one's: 0 for a solve
+  // started cold or from a converged one.
+  int continued_ticks = 0;
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -201,7 +212,7 @@ class MpcController {
   void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
   void cold_start(const double* x0, const Command& last);
-  void keep_iterate(double t_s);
+  void keep_iterate(double t_s, const TickResult& r);
   void keep_plan(double t_s);
   void fill_plan(Plan& plan, double t_s) const;
   FallbackDecision check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const;
@@ -226,6 +237,13 @@ class MpcController {
   // so that a hard problem keeps making progress over ticks.
   bool have_guess_ = false;
   double guess_t_ = 0.0;
+  // A guess from a solve cut short: the barrier it had reached (0: none, it
+  // converged) and how many ticks in a row it has been continued.
+  double guess_mu_ = 0.0;
+  int guess_continued_ = 0;
+  // Whether the guess's first control was sent: if not (a fallback, a brake),
+  // the robot did not move along it, and shifting it would open a gap at x_0.
+  bool guess_applied_ = false;
   std::vector<double> guess_z_, guess_lambda_, guess_zl_, guess_zu_;
   // Commands sent, by the time of the STATUS they answered (oldest first):
   // those of the last dead time + 2 dt, for the prediction.

@@ -76,8 +76,11 @@ TEST_CASE("Warm start from the shifted plan cuts Ipopt iterations from a disturb
   const TickResult warm = mpc.tick(0.25, pose);
   REQUIRE(warm.status == TickStatus::Solved);
   // The same problem (pose, goal, obstacles; a point goal does not depend on
-  // task time), solved cold by a controller that has no plan.
-  MpcController fresh(mocap_settings(), std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
+  // task time), solved cold by a controller that has no plan, from the guess
+  // held at x_0 (the rollout guess, far closer, is measured in test_converge.cpp).
+  MpcSettings held = mocap_settings();
+  held.cold_guess = ColdGuess::Hold;
+  MpcController fresh(held, std::make_shared<GoalReference>(3.8, -2.0, -1.5), obs);
   const TickResult cold = fresh.tick(0.25, pose);
   REQUIRE(cold.status == TickStatus::Solved);
   INFO("iterations: first " << first.solve.iterations << ", warm " << warm.solve.iterations << ", cold "
@@ -403,6 +406,7 @@ TEST_CASE("The wall-clock budget stops a long solve near the budget and the comm
   MpcSettings s = mocap_settings();
   s.ocp.steps = 160;
   s.solver.max_iter = 24;
+  s.cold_guess = ColdGuess::Hold;  // a long solve: the rollout guess converges within max_iter
   std::vector<Obstacle> obs;
   for (int j = 0; j < 30; ++j) obs.push_back({5.0 + 0.5 * (j % 6), 2.0 + 0.5 * (j / 6), 0.1});  // off the route
   const double pose[3] = {1.15, 1.55, 0.02};

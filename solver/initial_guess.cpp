@@ -1,0 +1,131 @@
+#include "solver/initial_guess.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace nmpc {
+
+namespace {
+
+// Gains, per second: with dt = 0.25 s each is well below 1 / dt (the
+// discrete loop stays monotone). Tuned on the standstill starts and the
+// thesis scenarios (docs/convergence.md); the guess needs no accuracy.
+constexpr double kRho = 0.5;     // point: v = kRho * distance (then clipped)
+constexpr double kAlpha = 1.5;   // point: omega = kAlpha * bearing error
+constexpr double kNear = 0.3;    // point: within this distance, turn to the goal heading
+constexpr double kBehind = 1.5;  // point: a goal behind the robot closer than this is reached backward
+constexpr double kX = 1.0, kY = 4.0, kTheta = 2.0;  // tracking (Kanayama)
+constexpr double kAvoid = 1.0;   // m beyond an obstacle's node radius where the path starts to bend
+
+// The direction of travel from p toward (gx, gy), bent around the obstacle
+// slots at node k: each adds a push away from its centre and along its
+// tangent on the goal's side, growing from 0 at kAvoid beyond its node radius
+// to twice the goal's pull at the radius.
+void travel_direction(const Ocp& ocp, int k, double px, double py, double gx, double gy, double& dx, double& dy) {
+  const double d = std::hypot(gx - px, gy - py);
+  dx = d > 1e-9 ? (gx - px) / d : 0.0;
+  dy = d > 1e-9 ? (gy - py) / d : 0.0;
+  const double ux = dx, uy = dy;
+  for (int j = 0; j < ocp.capacity(); ++j) {
+    if (!ocp.active(j)) continue;
+    const double ox = ocp.centre_x(j, k), oy = ocp.centre_y(j, k), R = ocp.node_radius(j);
+    const double rx = px - ox, ry = py - oy, dist = std::hypot(rx, ry);
+    if (dist >= R + kAvoid || dist < 1e-9) continue;
+    // An obstacle beyond the goal does not bend the way there.
+    if (std::hypot(gx - ox, gy - oy) + 1e-9 < R) continue;
+    const double w = 2.0 * std::min(1.0, (R + kAvoid - dist) / kAvoid);
+    const double nx = rx / dist, ny = ry / dist;
+    // The tangent on the side the goal lies on (either one when straight ahead).
+    double tx = -ny, ty = nx;
+    if (tx * ux + ty * uy < 0.0) tx = -tx, ty = -ty;
+    dx += w * (nx + tx);
+    dy += w * (ny + ty);
+  }
+}
+
+Command point_law(const Ocp& ocp, int k, const double* x, int th, const RefPoint& r) {
+  const double px = x[kPoseX], py = x[kPoseY], theta = x[th];
+  const double gx = r.x - px, gy = r.y - py, rho = std::hypot(gx, gy);
+  if (rho < kNear) {
+    // Close: regulate the distance along the heading, turn to the goal heading.
+    const double along = std::cos(theta) * gx + std::sin(theta) * gy;
+    return {kRho * along, kAlpha * (r.theta - theta)};  // continuous heading, as the cost sees it
+  }
+  double dx, dy;
+  travel_direction(ocp, k, px, py, r.x, r.y, dx, dy);
+  double alpha = wrap_angle(std::atan2(dy, dx) - theta);
+  double sign = 1.0;
+  if (std::fabs(alpha) > 0.5 * kPi && rho < kBehind) {  // close behind: back up to it
+    alpha = wrap_angle(alpha + kPi);
+    sign = -1.0;
+  }
+  // Slow while not facing the way: no speed at a right angle.
+  const double v = sign * kRho * rho * std::max(0.0, std::cos(alpha));
+  return {v, kAlpha * alpha};
+}
+
+Command tracking_law(const double* x, int th, const RefPoint& r) {
+  const double c = std::cos(x[th]), s = std::sin(x[th]);
+  const double dx = r.x - x[kPoseX], dy = r.y - x[kPoseY];
+  const double ex = c * dx + s * dy, ey = -s * dx + c * dy, et = r.theta - x[th];
+  return {r.v * std::cos(et) + kX * ex, r.omega + r.v * (kY * ey + kTheta * std::sin(et))};
+}
+
+// The least, over the active obstacle slots, of |p - o_j| - R_j at node k
+// (negative: inside a node radius); +inf without obstacles.
+double node_clearance(const Ocp& ocp, int k, const double* x) {
+  double c = std::numeric_limits<double>::infinity();
+  for (int j = 0; j < ocp.capacity(); ++j)
+    if (ocp.active(j))
+      c = std::min(c, std::hypot(x[kPoseX] - ocp.centre_x(j, k), x[kPoseY] - ocp.centre_y(j, k)) - ocp.node_radius(j));
+  return c;
+}
+
+}  // namespace
+
+void rollout_guess(const Ocp& ocp, const double* x0, const Command& last, double* z) {
+  const OcpLayout& L = ocp.layout();
+  const DiscreteModel& model = ocp.model();
+  const OcpSettings& s = ocp.settings();
+  const int th = model.heading_index();
+  std::copy(x0, x0 + L.nx, &z[L.x(0)]);
+  Command prev = clip_command(s, last);
+  for (int k = 0; k < L.N; ++k) {
+    const double* x = &z[L.x(k)];
+    const RefPoint& r = ocp.refs()[k];
+    const bool moving = std::fabs(r.v) > 1e-9 || std::fabs(r.omega) > 1e-9;
+    Command u = rate_limit(s, moving ? tracking_law(x, th, r) : point_law(ocp, k, x, th, r), &prev);
+    double* next = &z[L.x(k + 1)];
+    const double uk[2] = {u.v, u.omega};
+    model.step(x, uk, next);
+    // A node that would enter an obstacle's node radius (an obstacle coming
+    // at the path, one the field did not bend it around enough): take the
+    // control of a few extremes that stays furthest out. A guess through an
+    // obstacle is a trap for the solve: near the centre the row's gradient
+    // vanishes, and the slack's penalty cannot push the path out.
+    if (node_clearance(ocp, k + 1, next) < 0.0) {
+      const double vs[3] = {s.u_max[0], 0.0, s.u_min[0]};
+      const double ws[3] = {s.u_max[1], 0.0, s.u_min[1]};
+      double best = node_clearance(ocp, k + 1, next), trial[kMaxStates];
+      for (double v : vs)
+        for (double w : ws) {
+          const Command c = rate_limit(s, {v, w}, &prev);
+          const double uc[2] = {c.v, c.omega};
+          model.step(x, uc, trial);
+          const double clear = node_clearance(ocp, k + 1, trial);
+          if (clear > best) {
+            best = clear;
+            u = c;
+            std::copy(trial, trial + L.nx, next);
+          }
+        }
+    }
+    z[L.u(k)] = u.v;
+    z[L.u(k) + 1] = u.omega;
+    prev = u;
+  }
+  ocp.init_slacks(z);
+}
+
+}  // namespace nmpc
