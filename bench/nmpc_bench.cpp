@@ -2,10 +2,13 @@
 // simulated plant, one JSON line per case.
 //
 //   nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] [--linear-solver mumps|nmpc|both]
-//              [--lockstep] [--max-iter K] [--ipopt NAME=VALUE]... [--terminal-factor F] [--trace] [--profile]
+//              [--lockstep] [--max-iter K] [--cold-guess hold|rollout] [--ipopt NAME=VALUE]...
+//              [--terminal-factor F] [--trace] [--profile]
 //
 // --max-iter sets every case's solver.max_iter: with --lockstep, an iteration
 // budget per tick in place of the wall-clock one (the standstill cases);
+// --cold-guess hold starts cold solves from every node at x_0 (the guess
+// before the rollout, solver/initial_guess.hpp) for comparison;
 // --ipopt adds an Ipopt option to every case's solver.ipopt (a value that parses
 // as an integer is an int, as a number a double, else a string); --terminal-factor
 // sets stabilizer.factor; --trace prints one line per tick (iterations, status);
@@ -87,6 +90,7 @@ std::vector<std::pair<std::string, config::OptionValue>> g_ipopt;  // --ipopt, a
 double g_terminal_factor = -1;                                       // --terminal-factor (< 0: the case's)
 bool g_trace = false;
 bool g_profile = false;  // --profile: a line per case splitting the tick into callbacks, linear solver, Ipopt
+ColdGuess g_cold_guess = ColdGuess::Rollout;  // --cold-guess hold: the guess held at x_0, for comparison
 int g_max_iter = 0;      // --max-iter: solver.max_iter of every case (0: the case's); with --lockstep, a per-tick iteration budget
 
 config::OptionValue parse_option_value(const std::string& v) {
@@ -199,9 +203,16 @@ void apply_overrides(config::Config& c) {
   if (g_max_iter > 0) c.max_iter = g_max_iter;
 }
 
+// The controller nmpcd would build, with the --cold-guess asked for.
+std::unique_ptr<MpcController> make_bench_controller(const config::Config& c) {
+  MpcSettings s = mpc_settings(c);
+  s.cold_guess = g_cold_guess;
+  return std::make_unique<MpcController>(s, make_reference(c.task), make_obstacles(c.obstacles));
+}
+
 sim::RunLog run_one(config::Config c, double duration_s) {
   apply_overrides(c);
-  auto mpc = make_controller(c);
+  auto mpc = make_bench_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
   return sim::run_closed_loop(*mpc, plant, duration_s);
 }
@@ -237,7 +248,7 @@ sim::RunLog run_moving(const std::string& name, config::Config c, const std::vec
     apply_overrides(run);
     run.obstacles.clear();
     g_kkt0 = KktCounts::now();
-    auto mpc = make_controller(run);
+    auto mpc = make_bench_controller(run);
     sim::Plant plant(sim::plant_settings(run.sim), run.sim.start[0], run.sim.start[1], run.sim.start[2]);
     sim::ObstacleField field(obstacles);
     sim::SensorSettings sensor;
@@ -376,7 +387,7 @@ void run_midrun(const std::string& dir) {
       config::Config run = c;
       run.linear_solver = ls;
       apply_overrides(run);
-      auto mpc = make_controller(run);
+      auto mpc = make_bench_controller(run);
       sim::Plant plant(sim::plant_settings(run.sim), run.sim.start[0], run.sim.start[1], run.sim.start[2]);
       sim::RunLog first = sim::run_closed_loop(*mpc, plant, 60 * run.dt_s);
       config::TaskConfig goal = run.task;
@@ -485,6 +496,9 @@ bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
       g_terminal_factor = std::strtod(argv[++i], nullptr);
     } else if (!std::strcmp(argv[i], "--max-iter") && i + 1 < argc) {
       g_max_iter = std::atoi(argv[++i]);
+    } else if (!std::strcmp(argv[i], "--cold-guess") && i + 1 < argc &&
+               (!std::strcmp(argv[i + 1], "hold") || !std::strcmp(argv[i + 1], "rollout"))) {
+      g_cold_guess = !std::strcmp(argv[++i], "hold") ? ColdGuess::Hold : ColdGuess::Rollout;
     } else if (!std::strcmp(argv[i], "--trace")) {
       g_trace = true;
     } else if (!std::strcmp(argv[i], "--profile")) {
@@ -499,7 +513,8 @@ bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
     } else {
       std::fprintf(stderr,
                    "usage: nmpc-bench [--quick] [--only SUBSTRING] [--scenarios DIR] "
-                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--max-iter K] [--ipopt NAME=VALUE]... "
+                   "[--linear-solver mumps|nmpc|both] [--lockstep] [--max-iter K] [--cold-guess hold|rollout] "
+                   "[--ipopt NAME=VALUE]... "
                    "[--terminal-factor F] [--trace] [--profile]\n");
       return false;
     }

@@ -27,6 +27,11 @@ target_link_libraries(nmpc_kkt_tests PRIVATE nmpc_test_main nmpc_solver Eigen3::
 catch_discover_tests(nmpc_kkt_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "kkt: ")
 
 # Closed-loop scenario tests: the eight thesis experiments on a perfect plant.
+add_executable(nmpc_converge_tests test_converge.cpp)
+target_link_libraries(nmpc_converge_tests PRIVATE nmpc_test_main nmpc_sim)
+target_compile_definitions(nmpc_converge_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+catch_discover_tests(nmpc_converge_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "converge: ")
+
 add_executable(nmpc_scenario_tests test_scenarios.cpp)
 target_link_libraries(nmpc_scenario_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_scenario_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

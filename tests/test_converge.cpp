@@ -1,0 +1,109 @@
+// Every tick converges (lockstep, real Ipopt, an iteration budget per tick
+// through solver.max_iter instead of a wall-clock one, so the results are the
+// same on any machine): from standstill a long horizon with many obstacles
+// moves at once, and a solve cut short converges when continued over a few
+// ticks. The standstill start is nmpc-bench's standstill-* case: a point goal
+// 9.5 m straight ahead, obstacles off the route (centres 0.9-3.5 m to either
+// side, r 0.3).
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <random>
+#include <string>
+
+#include "app/setup.hpp"
+#include "config/config.hpp"
+#include "sim/closed_loop.hpp"
+#include "sim/sim_setup.hpp"
+
+using namespace nmpc;
+
+namespace {
+
+config::Config standstill(int N, int n_obs, int max_iter) {
+  config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/ps-obst.json");
+  c.steps = N;
+  c.max_iter = max_iter;  // lockstep: the per-tick budget
+  c.sim.start = {0.0, 0.0, 0.0};
+  c.task.goal = {9.5, 0.0, 0.0};
+  c.obstacles.clear();
+  std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));  // nmpc-bench's draw
+  std::uniform_real_distribution<double> ux(1.0, 10.0), uy(0.9, 3.5);
+  for (int i = 0; i < n_obs; ++i) c.obstacles.push_back({ux(rng), (i % 2 ? -1.0 : 1.0) * uy(rng), 0.3});
+  return c;
+}
+
+struct Run {
+  sim::RunLog log;
+  int first_move = -1;  // first tick commanding a non-zero velocity
+};
+
+Run run(const config::Config& c, double duration_s, ColdGuess guess = ColdGuess::Rollout) {
+  MpcSettings s = mpc_settings(c);
+  s.cold_guess = guess;
+  MpcController mpc(s, make_reference(c.task), make_obstacles(c.obstacles));
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  Run r;
+  r.log = sim::run_closed_loop(mpc, plant, duration_s);
+  for (std::size_t i = 0; i < r.log.ticks.size() && r.first_move < 0; ++i) {
+    const Command& u = r.log.ticks[i].result.command;
+    if (std::fabs(u.v) > 1e-6 || std::fabs(u.omega) > 1e-6) r.first_move = static_cast<int>(i);
+  }
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("From standstill a long horizon with many obstacles moves within 2 ticks and reaches the goal",
+          "[converge]") {
+  // 30 Ipopt iterations per tick: what a 0.15 s budget holds at N = 160 with
+  // 30 obstacles on this machine. From every node held at x_0 (the cold
+  // start before the rollout) the same problem braked for 8 ticks (N = 160)
+  // and 12 ticks (N = 80) before its first move (nmpc-bench --cold-guess hold).
+  for (const auto& [N, n_obs] : {std::pair{160, 30}, std::pair{80, 12}}) {
+    const config::Config c = standstill(N, n_obs, 30);
+    const Run r = run(c, 30.0);
+    const sim::PointScore e = sim::score_point(r.log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
+    INFO("N " << N << ", " << n_obs << " obstacles: first move at tick " << r.first_move << ", cold solve "
+              << r.log.ticks.front().result.solve.iterations << " iterations ("
+              << to_string(r.log.ticks.front().result.solve.status) << "), final error "
+              << std::hypot(e.err_x, e.err_y) << " m, " << e.err_theta << " rad");
+    CHECK(r.first_move >= 0);
+    CHECK(r.first_move <= 1);  // a non-zero command within 2 ticks
+    CHECK(r.log.ticks.front().result.solve.status == SolveStatus::Converged);
+    CHECK(std::hypot(e.err_x, e.err_y) <= 0.005);  // the thesis scenarios' accuracy (test_scenarios.cpp)
+    CHECK(e.err_theta <= 0.01);
+    CHECK(r.log.commands_in_bounds);
+    CHECK(r.log.min_clearance_m >= 0.0);
+    CHECK(sim::score_timing(r.log, 0).fallbacks == 0);
+  }
+}
+
+TEST_CASE("A solve cut short converges when continued over a few ticks, and the ticks are counted",
+          "[converge]") {
+  // 3 iterations per tick: no solve of these problems converges in one tick.
+  // Each cut-short iterate seeds the next tick's solve, which resumes at the
+  // barrier it had reached, unshifted when its first control was not sent
+  // (the robot braked and is still at its x_0). Measured: converged at tick 3
+  // (N = 80, no obstacles) to tick 5 (30 obstacles).
+  for (const auto& [N, n_obs] : {std::pair{80, 0}, std::pair{80, 30}, std::pair{160, 30}}) {
+    const Run r = run(standstill(N, n_obs, 3), 10.0);
+    int converged = -1;
+    for (std::size_t i = 0; i < r.log.ticks.size() && converged < 0; ++i)
+      if (r.log.ticks[i].result.solve.status == SolveStatus::Converged) converged = static_cast<int>(i);
+    INFO("N " << N << ", " << n_obs << " obstacles: first converged tick " << converged);
+    REQUIRE(converged >= 1);
+    CHECK(converged <= 6);  // within a few ticks
+    // Every tick before it was cut at max_iter and continued into the next:
+    // the count says so, 0 at the cold start, then 1, 2, ...
+    for (int i = 0; i <= converged; ++i) {
+      const TickResult& k = r.log.ticks[i].result;
+      INFO("tick " << i << ": " << to_string(k.solve.status) << ", continued " << k.continued_ticks);
+      CHECK(k.continued_ticks == i);
+      if (i < converged) CHECK(k.solve.status == SolveStatus::MaxIterations);
+    }
+    // Converged once, later solves start from a converged one: 0.
+    CHECK(r.log.ticks[converged + 1].result.continued_ticks == 0);
+    CHECK(r.log.commands_in_bounds);
+  }
+}
