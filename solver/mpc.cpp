@@ -453,48 +453,44 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   describe_tick(*reference_, r.task_time_s, in.pose, world_->obstacles, r);
   return r;
 }
-
-// The algorithm: (1) record what was sent and forget what no longer acts,
-// (2) estimate the state now, (3) predict it to when the new command acts,
-// (4) hold at a reached goal, or warm/cold start and solve, (5) apply the plan
-// if it is usable (and, if it enters a margin, passes the fallback's check),
-// else replay the accepted plan if that is safe, else brake.
-TickResult MpcController::step(const TickInput& in, double max_budget_s) {
-  TickResult r;
-  const double t_s = in.t_s;
+// (1) What was sent: on a new connection forget it; record the command sent
+// for the previous STATUS (if told) and forget what can no longer be acting.
+// Returns the last command sent (the measured velocities when none is known).
+Command MpcController::record_previous(const TickInput& in) {
   if (in.reset) {
     history_.clear();
     holding_ = false;
     if (ekf_) ekf_->clear();
   }
-  // The command sent for the previous STATUS (if told), then forget what can
-  // no longer be acting.
   if (in.has_previous) record_sent(in.previous_t_s, in.previous);
-  while (!history_.empty() && history_.front().t_s < t_s - s_.dead_time_s - 2.0 * s_.ocp.dt_s)
+  while (!history_.empty() && history_.front().t_s < in.t_s - s_.dead_time_s - 2.0 * s_.ocp.dt_s)
     history_.erase(history_.begin());  // no allocation
-  const Command last = history_.empty() ? Command{in.v, in.omega} : history_.back().u;
-  const bool first_of_task = !task_started_;
-  if (first_of_task) {
-    task_started_ = true;
-    task_t0_ = t_s;
-    plan_.u.clear();
-    plan_.x.clear();
-    have_guess_ = false;
-  }
-  r.t_s = t_s;
-  r.task_time_s = t_s - task_t0_;
-  // The measured state (pose, then actuator states), and after it the measured
-  // velocities for the prediction; x0 is the state when the new command acts.
+  return history_.empty() ? Command{in.v, in.omega} : history_.back().u;
+}
+
+// The first tick of a task: task time starts, no plan, no guess (a cold solve).
+bool MpcController::start_task(double t_s) {
+  if (task_started_) return false;
+  task_started_ = true;
+  task_t0_ = t_s;
+  plan_.u.clear();
+  plan_.x.clear();
+  have_guess_ = false;
+  return true;
+}
+
+// (2) The state now (model size: pose, then actuator states), as measured or
+// as the estimator sees it, followed by the measured velocities (for the
+// prediction).
+void MpcController::estimate_state(const TickInput& in, double* measured, TickResult& r) {
   const int nx = model_->nx();
-  double measured[kMaxStates + 2] = {in.pose[kPoseX], in.pose[kPoseY], in.pose[kPoseTheta], in.v, in.omega};
-  if (nx == 3) {
-    measured[3] = in.v;
-    measured[4] = in.omega;
-  } else {
-    measured[nx] = in.v;
-    measured[nx + 1] = in.omega;
-  }
-  // The estimator's view of the state now, when there is one.
+  const double t_s = in.t_s;
+  std::fill(measured, measured + kMaxStates + 2, 0.0);
+  std::copy(in.pose, in.pose + 3, measured);
+  measured[3] = in.v;  // the actuated model's lag states: the measured velocities
+  measured[4] = in.omega;
+  measured[nx] = in.v;
+  measured[nx + 1] = in.omega;
   if (ekf_) {
     if (!ekf_->initialized() || t_s < ekf_->time() - 1e-9 || t_s - ekf_->time() > 10.0) {
       ekf_->reset(t_s, measured);
@@ -506,34 +502,28 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
     std::copy(ekf_->state(), ekf_->state() + nx, measured);
   }
   std::copy(measured, measured + std::min(nx, 5), r.estimate);
-  double x0[kMaxStates];
-  predict(t_s, measured, x0);
-  std::copy(x0, x0 + std::min(nx, 5), r.initial_state);
-  const double t0 = t_s + s_.dead_time_s;  // the time of x0: node k at t0 + k dt
+}
 
-  // Obstacles the horizon can reach take slots (this may rebuild the problem:
-  // everything the problem holds is set after it).
-  assign_slots(x0, t0);
-  ocp_->set_time(t0);
-  fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
+// (4) At the goal: stop (as fast as allowed) and stay; the next solve after
+// the hold starts cold, from wherever the robot is then.
+void MpcController::hold(const Command& last, TickResult& r) {
+  r.status = TickStatus::Holding;
+  r.solve.status = SolveStatus::NotRun;
+  r.command = brake(&last);
+  plan_.u.clear();
+  plan_.x.clear();
+  have_guess_ = false;
+}
 
-  if (update_hold(x0, last, t0)) {
-    // At the goal: stop (as fast as allowed) and stay; the next solve after
-    // the hold starts cold, from wherever the robot is then.
-    r.status = TickStatus::Holding;
-    r.solve.status = SolveStatus::NotRun;
-    r.command = brake(&last);
-    plan_.u.clear();
-    plan_.x.clear();
-    have_guess_ = false;
-    record_sent(t_s, r.command);
-    return r;
-  }
-
-  // Intervals elapsed since the latest iterate and since the accepted plan.
-  auto intervals_since = [&](double t) { return static_cast<int>(std::lround((t_s - t) / s_.ocp.dt_s)); };
+// (4) The start: the latest iterate shifted by the intervals elapsed since it
+// (not shifted when its first control was not sent: the robot is still at
+// its x_0), or cold. Then the solve, within the budget: only a task's very
+// first solve gets the long one; a later cold start (after a failed solve)
+// must still answer within the tick. A solve cut short resumes at its barrier.
+void MpcController::solve_from(const double* x0, const Command& last, bool first_of_task, double max_budget_s,
+                               TickResult& r) {
   const OcpLayout& L = ocp_->layout();
-  // A guess not acted on is not shifted: the robot is still at its x_0.
+  auto intervals_since = [&](double t) { return static_cast<int>(std::lround((r.t_s - t) / s_.ocp.dt_s)); };
   const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N;
   if (warm)
@@ -543,12 +533,16 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   ocp_->set_initial_state(x0);
   const double u_prev[2] = {last.v, last.omega};
   ocp_->set_previous_control(u_prev);
-
-  // Only a task's very first solve gets the long budget; a later cold start
-  // (after a failed solve) must still answer within the tick.
   r.continued_ticks = warm ? guess_continued_ : 0;
   r.solve = solver_->solve(std::min(first_of_task ? s_.first_budget_s : s_.budget_s, max_budget_s), warm,
                            warm ? guess_mu_ : 0.0);
+}
+
+// (5) Apply the solve if it is usable (a soft one that enters a margin only
+// if it passes the fallback's check), else replay the accepted plan if that
+// is safe, else brake. Keeps the iterate for the next tick when it is progress.
+void MpcController::apply_or_fall_back(const double* x0, const Command& last, TickResult& r) {
+  const OcpLayout& L = ocp_->layout();
   const SolveStatus st = r.solve.status;
   const bool usable_iterate = (st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
                                st == SolveStatus::TinyStep) &&
@@ -561,7 +555,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   const bool progress = st == SolveStatus::Converged || st == SolveStatus::Acceptable ||
                         st == SolveStatus::BudgetExceeded || st == SolveStatus::MaxIterations ||
                         (st == SolveStatus::TinyStep && usable_iterate);
-  if (finite && progress) keep_iterate(t_s, r);  // guess_applied_ is set below
+  if (finite && progress) keep_iterate(r.t_s, r);  // guess_applied_ is set below
   else if (!progress) have_guess_ = false;
   // Ipopt's "acceptable" level allows a constraint violation of
   // acceptable_constr_viol_tol (1e-2 by default): such a result must pass the
@@ -575,24 +569,52 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
     // only if it passes the fallback's check: from the measured pose, through
     // what is in flight, its first intervals and the stop after them never
     // enter an obstacle the robot is outside of, nor go deeper into one it is in.
-    fill_plan(candidate_, t_s);
-    apply = check_plan(candidate_, t_s, x0, last).replay;
+    fill_plan(candidate_, r.t_s);
+    apply = check_plan(candidate_, r.t_s, x0, last).replay;
   }
+  guess_applied_ = apply;
   if (apply) {
     r.status = st == SolveStatus::Converged || acceptable ? TickStatus::Solved : TickStatus::Truncated;
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);
     r.plan_slack = slack;
-    keep_plan(t_s);
-    guess_applied_ = true;
+    keep_plan(r.t_s);
   } else {
-    guess_applied_ = false;
     // Never apply a failed solve: replay the accepted plan if that is safe.
-    const FallbackDecision d = check_plan(plan_, t_s, x0, last);
+    const FallbackDecision d = check_plan(plan_, r.t_s, x0, last);
     r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
     r.command = d.command;
     r.brake_reason = d.reason;
   }
-  record_sent(t_s, r.command);  // what is sent, unless the caller says otherwise next tick
+}
+
+// The algorithm: (1) record what was sent and forget what no longer acts,
+// (2) estimate the state now, (3) predict it to when the new command acts,
+// (4) hold at a reached goal, or warm/cold start and solve, (5) apply the plan
+// if it is usable, else replay the accepted plan if that is safe, else brake.
+TickResult MpcController::step(const TickInput& in, double max_budget_s) {
+  TickResult r;
+  r.t_s = in.t_s;
+  const Command last = record_previous(in);
+  const bool first_of_task = start_task(in.t_s);
+  r.task_time_s = in.t_s - task_t0_;
+  double measured[kMaxStates + 2];
+  estimate_state(in, measured, r);
+  double x0[kMaxStates];
+  predict(in.t_s, measured, x0);
+  std::copy(x0, x0 + std::min(model_->nx(), 5), r.initial_state);
+  const double t0 = in.t_s + s_.dead_time_s;  // the time of x0: node k at t0 + k dt
+  // Obstacles the horizon can reach take slots (this may rebuild the problem:
+  // everything the problem holds is set after it).
+  assign_slots(x0, t0);
+  ocp_->set_time(t0);
+  fill_references(r.task_time_s + s_.dead_time_s, x0[model_->heading_index()]);
+  if (update_hold(x0, last, t0)) {
+    hold(last, r);
+  } else {
+    solve_from(x0, last, first_of_task, max_budget_s, r);
+    apply_or_fall_back(x0, last, r);
+  }
+  record_sent(in.t_s, r.command);  // what is sent, unless the caller says otherwise next tick
   return r;
 }
 

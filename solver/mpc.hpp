@@ -200,6 +200,13 @@ class MpcController {
 
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
+  // step()'s steps, in order (see step()).
+  Command record_previous(const TickInput& in);
+  bool start_task(double t_s);
+  void estimate_state(const TickInput& in, double* measured, TickResult& r);
+  void hold(const Command& last, TickResult& r);
+  void solve_from(const double* x0, const Command& last, bool first_of_task, double max_budget_s, TickResult& r);
+  void apply_or_fall_back(const double* x0, const Command& last, TickResult& r);
   void build(int capacity);
   void assign_slots(const double* x0, double t0);
   static void check_world(const std::vector<Obstacle>& obstacles);
