@@ -278,6 +278,14 @@ void MpcController::warm_start(int shift, const double* x0) {
   ocp_->init_slacks(z.data());  // the shifted nodes' own need (x_0 does not enter a row)
 }
 
+bool MpcController::jumped(int shift, const double* x0) const {
+  const OcpLayout& L = ocp_->layout();
+  const double* g = &guess_z_[L.x(shift)];
+  const int th = model_->heading_index();
+  return std::hypot(g[kPoseX] - x0[kPoseX], g[kPoseY] - x0[kPoseY]) > kJumpM ||
+         std::fabs(wrap_angle(g[th] - x0[th])) > kJumpRad;
+}
+
 void MpcController::keep_iterate(double t_s, const TickResult& r) {
   guess_z_ = solver_->z();  // same sizes: copies, no allocation
   guess_lambda_ = solver_->lambda();
@@ -525,11 +533,12 @@ void MpcController::solve_from(const double* x0, const Command& last, bool first
   const OcpLayout& L = ocp_->layout();
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((r.t_s - t) / s_.ocp.dt_s)); };
   const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
-  const bool warm = have_guess_ && shift >= 0 && shift < L.N;
+  const bool warm = have_guess_ && shift >= 0 && shift < L.N && !jumped(shift, x0);
   if (warm)
     warm_start(shift, x0);
   else
     cold_start(x0, last);
+  r.cold = !warm;
   ocp_->set_initial_state(x0);
   const double u_prev[2] = {last.v, last.omega};
   ocp_->set_previous_control(u_prev);

@@ -124,6 +124,10 @@ struct TickResult {
   // max_iter, a tiny step) and continued into this one's: 0 for a solve
   // started cold or from a converged one.
   int continued_ticks = 0;
+  // The solve started cold (from the rollout guess): the first of a task, or
+  // no usable iterate, or the pose jumped away from the iterate's (more than
+  // kJumpM / kJumpRad).
+  bool cold = false;
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -176,6 +180,9 @@ class MpcController {
   // Obstacle-row slack (m^2) above which a plan counts as entering a margin
   // (the interior point leaves ~1e-9 on inactive slacks).
   static constexpr double kSlackTolerance = 1e-6;
+  // A pose this far from the latest iterate's (at the time of x_0) is a jump
+  // (a re-localisation, the robot moved by hand): the iterate is no start.
+  static constexpr double kJumpM = 0.3, kJumpRad = 0.3;
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
@@ -218,6 +225,7 @@ class MpcController {
   bool threatened(const double* p, double t0) const;
   void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
+  bool jumped(int shift, const double* x0) const;
   void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s, const TickResult& r);
   void keep_plan(double t_s);

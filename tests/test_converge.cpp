@@ -107,3 +107,31 @@ TEST_CASE("A solve cut short converges when continued over a few ticks, and the 
     CHECK(r.log.commands_in_bounds);
   }
 }
+
+TEST_CASE("After a jump of the pose the solve starts cold, from the rollout, and converges", "[converge]") {
+  // The robot follows its plan exactly for 8 ticks (warm starts), then is
+  // re-localised 1 m to its left and 1 rad round: the shifted iterate is no
+  // start for that pose; the rollout from it is.
+  const config::Config c = standstill(80, 12, 30);
+  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  double pose[3] = {0.0, 0.0, 0.0};
+  for (int i = 0; i < 8; ++i) {
+    const TickResult r = mpc.tick(0.25 * i, pose);
+    INFO("tick " << i << ": " << to_string(r.solve.status));
+    CHECK(r.cold == (i == 0));
+    CHECK(r.solve.status == SolveStatus::Converged);
+    std::copy(mpc.plan_state(1), mpc.plan_state(1) + 3, pose);
+  }
+  const double small[3] = {pose[0] + 0.05, pose[1], pose[2] + 0.05};  // within kJumpM, kJumpRad: warm
+  const TickResult warm = mpc.tick(2.0, small);
+  CHECK(!warm.cold);
+  std::copy(mpc.plan_state(1), mpc.plan_state(1) + 3, pose);
+  pose[1] += 1.0;
+  pose[2] += 1.0;
+  const TickResult jump = mpc.tick(2.25, pose);
+  INFO("after the jump: " << to_string(jump.solve.status) << " in " << jump.solve.iterations << " iterations");
+  CHECK(jump.cold);
+  CHECK(jump.continued_ticks == 0);
+  CHECK(jump.solve.status == SolveStatus::Converged);
+  CHECK(jump.status == TickStatus::Solved);
+}
