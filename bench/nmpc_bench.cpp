@@ -43,6 +43,7 @@
 // Solves run with the real-time budgets (robot.clock realtime), as beside a robot.
 // Compare ratios within one run: the machine is shared and noisy.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -424,59 +425,78 @@ void run_lag_model(const config::Config& base, bool quick) {
     std::printf("{\"case\": \"lag-model-ratio\", \"actuated_over_kinematic_median\": %.2f}\n", median[1] / median[0]);
 }
 
+// One line for a standstill / coldgoal case (see run_standstill()).
+void report_standstill(const std::string& name, const std::string& ls, int N, int n_obs, const sim::RunLog& log) {
+  int first_move = -1, first_converged = -1, longest_cut = 0, cut = 0, fallbacks = 0;
+  for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+    const TickResult& k = log.ticks[i].result;
+    if (first_move < 0 && (std::fabs(k.command.v) > 1e-6 || std::fabs(k.command.omega) > 1e-6))
+      first_move = static_cast<int>(i);
+    const bool converged = k.solve.status == SolveStatus::Converged;
+    if (first_converged < 0 && converged) first_converged = static_cast<int>(i);
+    cut = converged || k.status == TickStatus::Holding ? 0 : cut + 1;
+    longest_cut = std::max(longest_cut, cut);
+    fallbacks += k.status == TickStatus::Fallback || k.status == TickStatus::Failed;
+  }
+  const TickResult& cold = log.ticks.front().result;
+  const sim::PlantState& f = log.final_state;
+  std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %d, "
+              "\"cold_iters\": %d, \"cold_status\": \"%s\", \"cold_ms\": %.1f, \"first_move_tick\": %d, "
+              "\"first_converged_tick\": %d, \"longest_unconverged_run\": %d, \"fallbacks\": %d, "
+              "\"final_x\": %.3f, \"final_y\": %.3f}\n",
+              name.c_str(), ls.c_str(), N, n_obs, cold.solve.iterations, to_string(cold.solve.status),
+              1e3 * cold.solve.time_s, first_move, first_converged, longest_cut, fallbacks, f.x, f.y);
+  if (g_trace)
+    for (std::size_t i = 0; i < log.ticks.size(); ++i) {
+      const TickResult& k = log.ticks[i].result;
+      std::printf("  tick %zu iters=%d status=%s solve=%s continued=%d cold=%d v=%.3f w=%.3f\n", i,
+                  k.solve.iterations, to_string(k.status), to_string(k.solve.status), k.continued_ticks, k.cold,
+                  k.command.v, k.command.omega);
+    }
+  std::fflush(stdout);
+}
+
 // From standstill at the origin, point goal 9.5 m straight ahead, obstacles
 // off the route (centres 0.9-3.5 m to either side, r 0.3: their surface at
 // least 0.6 m from y = 0), N = 20 / 80 / 160 with 0 / 12 / 30 obstacles, 10 s,
 // budget 0.15 s. One line per case: the cold solve's iterations, the first tick
 // that commands a non-zero velocity, the first converged tick, the longest run
 // of ticks continuing a solve that was cut short, and the final error.
+// Then the cold start alone (coldgoal-*: the first tick only, the same
+// obstacles) for goals behind the robot (-3, 0, 0), beside it (0, 3, pi/2)
+// and across the heading wrap (start heading 3.0, goal (-3, 0.3, -3.0)).
 void run_standstill(const config::Config& base) {
-  for (int N : {20, 80, 160}) {
-    for (int n_obs : {0, 12, 30}) {
-      const std::string name = "standstill-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
-      if (!selected(name)) continue;
-      config::Config c = base;
-      c.steps = N;
-      c.budget_s = 0.15;
-      c.sim.start = {0.0, 0.0, 0.0};
-      c.task.goal = {9.5, 0.0, 0.0};
-      c.obstacles.clear();
-      std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
-      std::uniform_real_distribution<double> ux(1.0, 10.0), uy(0.9, 3.5);
-      for (int i = 0; i < n_obs; ++i) c.obstacles.push_back({ux(rng), (i % 2 ? -1.0 : 1.0) * uy(rng), 0.3});
-      for (const std::string& ls : g_solvers) {
-        config::Config run = c;
-        run.linear_solver = ls;
-        const sim::RunLog log = run_one(run, 10.0);
-        int first_move = -1, first_converged = -1, longest_cut = 0, cut = 0, fallbacks = 0;
-        for (std::size_t i = 0; i < log.ticks.size(); ++i) {
-          const TickResult& k = log.ticks[i].result;
-          if (first_move < 0 && (std::fabs(k.command.v) > 1e-6 || std::fabs(k.command.omega) > 1e-6))
-            first_move = static_cast<int>(i);
-          const bool converged = k.solve.status == SolveStatus::Converged;
-          if (first_converged < 0 && converged) first_converged = static_cast<int>(i);
-          cut = converged || k.status == TickStatus::Holding ? 0 : cut + 1;
-          longest_cut = std::max(longest_cut, cut);
-          fallbacks += k.status == TickStatus::Fallback || k.status == TickStatus::Failed;
+  struct Goal {
+    const char* name;
+    std::array<double, 3> start, goal;
+    double duration_s;
+  };
+  const Goal goals[] = {{"standstill", {0, 0, 0}, {9.5, 0, 0}, 10.0},
+                        {"coldgoal-behind", {0, 0, 0}, {-3.0, 0, 0}, 0.25},
+                        {"coldgoal-beside", {0, 0, 0}, {0, 3.0, 0.5 * kPi}, 0.25},
+                        {"coldgoal-wrap", {0, 0, 3.0}, {-3.0, 0.3, -3.0}, 0.25}};
+  for (const Goal& g : goals)
+    for (int N : {20, 80, 160}) {
+      for (int n_obs : {0, 12, 30}) {
+        const std::string name = std::string(g.name) + "-N" + std::to_string(N) + "-obs" + std::to_string(n_obs);
+        if (!selected(name)) continue;
+        config::Config c = base;
+        c.steps = N;
+        c.budget_s = 0.15;
+        c.sim.start = g.start;
+        c.task.goal = g.goal;
+        c.obstacles.clear();
+        std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
+        std::uniform_real_distribution<double> ux(1.0, 10.0), uy(0.9, 3.5);
+        for (int i = 0; i < n_obs; ++i) c.obstacles.push_back({ux(rng), (i % 2 ? -1.0 : 1.0) * uy(rng), 0.3});
+        for (const std::string& ls : g_solvers) {
+          config::Config run = c;
+          run.linear_solver = ls;
+          const sim::RunLog log = run_one(run, g.duration_s);
+          report_standstill(name, ls, N, n_obs, log);
         }
-        const TickResult& cold = log.ticks.front().result;
-        const sim::PlantState& f = log.final_state;
-        std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %d, "
-                    "\"cold_iters\": %d, \"cold_status\": \"%s\", \"first_move_tick\": %d, "
-                    "\"first_converged_tick\": %d, \"longest_unconverged_run\": %d, \"fallbacks\": %d, "
-                    "\"final_x\": %.3f, \"final_y\": %.3f}\n",
-                    name.c_str(), ls.c_str(), N, n_obs, cold.solve.iterations, to_string(cold.solve.status),
-                    first_move, first_converged, longest_cut, fallbacks, f.x, f.y);
-        if (g_trace)
-          for (std::size_t i = 0; i < log.ticks.size(); ++i) {
-            const TickResult& k = log.ticks[i].result;
-            std::printf("  tick %zu iters=%d status=%s solve=%s v=%.3f w=%.3f\n", i, k.solve.iterations,
-                        to_string(k.status), to_string(k.solve.status), k.command.v, k.command.omega);
-          }
-        std::fflush(stdout);
       }
     }
-  }
 }
 
 // Returns false (after printing the usage) for an unknown argument.
