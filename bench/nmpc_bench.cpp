@@ -440,12 +440,14 @@ void report_standstill(const std::string& name, const std::string& ls, int N, in
   }
   const TickResult& cold = log.ticks.front().result;
   const sim::PlantState& f = log.final_state;
+  const sim::TimingScore t = sim::score_timing(log);  // the ticks after the cold one
   std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %d, "
               "\"cold_iters\": %d, \"cold_status\": \"%s\", \"cold_ms\": %.1f, \"first_move_tick\": %d, "
               "\"first_converged_tick\": %d, \"longest_unconverged_run\": %d, \"fallbacks\": %d, "
-              "\"final_x\": %.3f, \"final_y\": %.3f}\n",
+              "\"median_ms\": %.3f, \"p99_ms\": %.3f, \"final_x\": %.3f, \"final_y\": %.3f}\n",
               name.c_str(), ls.c_str(), N, n_obs, cold.solve.iterations, to_string(cold.solve.status),
-              1e3 * cold.solve.time_s, first_move, first_converged, longest_cut, fallbacks, f.x, f.y);
+              1e3 * cold.solve.time_s, first_move, first_converged, longest_cut, fallbacks, t.median_ms, t.p99_ms,
+              f.x, f.y);
   if (g_trace)
     for (std::size_t i = 0; i < log.ticks.size(); ++i) {
       const TickResult& k = log.ticks[i].result;
@@ -489,12 +491,16 @@ void run_standstill(const config::Config& base) {
         std::mt19937 rng(static_cast<unsigned>(N * 100 + n_obs));
         std::uniform_real_distribution<double> ux(1.0, 10.0), uy(0.9, 3.5);
         for (int i = 0; i < n_obs; ++i) c.obstacles.push_back({ux(rng), (i % 2 ? -1.0 : 1.0) * uy(rng), 0.3});
+        double median[2] = {0, 0};
         for (const std::string& ls : g_solvers) {
           config::Config run = c;
           run.linear_solver = ls;
           const sim::RunLog log = run_one(run, g.duration_s);
           report_standstill(name, ls, N, n_obs, log);
+          median[ls == "nmpc"] = sim::score_timing(log).median_ms;
         }
+        if (median[0] > 0 && median[1] > 0)
+          std::printf("{\"case\": \"%s\", \"mumps_over_nmpc_median\": %.2f}\n", name.c_str(), median[0] / median[1]);
       }
     }
 }
