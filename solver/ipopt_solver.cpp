@@ -352,7 +352,8 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm, double mu_init) {
   // A warm start is already near the central path: start with a small barrier.
   // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
   // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
-  // iterations than 1e-4, the same results.
+  // iterations than 1e-4, the same results. A continued solve (cut short)
+  // passes the barrier it had reached instead (docs/convergence.md).
   if (!(mu_init > 0.0)) mu_init = warm ? kWarmMu : 0.1;
   o.SetNumericValue("mu_init", mu_init);
 

@@ -218,12 +218,19 @@ void MpcController::fill_references(double tau, double theta) {
   for (RefPoint& r : refs) r.theta += off;
 }
 
-// The rollout of a feedback law (initial_guess.hpp); or, ColdGuess::Hold,
-// every node at x0 and every control holding the last command (zero at rest).
+// The rollout of a feedback law (initial_guess.hpp); or, ColdGuess::Hold or
+// a robot inside an obstacle's node radius, every node at x0 and every
+// control holding the last command (zero at rest): from inside, the solve
+// then pushes the nodes straight out, where a rollout would lead them out
+// and back along the edge toward the goal.
 void MpcController::cold_start(const double* x0, const Command& last) {
   const OcpLayout& L = ocp_->layout();
   std::vector<double>& z = solver_->z();
-  if (s_.cold_guess == ColdGuess::Rollout) {
+  bool inside = false;
+  for (int j = 0; j < ocp_->capacity(); ++j)
+    inside = inside || (ocp_->active(j) && std::hypot(x0[kPoseX] - ocp_->centre_x(j, 0),
+                                                      x0[kPoseY] - ocp_->centre_y(j, 0)) < ocp_->node_radius(j));
+  if (s_.cold_guess == ColdGuess::Rollout && !inside) {
     rollout_guess(*ocp_, x0, last, z.data());
     return;
   }

@@ -23,12 +23,15 @@ namespace {
 
 // N = 160 with 30 obstacles off the route: a cold solve takes seconds on any
 // machine (first_budget_s 30 s lets it run on in the background).
-json heavy(double deadline_s = 0.2) {
+// N = 160 with 30 obstacles. A cold solve that runs past the deadline needs
+// MUMPS (~35 ms an iteration here): the default nmpc solves it cold in ~55 ms
+// from the rollout guess, within the deadline.
+json heavy(double deadline_s = 0.2, const char* linear_solver = "nmpc") {
   json obs = json::array();
   for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
   return {{"robot", {{"clock", "realtime"}, {"reply_deadline_s", deadline_s}, {"status_timeout_s", 30.0}}},
           {"horizon", {{"steps", 160}}},
-          {"solver", {{"max_iter", 3000}, {"first_budget_s", 30.0}}},
+          {"solver", {{"max_iter", 3000}, {"first_budget_s", 30.0}, {"linear_solver", linear_solver}}},
           {"obstacles", obs}};
 }
 
@@ -95,7 +98,7 @@ TEST_CASE("Real time: SIGTERM during a long solve sends STOP shutdown at once an
 }
 
 TEST_CASE("Real time: the watchdog fires on time while a solve runs") {
-  json cfg = heavy();
+  json cfg = heavy(0.2, "mumps");
   cfg["robot"]["status_timeout_s"] = 0.6;
   Scripted s(cfg);
   const auto t0 = Clock::now();
@@ -119,7 +122,7 @@ TEST_CASE("Real time: the watchdog fires on time while a solve runs") {
 }
 
 TEST_CASE("Real time: N=160 with 30 obstacles and a task set mid-run, every STATUS answered once within the deadline") {
-  Scripted s(heavy());
+  Scripted s(heavy(0.2, "mumps"));
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
