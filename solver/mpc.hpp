@@ -53,6 +53,12 @@ enum class ModelType {
   Actuated,   // unicycle with first-order lag of v and omega (states x, y, theta, v, omega)
 };
 
+// The first solve of a task (and one after a failed solve) starts from:
+enum class ColdGuess {
+  Rollout,  // a rollout of a feedback law toward the reference, around the obstacles (initial_guess.hpp)
+  Hold,     // every node at x_0, every control the last command (for comparison)
+};
+
 struct MpcSettings {
   OcpSettings ocp;
   ModelType model = ModelType::Kinematic;
@@ -65,6 +71,7 @@ struct MpcSettings {
   double budget_s = 0.1;          // wall-clock budget of one tick's solve (+inf: none)
   double first_budget_s = 1.0;    // budget of the first solve of a task (cold start)
   double accept_violation = 1e-5; // max constraint violation to apply a truncated solve
+  ColdGuess cold_guess = ColdGuess::Rollout;
   int fallback_intervals = 2;     // a plan is replayed for at most this many intervals
   // Obstacle slots the problem starts with (it grows, by rebuilding, only when
   // more obstacles are reachable at once); prune: only reachable ones take one.
@@ -121,6 +128,14 @@ struct TickResult {
   double progress_fraction = std::numeric_limits<double>::quiet_NaN();
   double contouring_m = std::numeric_limits<double>::quiet_NaN();
   double lag_m = std::numeric_limits<double>::quiet_NaN();
+  // Ticks in a row before this one whose solves were cut short (budget,
+  // max_iter, a tiny step) and continued into this one's: 0 for a solve
+  // started cold or from a converged one.
+  int continued_ticks = 0;
+  // The solve started cold (from the rollout guess): the first of a task, or
+  // no usable iterate, or the pose jumped away from the iterate's (more than
+  // kJumpM / kJumpRad).
+  bool cold = false;
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -173,6 +188,9 @@ class MpcController {
   // Obstacle-row slack (m^2) above which a plan counts as entering a margin
   // (the interior point leaves ~1e-9 on inactive slacks).
   static constexpr double kSlackTolerance = 1e-6;
+  // A pose this far from the latest iterate's (at the time of x_0) is a jump
+  // (a re-localisation, the robot moved by hand): the iterate is no start.
+  static constexpr double kJumpM = 0.3, kJumpRad = 0.3;
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
@@ -197,6 +215,13 @@ class MpcController {
 
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
+  // step()'s steps, in order (see step()).
+  Command record_previous(const TickInput& in);
+  bool start_task(double t_s);
+  void estimate_state(const TickInput& in, double* measured, TickResult& r);
+  void hold(const Command& last, TickResult& r);
+  void solve_from(const double* x0, const Command& last, bool first_of_task, double max_budget_s, TickResult& r);
+  void apply_or_fall_back(const double* x0, const Command& last, TickResult& r);
   void build(int capacity);
   void assign_slots(const double* x0, double t0);
   static void check_world(const std::vector<Obstacle>& obstacles);
@@ -209,8 +234,9 @@ class MpcController {
   void rest_state(const double* x0, Command acting, double* out) const;
   void warm_start(int shift, const double* x0);
   void start_progress(bool warm, int shift, const double* x0);
+  bool jumped(int shift, const double* x0) const;
   void cold_start(const double* x0, const Command& last);
-  void keep_iterate(double t_s);
+  void keep_iterate(double t_s, const TickResult& r);
   void keep_plan(double t_s);
   void fill_plan(Plan& plan, double t_s) const;
   FallbackDecision check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const;
@@ -237,6 +263,13 @@ class MpcController {
   // so that a hard problem keeps making progress over ticks.
   bool have_guess_ = false;
   double guess_t_ = 0.0;
+  // A guess from a solve cut short: the barrier it had reached (0: none, it
+  // converged) and how many ticks in a row it has been continued.
+  double guess_mu_ = 0.0;
+  int guess_continued_ = 0;
+  // Whether the guess's first control was sent: if not (a fallback, a brake),
+  // the robot did not move along it, and shifting it would open a gap at x_0.
+  bool guess_applied_ = false;
   std::vector<double> guess_z_, guess_lambda_, guess_zl_, guess_zu_;
   // Commands sent, by the time of the STATUS they answered (oldest first):
   // those of the last dead time + 2 dt, for the prediction.
