@@ -436,7 +436,7 @@ void report_standstill(const std::string& name, const std::string& ls, int N, in
     if (first_converged < 0 && converged) first_converged = static_cast<int>(i);
     cut = converged || k.status == TickStatus::Holding ? 0 : cut + 1;
     longest_cut = std::max(longest_cut, cut);
-    fallbacks += k.status == TickStatus::Fallback || k.status == TickStatus::Failed;
+    fallbacks += k.status == TickStatus::Fallback || k.status == TickStatus::Braking;
   }
   const TickResult& cold = log.ticks.front().result;
   const sim::PlantState& f = log.final_state;

@@ -402,12 +402,12 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   const Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
   r.command = out.command;
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
-  if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Failed;
+  if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
   if (*out.reason) r.brake_reason = out.reason;
   ++ticks_;
   if (p.late) ++late_replies_;
   if (r.status == TickStatus::Fallback) ++fallbacks_;
-  if (r.status == TickStatus::Failed) ++brakes_;
+  if (r.status == TickStatus::Braking) ++brakes_;
   if (out.refused) {
     ++refused_;
     spdlog::debug("t={}: {} (world {} vs {}): {}; sent {} v={:.3f} omega={:.3f}", o.status.t_text, out.sent,
@@ -477,7 +477,7 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
   else if (!late && late_)
     spdlog::info("t={}: replies on time again", t_text);
   late_ = late;
-  const bool degraded = !late && (r.status == TickStatus::Fallback || r.status == TickStatus::Failed);
+  const bool degraded = !late && (r.status == TickStatus::Fallback || r.status == TickStatus::Braking);
   if (degraded && !degraded_)
     spdlog::warn("t={}: solve {} ({}): {} command v={:.3f} omega={:.3f}{}{}, until a solve succeeds", t_text,
                  to_string(r.solve.status), r.solve.iterations,
@@ -541,6 +541,8 @@ json Service::state() const {
     j["status"] = to_string(last_tick_.status);
     j["solver_status"] = to_string(last_tick_.solve.status);
     j["iterations"] = last_tick_.solve.iterations;
+    j["continued_ticks"] = last_tick_.continued_ticks;  // ticks this cut-short solve has been carried
+    j["cold_start"] = last_tick_.cold;
     j["solve_ms"] = 1e3 * last_tick_.solve.time_s;
     j["task_time_s"] = last_tick_.task_time_s;
     j["error"] = {last_tick_.error[0], last_tick_.error[1], last_tick_.error[2]};

@@ -160,7 +160,7 @@ void SolveWorker::run() {
       spdlog::error("controller: tick failed: {}", e.what());
       r = TickResult{};
       r.t_s = job->input.t_s;
-      r.status = TickStatus::Failed;
+      r.status = TickStatus::Braking;
       r.command = mpc_->brake();
       r.brake_reason = "controller error";
     }

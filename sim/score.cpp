@@ -84,7 +84,7 @@ TimingScore score_timing(const std::vector<TickSample>& ticks, int skip_first) {
   TimingScore t;
   for (std::size_t i = 0; i < ticks.size(); ++i) {
     const TickSample& k = ticks[i];
-    if (k.status == "fallback" || k.status == "failed") ++t.fallbacks;
+    if (k.status == "fallback" || k.status == "braking" || k.status == "failed") ++t.fallbacks;  // "failed": telemetry before the rename
     if (k.status == "holding") ++t.holding_ticks;
     if (static_cast<int>(i) < skip_first || k.status == "holding") continue;  // no solve
     ms.push_back(k.solve_ms);

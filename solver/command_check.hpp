@@ -70,7 +70,7 @@ inline constexpr const char* kSentBrake = "brake";              // the controlle
 inline constexpr const char* kSentLateReplay = "late_replay";   // at the deadline: the replay passed
 inline constexpr const char* kSentLateBrake = "late_brake";     // at the deadline: no safe replay
 // A fresh plan solved against an older obstacle set than the newest failed
-// the check (what went out instead: status Fallback = replay, Failed = brake).
+// the check (what went out instead: status Fallback = replay, Braking = brake).
 inline constexpr const char* kSentStaleWorld = "stale_world";
 // A fresh plan solved against the newest set failed the check: the robot
 // could not stop clear after its first intervals (its own horizon may be

@@ -14,7 +14,7 @@ const char* to_string(TickStatus s) {
     case TickStatus::Solved: return "solved";
     case TickStatus::Truncated: return "truncated";
     case TickStatus::Fallback: return "fallback";
-    case TickStatus::Failed: return "failed";
+    case TickStatus::Braking: return "braking";
     case TickStatus::Holding: return "holding";
   }
   return "?";
@@ -681,7 +681,7 @@ void MpcController::apply_or_fall_back(const double* x0, const Command& last, Ti
   } else {
     // Never apply a failed solve: replay the accepted plan if that is safe.
     const FallbackDecision d = check_plan(plan_, r.t_s, x0, last);
-    r.status = d.replay ? TickStatus::Fallback : TickStatus::Failed;
+    r.status = d.replay ? TickStatus::Fallback : TickStatus::Braking;
     r.command = d.command;
     r.brake_reason = d.reason;
   }

@@ -83,7 +83,7 @@ enum class TickStatus {
   Solved,     // converged; first control applied
   Truncated,  // stopped by budget, max_iter or a tiny step at a feasible point; first control applied
   Fallback,   // solve failed or late; the checked replay of the last accepted plan applied
-  Failed,     // solve failed or late and no safe plan; braking command applied
+  Braking,    // solve failed or late and no safe plan: the braking command applied
   Holding,    // point goal reached within its tolerance: stopped there, no solve
 };
 const char* to_string(TickStatus s);
@@ -105,7 +105,7 @@ struct TickInput {
 };
 
 struct TickResult {
-  TickStatus status = TickStatus::Failed;
+  TickStatus status = TickStatus::Braking;
   SolveReport solve;
   Command command;
   RefPoint reference;       // reference at this tick (heading unwrapped to the robot's)
@@ -117,7 +117,7 @@ struct TickResult {
   double estimate[5] = {0, 0, 0, 0, 0};       // the state at t the controller used (EKF, or as measured)
   double initial_state[5] = {0, 0, 0, 0, 0};  // x_0 of the OCP: the state predicted at t + dead time
   bool estimator_reset = false;               // the measurement jumped: the EKF restarted from it
-  const char* brake_reason = "";  // why a Failed tick brakes
+  const char* brake_reason = "";  // why a Braking tick brakes
   double plan_slack = 0.0;        // largest obstacle-row slack of the applied plan (m^2; > 0: it enters a margin)
   long world_generation = 0;      // the obstacle set (World::generation) this tick was solved against
   // Path following (NaN for the other tasks): the progress state s_0 (m along

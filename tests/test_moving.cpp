@@ -273,7 +273,7 @@ TEST_CASE("Walker: a disc that turns every 4 s without telling, crossing the rob
       for (const sim::TickRow& r : o.log.ticks) {
         if (r.result.min_clearance_m > 0.2) continue;  // as the controller saw it (the sensed centre)
         ++near;
-        failed += r.result.status == TickStatus::Failed || r.result.status == TickStatus::Fallback;
+        failed += r.result.status == TickStatus::Braking || r.result.status == TickStatus::Fallback;
         slack += r.result.plan_slack > MpcController::kSlackTolerance;
       }
       std::printf("  walker     %-34s clearance %+.4f m, inside %d times for %.2f s, final %.4f m; "

@@ -193,7 +193,7 @@ TEST_CASE("A failed solve is never applied: checked replay of the plan, else bra
   // Inside an obstacle whose centre is ahead: replaying would go deeper: brake.
   mpc.set_obstacles({{0.05, 0.0, 2.0}});
   const TickResult deeper = mpc.tick(0.5, pose);
-  CHECK(deeper.status == TickStatus::Failed);
+  CHECK(deeper.status == TickStatus::Braking);
   CHECK(std::string(deeper.brake_reason) == "plan goes deeper into an obstacle");
   CHECK(deeper.command.v == 0.0);
   CHECK(deeper.command.omega == 0.0);
@@ -201,7 +201,7 @@ TEST_CASE("A failed solve is never applied: checked replay of the plan, else bra
   // A new task has no plan: the command is braking, inside the bounds.
   mpc.set_reference(std::make_shared<GoalReference>(-3.0, 0.0, 0.0));
   const TickResult br = mpc.tick(0.75, pose);
-  CHECK(br.status == TickStatus::Failed);
+  CHECK(br.status == TickStatus::Braking);
   CHECK(std::string(br.brake_reason) == "no plan");
   CHECK(br.command.v == 0.0);
   CHECK(br.command.omega == 0.0);
@@ -416,7 +416,7 @@ TEST_CASE("The wall-clock budget stops a long solve near the budget and the comm
   CHECK(r.solve.time_s <= budget + 4.0 * per_iteration + 0.05);
   CHECK(r.solve.iterations < f.solve.iterations);  // the budget, not max_iter, ended it
   CHECK(in_bounds(mpc, r.command));
-  CHECK((r.status == TickStatus::Failed || r.status == TickStatus::Truncated));
+  CHECK((r.status == TickStatus::Braking || r.status == TickStatus::Truncated));
 }
 
 namespace {
@@ -694,7 +694,7 @@ TEST_CASE("An Acceptable Ipopt result above accept_violation is not applied, wit
     REQUIRE(r.solve.status == SolveStatus::Acceptable);
     REQUIRE(r.solve.max_violation > 1e-3);
     if (accept < r.solve.max_violation) {
-      CHECK(r.status == TickStatus::Failed);  // no plan yet: brakes
+      CHECK(r.status == TickStatus::Braking);  // no plan yet: brakes
       CHECK(!mpc.has_plan());
       CHECK(r.command.v < 0.4);
     } else {

@@ -287,7 +287,7 @@ TEST_CASE("Obstacle slots: changing the count never rebuilds the problem until t
   std::vector<Obstacle> nine;
   for (int i = 0; i < 9; ++i) nine.push_back({plant.truth().x + 2.0, plant.truth().y - 2.0 + 0.5 * i, 0.1});
   mpc->set_obstacles(nine);
-  CHECK(tick(k++).status != TickStatus::Failed);
+  CHECK(tick(k++).status != TickStatus::Braking);
   CHECK(mpc->builds() == builds + 1);
   CHECK(mpc->ocp().capacity() == 16);
 }

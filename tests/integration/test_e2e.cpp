@@ -226,6 +226,26 @@ TEST_CASE("End to end, real-time clock, scripted bridge: every STATUS gets exact
   CHECK(st["ticks"] == n);
 }
 
+TEST_CASE("Control API state: the first solve of a task starts cold, the next warm, and says how long a solve was carried") {
+  Scripted s;
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto state = [&] {
+    api.send(R"({"cmd": "state"})" "\n");
+    return json::parse(api.line(5s).value_or("{}"));
+  };
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1"));
+  json st = state();
+  CHECK(st["cold_start"] == true);
+  CHECK(st["continued_ticks"] == 0);
+  s.link.send("STATUS 1.25 1.15 1.55 0.02 0 0\n");
+  REQUIRE(is_cmd_for(s.link.line(5s), "1.25"));
+  st = state();
+  CHECK(st["cold_start"] == false);
+  CHECK(st["continued_ticks"] == 0);  // the first solve converged: nothing carried
+}
+
 TEST_CASE("Protocol: every malformed line gets ERR + STOP bad_status and never a CMD") {
   Scripted s;
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");

@@ -177,7 +177,7 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command, recovers when it
     }
     CHECK(last > 0.5);
   } else {
-    CHECK(st["status"] == "failed");
+    CHECK(st["status"] == "braking");
     CHECK(st["last_sent"].get<std::string>().find(" 0 0") != std::string::npos);  // CMD t 0 0: braked
   }
   api.send(R"({"cmd": "set_obstacles", "obstacles": []})" "\n");
