@@ -23,7 +23,7 @@ target_include_directories(nmpc-latency PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc-latency PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(nmpc-latency nmpcd)
 
-# Several controllers ticking at 5 Hz in one process on a pool of worker threads (issue #11).
+# Several controllers ticking at 5 Hz in one process on a pool of worker threads.
 add_executable(nmpc-multi nmpc_multi.cpp)
 target_link_libraries(nmpc-multi PRIVATE nmpc_sim Threads::Threads)
 target_compile_definitions(nmpc-multi PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,5 +1,5 @@
-// nmpc-multi: K controllers ticking at 5 Hz in one process (issue #11: "p99
-// tick latency <= 20 ms" with e.g. 8 and 20 on 2 cores). One JSON line per case.
+// nmpc-multi: K controllers ticking at 5 Hz in one process (the target: p99
+// tick latency <= 20 ms with e.g. 8 and 20 on 2 cores). One JSON line per case.
 //
 //   nmpc-multi [--robots 1,8,20] [--seconds S] [--workers W] [--linear-solver nmpc|mumps|both]
 //              [--scenarios DIR] [--hog]
@@ -12,7 +12,7 @@
 // moved pose and has a moved goal (points) or a larger radius (circles), so
 // no two robots are copies.
 //
-// Period: every scenario runs with dt = 0.2 s (5 Hz, what the issue asks;
+// Period: every scenario runs with dt = 0.2 s (5 Hz, the target's rate;
 // the thesis files have 0.2-0.3 s), horizon steps as in its file. Each
 // robot's tick is released every 0.2 s of wall clock, the K phases staggered
 // evenly over the period, and ticks are run by W worker threads (default: the

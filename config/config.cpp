@@ -232,6 +232,25 @@ TaskConfig read_task(const Obj& o, const std::string& base_dir) {
   return t;
 }
 
+// The disc and its velocity, as every obstacle (the controller's and the fake
+// robot's own) has them: x, y, r required, |(vx, vy)| within the one limit.
+template <class Disc>
+void read_disc(const Obj& o, Disc& ob) {
+  o.required("x");
+  o.required("y");
+  o.required("r");
+  o.number("x", ob.x, -kBig, kBig);
+  o.number("y", ob.y, -kBig, kBig);
+  o.number("r", ob.r, 0.0, 1e3, true);
+  o.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+  o.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+  if (std::hypot(ob.vx, ob.vy) > kMaxObstacleSpeed) {
+    char what[64];
+    std::snprintf(what, sizeof what, "a speed |(vx, vy)| <= %g m/s", kMaxObstacleSpeed);
+    o.fail(o.key("vx"), json::array({ob.vx, ob.vy}), what);
+  }
+}
+
 std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& path,
                                            const std::string& origin) {
   if (!j.is_array())
@@ -241,20 +260,8 @@ std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& pat
   for (std::size_t i = 0; i < j.size(); ++i) {
     Obj o(j[i], path + "[" + std::to_string(i) + "]", origin);
     o.only({"id", "x", "y", "r", "vx", "vy", "t"});
-    o.required("x");
-    o.required("y");
-    o.required("r");
     ObstacleConfig ob;
-    o.number("x", ob.x, -kBig, kBig);
-    o.number("y", ob.y, -kBig, kBig);
-    o.number("r", ob.r, 0.0, 1e3, true);
-    o.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
-    o.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
-    if (std::hypot(ob.vx, ob.vy) > kMaxObstacleSpeed) {
-      char what[64];
-      std::snprintf(what, sizeof what, "a speed |(vx, vy)| <= %g m/s", kMaxObstacleSpeed);
-      o.fail(o.key("vx"), json::array({ob.vx, ob.vy}), what);
-    }
+    read_disc(o, ob);
     ob.has_t = o.has("t");
     o.number("t", ob.t, -1e9, 1e9);
     if (o.has("id")) {
@@ -481,15 +488,8 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
       for (std::size_t i = 0; i < a.size(); ++i) {
         const Obj so(a[i], "sim.obstacles[" + std::to_string(i) + "]", origin);
         so.only({"x", "y", "r", "vx", "vy", "walker"});
-        so.required("x");
-        so.required("y");
-        so.required("r");
         SimObstacle ob;
-        so.number("x", ob.x, -kBig, kBig);
-        so.number("y", ob.y, -kBig, kBig);
-        so.number("r", ob.r, 0.0, 1e3, true);
-        so.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
-        so.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
+        read_disc(so, ob);
         if (so.has("walker")) {
           const Obj w(so.at("walker"), so.key("walker"), origin);
           w.only({"turn_every_s"});
