@@ -17,6 +17,19 @@ inline OcpSettings seekur_bounds() {
   return s;
 }
 
+// A short horizon (N = 5, dt 0.3 s) with moderate weights, for derivative
+// checks: the differences test the code, not the weights.
+inline OcpSettings small_ocp_settings() {
+  OcpSettings s;
+  s.steps = 5;
+  s.dt_s = 0.3;
+  s.Q = {3, 2, 0.5};
+  s.R = {4, 5};
+  s.terminal_factor = 10.0;
+  s.soft_obstacle_weight = 3.0;
+  return s;
+}
+
 // The mocap scenarios' controller (N = 20) with no wall-clock budget (as in
 // lockstep): every result is the same on a slow (sanitizer, loaded) machine
 // as on a fast one; max_iter bounds a solve.

@@ -16,17 +16,7 @@ using namespace nmpc;
 
 namespace {
 
-OcpSettings small_settings() {
-  OcpSettings s;
-  s.steps = 5;
-  s.dt_s = 0.3;
-  s.Q = {3, 2, 0.5};
-  s.R = {4, 5};
-  s.terminal_factor = 10.0;  // moderate scale: the differences test the code, not the weights
-  s.soft_obstacle_weight = 3.0;
-  s.soft_obstacle_weight = 3.0;
-  return s;
-}
+OcpSettings small_settings() { return test::small_ocp_settings(); }
 
 // A point away from any symmetry: states and controls all non-zero.
 std::vector<double> test_point(const Ocp& ocp, unsigned seed) {

@@ -16,66 +16,11 @@
 #include "solver/ipopt_solver.hpp"
 #include "solver/ocp.hpp"
 #include "solver/path.hpp"
+#include "tests/helpers.hpp"
+#include "tests/path_fixtures.hpp"
 
 using namespace nmpc;
-
-namespace {
-
-using Pts = std::vector<std::array<double, 2>>;
-
-// The figure-eight of tt-figure8 (config/scenarios/figure8.csv), as points.
-Pts figure8_points() {
-  std::ifstream in(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/figure8.csv");
-  std::string line;
-  std::getline(in, line);
-  Pts out;
-  while (std::getline(in, line)) {
-    double t, x, y;
-    if (std::sscanf(line.c_str(), "%lf,%lf,%lf", &t, &x, &y) == 3) out.push_back({x, y});
-  }
-  out.pop_back();  // the last sample repeats the first
-  return out;
-}
-
-// A 2 x 1 m rectangle with corners rounded at radius r, anticlockwise from
-// (0, 0) heading +x: lines and quarter arcs, sampled every ~0.1 m.
-Pts rounded_rectangle(double w = 2.0, double h = 1.0, double r = 0.5) {
-  Pts out;
-  auto line = [&](double x0, double y0, double x1, double y1) {
-    const int n = static_cast<int>(std::ceil(std::hypot(x1 - x0, y1 - y0) / 0.1 - 1e-9));  // 0: a corner's arcs meet
-    for (int i = 0; i < n; ++i) out.push_back({x0 + (x1 - x0) * i / n, y0 + (y1 - y0) * i / n});
-  };
-  auto arc = [&](double cx, double cy, double a0) {
-    for (int i = 0; i < 8; ++i) {
-      const double a = a0 + 0.5 * kPi * i / 8;
-      out.push_back({cx + r * std::cos(a), cy + r * std::sin(a)});
-    }
-  };
-  line(0, 0, w - 2 * r, 0);
-  arc(w - 2 * r, r, -0.5 * kPi);
-  line(w - r, r, w - r, h - r);
-  arc(w - 2 * r, h - r, 0.0);
-  line(w - 2 * r, h, 0, h);
-  arc(0, h - r, 0.5 * kPi);
-  line(-r, h - r, -r, r);
-  arc(0, r, kPi);
-  return out;
-}
-
-// A route with a 90 deg corner: 2 m along +x, a quarter circle of radius
-// 0.5 m, 2 m along +y (the robot's turning radius at 0.3 m/s is 0.43 m).
-Pts corner_route() {
-  Pts out;
-  for (int i = 0; i < 20; ++i) out.push_back({0.1 * i, 0.0});
-  for (int i = 0; i < 8; ++i) {
-    const double a = -0.5 * kPi + 0.5 * kPi * i / 8;
-    out.push_back({2.0 + 0.5 * std::cos(a), 0.5 + 0.5 * std::sin(a)});
-  }
-  for (int i = 0; i <= 20; ++i) out.push_back({2.5, 0.5 + 0.1 * i});
-  return out;
-}
-
-}  // namespace
+using namespace nmpc::test;
 
 TEST_CASE("path: the spline passes through the points, in (nearly) arc length, C^2, periodic when closed") {
   const bool closed = GENERATE(false, true);
@@ -181,13 +126,7 @@ TEST_CASE("path task: parsed from points and from a CSV file, refused with the k
 namespace {
 
 OcpSettings path_settings() {
-  OcpSettings s;
-  s.steps = 5;
-  s.dt_s = 0.3;
-  s.Q = {3, 2, 0.5};
-  s.R = {4, 5};
-  s.terminal_factor = 10.0;
-  s.soft_obstacle_weight = 3.0;
+  OcpSettings s = test::small_ocp_settings();
   s.progress_weight = 2.0;
   return s;
 }
