@@ -264,6 +264,32 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: clear of it", "
   CHECK(r.log.commands_in_bounds);
 }
 
+TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back with P = Q and progress 1000", "[path]") {
+  // An obstacle across the path. With the default weights (P = 1e4 Q at the
+  // horizon's end, progress 100) the robot stops in front of it: a local
+  // optimum where the progress stays with the robot, since any way round
+  // leaves node N off the path at a cost of 1e4 Q. With P = Q and a strong
+  // progress weight the progress keeps its pull and the robot goes round,
+  // rejoins, and keeps the task's pace (config/scenarios/pf-obst.json has
+  // these weights). Its contouring error away from the obstacle is then not
+  // below tracking's: the test below, hidden, is that target.
+  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
+  config::Config c = path_config(obst_circle(), true, 0.225, plant);
+  c.obstacles.push_back({0.663, -2.103, 0.5});
+  c.terminal_factor = 1.0;
+  c.progress_weight = 1000.0;
+  const Path path(c.task.points, true);
+  const double lap = path.length() / 0.225;
+  const Run r = run(c, 2.0 * lap, lap);
+  const Run t = run(c, 2.0 * lap, lap, true);
+  report("tt-obst circle, P = Q, progress 1000", plant, path, 0.225, r, t);
+  CHECK(r.log.min_clearance_m >= 0.0);
+  CHECK(r.log.commands_in_bounds);
+  CHECK(r.max_contour > 0.05);  // it left the path (the obstacle is across it)
+  CHECK(r.last_s - r.first_s >= 0.85 * 0.225 * 2.0 * lap);  // and kept the pace over both laps
+  CHECK(r.away_rms < 0.05);  // back on the path away from the obstacle
+}
+
 TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back (known to fail)", "[.][path-obstacle]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   config::Config c = path_config(obst_circle(), true, 0.225, plant);
