@@ -539,7 +539,18 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   read_output(top, c, origin, base_dir);
   read_sim(top, c, origin, base_dir);
   check_timing(c, origin);
+  if (const std::string e = task_limits_error(c.task, c); !e.empty()) throw ConfigError(origin + ": " + e);
   return c;
+}
+
+std::string task_limits_error(const TaskConfig& t, const Config& c) {
+  if (t.type != TaskConfig::Type::Path) return "";
+  if (t.reverse && !(c.v_mps[0] < 0.0))
+    return "task.reverse: true needs limits.v_mps[0] < 0 (it is " + show(json(c.v_mps[0])) +
+           "): the path is driven backwards";
+  if (!t.reverse && !(c.v_mps[1] > 0.0))
+    return "task: a path needs limits.v_mps[1] > 0 (it is " + show(json(c.v_mps[1])) + ")";
+  return "";
 }
 
 std::string drive_model_warning(const Config& c) {

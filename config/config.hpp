@@ -147,6 +147,11 @@ struct Config {
   SimConfig sim;
 };
 
+// Empty when the task can be driven within the config's speed limits; else
+// one line naming the keys (a path needs speed in its direction of travel:
+// limits.v_mps[1] > 0 forward, limits.v_mps[0] < 0 when task.reverse).
+std::string task_limits_error(const TaskConfig& t, const Config& c);
+
 // Reads and validates; relative file paths resolve against the file's folder.
 Config load_file(const std::string& path);
 // Same, from JSON text; `origin` names the source in messages, `base_dir`

@@ -18,7 +18,12 @@ constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not re
 // ahead of the wall time since the previous STATUS only by the jitter of its
 // sending (a batch that waited in a buffer). A larger jump (a corrupt t such as
 // 1e300) is refused: accepted, it would make every later STATUS "not after" it.
+// A clock that really stepped (or a bridge that dropped the lines of a stall)
+// goes on from the new time: kJumpConfirm refused lines in a row that agree
+// with each other (each within the lead of the one before) are its new time,
+// and the link takes it from the last of them.
 constexpr double kMaxClockLead_s = 1.0;
+constexpr int kJumpConfirm = 3;
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
@@ -83,6 +88,7 @@ void RobotLink::on_connected() {
   ++connections_;
   backoff_s_ = kBackoffMin_s;
   have_t_ = false;  // a reconnected robot may have restarted its clock
+  jumps_ = 0;
   stale_sent_ = false;
   lines_.clear();
   pending_ = false;
@@ -136,14 +142,23 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
     return;
   }
   const auto now = std::chrono::steady_clock::now();
-  if (have_t_ && !lockstep_) {
-    const double wall_s = std::chrono::duration<double>(now - last_t_arrival_).count();
-    if (s.t - last_t_ > wall_s + kMaxClockLead_s) {
+  auto lead_ok = [&](double t_before, std::chrono::steady_clock::time_point arrived) {
+    return s.t - t_before <= std::chrono::duration<double>(now - arrived).count() + kMaxClockLead_s;
+  };
+  if (have_t_ && !lockstep_ && !lead_ok(last_t_, last_t_arrival_)) {
+    const bool agrees = jumps_ > 0 && s.t > jump_t_ && lead_ok(jump_t_, jump_arrival_);
+    jumps_ = agrees ? jumps_ + 1 : 1;
+    jump_t_ = s.t;
+    jump_arrival_ = now;
+    if (jumps_ < kJumpConfirm) {
       reject("t_jump", fmt::format("t {} is {:.3g} s after the previous status, which arrived {:.3f} s ago", s.t_text,
-                                   s.t - last_t_, wall_s));
+                                   s.t - last_t_, std::chrono::duration<double>(now - last_t_arrival_).count()));
       return;
     }
+    spdlog::warn("robot link: the robot's clock stepped by {:.3g} s ({} statuses in a row agree): going on from t {}",
+                 s.t - last_t_, kJumpConfirm, s.t_text);
   }
+  jumps_ = 0;
   have_t_ = true;
   last_t_ = s.t;
   last_t_arrival_ = now;

@@ -85,6 +85,9 @@ class RobotLink {
   bool have_t_ = false;
   double last_t_ = 0.0;
   std::chrono::steady_clock::time_point last_t_arrival_;  // when the STATUS with last_t_ arrived
+  int jumps_ = 0;  // refused t_jump lines in a row that agree with each other (a stepped clock)
+  double jump_t_ = 0.0;
+  std::chrono::steady_clock::time_point jump_arrival_;
   protocol::LineBuffer lines_;
   bool pending_ = false;  // a valid STATUS of the current read awaits its solve
   protocol::Status pending_status_;

@@ -640,6 +640,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
     switch (r.kind) {
       case Kind::State: reply = state(); break;
       case Kind::SetTask:
+        if (const std::string e = config::task_limits_error(r.task, cfg_); !e.empty()) throw std::invalid_argument(e);
         reference_ = make_reference(r.task);
         worker_.set_task(reference_);
         accepted_.reset();  // a plan for the old task is not replayed for the new one

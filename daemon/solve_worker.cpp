@@ -133,7 +133,13 @@ void SolveWorker::run() {
     lock.unlock();
 
     for (const auto& [t, u] : unrecorded) mpc_->record_sent(t, u);
-    if (reference) mpc_->set_reference(std::move(reference));
+    if (reference) {
+      try {
+        mpc_->set_reference(std::move(reference));
+      } catch (const std::exception& e) {  // the old task stays in place (the Service checks tasks first)
+        spdlog::error("controller: cannot take the new task: {}", e.what());
+      }
+    }
     if (world) {
       try {
         mpc_->set_world(std::move(world));

@@ -141,10 +141,19 @@ void MpcController::assign_slots(const double* x0, double t0) {
 void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   if (!reference) throw std::invalid_argument("MpcController: no reference");
   const bool rebuild = reference->path_task() || reference_->path_task();  // the progress block comes or goes
+  std::shared_ptr<const Reference> old = std::move(reference_);
   reference_ = std::move(reference);
+  if (rebuild) {
+    try {
+      build(ocp_->capacity());
+    } catch (...) {  // the task cannot be built: the old one stays, with its problem
+      reference_ = std::move(old);
+      build(ocp_->capacity());
+      throw;
+    }
+  }
   progress_ = std::numeric_limits<double>::quiet_NaN();
   have_guess_ = false;
-  if (rebuild) build(ocp_->capacity());
   task_started_ = false;
   holding_ = false;
   plan_.u.clear();

@@ -121,6 +121,16 @@ TEST_CASE("path task: parsed from points and from a CSV file, refused with the k
   const std::string csv = std::string(NMPC_SOURCE_DIR) + "/config/scenarios/pf-corner.csv";
   const config::TaskConfig f = parse(json{{"type", "path"}, {"file", csv}});
   CHECK(f.points.size() > 10);
+  // A reverse path needs a negative lower speed limit: refused with the keys
+  // when the config is loaded (the control API checks set_task the same way).
+  const std::string reverse_cfg =
+      R"({"limits": {"v_mps": [0, 0.6], "omega_radps": [-0.7, 0.7]},)"
+      R"( "task": {"type": "path", "points": [[0, 0], [2, 0]], "reverse": true}})";
+  CHECK_THROWS_WITH(config::load_text(reverse_cfg, "r.json", NMPC_SOURCE_DIR),
+                    Catch::Contains("task.reverse: true needs limits.v_mps[0] < 0 (it is 0.0)"));
+  config::Config ok = config::load_text(R"({"task": {"type": "path", "points": [[0, 0], [2, 0]], "reverse": true}})",
+                                        "r.json", NMPC_SOURCE_DIR);
+  CHECK(config::task_limits_error(ok.task, ok).empty());  // the default limits reverse at 0.3 m/s
 }
 
 namespace {

@@ -303,6 +303,20 @@ TEST_CASE("Protocol: in real time a t far ahead of the wall clock is refused and
     }
   }
   CHECK(answered_18);
+  // The robot's clock steps 5 s ahead (a time source that resynced, or a bridge
+  // that dropped a stall's lines): refused twice, then taken from the third
+  // line that agrees, and served from there.
+  for (const char* t : {"6.8", "6.9"}) {
+    s.link.send(std::string("STATUS ") + t + " 1.15 1.55 0.02 0 0\n");
+    const auto e = s.link.line(5s);
+    REQUIRE(e);
+    CHECK(e->rfind("ERR t_jump ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  s.link.send("STATUS 7.0 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "7.0"));
+  s.link.send("STATUS 7.1 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "7.1"));
 }
 
 TEST_CASE("Protocol: a STATUS stall gives STOP stale once, within the timeout") {

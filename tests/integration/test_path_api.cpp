@@ -14,6 +14,19 @@ using namespace nmpc;
 using namespace nmpc::it;
 using namespace std::chrono_literals;
 
+TEST_CASE("Control API: a reverse path on a robot that cannot reverse is refused with the keys and nmpcd keeps serving") {
+  Scripted s(json{{"limits", {{"v_mps", {0.0, 0.6}}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [5, 0]], "reverse": true}})" "\n");
+  const json r = json::parse(api.line(5s).value_or("{}"));
+  CHECK(r["ok"] == false);
+  CHECK(r["error"].get<std::string>().find("task.reverse: true needs limits.v_mps[0] < 0") != std::string::npos);
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");  // the old task is served
+  CHECK(is_cmd_for(s.link.line(10s), "1"));
+  CHECK(s.nmpcd->running());
+}
+
 TEST_CASE("Control API: set_task path is validated, followed to its end, and its progress reported") {
   Scripted s;  // ps-mocap's config (lockstep)
   Conn api = Conn::connect(s.control_port, 5s);
