@@ -113,7 +113,9 @@ TEST_CASE("After a jump of the pose the solve starts cold, from the rollout, and
   // re-localised 1 m to its left and 1 rad round: the shifted iterate is no
   // start for that pose; the rollout from it is.
   const config::Config c = standstill(80, 12, 30);
-  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  MpcSettings s = mpc_settings(c);
+  s.cold_guess = ColdGuess::Rollout;  // not nmpcd's default (docs/convergence.md)
+  MpcController mpc(s, make_reference(c.task), make_obstacles(c.obstacles));
   double pose[3] = {0.0, 0.0, 0.0};
   for (int i = 0; i < 8; ++i) {
     const TickResult r = mpc.tick(0.25 * i, pose);
