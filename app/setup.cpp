@@ -50,6 +50,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.fallback_intervals = c.fallback_intervals;
   s.obstacle_capacity = c.obstacles_capacity;
   s.prune_obstacles = c.prune_obstacles;
+  s.cold_guess = c.cold_guess == "hold" ? ColdGuess::Hold : ColdGuess::Rollout;
   return s;
 }
 

@@ -129,10 +129,11 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
   const double ticks = std::max<double>(1.0, static_cast<double>(log.ticks.size()));
   // Mean and total iterations over the ticks score_timing counts (first, cold tick and holding ticks left out).
   long iters_total = 0;
-  int solved = 0;
+  int solved = 0, max_iter_ticks = 0;  // warm ticks stopped by solver.max_iter (the crawl)
   for (std::size_t i = 1; i < log.ticks.size(); ++i) {
     if (log.ticks[i].result.status == TickStatus::Holding) continue;
     iters_total += log.ticks[i].result.solve.iterations;
+    max_iter_ticks += log.ticks[i].result.solve.status == SolveStatus::MaxIterations;
     ++solved;
   }
   char err[64] = "";
@@ -151,10 +152,10 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
       "{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"obstacles\": %zu, \"ticks\": %zu, "
       "\"median_ms\": %.3f, \"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, "
       "\"iters_mean\": %.2f, \"iters_max\": %d, \"iters_total\": %ld, \"callback_share\": %.3f, "
-      "\"linear_solver_share\": %s, \"fallbacks\": %d%s}\n",
+      "\"linear_solver_share\": %s, \"fallbacks\": %d, \"max_iter_ticks\": %d%s}\n",
       name.c_str(), c.linear_solver.c_str(), c.steps, c.obstacles.size(), log.ticks.size(), t.median_ms,
       t.p90_ms, t.p99_ms, t.max_ms, t.iters_median, solved ? static_cast<double>(iters_total) / solved : 0.0,
-      t.iters_max, iters_total, t.callback_share, ls_share, t.fallbacks, err);
+      t.iters_max, iters_total, t.callback_share, ls_share, t.fallbacks, max_iter_ticks, err);
   if (c.linear_solver == "nmpc") {  // per tick over the run; nnz(L) per factorization and at the last analysis
     const double fact = std::max<double>(1.0, double(k1.v[0] - g_kkt0.v[0]));
     std::printf("{\"case\": \"%s\", \"kkt\": {\"lnz_mean\": %.0f, \"lnz_last\": %lld, "

@@ -138,6 +138,7 @@ struct Config {
   int fallback_intervals = 2;
   int obstacles_capacity = 0;   // obstacle slots to start with (grown when more are reachable)
   bool prune_obstacles = true;  // only obstacles the horizon can reach become rows
+  std::string cold_guess = "rollout";  // solver.cold_guess: rollout (a feedback law's path) | hold (every node at x_0)
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)

@@ -18,29 +18,52 @@ constexpr double kBehind = 1.5;  // point: a goal behind the robot closer than t
 constexpr double kX = 1.0, kY = 4.0, kTheta = 2.0;  // tracking (Kanayama)
 constexpr double kAvoid = 1.0;   // m beyond an obstacle's node radius where the path starts to bend
 
+// The push of one disc-like obstacle (the point of it nearest p at (cx, cy),
+// radius R beyond it) on the direction of travel from p: away from it and
+// along its tangent on the goal's side (u), growing from 0 at kAvoid beyond
+// R to twice the goal's pull at R.
+void add_push(double px, double py, double cx, double cy, double R, double ux, double uy, double& dx, double& dy) {
+  const double rx = px - cx, ry = py - cy, dist = std::hypot(rx, ry);
+  if (dist >= R + kAvoid || dist < 1e-9) return;
+  const double w = 2.0 * std::min(1.0, (R + kAvoid - dist) / kAvoid);
+  const double nx = rx / dist, ny = ry / dist;
+  // The tangent on the side the goal lies on (either one when straight ahead).
+  double tx = -ny, ty = nx;
+  if (tx * ux + ty * uy < 0.0) tx = -tx, ty = -ty;
+  dx += w * (nx + tx);
+  dy += w * (ny + ty);
+}
+
 // The direction of travel from p toward (gx, gy), bent around the obstacle
-// slots at node k: each adds a push away from its centre and along its
-// tangent on the goal's side, growing from 0 at kAvoid beyond its node radius
-// to twice the goal's pull at the radius.
+// slots at node k. Two slots whose node radii overlap close the gap between
+// them: they push as one capsule (the segment between their centres, the
+// larger radius around it), so the way leads round the pair. Pushed apart
+// one by one, their pushes cancel in the gap and the guess runs into it; the
+// solve then converges to a plan wedged there, standing still (a lagged-plant
+// random field stalled 3.7 m before its goal so).
 void travel_direction(const Ocp& ocp, int k, double px, double py, double gx, double gy, double& dx, double& dy) {
   const double d = std::hypot(gx - px, gy - py);
   dx = d > 1e-9 ? (gx - px) / d : 0.0;
   dy = d > 1e-9 ? (gy - py) / d : 0.0;
   const double ux = dx, uy = dy;
-  for (int j = 0; j < ocp.capacity(); ++j) {
+  const int n = ocp.capacity();
+  for (int j = 0; j < n; ++j) {
     if (!ocp.active(j)) continue;
     const double ox = ocp.centre_x(j, k), oy = ocp.centre_y(j, k), R = ocp.node_radius(j);
-    const double rx = px - ox, ry = py - oy, dist = std::hypot(rx, ry);
-    if (dist >= R + kAvoid || dist < 1e-9) continue;
     // An obstacle beyond the goal does not bend the way there.
     if (std::hypot(gx - ox, gy - oy) + 1e-9 < R) continue;
-    const double w = 2.0 * std::min(1.0, (R + kAvoid - dist) / kAvoid);
-    const double nx = rx / dist, ny = ry / dist;
-    // The tangent on the side the goal lies on (either one when straight ahead).
-    double tx = -ny, ty = nx;
-    if (tx * ux + ty * uy < 0.0) tx = -tx, ty = -ty;
-    dx += w * (nx + tx);
-    dy += w * (ny + ty);
+    bool paired = false;
+    for (int i = 0; i < n; ++i) {
+      if (i == j || !ocp.active(i)) continue;
+      const double qx = ocp.centre_x(i, k), qy = ocp.centre_y(i, k), Ri = ocp.node_radius(i);
+      const double sx = qx - ox, sy = qy - oy, len2 = sx * sx + sy * sy;
+      if (len2 >= (R + Ri) * (R + Ri)) continue;
+      paired = true;
+      if (i < j || std::hypot(gx - qx, gy - qy) + 1e-9 < Ri) continue;  // each pair once
+      const double t = len2 > 1e-18 ? std::clamp(((px - ox) * sx + (py - oy) * sy) / len2, 0.0, 1.0) : 0.0;
+      add_push(px, py, ox + t * sx, oy + t * sy, std::max(R, Ri), ux, uy, dx, dy);
+    }
+    if (!paired) add_push(px, py, ox, oy, R, ux, uy, dx, dy);
   }
 }
 

@@ -71,9 +71,8 @@ struct MpcSettings {
   double budget_s = 0.1;          // wall-clock budget of one tick's solve (+inf: none)
   double first_budget_s = 1.0;    // budget of the first solve of a task (cold start)
   double accept_violation = 1e-5; // max constraint violation to apply a truncated solve
-  // Hold by default: with Rollout one of the lagged plant's random obstacle
-  // fields (test_lag, field 3) stalled 3.7 m before its goal; see docs/convergence.md.
-  ColdGuess cold_guess = ColdGuess::Hold;
+  // solver.cold_guess; the rollout converges in fewer iterations (docs/convergence.md).
+  ColdGuess cold_guess = ColdGuess::Rollout;
   int fallback_intervals = 2;     // a plan is replayed for at most this many intervals
   // Obstacle slots the problem starts with (it grows, by rebuilding, only when
   // more obstacles are reachable at once); prune: only reachable ones take one.

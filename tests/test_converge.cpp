@@ -114,7 +114,6 @@ TEST_CASE("After a jump of the pose the solve starts cold, from the rollout, and
   // start for that pose; the rollout from it is.
   const config::Config c = standstill(80, 12, 30);
   MpcSettings s = mpc_settings(c);
-  s.cold_guess = ColdGuess::Rollout;  // not nmpcd's default (docs/convergence.md)
   MpcController mpc(s, make_reference(c.task), make_obstacles(c.obstacles));
   double pose[3] = {0.0, 0.0, 0.0};
   for (int i = 0; i < 8; ++i) {
@@ -136,4 +135,21 @@ TEST_CASE("After a jump of the pose the solve starts cold, from the rollout, and
   CHECK(jump.continued_ticks == 0);
   CHECK(jump.solve.status == SolveStatus::Converged);
   CHECK(jump.status == TickStatus::Solved);
+}
+
+TEST_CASE("solver.cold_guess: rollout by default, hold on request, anything else refused naming the key",
+          "[converge][config]") {
+  const config::Config def = config::load_text("{}", "t.json", NMPC_SOURCE_DIR);
+  CHECK(def.cold_guess == "rollout");
+  CHECK(mpc_settings(def).cold_guess == ColdGuess::Rollout);
+  CHECK(MpcSettings{}.cold_guess == ColdGuess::Rollout);
+  const config::Config hold = config::load_text(R"({"solver": {"cold_guess": "hold"}})", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(hold).cold_guess == ColdGuess::Hold);
+  const config::Config roll = config::load_text(R"({"solver": {"cold_guess": "rollout"}})", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(roll).cold_guess == ColdGuess::Rollout);
+  using Catch::Matchers::Contains;
+  CHECK_THROWS_WITH(config::load_text(R"({"solver": {"cold_guess": "zero"}})", "t.json", NMPC_SOURCE_DIR),
+                    Contains("solver.cold_guess") && Contains("\"zero\"") && Contains("rollout | hold"));
+  CHECK_THROWS_WITH(config::load_text(R"({"solver": {"cold_guess": 1}})", "t.json", NMPC_SOURCE_DIR),
+                    Contains("solver.cold_guess"));
 }

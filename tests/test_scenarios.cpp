@@ -147,9 +147,9 @@ TEST_CASE("Plain thesis cost (no stabilizer) stalls on ps-obst, as the thesis's 
   // ingredient"): the robot drives most of the way, turns to the goal's
   // heading and stops beside the goal, at a purely lateral offset, where a
   // turn to correct it would cost more than it gains. Measured (lockstep,
-  // the same on any machine): 0.4376 m across the goal heading, 1e-9 m
+  // the same on any machine): 0.3904 m across the goal heading, 1e-9 m
   // along it, heading error 1e-9 rad, at rest (the stall is a local optimum:
-  // from the rollout cold start, 0.3904 m). A robot that never moved, one
+  // from the held cold guess, solver.cold_guess "hold", 0.4376 m). A robot that never moved, one
   // still creeping on, one that reached the goal or stopped short of it fails.
   config::Config c = load("ps-obst");
   c.stabilizer = "none";
@@ -175,7 +175,7 @@ TEST_CASE("Plain thesis cost (no stabilizer) stalls on ps-obst, as the thesis's 
                 << " theta " << wrap_angle(f.theta - g[2]) << "; moved " << moved_late
                 << " m in the last 20 s, final v " << f.v << " omega " << f.omega);
   CHECK(std::hypot(ex, ey) < 0.2 * start_dist);           // it drove most of the way (4.6 m)
-  CHECK(std::fabs(across) == Approx(0.4376).margin(0.005)); // and stopped beside the goal, where measured
+  CHECK(std::fabs(across) == Approx(0.3904).margin(0.005)); // and stopped beside the goal, where measured
   CHECK(std::fabs(along) < 1e-3);                          // not short of it, nor past it
   CHECK(std::fabs(wrap_angle(f.theta - g[2])) < 1e-3);     // facing the goal's way
   CHECK(moved_late < 1e-6);                                // at rest: a stall, not a slow approach
