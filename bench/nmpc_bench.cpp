@@ -170,22 +170,50 @@ void report(const std::string& name, const config::Config& c, const sim::RunLog&
   }
   if (g_profile) {  // where a tick's time goes, mean ms per solved tick (first, cold tick left out)
     double total = 0, callbacks = 0, linear = 0;
+    std::vector<double> times;
     for (std::size_t i = 1; i < log.ticks.size(); ++i) {
       const SolveReport& r = log.ticks[i].result.solve;
       if (log.ticks[i].result.status == TickStatus::Holding) continue;
       total += r.time_s;
       callbacks += r.callback_time_s;
       linear += r.linear_solver_time_s;
+      times.push_back(r.time_s);
     }
     const double n = std::max(1, solved), ms = 1e3 / n;
-    char lin[16] = "null";
-    if (c.linear_solver != "mumps") std::snprintf(lin, sizeof lin, "%.3f", linear * ms);
+    // The tail: the ticks at or above the 99th percentile of solve time, what
+    // they are made of (iterations, and the same split per iteration).
+    double tail_at = 0.0;
+    if (!times.empty()) {
+      std::sort(times.begin(), times.end());
+      tail_at = times[std::min(times.size() - 1, static_cast<std::size_t>(0.99 * static_cast<double>(times.size())))];
+    }
+    double t_total = 0, t_cb = 0, t_lin = 0;
+    long t_iters = 0, t_ticks = 0;
+    for (std::size_t i = 1; i < log.ticks.size(); ++i) {
+      const SolveReport& r = log.ticks[i].result.solve;
+      if (log.ticks[i].result.status == TickStatus::Holding || r.time_s < tail_at || !(tail_at > 0)) continue;
+      t_total += r.time_s;
+      t_cb += r.callback_time_s;
+      t_lin += r.linear_solver_time_s;
+      t_iters += r.iterations;
+      ++t_ticks;
+    }
+    const double it_ms = t_iters > 0 ? 1e3 / static_cast<double>(t_iters) : 0.0;
+    char lin[16] = "null", tlin[16] = "null";
+    if (c.linear_solver != "mumps") {
+      std::snprintf(lin, sizeof lin, "%.3f", linear * ms);
+      std::snprintf(tlin, sizeof tlin, "%.4f", t_lin * it_ms);
+    }
     // MUMPS: Ipopt 3.11 leaves its numeric factorization untimed, so it is in "ipopt_ms".
+    const double mumps = c.linear_solver == "mumps" ? 0.0 : 1.0;
     std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"profile_ms_per_tick\": {\"solve\": %.3f, "
-                "\"callbacks\": %.3f, \"linear_solver\": %s, \"ipopt\": %.3f}}\n",
-                name.c_str(), c.linear_solver.c_str(), total * ms, callbacks * ms,
-                lin,
-                (total - callbacks - (c.linear_solver == "mumps" ? 0.0 : linear)) * ms);
+                "\"callbacks\": %.3f, \"linear_solver\": %s, \"ipopt\": %.3f}, \"p99_ticks\": {\"from_ms\": %.3f, "
+                "\"iters_mean\": %.1f, \"ms_per_iter\": %.4f, \"callbacks\": %.4f, \"linear_solver\": %s, "
+                "\"ipopt\": %.4f}}\n",
+                name.c_str(), c.linear_solver.c_str(), total * ms, callbacks * ms, lin,
+                (total - callbacks - mumps * linear) * ms, 1e3 * tail_at,
+                t_ticks > 0 ? static_cast<double>(t_iters) / static_cast<double>(t_ticks) : 0.0,
+                t_total * it_ms, t_cb * it_ms, tlin, (t_total - t_cb - mumps * t_lin) * it_ms);
   }
   if (g_trace)
     for (std::size_t i = 0; i < log.ticks.size(); ++i) {

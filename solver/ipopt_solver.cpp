@@ -289,6 +289,7 @@ struct IpoptSolver::Impl {
   Ipopt::SmartPtr<Nlp> nlp;
   SolverSettings settings;
   bool solved_once = false;
+  bool own_acceptable = true;  // no solver.ipopt acceptable_tol / acceptable_iter: set per solve
 };
 
 IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::atomic<bool>* abort)
@@ -313,6 +314,7 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   o.SetStringValue("hessian_approximation", "exact");
   o.SetNumericValue("tol", settings.tol);
   o.SetIntegerValue("max_iter", settings.max_iter);
+  o.SetNumericValue("acceptable_constr_viol_tol", settings.acceptable_violation);
   // Warm starts: keep the shifted primal-dual point close to where it was put.
   o.SetStringValue("mu_strategy", "monotone");
   o.SetNumericValue("warm_start_bound_push", 1e-9);
@@ -336,6 +338,7 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
       throw std::invalid_argument(
           "Ipopt option 'linear_solver' cannot be set with solver.linear_solver nmpc (it takes no solver mutex)");
     set_option(*impl_->app, opt);
+    if (opt.name == "acceptable_tol" || opt.name == "acceptable_iter") impl_->own_acceptable = false;
   }
 }
 
@@ -356,6 +359,13 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm, double mu_init) {
   // passes the barrier it had reached instead (docs/convergence.md).
   if (!(mu_init > 0.0)) mu_init = warm ? kWarmMu : 0.1;
   o.SetNumericValue("mu_init", mu_init);
+  // The acceptable stop fitted to pose noise is for warm starts (the noise
+  // keeps them just off their plan); a cold solve runs to tol, with Ipopt's
+  // own acceptable level (1e-6 over 15 iterates), so the first plan is exact.
+  if (impl_->own_acceptable) {
+    o.SetNumericValue("acceptable_tol", warm ? impl_->settings.acceptable_tol : 1e-6);
+    o.SetIntegerValue("acceptable_iter", warm ? impl_->settings.acceptable_iter : 15);
+  }
 
   const auto t0 = Clock::now();
   nlp.deadline = std::isfinite(budget_s)

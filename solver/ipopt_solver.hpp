@@ -62,6 +62,20 @@ struct SolverSettings {
   double tol = 1e-8;
   LinearSolver linear_solver = LinearSolver::Nmpc;
   int max_iter = 100;
+  // Ipopt's "acceptable" stop of a warm start, fitted to pose noise: a point
+  // whose scaled optimality error is below acceptable_tol for acceptable_iter
+  // iterates in a row, with every constraint within acceptable_violation (all
+  // solves), is taken. solver.ipopt acceptable_tol / acceptable_iter, if
+  // given, replace both for every solve. Under a
+  // few mm of pose noise the warm solves near the goal otherwise crawled to
+  // max_iter (filter line search at alpha ~4e-4, mu 1e-6, inf_pr stuck near
+  // 3e-6): a point already good to the noise level was refused for tol 1e-8
+  // (docs/convergence.md, "The crawl near the goal"). The controller keeps
+  // acceptable_violation below its accept_violation, so that such a result is
+  // applied, not braked on.
+  double acceptable_tol = 1e-4;
+  int acceptable_iter = 3;
+  double acceptable_violation = 5e-6;
   // Extra Ipopt options, applied last; an unknown name or a bad value is an
   // error at construction. hessian_approximation cannot be changed (the
   // product always uses the exact Hessian), nor linear_solver with

@@ -67,7 +67,10 @@ MpcController::MpcController(const MpcSettings& settings,
 // one is replaced.
 void MpcController::build(int capacity) {
   auto ocp = std::make_unique<Ocp>(model_, s_.ocp, std::vector<Obstacle>{}, capacity, reference_->path_task());
-  auto solver = std::make_unique<IpoptSolver>(*ocp, s_.solver, &abort_);
+  SolverSettings ss = s_.solver;
+  // An acceptable stop must pass the check an applied solve gets (apply_or_fall_back).
+  ss.acceptable_violation = std::min(ss.acceptable_violation, 0.5 * s_.accept_violation);
+  auto solver = std::make_unique<IpoptSolver>(*ocp, ss, &abort_);
   solver_ = std::move(solver);  // the old solver (which refers to the old Ocp) goes first
   ocp_ = std::move(ocp);
   const OcpLayout& L = ocp_->layout();

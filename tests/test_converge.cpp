@@ -153,3 +153,67 @@ TEST_CASE("solver.cold_guess: rollout by default, hold on request, anything else
   CHECK_THROWS_WITH(config::load_text(R"({"solver": {"cold_guess": 1}})", "t.json", NMPC_SOURCE_DIR),
                     Contains("solver.cold_guess"));
 }
+
+namespace {
+
+// nmpc-bench's sweep-N<N>-obs0: ps-obst without its obstacles, 2 mm / 2 mrad
+// of pose noise, 60 s (most of it at the goal, where the noise keeps every
+// warm start slightly off its plan).
+config::Config noisy_goal(int N) {
+  config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/ps-obst.json");
+  c.steps = N;
+  c.obstacles.clear();
+  c.sim.noise_xy_m = 0.002;
+  c.sim.noise_theta_rad = 0.002;
+  return c;
+}
+
+struct Crawl {
+  int max_iter = 0, fallbacks = 0, ticks = 0;
+  double err = 0.0;
+};
+
+Crawl crawl(const config::Config& c, const SolverSettings* solver = nullptr) {
+  MpcSettings s = mpc_settings(c);
+  if (solver) s.solver = *solver;
+  MpcController mpc(s, make_reference(c.task), make_obstacles(c.obstacles));
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  const sim::RunLog log = sim::run_closed_loop(mpc, plant, 60.0);
+  Crawl k;
+  for (std::size_t i = 1; i < log.ticks.size(); ++i) {  // the warm ticks
+    const TickResult& r = log.ticks[i].result;
+    k.max_iter += r.solve.status == SolveStatus::MaxIterations;
+    k.fallbacks += r.status == TickStatus::Fallback || r.status == TickStatus::Braking;
+    ++k.ticks;
+  }
+  const sim::PointScore e = sim::score_point(log, c.task.goal[0], c.task.goal[1], c.task.goal[2]);
+  k.err = std::hypot(e.err_x, e.err_y);
+  return k;
+}
+
+}  // namespace
+
+TEST_CASE("Under pose noise the warm solves at the goal stop at the noise's level, not at max_iter",
+          "[converge][crawl]") {
+  // With Ipopt's own acceptable stop (tol 1e-6 for 15 iterates, violation
+  // 1e-2) some warm ticks at the goal crawled to max_iter (100): watchdog
+  // steps, then tens of filter trials at alpha ~4e-4, mu 1e-6, inf_pr stuck
+  // near 3e-6, and at N = 160 the robot braked on 4 of them. The acceptable
+  // stop fitted to the noise (SolverSettings) takes such a point instead.
+  for (const int N : {80, 160}) {
+    const config::Config c = noisy_goal(N);
+    SolverSettings ipopt_default = mpc_settings(c).solver;
+    ipopt_default.acceptable_tol = 1e-6;
+    ipopt_default.acceptable_iter = 15;
+    ipopt_default.acceptable_violation = 1e-2;
+    const Crawl before = crawl(c, &ipopt_default);
+    const Crawl after = crawl(c);
+    INFO("N " << N << ": max_iter ticks " << before.max_iter << " -> " << after.max_iter << ", fallbacks "
+              << before.fallbacks << " -> " << after.fallbacks << " of " << after.ticks << "; final error "
+              << before.err << " -> " << after.err << " m");
+    CHECK(before.max_iter >= 1);  // the crawl this guards against is there without the fit
+    CHECK(after.max_iter == 0);
+    CHECK(after.fallbacks == 0);
+    CHECK(after.err <= 0.01);  // at the goal to the noise's level (2 mm a sample)
+  }
+}
