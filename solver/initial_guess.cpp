@@ -17,19 +17,26 @@ constexpr double kNear = 0.3;    // point: within this distance, turn to the goa
 constexpr double kBehind = 1.5;  // point: a goal behind the robot closer than this is reached backward
 constexpr double kX = 1.0, kY = 4.0, kTheta = 2.0;  // tracking (Kanayama)
 constexpr double kAvoid = 1.0;   // m beyond an obstacle's node radius where the path starts to bend
+constexpr double kStraight = 0.2;  // |tangent . goal direction| below this: the goal is straight through
 
 // The push of one disc-like obstacle (the point of it nearest p at (cx, cy),
 // radius R beyond it) on the direction of travel from p: away from it and
 // along its tangent on the goal's side (u), growing from 0 at kAvoid beyond
-// R to twice the goal's pull at R.
-void add_push(double px, double py, double cx, double cy, double R, double ux, double uy, double& dx, double& dy) {
+// R to twice the goal's pull at R. Where the goal lies nearly straight
+// through the obstacle, the side is (ex, ey)'s if given (a capsule's nearer
+// end: the shorter way round), so that the side does not flip with every
+// millimetre across the line to the goal.
+void add_push(double px, double py, double cx, double cy, double R, double ux, double uy, double& dx, double& dy,
+              double ex = 0.0, double ey = 0.0) {
   const double rx = px - cx, ry = py - cy, dist = std::hypot(rx, ry);
   if (dist >= R + kAvoid || dist < 1e-9) return;
   const double w = 2.0 * std::min(1.0, (R + kAvoid - dist) / kAvoid);
   const double nx = rx / dist, ny = ry / dist;
   // The tangent on the side the goal lies on (either one when straight ahead).
   double tx = -ny, ty = nx;
-  if (tx * ux + ty * uy < 0.0) tx = -tx, ty = -ty;
+  const double side = std::fabs(tx * ux + ty * uy) < kStraight && (ex != 0.0 || ey != 0.0) ? tx * ex + ty * ey
+                                                                                           : tx * ux + ty * uy;
+  if (side < 0.0) tx = -tx, ty = -ty;
   dx += w * (nx + tx);
   dy += w * (ny + ty);
 }
@@ -61,7 +68,13 @@ void travel_direction(const Ocp& ocp, int k, double px, double py, double gx, do
       paired = true;
       if (i < j || std::hypot(gx - qx, gy - qy) + 1e-9 < Ri) continue;  // each pair once
       const double t = len2 > 1e-18 ? std::clamp(((px - ox) * sx + (py - oy) * sy) / len2, 0.0, 1.0) : 0.0;
-      add_push(px, py, ox + t * sx, oy + t * sy, std::max(R, Ri), ux, uy, dx, dy);
+      // Toward the nearer end (the first one at the middle: a fixed choice);
+      // for a pair that stands still only (moving ones part again: measured,
+      // a moving field of test_moving then had a collision).
+      const bool still = ocp.centre_x(j, k) == ocp.centre_x(j, 0) && ocp.centre_y(j, k) == ocp.centre_y(j, 0) &&
+                         ocp.centre_x(i, k) == ocp.centre_x(i, 0) && ocp.centre_y(i, k) == ocp.centre_y(i, 0);
+      const double e = !still ? 0.0 : t > 0.5 ? 1.0 : -1.0;
+      add_push(px, py, ox + t * sx, oy + t * sy, std::max(R, Ri), ux, uy, dx, dy, e * sx, e * sy);
     }
     if (!paired) add_push(px, py, ox, oy, R, ux, uy, dx, dy);
   }

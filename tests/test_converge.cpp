@@ -8,6 +8,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -15,6 +17,7 @@
 #include "config/config.hpp"
 #include "sim/closed_loop.hpp"
 #include "sim/sim_setup.hpp"
+#include "solver/initial_guess.hpp"
 
 using namespace nmpc;
 
@@ -216,4 +219,40 @@ TEST_CASE("Under pose noise the warm solves at the goal stop at the noise's leve
     CHECK(after.fallbacks == 0);
     CHECK(after.err <= 0.01);  // at the goal to the noise's level (2 mm a sample)
   }
+}
+
+TEST_CASE("The rollout guess goes round two obstacles whose node radii close the gap between them",
+          "[converge]") {
+  // Two discs 1 cm apart across the straight way to the goal: their node
+  // radii overlap, so the gap is closed. Pushed away from each centre
+  // separately, the guess ran straight into the gap (the pushes cancel
+  // there), and the solve converged to a plan wedged in it, at rest (a
+  // lagged-plant random field of test_lag stalled so). As one capsule, they
+  // send the guess round the pair.
+  OcpSettings s;
+  s.steps = 40;
+  s.dt_s = 0.25;
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  Obstacle up, down;
+  up.x = down.x = 2.0;
+  up.y = 0.335;
+  down.y = -0.335;
+  up.r = down.r = 0.33;
+  Ocp ocp(model, s, {up, down});
+  for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
+  REQUIRE(ocp.node_radius(0) + ocp.node_radius(1) > 0.67);  // the gap is closed
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z(L.n_vars(), 0.0);
+  const double x0[3] = {0.0, 0.0, 0.0};
+  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
+  double least = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= L.N; ++k)
+    for (int j = 0; j < 2; ++j)
+      least = std::min(least, std::hypot(z[L.x(k)] - ocp.centre_x(j, k), z[L.x(k) + 1] - ocp.centre_y(j, k)) -
+                                  ocp.node_radius(j));
+  const double* end = &z[L.x(L.N)];
+  INFO("least clearance of a node " << least << " m; last node (" << end[0] << ", " << end[1] << ")");
+  CHECK(least >= 0.0);
+  CHECK(end[0] > 2.5);                                    // past the pair
+  CHECK(std::hypot(end[0] - 4.0, end[1]) < 1.0);          // and on to the goal
 }
