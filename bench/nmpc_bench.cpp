@@ -461,7 +461,8 @@ void report_standstill(const std::string& name, const std::string& ls, int N, in
     const TickResult& k = log.ticks[i].result;
     if (first_move < 0 && (std::fabs(k.command.v) > 1e-6 || std::fabs(k.command.omega) > 1e-6))
       first_move = static_cast<int>(i);
-    const bool converged = k.solve.status == SolveStatus::Converged;
+    // An acceptable stop is a solve that ended (it is applied as one and not continued).
+    const bool converged = k.solve.status == SolveStatus::Converged || k.solve.status == SolveStatus::Acceptable;
     if (first_converged < 0 && converged) first_converged = static_cast<int>(i);
     cut = converged || k.status == TickStatus::Holding ? 0 : cut + 1;
     longest_cut = std::max(longest_cut, cut);
