@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 
 #include "protocol/seconds.hpp"
 
@@ -22,8 +23,14 @@ constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not re
 // goes on from the new time: kJumpConfirm refused lines in a row that agree
 // with each other (each within the lead of the one before) are its new time,
 // and the link takes it from the last of them.
+// The same rule lets a connection recover from a corrupt t that was accepted
+// (its first STATUS, or any in lockstep, where no lead is checked): the lines
+// after it are "not increasing" until kJumpConfirm of them agree.
 constexpr double kMaxClockLead_s = 1.0;
 constexpr int kJumpConfirm = 3;
+// No robot clock reads more than this (32 years), and beyond it a double no
+// longer resolves a microsecond: such a t (1e300) is corrupt, never the robot's time.
+constexpr double kMaxRobotTime_s = 1e9;
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
@@ -123,8 +130,7 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   auto reject = [this](const std::string& reason, const std::string& text) {
     spdlog::warn("robot link: rejected line: {} ({})", reason, text);
     send(protocol::format_err(reason, text));
-    send(protocol::format_stop("bad_status"));
-    ++own_stops_;
+    send_own_stop("bad_status");
   };
   if (line.too_long) {
     reject("too_long", "line longer than 256 bytes");
@@ -137,26 +143,40 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
     return;
   }
   const protocol::Status& s = std::get<protocol::Status>(m);
-  if (have_t_ && !(s.t > last_t_)) {
-    reject("t_not_increasing", "t " + s.t_text + " is not after the previous status");
-    return;
-  }
   const auto now = std::chrono::steady_clock::now();
   auto lead_ok = [&](double t_before, std::chrono::steady_clock::time_point arrived) {
     return s.t - t_before <= std::chrono::duration<double>(now - arrived).count() + kMaxClockLead_s;
   };
-  if (have_t_ && !lockstep_ && !lead_ok(last_t_, last_t_arrival_)) {
-    const bool agrees = jumps_ > 0 && s.t > jump_t_ && lead_ok(jump_t_, jump_arrival_);
+  // A t refused for its time alone: true (refused) until it is the
+  // kJumpConfirm-th in a row that agrees with the one before (after it, and
+  // in real time within the lead of it): then the clock stepped, and the
+  // link goes on from this t.
+  auto refuse_time = [&](const char* reason, const std::string& text) {
+    const bool agrees = jumps_ > 0 && s.t > jump_t_ && (lockstep_ || lead_ok(jump_t_, jump_arrival_));
     jumps_ = agrees ? jumps_ + 1 : 1;
     jump_t_ = s.t;
     jump_arrival_ = now;
     if (jumps_ < kJumpConfirm) {
-      reject("t_jump", fmt::format("t {} is {:.3g} s after the previous status, which arrived {:.3f} s ago", s.t_text,
-                                   s.t - last_t_, std::chrono::duration<double>(now - last_t_arrival_).count()));
-      return;
+      reject(reason, text);
+      return true;
     }
-    spdlog::warn("robot link: the robot's clock stepped by {:.3g} s ({} statuses in a row agree): going on from t {}",
-                 s.t - last_t_, kJumpConfirm, s.t_text);
+    spdlog::warn("robot link: the robot's clock stepped from t {} to {} ({} statuses in a row agree): going on from t {}",
+                 last_t_, s.t_text, kJumpConfirm, s.t_text);
+    return false;
+  };
+  if (have_t_ && !(s.t > last_t_)) {
+    if (refuse_time("t_not_increasing", "t " + s.t_text + " is not after the previous status")) return;
+  } else if (have_t_ && !lockstep_ && !lead_ok(last_t_, last_t_arrival_)) {
+    if (refuse_time("t_jump", fmt::format("t {} is {:.3g} s after the previous status, which arrived {:.3f} s ago",
+                                          s.t_text, s.t - last_t_,
+                                          std::chrono::duration<double>(now - last_t_arrival_).count())))
+      return;
+  }
+  // A connection's first t, or any in lockstep (no lead is checked), so large
+  // that it cannot be the robot's clock, is never taken as the newest.
+  if (!(std::fabs(s.t) <= kMaxRobotTime_s)) {
+    reject("t_range", fmt::format("t {} is beyond {:g} s: not a robot clock", s.t_text, kMaxRobotTime_s));
+    return;
   }
   jumps_ = 0;
   have_t_ = true;
@@ -176,9 +196,15 @@ void RobotLink::arm_watchdog() {
     if (stopped_ || ec || !connected_ || stale_sent_) return;
     stale_sent_ = true;
     spdlog::warn("robot link: no valid STATUS for {:.3f} s: sent STOP stale", status_timeout_s_);
-    send(protocol::format_stop("stale"));
-    ++own_stops_;
+    send_own_stop("stale");
   });
+}
+
+void RobotLink::send_own_stop(const char* reason) {
+  if (!connected_) return;
+  const std::string line = protocol::format_stop(reason);
+  send(line);
+  if (on_own_stop_ && connected_) on_own_stop_(line);
 }
 
 void RobotLink::awaiting_reply() {

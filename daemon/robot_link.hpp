@@ -6,6 +6,7 @@
 //              STATUS of what was read together; each older one is answered
 //              "SKIP <t>"); the owner answers it later with reply()
 //   writes:    bounded write queue
+//   own STOPs: stale and bad_status, reported to the owner as they are queued
 //   watchdog:  realtime: no valid STATUS for status_timeout_s -> "STOP stale"
 //              once; lockstep: the time runs from nmpcd's last reply, since
 //              the simulator waits for it
@@ -38,6 +39,10 @@ class RobotLink {
   // it: the owner answers a STATUS it still holds (SKIP), so replies keep the
   // order of the STATUS lines.
   void on_arrival(std::function<void()> f) { on_arrival_ = std::move(f); }
+  // Called with every STOP the link sends of its own accord (stale,
+  // bad_status) as it is queued, so that the owner records it in the order
+  // the lines go out (a CMD queued after it is what the robot runs).
+  void on_own_stop(std::function<void(const std::string& line)> f) { on_own_stop_ = std::move(f); }
 
   void start();
   // The answer to the last STATUS handed out (a CMD, SKIP or STOP line).
@@ -52,8 +57,6 @@ class RobotLink {
   bool connected() const { return connected_; }
   // Counts connections; a reply is for the connection its STATUS came on.
   int connections() const { return connections_; }
-  // Counts the STOPs the link sent of its own accord (stale, bad_status).
-  long own_stops() const { return own_stops_; }
 
  private:
   void connect();
@@ -64,6 +67,7 @@ class RobotLink {
   void write_next();
   void drop(const std::string& why);
   void arm_watchdog();
+  void send_own_stop(const char* reason);
 
   boost::asio::io_context& io_;
   std::string host_;
@@ -72,6 +76,7 @@ class RobotLink {
   bool lockstep_;
   StatusHandler on_status_;
   std::function<void()> on_arrival_;
+  std::function<void(const std::string&)> on_own_stop_;
 
   boost::asio::ip::tcp::socket socket_;
   boost::asio::ip::tcp::resolver resolver_;
@@ -80,12 +85,11 @@ class RobotLink {
   bool stopped_ = false;
   bool connected_ = false;
   int connections_ = 0;
-  long own_stops_ = 0;
   bool stale_sent_ = false;
   bool have_t_ = false;
   double last_t_ = 0.0;
   std::chrono::steady_clock::time_point last_t_arrival_;  // when the STATUS with last_t_ arrived
-  int jumps_ = 0;  // refused t_jump lines in a row that agree with each other (a stepped clock)
+  int jumps_ = 0;  // refused t_jump / t_not_increasing lines in a row that agree with each other (a stepped clock)
   double jump_t_ = 0.0;
   std::chrono::steady_clock::time_point jump_arrival_;
   protocol::LineBuffer lines_;

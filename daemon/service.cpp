@@ -11,6 +11,7 @@
 #include <cmath>
 #include <csignal>
 #include <cstring>
+#include <limits>
 
 #include "config/control_request.hpp"
 #include "app/setup.hpp"
@@ -95,6 +96,10 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   link_.on_arrival([this] {
     if (link_state_.outstanding) answer(protocol::format_skip(link_state_.outstanding->status.t_text), nullptr);
   });
+  // A STOP the link sent by itself (stale, bad_status): the robot brakes from
+  // then on, until the next line to it. Recorded as it goes out, in the order
+  // of the lines: a CMD for the same STATUS sent after it is what the robot runs.
+  link_.on_own_stop([this](const std::string& line) { record_sent(line, link_state_.ctrl_t, &kBraking); });
   if (const std::string w = config::drive_model_warning(cfg_); !w.empty()) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
   operator_stop_ = saved_.operator_stop;
@@ -289,6 +294,14 @@ double Service::controller_time(const protocol::Status& s) {
     }
     link_state_.clock_offset = offset;
     link_state_.period_s = 0.0;  // unknown until the second STATUS of this connection
+  } else if (s.t + link_state_.clock_offset <= link_state_.ctrl_t) {
+    // The link went on from a robot t before the newest (its clock stepped
+    // back, or the t it had accepted was corrupt): as on a new connection, the
+    // controller clock goes on one period later; it never runs back.
+    link_state_.clock_offset = link_state_.ctrl_t + cfg_.dt_s - s.t;
+    spdlog::info("robot link: robot time {} is before the previous: controller time continues at {:.3f} s", s.t_text,
+                 s.t + link_state_.clock_offset);
+    link_state_.period_s = 0.0;
   } else {
     watch_period(s.t + link_state_.clock_offset - link_state_.ctrl_t);
   }
@@ -327,11 +340,6 @@ void Service::watch_period(double period_s) {
 
 void Service::on_status(const protocol::Status& s) {
   link_state_.status = s;
-  // The link said STOP by itself since (stale, bad_status): the robot braked.
-  if (link_.own_stops() != link_state_.own_stops_seen) {
-    link_state_.own_stops_seen = link_.own_stops();
-    record_sent("", link_state_.ctrl_t, &kBraking);
-  }
   const bool new_connection = link_.connections() != link_state_.clock_connection;
   const double t = controller_time(s);
   if (new_connection) {
@@ -366,6 +374,8 @@ void Service::on_status(const protocol::Status& s) {
   job.input.v = s.v;
   job.input.omega = s.omega;
   job.input.reset = new_connection;
+  job.unsent_t_s = link_state_.unsent_t;  // the controller learns it before this tick
+  link_state_.unsent_t = std::numeric_limits<double>::quiet_NaN();
   if (const CommandCheck::Sent* sent = check_.last_recorded()) {
     job.input.has_previous = true;
     job.input.previous_t_s = sent->t_s;
@@ -383,11 +393,16 @@ void Service::on_status(const protocol::Status& s) {
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
 // After a STOP the robot brakes: the next command ramps from zero.
-void Service::answer(const std::string& line, const Command* acting) {
-  if (link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected()) {
+void Service::answer(const std::string& line, const Command* acting, bool own_plan) {
+  const bool sent =
+      link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
+  if (sent) {
     link_.reply(line);
     record_sent(line, link_state_.outstanding->t_s, acting);
   }
+  // Anything but the controller's own plan for this STATUS (a SKIP, a STOP, a
+  // refusal, a deadline replay): its solve's command did not go out.
+  if (link_state_.outstanding && !(sent && own_plan)) link_state_.unsent_t = link_state_.outstanding->t_s;
   link_state_.outstanding.reset();
   deadline_timer_.cancel();
 }
@@ -415,7 +430,8 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
                   out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
   }
   if (out.what == Outgoing::What::Plan && held_plan_ && p.plan == held_plan_.get()) accepted_ = held_plan_;
-  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega), &r.command);
+  answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega), &r.command,
+         p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   if (telemetry_) telemetry_->row(measured, r, out.sent);

@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -54,14 +55,16 @@ class Service {
   void on_deadline(long seq);
   // Answers the outstanding STATUS with `line`; `acting`: the command the robot
   // acts on after it (null: a SKIP, the last one goes on).
-  void answer(const std::string& line, const Command* acting);
+  // own_plan: the line is the first control of the controller's own plan for
+  // it (otherwise the controller is told that its command was not sent).
+  void answer(const std::string& line, const Command* acting, bool own_plan = false);
   // THE place a CMD is written: the proposal goes through the one check
   // (CommandCheck::decide) against the newest world; what went out is logged
   // and written to telemetry. r: the tick's figures (command and status are
   // replaced by what went out).
   void answer_cmd(const Outstanding& o, const Proposal& p, TickResult r);
-  // THE record of what reached the robot: `line` as state's last_sent (empty:
-  // a line the link wrote itself), and `acting`, which the robot acts on from
+  // THE record of what reached the robot, in the order the lines went out:
+  // `line` as state's last_sent, and `acting`, which the robot acts on from
   // the STATUS at t_s, into the check's record of commands in flight (the one
   // that the next tick's previous command and every rate limit read).
   void record_sent(const std::string& line, double t_s, const Command* acting);
@@ -130,7 +133,9 @@ class Service {
     protocol::Status status{};               // the newest STATUS
     Clock::time_point arrival{};             // of the newest STATUS (wall clock: outages)
     std::string sent_line = "none";          // the last line sent (state's last_sent)
-    long own_stops_seen = 0;                 // STOPs the link sent itself (the robot brakes)
+    // Controller time of the newest STATUS whose solve's command did not go
+    // out (NaN: none since the last job); told to the controller with the next job.
+    double unsent_t = std::numeric_limits<double>::quiet_NaN();
     // Controller clock: robot time plus an offset that keeps it continuous when
     // a reconnected robot restarted its clock.
     int clock_connection = 0;  // the connection the offset is for

@@ -28,6 +28,7 @@ void SolveWorker::submit(const Job& job) {
     // reach the controller's history (dead-time prediction).
     if (job_ && job_->input.has_previous && unrecorded_.size() < 64)
       unrecorded_.emplace_back(job_->input.previous_t_s, job_->input.previous);
+    if (job_ && !std::isnan(job_->unsent_t_s) && unsent_.size() < 64) unsent_.push_back(job_->unsent_t_s);
     job_ = job;
   }
   cv_.notify_one();
@@ -129,10 +130,14 @@ void SolveWorker::run() {
     job_.reset();
     std::vector<std::pair<double, Command>> unrecorded;
     unrecorded.swap(unrecorded_);
+    std::vector<double> unsent;
+    unsent.swap(unsent_);
     solving_ = job.has_value();
     lock.unlock();
 
     for (const auto& [t, u] : unrecorded) mpc_->record_sent(t, u);
+    for (double t : unsent) mpc_->command_not_sent(t);
+    if (job && !std::isnan(job->unsent_t_s)) mpc_->command_not_sent(job->unsent_t_s);
     if (reference) {
       try {
         mpc_->set_reference(std::move(reference));

@@ -19,6 +19,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -36,6 +37,10 @@ class SolveWorker {
   struct Job {
     long seq = 0;
     TickInput input;  // controller time, measured state, command sent for the previous STATUS
+    // Controller time of a STATUS whose tick's command did not go out (the
+    // Service sent a replay, a brake, a SKIP or a STOP instead; NaN: none):
+    // the controller does not shift that tick's iterate (MpcController::command_not_sent).
+    double unsent_t_s = std::numeric_limits<double>::quiet_NaN();
     Clock::time_point deadline = Clock::time_point::max();  // reply due (max: lockstep)
   };
   // Called on the I/O thread (posted to io) with every finished tick and, when
@@ -85,6 +90,7 @@ class SolveWorker {
   bool stop_ = false, solving_ = false;
   std::optional<Job> job_;
   std::vector<std::pair<double, Command>> unrecorded_;  // commands of jobs replaced before they ran
+  std::vector<double> unsent_;  // unsent_t_s of jobs replaced before they ran
   std::shared_ptr<const Reference> new_reference_;
   WorldPtr new_world_;  // set, not yet applied
   struct Reconfigure {

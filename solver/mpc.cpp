@@ -357,6 +357,10 @@ bool MpcController::jumped(int shift, const double* x0) const {
          std::fabs(wrap_angle(g[th] - x0[th])) > kJumpRad;
 }
 
+void MpcController::command_not_sent(double t_s) {
+  if (have_guess_ && std::fabs(guess_t_ - t_s) < 1e-9) guess_applied_ = false;
+}
+
 void MpcController::keep_iterate(double t_s, const TickResult& r) {
   guess_z_ = solver_->z();  // same sizes: copies, no allocation
   guess_lambda_ = solver_->lambda();

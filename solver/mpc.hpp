@@ -196,6 +196,10 @@ class MpcController {
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
+  // The command this controller gave for the STATUS at t_s did not go out (the
+  // daemon sent a replay, a brake or a STOP instead): the robot did not move
+  // along that tick's iterate, which the next solve then starts from unshifted.
+  void command_not_sent(double t_s);
   // The state at t + dead time from the measured state x (model size), through
   // the commands sent before t (history).
   void predict(double t_s, const double* x, double* out) const;

@@ -114,3 +114,52 @@ TEST_CASE("SolveWorker: stop() while a reload builds the new controller, many ti
     w.stop();
   }
 }
+
+TEST_CASE("SolveWorker: a tick whose command did not go out is not shifted: the next solve starts from it as it was") {
+  // The robot stands at rest at (0, 0, 0), the goal 2 m ahead. Its first
+  // tick's plan did not go out (the Service braked instead: a refusal, a
+  // deadline replay, a STOP), so at the next STATUS the robot is where it was,
+  // at rest: the same problem as the first tick's. Told so (unsent_t_s), the
+  // controller starts from that tick's optimum unshifted; not told, it shifts
+  // the iterate one interval, to where the robot did not go.
+  const auto goal = std::make_shared<GoalReference>(2.0, 0.0, 0.0);
+  auto second_solve = [&](bool told) {
+    boost::asio::io_context io;
+    std::vector<TickResult> ticks;
+    SolveWorker w(io, std::make_unique<MpcController>(light(), goal),
+                  [&](long, const TickResult& r, std::shared_ptr<const Plan>) { ticks.push_back(r); });
+    auto run = [&](const SolveWorker::Job& j) {
+      const std::size_t before = ticks.size();
+      w.submit(j);
+      io.restart();  // the previous guard's end stopped it
+      auto guard = boost::asio::make_work_guard(io);
+      for (int i = 0; i < 6000 && ticks.size() == before; ++i) io.run_one_for(10ms);
+      REQUIRE(ticks.size() == before + 1);
+    };
+    SolveWorker::Job j1;
+    j1.seq = 1;
+    j1.input.t_s = 0.0;
+    run(j1);
+    REQUIRE(ticks[0].status == TickStatus::Solved);
+    REQUIRE(ticks[0].command.v > 0.0);  // it would have driven off
+    SolveWorker::Job j2 = j1;
+    j2.seq = 2;
+    j2.input.t_s = 0.25;
+    j2.input.has_previous = true;  // what went out for t = 0: the brake
+    j2.input.previous_t_s = 0.0;
+    j2.input.previous = Command{0.0, 0.0};
+    if (told) j2.unsent_t_s = 0.0;
+    run(j2);
+    return ticks[1];
+  };
+  const TickResult told = second_solve(true), shifted = second_solve(false);
+  INFO("second solve: " << told.solve.iterations << " iterations from the unshifted iterate, "
+                        << shifted.solve.iterations << " from the shifted one");
+  CHECK(told.status == TickStatus::Solved);
+  CHECK(shifted.status == TickStatus::Solved);
+  CHECK(!told.cold);
+  CHECK(!shifted.cold);
+  // From the optimum of the same problem the solve has almost nothing to do.
+  CHECK(told.solve.iterations < shifted.solve.iterations);
+  CHECK(told.command.v == Approx(shifted.command.v).margin(1e-4));  // the same optimum either way
+}

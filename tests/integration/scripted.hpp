@@ -7,6 +7,8 @@
 #include <memory>
 #include <sstream>
 
+#include "protocol/robot_link.hpp"
+#include "sim/plant.hpp"
 #include "tests/integration/harness.hpp"
 
 namespace nmpc::it {
@@ -62,5 +64,35 @@ inline bool is_cmd_for(const std::optional<std::string>& l, const std::string& t
   return l && l->rfind("CMD " + t + " ", 0) == 0;
 }
 
+// The STATUS line of the plant's state at robot time t (t printed with t_format).
+inline std::string status_line(double t, const sim::PlantState& m, const char* t_format = "%.3f") {
+  char t_text[64], line[192];
+  std::snprintf(t_text, sizeof t_text, t_format, t);
+  std::snprintf(line, sizeof line, "STATUS %s %.9f %.9f %.9f %.6f %.6f\n", t_text, m.x, m.y, m.theta, m.v, m.omega);
+  return line;
+}
+
+// The plant's STATUS at t sent, and the reply within timeout, which must be a CMD.
+inline protocol::Cmd exchange(Conn& link, const sim::PlantState& m, double t, std::chrono::milliseconds timeout,
+                              const char* t_format = "%.3f") {
+  link.send(status_line(t, m, t_format));
+  const auto reply = link.line(timeout);
+  REQUIRE(reply);
+  const auto msg = protocol::parse_nmpcd_line(*reply);
+  const auto* c = std::get_if<protocol::Cmd>(&msg);
+  INFO("reply: " << *reply);
+  REQUIRE(c);
+  return *c;
+}
+
+// One tick of the plant against nmpcd (the STATUS -> CMD loop of the wire
+// tests): exchange(), the CMD applied, then dt of motion. Returns the CMD.
+inline protocol::Cmd drive_tick(Conn& link, sim::Plant& plant, double t, std::chrono::milliseconds timeout,
+                                double dt = 0.25, const char* t_format = "%.3f") {
+  const protocol::Cmd c = exchange(link, plant.truth(), t, timeout, t_format);
+  plant.command(c.v, c.omega);
+  plant.advance(dt);
+  return c;
+}
 
 }  // namespace nmpc::it

@@ -379,20 +379,10 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
   const double dt = 0.25;
   auto tick = [&](int k) {
-    const sim::PlantState m = plant.truth();
-    char line[160];
-    std::snprintf(line, sizeof line, "STATUS %.2f %.9f %.9f %.9f %.6f %.6f\n", k * dt, m.x, m.y, m.theta, m.v, m.omega);
-    s.link.send(line);
-    const auto reply = s.link.line(30s);
-    REQUIRE(reply);
-    const auto msg = protocol::parse_nmpcd_line(*reply);
-    REQUIRE(std::holds_alternative<protocol::Cmd>(msg));
-    const auto& c = std::get<protocol::Cmd>(msg);
+    const protocol::Cmd c = drive_tick(s.link, plant, k * dt, 30s, dt, "%.2f");
     CHECK(c.v >= -0.3);
     CHECK(c.v <= 0.6);
     CHECK(std::fabs(c.omega) <= 0.7);
-    plant.command(c.v, c.omega);
-    plant.advance(dt);
   };
   for (int k = 0; k < 40; ++k) tick(k);
 

@@ -20,11 +20,13 @@ using namespace nmpc::it;
 namespace {
 
 // ps-mocap bounds: v in [-0.3, 0.6], omega in [-0.7, 0.7].
+bool safe_cmd(const protocol::Cmd& c) {
+  return std::isfinite(c.v) && std::isfinite(c.omega) && c.v >= -0.3 && c.v <= 0.6 && std::fabs(c.omega) <= 0.7;
+}
 bool safe_cmd(const std::string& line) {
   const auto m = protocol::parse_nmpcd_line(line);
   const auto* c = std::get_if<protocol::Cmd>(&m);
-  return c && std::isfinite(c->v) && std::isfinite(c->omega) && c->v >= -0.3 && c->v <= 0.6 &&
-         std::fabs(c->omega) <= 0.7;
+  return c && safe_cmd(*c);
 }
 
 // Valid STATUS at time t; answered by a safe CMD echoing t?
@@ -221,14 +223,8 @@ TEST_CASE("Fault: a goal inside an obstacle: the robot stops short, stays clear,
   sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
   double min_clear = 1e9;
   for (int k = 0; k < 200; ++k) {
-    const auto m = plant.truth();
-    char line[160];
-    std::snprintf(line, sizeof line, "STATUS %d %.9f %.9f %.9f %.6f %.6f\n", k + 1, m.x, m.y, m.theta, m.v, m.omega);
-    s.link.send(line);
-    const auto r = s.link.line(5s);
-    REQUIRE(r);
-    REQUIRE(safe_cmd(*r));
-    const auto c = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*r));
+    const protocol::Cmd c = exchange(s.link, plant.truth(), k + 1, 5s, "%.0f");
+    REQUIRE(safe_cmd(c));
     plant.command(c.v, c.omega);
     plant.advance(0.25, [&](const sim::PlantState& p) { min_clear = std::min(min_clear, std::hypot(p.x - 2.0, p.y) - 0.4); });
   }
@@ -317,4 +313,88 @@ TEST_CASE("Fault: out of file descriptors, the robot link is still served and th
   const auto r = api.line(5s);
   REQUIRE(r);
   CHECK(json::parse(*r)["ok"] == true);
+}
+
+TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, and the next command ramps from the CMD after it") {
+  // Acceleration-limited (0.5 m/s^2: 0.125 m/s a tick), lockstep. The robot
+  // drives at 0.6 m/s when its first STATUS comes; that solve is cold and
+  // long (N = 160, 30 obstacles beside the route, MUMPS). A bad line while it
+  // runs gets ERR and STOP bad_status at once; the STATUS's CMD follows, so
+  // the robot runs that CMD. Every command ramps from the line before it that
+  // the robot got: the CMD from the STOP's zero, the next one from that CMD
+  // (had the STOP been recorded after it, the next would ramp from zero again
+  // and the check would predict braking while the robot runs the CMD).
+  json obs = json::array();
+  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
+  Scripted s(json{{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
+                  {"limits", {{"accel_v_mps2", 0.5}}},
+                  {"horizon", {{"steps", 160}}},
+                  {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
+                  {"obstacles", obs},
+                  {"robot", {{"status_timeout_s", 30.0}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  plant.command(0.6, 0.0);
+  plant.advance(0.25);
+  s.link.send(status_line(1.0, plant.truth()));
+  bool solving = false;
+  for (int i = 0; i < 100 && !solving; ++i) {
+    api.send(R"({"cmd": "state"})" "\n");
+    solving = json::parse(api.line(5s).value_or("{}")).value("solving", false);
+  }
+  REQUIRE(solving);  // the STATUS is with the solver
+  s.link.send("BOGUS LINE\n");
+  const auto err = s.link.line(60s), stop = s.link.line(60s), cmd = s.link.line(60s);
+  REQUIRE(err);
+  INFO("lines: " << *err << " | " << stop.value_or("-") << " | " << cmd.value_or("-"));
+  REQUIRE(err->rfind("ERR unknown ", 0) == 0);  // not the CMD: the solve was still running
+  CHECK(stop == std::optional<std::string>("STOP bad_status"));
+  REQUIRE(is_cmd_for(cmd, "1.000"));  // after the STOP: what the robot runs
+  const auto c1 = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*cmd));
+  CHECK(c1.v > 0.0);
+  CHECK(c1.v <= 0.125 + 1e-6);  // one ramp from the STOP that went out before it
+  plant.command(c1.v, c1.omega);
+  plant.advance(0.25);
+  const protocol::Cmd c2 = drive_tick(s.link, plant, 1.25, 60s);
+  INFO("CMD 1.000 v " << c1.v << ", the next v " << c2.v);
+  CHECK(std::fabs(c2.v - c1.v) <= 0.125 + 1e-6);  // one ramp from CMD 1.000, which the robot runs
+  CHECK(c2.v > c1.v + 0.1);  // ramping on from it (goal ahead), not again from the STOP's zero
+}
+
+TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the link out") {
+  Scripted s(json{{"robot", {{"status_timeout_s", 30.0}}}});
+  // Beyond any robot clock: refused; the robot stays braked, and its next STATUS is served.
+  s.link.send("STATUS 1e300 1.15 1.55 0.02 0 0\n");
+  const auto err = s.link.line(5s);
+  REQUIRE(err);
+  CHECK(err->rfind("ERR t_range ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_served(s.link, 1);
+  expect_served(s.link, 2);
+  // A new connection whose first t is wrong but could be a clock (5e8): it is
+  // served, and the robot's real times after it are refused as not increasing,
+  // twice (each with STOP bad_status: the robot brakes); the third of them in a
+  // row that agree is taken as the robot's time, and served from there.
+  s.link.close();
+  s.link = s.bridge.accept(10s);
+  REQUIRE(s.link.ok());
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  expect_served(s.link, 5e8);
+  for (int t : {3, 4}) {
+    s.link.send("STATUS " + std::to_string(t) + " 1.15 1.55 0.02 0 0\n");
+    const auto e = s.link.line(5s);
+    REQUIRE(e);
+    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  expect_served(s.link, 5);
+  expect_served(s.link, 6);
+  // The controller clock never ran back: 2 (first connection), 2.25 (the new
+  // connection's first STATUS, one dt on), 2.5 (5: one dt on again), 3.5 (6).
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const json st = json::parse(api.line(5s).value_or("{}"));
+  CHECK(st["controller_t"].get<double>() == Approx(3.5).margin(1e-9));
 }

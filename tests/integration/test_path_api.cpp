@@ -5,8 +5,6 @@
 
 #include <cmath>
 
-#include "protocol/robot_link.hpp"
-#include "sim/plant.hpp"
 #include "solver/path.hpp"
 #include "tests/integration/scripted.hpp"
 
@@ -53,17 +51,7 @@ TEST_CASE("Control API: set_task path is validated, followed to its end, and its
   const double dt = 0.25;
   double worst = 0.0, first_progress = -1.0;
   for (int k = 0; k < 160; ++k) {  // 40 s: the route is ~2.7 m at 0.25 m/s
-    const sim::PlantState m = plant.truth();
-    char line[160];
-    std::snprintf(line, sizeof line, "STATUS %.2f %.9f %.9f %.9f %.6f %.6f\n", k * dt, m.x, m.y, m.theta, m.v, m.omega);
-    s.link.send(line);
-    const auto reply = s.link.line(30s);
-    REQUIRE(reply);
-    const auto msg = protocol::parse_nmpcd_line(*reply);
-    REQUIRE(std::holds_alternative<protocol::Cmd>(msg));
-    const auto& c = std::get<protocol::Cmd>(msg);
-    plant.command(c.v, c.omega);
-    plant.advance(dt);
+    drive_tick(s.link, plant, k * dt, 30s, dt, "%.2f");
     if (k == 0) {
       const json st = request(R"({"cmd": "state"})");
       REQUIRE(st.contains("path"));

@@ -35,25 +35,7 @@ json heavy(double deadline_s = 0.2, const char* linear_solver = "nmpc") {
           {"obstacles", obs}};
 }
 
-std::string status_line(double t, const sim::PlantState& m) {
-  char line[160];
-  std::snprintf(line, sizeof line, "STATUS %.3f %.9f %.9f %.9f %.6f %.6f\n", t, m.x, m.y, m.theta, m.v, m.omega);
-  return line;
-}
-
 const protocol::Cmd* as_cmd(const protocol::NmpcdMessage& m) { return std::get_if<protocol::Cmd>(&m); }
-
-// One tick of the plant against nmpcd: its STATUS at t, the CMD that must
-// answer it within timeout applied, then 0.25 s of motion.
-void drive_tick(Conn& link, sim::Plant& plant, double t, std::chrono::milliseconds timeout) {
-  link.send(status_line(t, plant.truth()));
-  const auto reply = link.line(timeout);
-  REQUIRE(reply);
-  const auto msg = protocol::parse_nmpcd_line(*reply);
-  REQUIRE(as_cmd(msg));
-  plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
-  plant.advance(0.25);
-}
 
 json ask(Conn& api, const std::string& request) {
   api.send(request + "\n");
@@ -216,13 +198,7 @@ TEST_CASE("Reconnect: a circle task keeps its phase when the bridge comes back w
   sim::Plant plant({}, 0.3301, -0.4489 + 1.5, -0.0);  // on the circle at its t = 0 point
   double task_t = 0.0;  // the task time nmpcd should be at
   auto drive = [&](Conn& link, double robot_t) {
-    link.send(status_line(robot_t, plant.truth()));
-    const auto reply = link.line(30s);
-    REQUIRE(reply);
-    const auto msg = protocol::parse_nmpcd_line(*reply);
-    REQUIRE(as_cmd(msg));
-    plant.command(as_cmd(msg)->v, as_cmd(msg)->omega);
-    plant.advance(dt);
+    drive_tick(link, plant, robot_t, 30s, dt);
     task_t += dt;
     const RefPoint r = ref.at(task_t);
     return std::hypot(r.x - plant.truth().x, r.y - plant.truth().y);
@@ -290,12 +266,7 @@ TEST_CASE("World: an obstacle set while a solve runs is respected by the reply t
     REQUIRE(ask(api, obstacles_request(""))["ok"] == true);
     // Up to speed: the first (cold) solve may run past its deadlines.
     for (int k = 0; k < 40 && !(k >= 6 && plant.truth().v > 0.59); ++k) {
-      s.link.send(status_line(t, plant.truth()));
-      const auto reply = s.link.line(5s);
-      REQUIRE(reply);
-      const auto msg = protocol::parse_nmpcd_line(*reply);
-      REQUIRE(as_cmd(msg));
-      drive(*as_cmd(msg));
+      drive(exchange(s.link, plant.truth(), t, 5s));
       if (k < 8) std::this_thread::sleep_for(trial == 0 ? 300ms : 0ms);  // let the cold solve end
     }
     INFO("speed before the test tick " << plant.truth().v);
