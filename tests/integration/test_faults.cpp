@@ -398,3 +398,50 @@ TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the lin
   const json st = json::parse(api.line(5s).value_or("{}"));
   CHECK(st["controller_t"].get<double>() == Approx(3.5).margin(1e-9));
 }
+
+TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after resume the next solve starts from that solve unshifted") {
+  // Lockstep, a long cold solve (N = 160, 30 obstacles, MUMPS). The operator
+  // stops while it runs: the STATUS is answered STOP operator, and the solve's
+  // command never goes out. After resume the robot is where it was, at rest:
+  // the same problem as before. The controller, told its command was not
+  // sent, starts from that optimum unshifted, and has nothing left to do; a
+  // controller that shifted it would start one interval along a path the
+  // robot did not take.
+  json obs = json::array();
+  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
+  Scripted s(json{{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
+                  {"horizon", {{"steps", 160}}},
+                  {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
+                  {"obstacles", obs},
+                  {"robot", {{"status_timeout_s", 30.0}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto state = [&] {
+    api.send(R"({"cmd": "state"})" "\n");
+    return json::parse(api.line(5s).value_or("{}"));
+  };
+  s.link.send("STATUS 1 0 0 0 0 0\n");
+  bool solving = false;
+  for (int i = 0; i < 100 && !solving; ++i) solving = state().value("solving", false);
+  REQUIRE(solving);
+  api.send(R"({"cmd": "stop"})" "\n");
+  REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("STOP operator 1"));
+  json st;
+  for (int i = 0; i < 600 && (st = state()).value("solving", true); ++i) std::this_thread::sleep_for(100ms);
+  REQUIRE(st["solver_status"] == "converged");  // the stopped STATUS's solve, finished
+  const int first = st["iterations"].get<int>();
+  api.send(R"({"cmd": "resume"})" "\n");
+  REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
+  s.link.send("STATUS 1.25 0 0 0 0 0\n");
+  const auto reply = s.link.line(60s);
+  REQUIRE(is_cmd_for(reply, "1.25"));
+  st = state();
+  INFO("cold solve " << first << " iterations; after resume " << st["iterations"] << " (" << st["solver_status"]
+                     << ", cold_start " << st["cold_start"] << ")");
+  CHECK(st["solver_status"] == "converged");
+  CHECK(st["cold_start"] == false);
+  // From the optimum of the same problem: measured 1 iteration here, 8 on
+  // the build that shifted it (lockstep, no budget: the same on any machine).
+  CHECK(st["iterations"].get<int>() <= 2);
+}
