@@ -445,3 +445,29 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   // the build that shifted it (lockstep, no budget: the same on any machine).
   CHECK(st["iterations"].get<int>() <= 2);
 }
+
+TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the robot's clock; the robot's own, at its pace, are") {
+  // Real time. A connection's first t was wrong (5e8); the robot's real
+  // lines, at t 3 to 3.75, come in one burst (a bridge re-sending a buffer):
+  // none is served. Lines at the pace of their clock agree with each other
+  // and are taken from the second after the burst.
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  expect_served(s.link, 5e8);
+  s.link.send("STATUS 3 1.15 1.55 0.02 0 0\nSTATUS 3.25 1.15 1.55 0.02 0 0\n"
+              "STATUS 3.5 1.15 1.55 0.02 0 0\nSTATUS 3.75 1.15 1.55 0.02 0 0\n");
+  for (int i = 0; i < 4; ++i) {
+    const auto e = s.link.line(5s);
+    REQUIRE(e);
+    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  std::this_thread::sleep_for(500ms);
+  s.link.send("STATUS 4.25 1.15 1.55 0.02 0 0\n");
+  const auto e = s.link.line(5s);
+  REQUIRE(e);
+  CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  std::this_thread::sleep_for(500ms);
+  s.link.send("STATUS 4.75 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "4.75"));
+}
