@@ -150,11 +150,10 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   // A t refused for its time alone: true (refused) until it is the
   // kJumpConfirm-th in a row that agrees with the one before (after it, and
   // in real time within the lead of it): then the clock stepped, and the
-  // link goes on from this t.
-  // Taking a t before the newest, in real time the refused lines must also
-  // have come at the pace of their clock (at least half as fast): a bridge
-  // that re-sends a buffer of old lines sends them in a burst, and old poses
-  // are never taken as the newest.
+  // link goes on from this t. To go back to a t before the newest, lines in
+  // real time must also have come at the pace of their clock (at least half
+  // as fast): a bridge that re-sends a buffer of old lines sends them in a
+  // burst, and old poses are never taken as the newest.
   auto refuse_time = [&](const char* reason, const std::string& text) {
     const bool back = s.t <= last_t_;
     const double wall = std::chrono::duration<double>(now - jump_arrival_).count();
