@@ -315,6 +315,24 @@ TEST_CASE("Fault: out of file descriptors, the robot link is still served and th
   CHECK(json::parse(*r)["ok"] == true);
 }
 
+// A cold solve of seconds in Release (N = 160, 30 obstacles beside the route,
+// MUMPS, lockstep: no budget), long enough to act while it runs; minutes under
+// the sanitizers, which wait for it longer.
+#ifdef NMPC_SANITIZED
+constexpr auto kSolveWait = 900s;
+#else
+constexpr auto kSolveWait = 60s;
+#endif
+json long_cold_solve() {
+  json obs = json::array();
+  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
+  return {{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
+          {"horizon", {{"steps", 160}}},
+          {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
+          {"obstacles", obs},
+          {"robot", {{"status_timeout_s", 3000.0}}}};  // no STOP stale while the test waits for a solve
+}
+
 TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, and the next command ramps from the CMD after it") {
   // Acceleration-limited (0.5 m/s^2: 0.125 m/s a tick), lockstep. The robot
   // drives at 0.6 m/s when its first STATUS comes; that solve is cold and
@@ -324,14 +342,9 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   // the robot got: the CMD from the STOP's zero, the next one from that CMD
   // (had the STOP been recorded after it, the next would ramp from zero again
   // and the check would predict braking while the robot runs the CMD).
-  json obs = json::array();
-  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
-  Scripted s(json{{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
-                  {"limits", {{"accel_v_mps2", 0.5}}},
-                  {"horizon", {{"steps", 160}}},
-                  {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
-                  {"obstacles", obs},
-                  {"robot", {{"status_timeout_s", 30.0}}}});
+  json cfg = long_cold_solve();
+  cfg["limits"] = {{"accel_v_mps2", 0.5}};
+  Scripted s(cfg);
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   sim::Plant plant({}, 0.0, 0.0, 0.0);
@@ -345,7 +358,7 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   }
   REQUIRE(solving);  // the STATUS is with the solver
   s.link.send("BOGUS LINE\n");
-  const auto err = s.link.line(60s), stop = s.link.line(60s), cmd = s.link.line(60s);
+  const auto err = s.link.line(5s), stop = s.link.line(5s), cmd = s.link.line(kSolveWait);
   REQUIRE(err);
   INFO("lines: " << *err << " | " << stop.value_or("-") << " | " << cmd.value_or("-"));
   REQUIRE(err->rfind("ERR unknown ", 0) == 0);  // not the CMD: the solve was still running
@@ -356,7 +369,7 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   CHECK(c1.v <= 0.125 + 1e-6);  // one ramp from the STOP that went out before it
   plant.command(c1.v, c1.omega);
   plant.advance(0.25);
-  const protocol::Cmd c2 = drive_tick(s.link, plant, 1.25, 60s);
+  const protocol::Cmd c2 = drive_tick(s.link, plant, 1.25, kSolveWait);
   INFO("CMD 1.000 v " << c1.v << ", the next v " << c2.v);
   CHECK(std::fabs(c2.v - c1.v) <= 0.125 + 1e-6);  // one ramp from CMD 1.000, which the robot runs
   CHECK(c2.v > c1.v + 0.1);  // ramping on from it (goal ahead), not again from the STOP's zero
@@ -407,13 +420,7 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   // sent, starts from that optimum unshifted, and has nothing left to do; a
   // controller that shifted it would start one interval along a path the
   // robot did not take.
-  json obs = json::array();
-  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
-  Scripted s(json{{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
-                  {"horizon", {{"steps", 160}}},
-                  {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
-                  {"obstacles", obs},
-                  {"robot", {{"status_timeout_s", 30.0}}}});
+  Scripted s(long_cold_solve());
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   auto state = [&] {
@@ -428,13 +435,15 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
   REQUIRE(s.link.line(5s) == std::optional<std::string>("STOP operator 1"));
   json st;
-  for (int i = 0; i < 600 && (st = state()).value("solving", true); ++i) std::this_thread::sleep_for(100ms);
+  const auto until = Clock::now() + kSolveWait;
+  while ((st = state()).value("solving", true) && Clock::now() < until) std::this_thread::sleep_for(100ms);
   REQUIRE(st["solver_status"] == "converged");  // the stopped STATUS's solve, finished
   const int first = st["iterations"].get<int>();
   api.send(R"({"cmd": "resume"})" "\n");
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
   s.link.send("STATUS 1.25 0 0 0 0 0\n");
-  const auto reply = s.link.line(60s);
+  const auto reply = s.link.line(kSolveWait);
+  INFO("reply: " << reply.value_or("none"));
   REQUIRE(is_cmd_for(reply, "1.25"));
   st = state();
   INFO("cold solve " << first << " iterations; after resume " << st["iterations"] << " (" << st["solver_status"]
@@ -446,7 +455,7 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   CHECK(st["iterations"].get<int>() <= 2);
 }
 
-TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the robot's clock; the robot's own, at its pace, are") {
+TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the robot's clock, the robot's own at its pace are") {
   // Real time. A connection's first t was wrong (5e8); the robot's real
   // lines, at t 3 to 3.75, come in one burst (a bridge re-sending a buffer):
   // none is served. Lines at the pace of their clock agree with each other
