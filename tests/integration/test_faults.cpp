@@ -20,11 +20,13 @@ using namespace nmpc::it;
 namespace {
 
 // ps-mocap bounds: v in [-0.3, 0.6], omega in [-0.7, 0.7].
+bool safe_cmd(const protocol::Cmd& c) {
+  return std::isfinite(c.v) && std::isfinite(c.omega) && c.v >= -0.3 && c.v <= 0.6 && std::fabs(c.omega) <= 0.7;
+}
 bool safe_cmd(const std::string& line) {
   const auto m = protocol::parse_nmpcd_line(line);
   const auto* c = std::get_if<protocol::Cmd>(&m);
-  return c && std::isfinite(c->v) && std::isfinite(c->omega) && c->v >= -0.3 && c->v <= 0.6 &&
-         std::fabs(c->omega) <= 0.7;
+  return c && safe_cmd(*c);
 }
 
 // Valid STATUS at time t; answered by a safe CMD echoing t?
@@ -221,14 +223,8 @@ TEST_CASE("Fault: a goal inside an obstacle: the robot stops short, stays clear,
   sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
   double min_clear = 1e9;
   for (int k = 0; k < 200; ++k) {
-    const auto m = plant.truth();
-    char line[160];
-    std::snprintf(line, sizeof line, "STATUS %d %.9f %.9f %.9f %.6f %.6f\n", k + 1, m.x, m.y, m.theta, m.v, m.omega);
-    s.link.send(line);
-    const auto r = s.link.line(5s);
-    REQUIRE(r);
-    REQUIRE(safe_cmd(*r));
-    const auto c = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*r));
+    const protocol::Cmd c = exchange(s.link, plant.truth(), k + 1, 5s, "%.0f");
+    REQUIRE(safe_cmd(c));
     plant.command(c.v, c.omega);
     plant.advance(0.25, [&](const sim::PlantState& p) { min_clear = std::min(min_clear, std::hypot(p.x - 2.0, p.y) - 0.4); });
   }
@@ -317,4 +313,170 @@ TEST_CASE("Fault: out of file descriptors, the robot link is still served and th
   const auto r = api.line(5s);
   REQUIRE(r);
   CHECK(json::parse(*r)["ok"] == true);
+}
+
+// A cold solve of seconds in Release (N = 160, 30 obstacles beside the route,
+// MUMPS, lockstep: no budget), long enough to act while it runs; minutes under
+// the sanitizers, which wait for it longer.
+#ifdef NMPC_SANITIZED
+constexpr auto kSolveWait = 900s;
+#else
+constexpr auto kSolveWait = 60s;
+#endif
+json long_cold_solve() {
+  json obs = json::array();
+  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
+  return {{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
+          {"horizon", {{"steps", 160}}},
+          {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
+          {"obstacles", obs},
+          {"robot", {{"status_timeout_s", 3000.0}}}};  // no STOP stale while the test waits for a solve
+}
+
+TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, and the next command ramps from the CMD after it") {
+  // Acceleration-limited (0.5 m/s^2: 0.125 m/s a tick), lockstep. The robot
+  // drives at 0.6 m/s when its first STATUS comes; that solve is cold and
+  // long (N = 160, 30 obstacles beside the route, MUMPS). A bad line while it
+  // runs gets ERR and STOP bad_status at once; the STATUS's CMD follows, so
+  // the robot runs that CMD. Every command ramps from the line before it that
+  // the robot got: the CMD from the STOP's zero, the next one from that CMD
+  // (had the STOP been recorded after it, the next would ramp from zero again
+  // and the check would predict braking while the robot runs the CMD).
+  json cfg = long_cold_solve();
+  cfg["limits"] = {{"accel_v_mps2", 0.5}};
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 0.0, 0.0, 0.0);
+  plant.command(0.6, 0.0);
+  plant.advance(0.25);
+  s.link.send(status_line(1.0, plant.truth()));
+  bool solving = false;
+  for (int i = 0; i < 100 && !solving; ++i) {
+    api.send(R"({"cmd": "state"})" "\n");
+    solving = json::parse(api.line(5s).value_or("{}")).value("solving", false);
+  }
+  REQUIRE(solving);  // the STATUS is with the solver
+  s.link.send("BOGUS LINE\n");
+  const auto err = s.link.line(5s), stop = s.link.line(5s), cmd = s.link.line(kSolveWait);
+  REQUIRE(err);
+  INFO("lines: " << *err << " | " << stop.value_or("-") << " | " << cmd.value_or("-"));
+  REQUIRE(err->rfind("ERR unknown ", 0) == 0);  // not the CMD: the solve was still running
+  CHECK(stop == std::optional<std::string>("STOP bad_status"));
+  REQUIRE(is_cmd_for(cmd, "1.000"));  // after the STOP: what the robot runs
+  const auto c1 = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*cmd));
+  CHECK(c1.v > 0.0);
+  CHECK(c1.v <= 0.125 + 1e-6);  // one ramp from the STOP that went out before it
+  plant.command(c1.v, c1.omega);
+  plant.advance(0.25);
+  const protocol::Cmd c2 = drive_tick(s.link, plant, 1.25, kSolveWait);
+  INFO("CMD 1.000 v " << c1.v << ", the next v " << c2.v);
+  CHECK(std::fabs(c2.v - c1.v) <= 0.125 + 1e-6);  // one ramp from CMD 1.000, which the robot runs
+  CHECK(c2.v > c1.v + 0.1);  // ramping on from it (goal ahead), not again from the STOP's zero
+}
+
+TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the link out") {
+  Scripted s(json{{"robot", {{"status_timeout_s", 30.0}}}});
+  // Beyond any robot clock: refused; the robot stays braked, and its next STATUS is served.
+  s.link.send("STATUS 1e300 1.15 1.55 0.02 0 0\n");
+  const auto err = s.link.line(5s);
+  REQUIRE(err);
+  CHECK(err->rfind("ERR t_range ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_served(s.link, 1);
+  expect_served(s.link, 2);
+  // A new connection whose first t is wrong but could be a clock (5e8): it is
+  // served, and the robot's real times after it are refused as not increasing,
+  // twice (each with STOP bad_status: the robot brakes); the third of them in a
+  // row that agree is taken as the robot's time, and served from there.
+  s.link.close();
+  s.link = s.bridge.accept(10s);
+  REQUIRE(s.link.ok());
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  expect_served(s.link, 5e8);
+  for (int t : {3, 4}) {
+    s.link.send("STATUS " + std::to_string(t) + " 1.15 1.55 0.02 0 0\n");
+    const auto e = s.link.line(5s);
+    REQUIRE(e);
+    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  expect_served(s.link, 5);
+  expect_served(s.link, 6);
+  // The controller clock never ran back: 2 (first connection), 2.25 (the new
+  // connection's first STATUS, one dt on), 2.5 (5: one dt on again), 3.5 (6).
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  api.send(R"({"cmd": "state"})" "\n");
+  const json st = json::parse(api.line(5s).value_or("{}"));
+  CHECK(st["controller_t"].get<double>() == Approx(3.5).margin(1e-9));
+}
+
+TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after resume the next solve starts from that solve unshifted") {
+  // Lockstep, a long cold solve (N = 160, 30 obstacles, MUMPS). The operator
+  // stops while it runs: the STATUS is answered STOP operator, and the solve's
+  // command never goes out. After resume the robot is where it was, at rest:
+  // the same problem as before. The controller, told its command was not
+  // sent, starts from that optimum unshifted, and has nothing left to do; a
+  // controller that shifted it would start one interval along a path the
+  // robot did not take.
+  Scripted s(long_cold_solve());
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto state = [&] {
+    api.send(R"({"cmd": "state"})" "\n");
+    return json::parse(api.line(5s).value_or("{}"));
+  };
+  s.link.send("STATUS 1 0 0 0 0 0\n");
+  bool solving = false;
+  for (int i = 0; i < 100 && !solving; ++i) solving = state().value("solving", false);
+  REQUIRE(solving);
+  api.send(R"({"cmd": "stop"})" "\n");
+  REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("STOP operator 1"));
+  json st;
+  const auto until = Clock::now() + kSolveWait;
+  while ((st = state()).value("solving", true) && Clock::now() < until) std::this_thread::sleep_for(100ms);
+  REQUIRE(st["solver_status"] == "converged");  // the stopped STATUS's solve, finished
+  const int first = st["iterations"].get<int>();
+  api.send(R"({"cmd": "resume"})" "\n");
+  REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
+  s.link.send("STATUS 1.25 0 0 0 0 0\n");
+  const auto reply = s.link.line(kSolveWait);
+  INFO("reply: " << reply.value_or("none"));
+  REQUIRE(is_cmd_for(reply, "1.25"));
+  st = state();
+  INFO("cold solve " << first << " iterations; after resume " << st["iterations"] << " (" << st["solver_status"]
+                     << ", cold_start " << st["cold_start"] << ")");
+  CHECK(st["solver_status"] == "converged");
+  CHECK(st["cold_start"] == false);
+  // From the optimum of the same problem: measured 1 iteration here, 8 on
+  // the build that shifted it (lockstep, no budget: the same on any machine).
+  CHECK(st["iterations"].get<int>() <= 2);
+}
+
+TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the robot's clock, the robot's own at its pace are") {
+  // Real time. A connection's first t was wrong (5e8); the robot's real
+  // lines, at t 3 to 3.75, come in one burst (a bridge re-sending a buffer):
+  // none is served. Lines at the pace of their clock agree with each other
+  // and are taken from the second after the burst.
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  expect_served(s.link, 5e8);
+  s.link.send("STATUS 3 1.15 1.55 0.02 0 0\nSTATUS 3.25 1.15 1.55 0.02 0 0\n"
+              "STATUS 3.5 1.15 1.55 0.02 0 0\nSTATUS 3.75 1.15 1.55 0.02 0 0\n");
+  for (int i = 0; i < 4; ++i) {
+    const auto e = s.link.line(5s);
+    REQUIRE(e);
+    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  std::this_thread::sleep_for(500ms);
+  s.link.send("STATUS 4.25 1.15 1.55 0.02 0 0\n");
+  const auto e = s.link.line(5s);
+  REQUIRE(e);
+  CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
+  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  std::this_thread::sleep_for(500ms);
+  s.link.send("STATUS 4.75 1.15 1.55 0.02 0 0\n");
+  CHECK(is_cmd_for(s.link.line(5s), "4.75"));
 }
