@@ -316,18 +316,21 @@ TEST_CASE("Fault: out of file descriptors, the robot link is still served and th
 }
 
 // A cold solve of seconds in Release (N = 160, 30 obstacles beside the route,
-// MUMPS, lockstep: no budget), long enough to act while it runs; minutes under
-// the sanitizers, which wait for it longer.
+// MUMPS, lockstep: no budget), long enough to act while it runs. The
+// sanitizers run it 10-40x slower: there half the horizon is still seconds
+// long, and they wait for it longer.
 #ifdef NMPC_SANITIZED
 constexpr auto kSolveWait = 900s;
+constexpr int kLongSteps = 80;
 #else
 constexpr auto kSolveWait = 60s;
+constexpr int kLongSteps = 160;
 #endif
 json long_cold_solve() {
   json obs = json::array();
   for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
   return {{"task", {{"type", "point"}, {"goal", {8.0, 0.0, 0.0}}}},
-          {"horizon", {{"steps", 160}}},
+          {"horizon", {{"steps", kLongSteps}}},
           {"solver", {{"max_iter", 3000}, {"linear_solver", "mumps"}}},
           {"obstacles", obs},
           {"robot", {{"status_timeout_s", 3000.0}}}};  // no STOP stale while the test waits for a solve
@@ -336,7 +339,7 @@ json long_cold_solve() {
 TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, and the next command ramps from the CMD after it") {
   // Acceleration-limited (0.5 m/s^2: 0.125 m/s a tick), lockstep. The robot
   // drives at 0.6 m/s when its first STATUS comes; that solve is cold and
-  // long (N = 160, 30 obstacles beside the route, MUMPS). A bad line while it
+  // long (long_cold_solve). A bad line while it
   // runs gets ERR and STOP bad_status at once; the STATUS's CMD follows, so
   // the robot runs that CMD. Every command ramps from the line before it that
   // the robot got: the CMD from the STOP's zero, the next one from that CMD
@@ -413,7 +416,7 @@ TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the lin
 }
 
 TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after resume the next solve starts from that solve unshifted") {
-  // Lockstep, a long cold solve (N = 160, 30 obstacles, MUMPS). The operator
+  // Lockstep, a long cold solve (long_cold_solve). The operator
   // stops while it runs: the STATUS is answered STOP operator, and the solve's
   // command never goes out. After resume the robot is where it was, at rest:
   // the same problem as before. The controller, told its command was not
