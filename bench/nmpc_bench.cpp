@@ -60,6 +60,8 @@
 #include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
 #include "solver/kkt_ldl.hpp"
+#include "solver/path.hpp"
+#include "solver/reference.hpp"
 
 using namespace nmpc;
 
@@ -548,6 +550,42 @@ bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
   return true;
 }
 
+// Path following against tracking the same curve: pf-figure8 (the figure-eight
+// as a closed path, N = 20) and that path as a time-stamped trajectory at the
+// same speed (path_as_trajectory), one lap each, the same controller
+// settings: what the progress state and its rate cost per tick. The
+// contouring RMS is the true pose's distance to the path over the lap.
+void run_path_cases(const std::string& dir, bool quick) {
+  for (const bool track : {false, true}) {
+    const std::string name = track ? "path-figure8-N20-tracking" : "path-figure8-N20";
+    if (!selected(name)) continue;
+    config::Config c = config::load_file(dir + "/pf-figure8.json");
+    apply_overrides(c);
+    const Path path(c.task.points, c.task.closed);
+    const double lap = path.length() / c.task.speed_mps;
+    for (const std::string& ls : g_solvers) {
+      c.linear_solver = ls;
+      auto mpc = make_bench_controller(c);
+      if (track) {
+        const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse};
+        mpc->set_reference(std::make_shared<TrajectoryReference>(path_as_trajectory(task, c.dt_s, 3.0)));
+      }
+      sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+      const sim::RunLog log = sim::run_closed_loop(*mpc, plant, quick ? 0.5 * lap : lap);
+      const sim::TimingScore t = sim::score_timing(log);
+      double sum = 0.0;
+      for (const sim::TickRow& k : log.ticks) sum += std::pow(path.distance(k.truth.x, k.truth.y), 2);
+      std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"N\": %d, \"ticks\": %zu, \"median_ms\": %.3f, "
+                  "\"p90_ms\": %.3f, \"p99_ms\": %.3f, \"max_ms\": %.3f, \"iters_median\": %d, \"iters_max\": %d, "
+                  "\"fallbacks\": %d, \"rms_contour_mm\": %.2f}\n",
+                  name.c_str(), ls.c_str(), c.steps, log.ticks.size(), t.median_ms, t.p90_ms, t.p99_ms, t.max_ms,
+                  t.iters_median, t.iters_max, t.fallbacks,
+                  1e3 * std::sqrt(sum / std::max<std::size_t>(1, log.ticks.size())));
+      std::fflush(stdout);
+    }
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -564,6 +602,7 @@ int main(int argc, char** argv) {
     run_midrun(dir);
     run_lag_model(base, quick);
     run_standstill(base);
+    run_path_cases(dir, quick);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
     return 1;

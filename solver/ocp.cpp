@@ -73,14 +73,15 @@ PathErrors<T> path_errors(const Path& path, double sigma, const T& px, const T& 
 // derivative, which jumps at every knot, into the gradient.
 template <class T>
 T path_stage_t(const T& px, const T& py, const T& th, const T& v, const T& w, const T& s, const T& vs,
-               const PathTask& task, const OcpSettings& st, bool pin_end, double kappa) {
+               const PathTask& task, const OcpSettings& st, bool pin_end, const PathNode& c) {
+  const double kappa = c.kappa;
   const double sigma = task.reverse ? -1.0 : 1.0;
   const PathErrors<T> e = path_errors(*task.path, sigma, px, py, th, s);
   const T ue1 = sigma * vs * e.hc - v;
   const T ue2 = kappa * vs - w;
-  const T ds = vs - task.speed;
+  const T ds = vs - c.speed;
   T l = st.Q[0] * (e.lag * e.lag) + st.Q[1] * (e.con * e.con) + (2.0 * st.Q[2]) * (1.0 - e.hc) +
-        st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + st.progress_weight * (ds * ds);
+        st.R[0] * (ue1 * ue1) + st.R[1] * (ue2 * ue2) + c.progress_weight * (ds * ds);
   if (pin_end) {
     const T rest = task.path->length() - s;
     l = l + st.Q[0] * (rest * rest);
@@ -107,7 +108,7 @@ T path_terminal_t(const T& px, const T& py, const T& th, const T& s, const PathT
 }
 
 Jet7 path_stage_jet(const double* x, const double* u, double s, double vs, const PathTask& task,
-                    const OcpSettings& st, bool pin_end, double kappa) {
+                    const OcpSettings& st, bool pin_end, const PathNode& kappa) {
   return path_stage_t(Jet7::variable(x[kPoseX], 0), Jet7::variable(x[kPoseY], 1), Jet7::variable(x[kPoseTheta], 2),
                       Jet7::variable(u[0], 3), Jet7::variable(u[1], 4), Jet7::variable(s, 5),
                       Jet7::variable(vs, 6), task, st, pin_end, kappa);
@@ -197,6 +198,7 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   }
   if (s_.stabilizer == Stabilizer::TerminalCost)
     for (int i = 0; i < 3; ++i) P_[i] = s_.terminal_factor * s_.Q[i];
+  Pn_ = P_;
 
   x0_.assign(L_.nx, 0.0);
   for (int j = 0; j < L_.n_obstacles; ++j)
@@ -204,7 +206,7 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   refs_.assign(L_.N + 1, RefPoint{});
   if (L_.progress) {
     path_jet_.resize(L_.N);
-    kappa_.assign(L_.N, 0.0);
+    node_.assign(L_.N, PathNode{});
   }
   dyn_next_.assign(L_.N * L_.nx, 0.0);
   dyn_jac_.assign(L_.N * L_.nx * L_.nz(), 0.0);
@@ -237,7 +239,30 @@ void Ocp::set_progress_start(double s0) {
 }
 
 void Ocp::set_curvatures(const double* z) {
-  for (int k = 0; k < L_.N && L_.progress; ++k) kappa_[k] = path_.path->pose(z[L_.ps(k)]).kappa;
+  if (!L_.progress) return;
+  const Path& path = *path_.path;
+  // Is the path ahead blocked: the path at a node's nominal progress (s_0 +
+  // k dt speed, what the task asks for) inside an obstacle's node radius at
+  // that node's time? From the nominal progress, not z's: a plan that stopped
+  // in front of an obstacle has all its s_k there, outside it.
+  bool blocked = false, blocked_end = false;
+  for (int k = 1; k <= L_.N; ++k) {
+    double sn = s0_ + k * s_.dt_s * path_.speed;
+    if (!path.closed()) sn = std::min(sn, path.length());
+    const Path::Pose q = path.pose(sn);
+    for (int j = 0; j < L_.n_obstacles; ++j)
+      if (active_[j] && std::hypot(q.x - centre_x(j, k), q.y - centre_y(j, k)) < node_radius_[j]) {
+        blocked = true;
+        blocked_end = blocked_end || k == L_.N;
+      }
+  }
+  for (int i = 0; i < 3; ++i)
+    Pn_[i] = blocked_end && !pinned(L_.N) ? std::min(P_[i], kBlockedTerminalFactor * s_.Q[i]) : P_[i];
+  for (int k = 0; k < L_.N; ++k) {
+    node_[k].kappa = path.pose(z[L_.ps(k)]).kappa;
+    node_[k].speed = path_.speed;
+    node_[k].progress_weight = blocked ? kBlockedProgressFactor * s_.progress_weight : s_.progress_weight;
+  }
 }
 
 void Ocp::init_progress(double* z) const {
@@ -253,11 +278,11 @@ void Ocp::init_progress(double* z) const {
 }
 
 double Ocp::path_stage_cost(const double* x, const double* u, double s, double vs, int k) const {
-  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_, pinned(k), kappa_[k]);
+  return path_stage_t(x[kPoseX], x[kPoseY], x[kPoseTheta], u[0], u[1], s, vs, path_, s_, pinned(k), node_[k]);
 }
 
 double Ocp::path_terminal_cost(const double* x, double s) const {
-  return path_terminal_t(x[kPoseX], x[kPoseY], x[kPoseTheta], s, path_, P_, pinned(L_.N));
+  return path_terminal_t(x[kPoseX], x[kPoseY], x[kPoseTheta], s, path_, Pn_, pinned(L_.N));
 }
 
 void Ocp::set_slot(int j, const Obstacle& o) {
@@ -432,13 +457,13 @@ void Ocp::gradient(const double* z, double* grad) const {
   std::fill(grad + L_.n_vars() - L_.n_slacks(), grad + L_.n_vars(), s_.soft_obstacle_weight * slack_unit_);
   if (L_.progress) {
     for (int k = 0; k < L_.N; ++k) {
-      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), kappa_[k]);
+      const Jet7 l = path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), node_[k]);
       for (int i = 0; i < 3; ++i) grad[L_.x(k) + i] += l.g[i];
       for (int i = 0; i < 2; ++i) grad[L_.u(k) + i] += l.g[3 + i];
       grad[L_.ps(k)] += l.g[5];
       grad[L_.pv(k)] += l.g[6];
     }
-    const Jet4 vf = path_terminal_jet(z + L_.x(L_.N), z[L_.ps(L_.N)], path_, P_, pinned(L_.N));
+    const Jet4 vf = path_terminal_jet(z + L_.x(L_.N), z[L_.ps(L_.N)], path_, Pn_, pinned(L_.N));
     for (int i = 0; i < 3; ++i) grad[L_.x(L_.N) + i] += vf.g[i];
     grad[L_.ps(L_.N)] += vf.g[3];
     return;
@@ -607,11 +632,11 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
     const int map[5] = {0, 1, 2, nx, nx + 1};
     if (k < L_.N && L_.progress) {
       const Jet7& l = path_jet_[k] =
-          path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), kappa_[k]);
+          path_stage_jet(z + L_.x(k), z + L_.u(k), z[L_.ps(k)], z[L_.pv(k)], path_, s_, pinned(k), node_[k]);
       for (int a = 0; a < 5; ++a)
         for (int b = 0; b < 5; ++b) H[map[a] * size + map[b]] += obj_factor * l.hess(a, b);
     } else if (k == L_.N && L_.progress) {
-      path_terminal_ = path_terminal_jet(z + L_.x(k), z[L_.ps(k)], path_, P_, pinned(L_.N));
+      path_terminal_ = path_terminal_jet(z + L_.x(k), z[L_.ps(k)], path_, Pn_, pinned(L_.N));
       for (int a = 0; a < 3; ++a)
         for (int b = 0; b < 3; ++b) H[a * size + b] += obj_factor * path_terminal_.hess(a, b);
     } else if (k < L_.N) {

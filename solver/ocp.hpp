@@ -86,6 +86,13 @@ struct OcpSettings {
 // holds with the chord length (max|v| + |v_o|) dt.
 double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_speed = 0.0);
 
+// Path following: the constants of one node's stage cost for one solve (Ocp::set_curvatures()).
+struct PathNode {
+  double kappa = 0.0;            // curvature in omega_r
+  double speed = 0.0;            // desired progress rate
+  double progress_weight = 0.0;  // weight of (v_s - speed)^2
+};
+
 struct OcpLayout {
   int nx = 0, nu = 0, N = 0;
   int n_obstacles = 0;     // obstacle slots (rows per node); an inactive slot's rows are free
@@ -198,12 +205,25 @@ class Ocp {
   // + Q1 (t x e)^2                     contouring error
   // + Q2 2 (1 - cos theta_e)           heading: sigma t in the robot frame is (cos theta_e, sin theta_e), eq. (3.3)
   // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa_k v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa_k v_s
-  // + progress_weight (v_s - speed)^2
+  // + w_k (v_s - speed)^2              w_k = progress_weight (see below)
   // and at x_N the first three with P = terminal_factor Q; on an open path,
   // at the nodes k that reach its end L at the task speed (s_0 + k dt speed
   // >= L: pinned(k)), Q0 (L - s_k)^2 too (P0 at x_N). s_0 is fixed (the
   // controller's progress state); v_s in [0, the speed limit in the direction
   // of travel]; an open path's s_k <= length() (it ends at the last point).
+  //
+  // An obstacle across the path ahead (blocked: the path at some node's
+  // nominal progress s_0 + k dt speed is inside an obstacle's node radius at
+  // that node's time): w_k = kBlockedProgressFactor progress_weight, and, when
+  // node N's nominal point is inside one, P = kBlockedTerminalFactor Q at x_N.
+  // Otherwise the plan stops in front of the obstacle and stays: the
+  // quadratic progress cost makes slowing down cheap (slowing by 10% costs 1%
+  // of stopping), and every way round leaves node N off the path at 1e4 Q,
+  // while stopping keeps the progress with the robot at zero lag. Where the
+  // path is clear (and at an open path's end) the terminal cost is the full
+  // one: it is what makes the plan rejoin the path briskly.
+  static constexpr double kBlockedProgressFactor = 100.0;
+  static constexpr double kBlockedTerminalFactor = 100.0;
   const Path* path() const { return path_.path.get(); }
   const PathTask& path_task() const { return path_; }
   // Another path for the same layout (throws if the problem has none, or if
@@ -215,12 +235,16 @@ class Ocp {
   // z's progress block from s_0 (cold start): s_k advancing at the task speed
   // (an open path's held at its end), v_s at that speed.
   void init_progress(double* z) const;
-  // kappa_k, the curvature in the cost's omega_r, per node: the path's at z's
-  // s_k (the warm start's), a constant of the solve. (As a function of s it
+  // The constants of this solve's path cost (after set_progress_start(), the
+  // obstacles and set_time()): per node, kappa_k, the curvature in the cost's
+  // omega_r, the path's at z's s_k (the warm start's). (As a function of s it
   // would bring the spline's third derivative, which jumps at every knot, into
-  // the gradient: Ipopt then ran into max_iter along the bends.)
+  // the gradient: Ipopt then ran into max_iter along the bends.) And the
+  // desired speed, w_k and the terminal weights (blocked or not, above).
   void set_curvatures(const double* z);
-  double curvature(int k) const { return kappa_[k]; }
+  const std::array<double, 3>& path_terminal_weights() const { return Pn_; }
+  double curvature(int k) const { return node_[k].kappa; }
+  const PathNode& path_node(int k) const { return node_[k]; }
   bool pinned(int k) const { return k >= pin_from_; }
   double path_stage_cost(const double* x, const double* u, double s, double vs, int k) const;
   double path_terminal_cost(const double* x, double s) const;
@@ -246,6 +270,7 @@ class Ocp {
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;
   std::array<double, 3> P_{};  // terminal weights (zero when no terminal cost)
+  std::array<double, 3> Pn_{};  // path following: this solve's terminal weights (set_curvatures())
 
   std::vector<double> x0_;
   std::vector<RefPoint> refs_;
@@ -261,7 +286,7 @@ class Ocp {
   // Workspaces sized from the model: one state, one (nx+nu)^2 block.
   mutable std::vector<double> work_next_;
   std::vector<double> work_hess_;
-  std::vector<double> kappa_;     // set_curvatures()
+  std::vector<PathNode> node_;    // set_curvatures()
   std::vector<Jet<7>> path_jet_;  // hessian_values()'s path stage jets, one per interval
   Jet<4> path_terminal_;
 };

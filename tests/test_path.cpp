@@ -274,3 +274,46 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipo
   REQUIRE(report.find("Starting derivative checker for second derivatives") != std::string::npos);
   CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
 }
+
+// An obstacle across the path ahead: the progress weight rises and node N's
+// terminal weight drops only while the path at the nominal progress is
+// blocked (see Ocp::kBlockedProgressFactor); the cost's derivatives stay
+// exact with those constants (Ipopt's checker).
+TEST_CASE("path OCP: an obstacle across the path ahead changes the progress and terminal weights, only then") {
+  const PathTask task{std::make_shared<Path>(rounded_rectangle(), true), 0.3, false};
+  OcpSettings s = path_settings();
+  s.terminal_factor = 1e4;
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  const OcpLayout probe = Ocp(model, s, {}, 0, &task).layout();
+  // The path at node N's nominal progress (s_0 = 0.2), and a point 1 m off it.
+  const double sN = 0.2 + probe.N * s.dt_s * task.speed;
+  const Path::Pose at = task.path->pose(sN);
+  const bool blocked = GENERATE(false, true);
+  INFO((blocked ? "obstacle on the path at node N" : "obstacle 1 m off the path"));
+  const Obstacle o = blocked ? Obstacle{at.x, at.y, 0.1} : Obstacle{at.x - std::sin(at.theta), at.y + std::cos(at.theta), 0.1};
+  Ocp ocp(model, s, {o}, 0, &task);
+  // x_0 on the path, along it: the cost's gradient in the fixed x_0 is 0
+  // (Ipopt's checker does not perturb fixed variables and expects 0 there).
+  const Path::Pose p0 = task.path->pose(0.2);
+  const double x0[3] = {p0.x, p0.y, p0.theta};
+  ocp.set_initial_state(x0);
+  ocp.set_progress_start(0.2);
+  std::vector<double> z = path_point(ocp, 7);
+  for (int k = 1; k <= probe.N; ++k) {  // near the path (the checker's forward differences need a moderate cost)
+    const Path::Pose q = task.path->pose(z[probe.ps(k)]);
+    z[probe.x(k)] = q.x + 0.02 * std::cos(k);
+    z[probe.x(k) + 1] = q.y + 0.02 * std::sin(k);
+    z[probe.x(k) + 2] = q.theta + 0.05 * std::cos(3 * k);
+  }
+  ocp.set_curvatures(z.data());
+  const double w = blocked ? Ocp::kBlockedProgressFactor * s.progress_weight : s.progress_weight;
+  const double f = blocked ? Ocp::kBlockedTerminalFactor : s.terminal_factor;
+  for (int k = 0; k < probe.N; ++k) CHECK(ocp.path_node(k).progress_weight == Approx(w));
+  for (int i = 0; i < 3; ++i) CHECK(ocp.path_terminal_weights()[i] == Approx(f * s.Q[i]));
+  IpoptSolver solver(ocp, SolverSettings{});
+  ocp.init_slacks(z.data());
+  std::copy(z.begin(), z.end(), solver.z().begin());
+  const std::string report = solver.derivative_test(1e-7, 1e-5);
+  INFO(report);
+  CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
+}

@@ -63,10 +63,15 @@ struct Run {
 // from_s: the scored ticks start at this task time.
 // away_m: also the contouring RMS over the scored ticks at least this far
 // beyond every obstacle's radius (after the detour, rejoined).
-Run run(const config::Config& c, double duration_s, double from_s, bool track = false, double away_m = 0.6) {
+// trajectory: tracked instead of the path (track = true), its contouring
+// error still against the path.
+Run run(const config::Config& c, double duration_s, double from_s, bool track = false, double away_m = 0.6,
+        const std::vector<TrajectoryReference::Sample>* trajectory = nullptr) {
   const Path path(c.task.points, c.task.closed);
   auto mpc = make_controller(c);
-  if (track) {
+  if (track && trajectory) {
+    mpc->set_reference(std::make_shared<TrajectoryReference>(*trajectory));
+  } else if (track) {
     const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse};
     mpc->set_reference(std::make_shared<TrajectoryReference>(path_as_trajectory(task, c.dt_s, 3.0)));
   }
@@ -191,52 +196,38 @@ TEST_CASE("path following: a reverse path is driven backwards to its end", "[pat
   CHECK(r.rms_contour < 0.01);
 }
 
-// tt-obst's circle as a closed path with its obstacle across it. Asserted:
-// the true path never enters the obstacle, and the commands stay in bounds.
-// NOT achieved (the hidden case below): leaving the path around the obstacle
-// and rejoining it. The plan stops in front of the obstacle instead, at a
-// local minimum of the cost where the progress stays with the robot: every
-// way round costs more contouring error than standing still costs progress
-// (with weights.progress up to 1000 too).
-TEST_CASE("path following: the tt-obst circle with its obstacle: clear of it", "[path]") {
+// tt-obst's circle as a closed path with its obstacle across it, with the
+// default weights: the path ahead is blocked, so the progress keeps its pull
+// and node N is not pinned to the path inside the obstacle (Ocp,
+// kBlockedProgressFactor): the robot goes round, rejoins and keeps the task's
+// pace. Over the whole run its contouring RMS is below tracking's; away from
+// the obstacle it is close to it but not below (the case after this one).
+TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back with the default weights", "[path]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   config::Config c = path_config(obst_circle(), true, 0.225, plant);
   c.obstacles.push_back({0.663, -2.103, 0.5});
-  const Path path(c.task.points, true);
-  const double lap = path.length() / 0.225;
-  const Run r = run(c, lap, 0.0);
-  INFO(plant << ": clearance " << r.log.min_clearance_m << ", progress " << r.last_s - r.first_s);
-  CHECK(r.log.min_clearance_m >= 0.0);
-  CHECK(r.log.commands_in_bounds);
-}
-
-TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back with P = Q and progress 1000", "[path]") {
-  // An obstacle across the path. With the default weights (P = 1e4 Q at the
-  // horizon's end, progress 100) the robot stops in front of it: a local
-  // optimum where the progress stays with the robot, since any way round
-  // leaves node N off the path at a cost of 1e4 Q. With P = Q and a strong
-  // progress weight the progress keeps its pull and the robot goes round,
-  // rejoins, and keeps the task's pace (config/scenarios/pf-obst.json has
-  // these weights). Its contouring error away from the obstacle is then not
-  // below tracking's: the test below, hidden, is that target.
-  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
-  config::Config c = path_config(obst_circle(), true, 0.225, plant);
-  c.obstacles.push_back({0.663, -2.103, 0.5});
-  c.terminal_factor = 1.0;
-  c.progress_weight = 1000.0;
+  REQUIRE(c.terminal_factor == config::Config{}.terminal_factor);
+  REQUIRE(c.progress_weight == config::Config{}.progress_weight);
   const Path path(c.task.points, true);
   const double lap = path.length() / 0.225;
   const Run r = run(c, 2.0 * lap, lap);
   const Run t = run(c, 2.0 * lap, lap, true);
-  report("tt-obst circle, P = Q, progress 1000", plant, path, 0.225, r, t);
+  report("tt-obst circle", plant, path, 0.225, r, t);
+  INFO(plant << ": away RMS " << r.away_rms << " (tracking " << t.away_rms << "), whole lap " << r.rms_contour
+             << " (" << t.rms_contour << "), progress " << r.last_s - r.first_s);
   CHECK(r.log.min_clearance_m >= 0.0);
   CHECK(r.log.commands_in_bounds);
-  CHECK(r.max_contour > 0.05);  // it left the path (the obstacle is across it)
-  CHECK(r.last_s - r.first_s >= 0.85 * 0.225 * 2.0 * lap);  // and kept the pace over both laps
-  CHECK(r.away_rms < 0.05);  // back on the path away from the obstacle
+  CHECK(r.max_contour > 0.05);                               // it left the path (the obstacle is across it)
+  CHECK(r.last_s - r.first_s >= 0.9 * 0.225 * 2.0 * lap);    // kept the pace over both laps
+  CHECK(r.away_rms < 0.005);                                 // back on the path away from the obstacle
+  CHECK(r.away_rms < 1.2 * t.away_rms);
+  CHECK(r.rms_contour < t.rms_contour);                      // the second lap as a whole
 }
 
-TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back (known to fail)", "[.][path-obstacle]") {
+// The target not reached: the contouring RMS away from the obstacle below
+// tracking's (measured 3.62 / 3.20 mm perfect, 2.82 / 2.59 mm lagged: the
+// path follower starts its detour later and rejoins a little later).
+TEST_CASE("path following: the tt-obst circle with its obstacle: away from it below tracking (known to fail)", "[.][path-obstacle]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   config::Config c = path_config(obst_circle(), true, 0.225, plant);
   c.obstacles.push_back({0.663, -2.103, 0.5});
@@ -251,3 +242,34 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: around it and b
   CHECK(r.last_s - r.first_s >= 0.85 * 0.225 * 2.0 * lap);
 }
 
+
+// tt-figure8 (a 60 s lap of the figure-eight, config/scenarios/tt-figure8.json)
+// beside the same curve as a closed path at its mean speed, 9.146 m / 60 s
+// (config/scenarios/pf-tt-figure8.json), from tt-figure8's start pose, 0.106
+// m off the curve: the contouring RMS over the lap and after the join (from
+// 10 s), printed side by side. Asserted: the path follower joins and stays
+// within 3 mm RMS, and makes about a lap. Not asserted: it is not below the
+// trajectory's here (docs/path-following.md): the trajectory slows to 0.11
+// m/s in the lobes, the path's constant speed does not, and its join from the
+// offset start is slower.
+TEST_CASE("path following: tt-figure8 as a path task beside the trajectory task", "[path]") {
+  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
+  const auto trajectory = read_trajectory_csv(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/figure8.csv");
+  const double lap = trajectory.back().t - trajectory.front().t;
+  const Path probe(figure8_points(), true);
+  const double speed = probe.length() / lap;
+  config::Config c = path_config(figure8_points(), true, speed, plant);
+  c.sim.start = {-0.1, 0.05, 0.6};
+  const Run r = run(c, lap, 0.0);
+  const Run t = run(c, lap, 0.0, true, 0.6, &trajectory);
+  report("tt-figure8 as a path", plant, probe, speed, r, t);
+  const Run r10 = run(c, lap, 10.0);
+  const Run t10 = run(c, lap, 10.0, true, 0.6, &trajectory);
+  report("tt-figure8 as a path, from 10 s", plant, probe, speed, r10, t10);
+  INFO(plant << ": contouring RMS " << r.rms_contour << " m (trajectory " << t.rms_contour << "), from 10 s "
+             << r10.rms_contour << " (" << t10.rms_contour << ")");
+  CHECK(r.log.commands_in_bounds);
+  CHECK(r.max_contour <= 0.107);      // never further than the start's offset
+  CHECK(r10.rms_contour < 0.003);     // joined
+  CHECK(r.last_s - r.first_s >= 0.85 * probe.length());  // about a lap in the lap's time
+}
