@@ -1,5 +1,6 @@
 #include "config/config.hpp"
 
+#include "solver/csv_rows.hpp"
 #include "solver/path.hpp"
 
 #include <nlohmann/json.hpp>
@@ -128,36 +129,16 @@ void read_endpoint(const Obj& o, Endpoint& e) {
 
 // A path's points from a CSV file: header x,y, then one point per line.
 std::vector<std::array<double, 2>> read_path_csv(const std::string& path, const std::string& key) {
-  std::ifstream in(path);
-  if (!in) throw ConfigError(key + ": " + path + ": cannot open path file");
   std::vector<std::array<double, 2>> out;
-  std::string line;
-  int lineno = 0;
-  bool header = false;
-  while (std::getline(in, line)) {
-    ++lineno;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) continue;
-    const std::string where = key + ": " + path + ":" + std::to_string(lineno) + ": ";
-    if (!header) {
-      if (line != "x,y") throw ConfigError(where + "header must be 'x,y', got '" + line + "'");
-      header = true;
-      continue;
-    }
-    std::array<double, 2> p{};
-    std::istringstream ss(line);
-    std::string cell;
-    int n = 0;
-    while (std::getline(ss, cell, ',')) {
-      if (n == 2) throw ConfigError(where + "expected 2 columns (x,y)");
-      char* end = nullptr;
-      p[n] = std::strtod(cell.c_str(), &end);
-      if (cell.empty() || *end != '\0' || !std::isfinite(p[n]) || std::fabs(p[n]) > kBig)
-        throw ConfigError(where + "bad number '" + cell + "' in column " + std::to_string(n + 1));
-      ++n;
-    }
-    if (n != 2) throw ConfigError(where + "expected 2 columns (x,y)");
-    out.push_back(p);
+  try {
+    for_each_csv_row(path, "x,y", [&](const std::vector<double>& p, const std::string& where) {
+      for (int c = 0; c < 2; ++c)
+        if (std::fabs(p[c]) > kBig)
+          throw std::runtime_error(where + ": " + (c ? "y" : "x") + " = " + show(json(p[c])) + " is beyond 1e6 m");
+      out.push_back({p[0], p[1]});
+    });
+  } catch (const std::runtime_error& e) {
+    throw ConfigError(key + ": " + e.what());
   }
   return out;
 }

@@ -1,5 +1,7 @@
 #include "solver/reference.hpp"
 
+#include "solver/csv_rows.hpp"
+
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
@@ -109,43 +111,10 @@ std::vector<TrajectoryReference::Sample> path_as_trajectory(const PathTask& task
 }
 
 std::vector<TrajectoryReference::Sample> read_trajectory_csv(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error(path + ": cannot open trajectory file");
   std::vector<TrajectoryReference::Sample> out;
-  std::string line;
-  int lineno = 0;
-  bool header = false;
-  while (std::getline(in, line)) {
-    ++lineno;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) continue;
-    if (!header) {
-      if (line != "t,x,y,theta,v,omega")
-        throw std::runtime_error(path + ":" + std::to_string(lineno) +
-                                 ": header must be 't,x,y,theta,v,omega', got '" + line + "'");
-      header = true;
-      continue;
-    }
-    double f[6];
-    std::istringstream ss(line);
-    std::string cell;
-    int n = 0;
-    while (std::getline(ss, cell, ',')) {
-      if (n == 6) {
-        n = 7;  // more than six columns
-        break;
-      }
-      char* end = nullptr;
-      f[n] = std::strtod(cell.c_str(), &end);
-      if (cell.empty() || *end != '\0' || !std::isfinite(f[n]))
-        throw std::runtime_error(path + ":" + std::to_string(lineno) + ": bad number '" + cell +
-                                 "' in column " + std::to_string(n + 1));
-      ++n;
-    }
-    if (n != 6)
-      throw std::runtime_error(path + ":" + std::to_string(lineno) + ": expected 6 columns");
+  for_each_csv_row(path, "t,x,y,theta,v,omega", [&](const std::vector<double>& f, const std::string&) {
     out.push_back({f[0], f[1], f[2], f[3], f[4], f[5]});
-  }
+  });
   return out;
 }
 

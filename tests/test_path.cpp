@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <Eigen/Dense>
+#include <unistd.h>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -116,7 +117,24 @@ TEST_CASE("path task: parsed from points and from a CSV file, refused with the k
   refused(R"({"type":"path","points":[[0,0],[1,0]],"speed":0})", "task.speed: 0 is not allowed");
   refused(R"({"type":"path"})", "give exactly one of points and file");
   refused(R"({"type":"path","points":[[0,0],[1,0]],"speeed":1})", "task.speeed: unknown key");
-  refused(R"({"type":"path","file":"no-such-route.csv"})", "cannot open path file");
+  refused(R"({"type":"path","file":"no-such-route.csv"})", "no-such-route.csv: cannot open file");
+  // A bad file: the error names the key, the file and its line (the reader
+  // shared with the trajectory files, solver/csv_rows.hpp).
+  char bad_name[] = "/tmp/nmpc-route-XXXXXX";
+  const int fd = mkstemp(bad_name);
+  REQUIRE(fd >= 0);
+  close(fd);
+  const std::string bad = bad_name;
+  auto refused_file = [&](const char* text, const std::string& what) {
+    std::ofstream(bad) << text;
+    refused(json{{"type", "path"}, {"file", bad}}.dump().c_str(), what.c_str());
+  };
+  refused_file("x,y\r\n0,0\r\n\n1,zero\n", "task.file: " + bad + ":4: bad number 'zero' in column 2");
+  refused_file("x,y,z\n0,0,0\n", bad + ":1: header must be 'x,y', got 'x,y,z'");
+  refused_file("x,y\n0,0\n1,0,2\n", bad + ":3: expected 2 columns (x,y)");
+  refused_file("x,y\n0,0\n2e6,0\n", bad + ":3: x = 2000000.0 is beyond 1e6 m");
+  refused_file("", bad + ": empty file");
+  std::remove(bad.c_str());
   // A file: header x,y.
   const std::string csv = std::string(NMPC_SOURCE_DIR) + "/config/scenarios/pf-corner.csv";
   const config::TaskConfig f = parse(json{{"type", "path"}, {"file", csv}});
