@@ -69,7 +69,7 @@ std::shared_ptr<const Reference> make_reference(const config::TaskConfig& t) {
       }
     case T::Path:
       try {
-        return std::make_shared<PathReference>(PathTask{std::make_shared<Path>(t.points, t.closed), t.speed_mps, t.reverse},
+        return std::make_shared<PathReference>(make_path_task(t.points, t.closed, t.speed_mps, t.reverse, t.speeds),
                                                GoalTolerance{t.tolerance[0], t.tolerance[1]});
       } catch (const std::exception& e) {
         throw config::ConfigError(std::string("task.points: ") + e.what());

@@ -127,24 +127,29 @@ void read_endpoint(const Obj& o, Endpoint& e) {
   o.integer("port", e.port, 1, 65535);
 }
 
-// A path's points from a CSV file: header x,y, then one point per line.
-std::vector<std::array<double, 2>> read_path_csv(const std::string& path, const std::string& key) {
-  std::vector<std::array<double, 2>> out;
+// A path's points from a CSV file: header x,y (or x,y,speed: the desired
+// speed at each point), then one point per line.
+void read_path_csv(const std::string& path, const std::string& key, TaskConfig& t) {
   try {
     for_each_csv_row(path, "x,y", [&](const std::vector<double>& p, const std::string& where) {
       for (int c = 0; c < 2; ++c)
         if (std::fabs(p[c]) > kBig)
           throw std::runtime_error(where + ": " + (c ? "y" : "x") + " = " + show(json(p[c])) + " is beyond 1e6 m");
-      out.push_back({p[0], p[1]});
-    });
+      t.points.push_back({p[0], p[1]});
+      if (p.size() == 3) {
+        if (!(p[2] > 0.0) || p[2] > 10.0)
+          throw std::runtime_error(where + ": speed = " + show(json(p[2])) + " in column 3 is not allowed; expected a speed in (0, 10] m/s");
+        t.speeds.push_back(p[2]);
+        t.speed_names.push_back(key + ": " + where + ": speed (column 3)");
+      }
+    }, "x,y,speed");
   } catch (const std::runtime_error& e) {
     throw ConfigError(key + ": " + e.what());
   }
-  return out;
 }
 
 void read_path_task(const Obj& o, const std::string& base_dir, TaskConfig& t) {
-  o.only({"type", "points", "file", "speed", "closed", "reverse", "tolerance"});
+  o.only({"type", "points", "file", "speed", "speeds", "closed", "reverse", "tolerance"});
   t.type = TaskConfig::Type::Path;
   if (o.has("points") == o.has("file"))
     throw ConfigError(o.origin() + ": " + o.key("points") + ": give exactly one of points and file");
@@ -164,7 +169,19 @@ void read_path_task(const Obj& o, const std::string& base_dir, TaskConfig& t) {
   } else {
     o.string("file", t.file);
     t.file = resolve(base_dir, t.file);
-    t.points = read_path_csv(t.file, o.origin() + ": " + o.key("file"));
+    read_path_csv(t.file, o.origin() + ": " + o.key("file"), t);
+  }
+  if (o.has("speeds")) {  // per point, as the file's speed column (the daemon saves a task so)
+    const json& a = o.at("speeds");
+    if (o.has("file") || !a.is_array() || a.size() != t.points.size())
+      o.fail(o.key("speeds"), a, "with points only: one speed (m/s) per point");
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string k = o.key("speeds") + "[" + std::to_string(i) + "]";
+      if (!a[i].is_number() || !(a[i].get<double>() > 0.0) || a[i].get<double>() > 10.0)
+        o.fail(k, a[i], "a speed in (0, 10] m/s");
+      t.speeds.push_back(a[i].get<double>());
+      t.speed_names.push_back(o.origin() + ": " + k);
+    }
   }
   o.number("speed", t.speed_mps, 0.0, 10.0, true);
   o.boolean("closed", t.closed);
@@ -531,6 +548,12 @@ std::string task_limits_error(const TaskConfig& t, const Config& c) {
            "): the path is driven backwards";
   if (!t.reverse && !(c.v_mps[1] > 0.0))
     return "task: a path needs limits.v_mps[1] > 0 (it is " + show(json(c.v_mps[1])) + ")";
+  const double vmax = t.reverse ? -c.v_mps[0] : c.v_mps[1];
+  for (std::size_t i = 0; i < t.speeds.size(); ++i)
+    if (t.speeds[i] > vmax)
+      return (i < t.speed_names.size() ? t.speed_names[i] : "task.speeds[" + std::to_string(i) + "]") + " = " +
+             show(json(t.speeds[i])) + " is above the speed limit (" + (t.reverse ? "-limits.v_mps[0]" : "limits.v_mps[1]") +
+             " = " + show(json(vmax)) + ")";
   return "";
 }
 

@@ -68,6 +68,11 @@ struct TaskConfig {
   // repeated consecutive point, no cusp.
   std::vector<std::array<double, 2>> points;
   double speed_mps = 0.3;
+  // path: the desired speed at each point (m/s, > 0; from "speeds" or the
+  // file's speed column), interpolated along the path; empty: speed_mps
+  // everywhere. speed_names[i] names where speeds[i] came from (for errors).
+  std::vector<double> speeds;
+  std::vector<std::string> speed_names;
   bool closed = false, reverse = false;
 };
 

@@ -33,6 +33,7 @@ json task_to_json(const config::TaskConfig& t) {
     case T::Path: {
       json j = {{"type", "path"}, {"points", t.points}, {"speed", t.speed_mps}, {"closed", t.closed}, {"reverse", t.reverse}};
       if (t.tolerance[0] > 0.0) j["tolerance"] = t.tolerance;
+      if (!t.speeds.empty()) j["speeds"] = t.speeds;
       return j;
     }
   }

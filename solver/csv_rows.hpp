@@ -16,17 +16,18 @@ namespace nmpc {
 
 // Calls row(values, where) for each data row of the file at `path`, values
 // holding as many numbers as the header has columns, where = "path:line" (for
-// the caller's own checks). The header must be exactly `header`. Throws
+// the caller's own checks). The header must be exactly `header`, or
+// `alternative` when that is not empty (returns which: 0 or 1). Throws
 // std::runtime_error naming the file and the line: cannot open, a wrong
 // header, a wrong column count, a cell that is not a finite number (naming it
 // and its column).
 template <class RowFn>
-void for_each_csv_row(const std::string& path, const std::string& header, RowFn&& row) {
+int for_each_csv_row(const std::string& path, std::string header, RowFn&& row, const std::string& alternative = "") {
   std::ifstream in(path);
   if (!in) throw std::runtime_error(path + ": cannot open file");
-  int columns = 1;
-  for (char ch : header) columns += ch == ',';
-  std::vector<double> values(columns);
+  const std::string allowed = "'" + header + "'" + (alternative.empty() ? "" : " or '" + alternative + "'");
+  int which = 0, columns = 1;
+  std::vector<double> values;
   std::string line, cell;
   int lineno = 0;
   bool have_header = false;
@@ -36,7 +37,13 @@ void for_each_csv_row(const std::string& path, const std::string& header, RowFn&
     if (line.empty()) continue;
     const std::string where = path + ":" + std::to_string(lineno);
     if (!have_header) {
-      if (line != header) throw std::runtime_error(where + ": header must be '" + header + "', got '" + line + "'");
+      if (!alternative.empty() && line == alternative) {
+        header = alternative;
+        which = 1;
+      }
+      if (line != header) throw std::runtime_error(where + ": header must be " + allowed + ", got '" + line + "'");
+      for (char ch : header) columns += ch == ',';
+      values.resize(columns);
       have_header = true;
       continue;
     }
@@ -53,7 +60,8 @@ void for_each_csv_row(const std::string& path, const std::string& header, RowFn&
     if (n != columns) throw std::runtime_error(where + ": expected " + std::to_string(columns) + " columns (" + header + ")");
     row(static_cast<const std::vector<double>&>(values), where);
   }
-  if (!have_header) throw std::runtime_error(path + ": empty file (expected the header '" + header + "')");
+  if (!have_header) throw std::runtime_error(path + ": empty file (expected the header " + allowed + ")");
+  return which;
 }
 
 }  // namespace nmpc

@@ -235,20 +235,32 @@ void Ocp::set_progress_start(double s0) {
   s0_ = path_.path && !path_.path->closed() ? std::clamp(s0, 0.0, path_.path->length()) : s0;
   pin_from_ = L_.N + 1;
   if (path_.path && !path_.path->closed())
-    for (int k = L_.N; k >= 0 && s0_ + k * s_.dt_s * path_.speed >= path_.path->length(); --k) pin_from_ = k;
+    for (int k = 0; k <= L_.N; ++k)
+      if (nominal_progress(k) >= path_.path->length()) {
+        pin_from_ = k;
+        break;
+      }
+}
+
+// s_0 advanced k intervals at the desired speed (the speed at each s reached).
+double Ocp::nominal_progress(int k) const {
+  double s = s0_;
+  for (int i = 0; i < k; ++i) s += s_.dt_s * std::min(path_.speed_at(s), path_.speed);
+  return s;
 }
 
 void Ocp::set_curvatures(const double* z) {
   if (!L_.progress) return;
   const Path& path = *path_.path;
-  // Is the path ahead blocked: the path at a node's nominal progress (s_0 +
-  // k dt speed, what the task asks for) inside an obstacle's node radius at
+  // Is the path ahead blocked: the path at a node's nominal progress
+  // (nominal_progress(k), what the task asks for) inside an obstacle's node radius at
   // that node's time? From the nominal progress, not z's: a plan that stopped
   // in front of an obstacle has all its s_k there, outside it.
   bool blocked = false, blocked_end = false;
+  double nominal = s0_;  // nominal_progress(k), advanced with k
   for (int k = 1; k <= L_.N; ++k) {
-    double sn = s0_ + k * s_.dt_s * path_.speed;
-    if (!path.closed()) sn = std::min(sn, path.length());
+    nominal += s_.dt_s * std::min(path_.speed_at(nominal), path_.speed);
+    const double sn = path.closed() ? nominal : std::min(nominal, path.length());
     const Path::Pose q = path.pose(sn);
     for (int j = 0; j < L_.n_obstacles; ++j)
       if (active_[j] && std::hypot(q.x - centre_x(j, k), q.y - centre_y(j, k)) < node_radius_[j]) {
@@ -260,7 +272,7 @@ void Ocp::set_curvatures(const double* z) {
     Pn_[i] = blocked_end && !pinned(L_.N) ? std::min(P_[i], kBlockedTerminalFactor * s_.Q[i]) : P_[i];
   for (int k = 0; k < L_.N; ++k) {
     node_[k].kappa = path.pose(z[L_.ps(k)]).kappa;
-    node_[k].speed = path_.speed;
+    node_[k].speed = std::min(path_.speed_at(z[L_.ps(k)]), path_.speed);
     node_[k].progress_weight = blocked ? kBlockedProgressFactor * s_.progress_weight : s_.progress_weight;
   }
 }

@@ -205,15 +205,16 @@ class Ocp {
   // + Q1 (t x e)^2                     contouring error
   // + Q2 2 (1 - cos theta_e)           heading: sigma t in the robot frame is (cos theta_e, sin theta_e), eq. (3.3)
   // + R0 (sigma v_s cos theta_e - v)^2 + R1 (kappa_k v_s - omega)^2   eq. (3.5) with v_r = sigma v_s, omega_r = kappa_k v_s
-  // + w_k (v_s - speed)^2              w_k = progress_weight (see below)
+  // + w_k (v_s - speed_k)^2            w_k = progress_weight (see below), speed_k the
+  //                                    desired speed at z's s_k (PathTask::speed_at)
   // and at x_N the first three with P = terminal_factor Q; on an open path,
-  // at the nodes k that reach its end L at the task speed (s_0 + k dt speed
-  // >= L: pinned(k)), Q0 (L - s_k)^2 too (P0 at x_N). s_0 is fixed (the
+  // at the nodes k that reach its end L at the desired speed
+  // (nominal_progress(k) >= L: pinned(k)), Q0 (L - s_k)^2 too (P0 at x_N). s_0 is fixed (the
   // controller's progress state); v_s in [0, the speed limit in the direction
   // of travel]; an open path's s_k <= length() (it ends at the last point).
   //
   // An obstacle across the path ahead (blocked: the path at some node's
-  // nominal progress s_0 + k dt speed is inside an obstacle's node radius at
+  // nominal progress nominal_progress(k) is inside an obstacle's node radius at
   // that node's time): w_k = kBlockedProgressFactor progress_weight, and, when
   // node N's nominal point is inside one, P = kBlockedTerminalFactor Q at x_N.
   // Otherwise the plan stops in front of the obstacle and stays: the
@@ -246,6 +247,8 @@ class Ocp {
   double curvature(int k) const { return node_[k].kappa; }
   const PathNode& path_node(int k) const { return node_[k]; }
   bool pinned(int k) const { return k >= pin_from_; }
+  // s_0 advanced k intervals at the desired speed (the nominal progress).
+  double nominal_progress(int k) const;
   double path_stage_cost(const double* x, const double* u, double s, double vs, int k) const;
   double path_terminal_cost(const double* x, double s) const;
 

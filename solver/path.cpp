@@ -108,6 +108,7 @@ Path::Path(std::vector<std::array<double, 2>> points, bool closed) : points_(std
       prev = p;
     }
   length_ = tab_s.back();
+  for (std::size_t i = 0; i < points_.size(); ++i) point_s_.push_back(tab_s[i * kSub]);
   // 2. Samples at equal arc length, and the spline through them in s.
   segments_ = std::max(4, static_cast<int>(std::ceil(length_ / kMaxKnotSpacing)));
   h_ = length_ / segments_;

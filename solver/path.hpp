@@ -93,6 +93,8 @@ class Path {
   double length() const { return length_; }
   bool closed() const { return closed_; }
   const std::vector<std::array<double, 2>>& points() const { return points_; }
+  // s of each of points() (nearly: the knots' arc length, see the top).
+  const std::vector<double>& point_s() const { return point_s_; }
 
   // Position C(s) and its first two derivatives in s, for double or Jet s.
   template <class T>
@@ -129,6 +131,7 @@ class Path {
  private:
   double refine(double x, double y, double s, double s_lo, double s_hi) const;
   std::vector<std::array<double, 2>> points_;
+  std::vector<double> point_s_;
   bool closed_ = false;
   double length_ = 0.0;
   double h_ = 0.0;  // knot spacing of the arc-length spline
@@ -138,10 +141,42 @@ class Path {
 
 // A path-following task: the path, the desired speed along it (m/s) and the
 // direction (reverse: driven backwards, the robot facing against the tangent).
+// speeds: the desired speed at each of path->points() (empty: speed
+// everywhere), linear in s between them (a closed path's last back to its
+// first); speed is then their largest (the nominal pace: an open path's
+// pinned end, the blocked-path test, a cold start).
 struct PathTask {
   std::shared_ptr<const Path> path;
   double speed = 0.3;
   bool reverse = false;
+  std::vector<double> speeds;
+
+  double speed_at(double s) const {
+    if (speeds.empty()) return speed;
+    const std::vector<double>& ps = path->point_s();
+    const double L = path->length();
+    s = path->closed() ? s - L * std::floor(s / L) : std::clamp(s, 0.0, L);
+    const int n = static_cast<int>(ps.size());
+    const int i = std::clamp(static_cast<int>(std::upper_bound(ps.begin(), ps.end(), s) - ps.begin()) - 1, 0, n - 1);
+    if (i + 1 >= n && !path->closed()) return speeds[n - 1];
+    const double s1 = i + 1 < n ? ps[i + 1] : L, v1 = i + 1 < n ? speeds[i + 1] : speeds[0];
+    return speeds[i] + (s - ps[i]) / (s1 - ps[i]) * (v1 - speeds[i]);
+  }
 };
+
+// The task from the config's points (a closed path's repeated last point, and
+// its speed, dropped as the Path drops it). Throws std::invalid_argument.
+inline PathTask make_path_task(const std::vector<std::array<double, 2>>& points, bool closed, double speed,
+                               bool reverse, std::vector<double> speeds) {
+  PathTask t{std::make_shared<Path>(points, closed), speed, reverse, std::move(speeds)};
+  if (!t.speeds.empty()) {
+    if (t.speeds.size() == t.path->points().size() + 1) t.speeds.pop_back();
+    if (t.speeds.size() != t.path->points().size()) throw std::invalid_argument("path: one speed per point");
+    for (double v : t.speeds)
+      if (!(v > 0.0) || !std::isfinite(v)) throw std::invalid_argument("path: speeds must be finite and > 0");
+    t.speed = *std::max_element(t.speeds.begin(), t.speeds.end());
+  }
+  return t;
+}
 
 }  // namespace nmpc

@@ -130,7 +130,28 @@ TEST_CASE("path task: parsed from points and from a CSV file, refused with the k
     refused(json{{"type", "path"}, {"file", bad}}.dump().c_str(), what.c_str());
   };
   refused_file("x,y\r\n0,0\r\n\n1,zero\n", "task.file: " + bad + ":4: bad number 'zero' in column 2");
-  refused_file("x,y,z\n0,0,0\n", bad + ":1: header must be 'x,y', got 'x,y,z'");
+  refused_file("x,y,z\n0,0,0\n", bad + ":1: header must be 'x,y' or 'x,y,speed', got 'x,y,z'");
+  // Per-point speeds: x,y,speed, each in (0, 10] m/s and within the speed limit.
+  refused_file("x,y,speed\n0,0,0.2\n1,0,-0.1\n", bad + ":3: speed = -0.1 in column 3 is not allowed");
+  refused_file("x,y,speed\n0,0,0.2\n1,0,nan\n", bad + ":3: bad number 'nan' in column 3");
+  refused_file("x,y,speed\n0,0,0.2\n1,0\n", bad + ":3: expected 3 columns (x,y,speed)");
+  {
+    std::ofstream(bad) << "x,y,speed\n0,0,0.2\n1,0,0.4\n2,0,0.1\n";
+    const config::TaskConfig sp = parse(json{{"type", "path"}, {"file", bad}});
+    CHECK(sp.speeds == std::vector<double>{0.2, 0.4, 0.1});
+    const json cfg = {{"limits", {{"v_mps", {-0.3, 0.35}}}}, {"task", {{"type", "path"}, {"file", bad}}}};
+    CHECK_THROWS_WITH(config::load_text(cfg.dump(), "s.json", NMPC_SOURCE_DIR),
+                      Catch::Contains(bad + ":3: speed (column 3) = 0.4 is above the speed limit (limits.v_mps[1] = 0.35)"));
+    const PathTask task = make_path_task(sp.points, false, 0.3, false, sp.speeds);
+    CHECK(task.speed == 0.4);
+    CHECK(task.speed_at(0.0) == Approx(0.2));
+    CHECK(task.speed_at(task.path->point_s()[1]) == Approx(0.4));
+    CHECK(task.speed_at(0.5 * (task.path->point_s()[1] + task.path->point_s()[2])) == Approx(0.25));
+    CHECK(task.speed_at(task.path->length() + 1.0) == Approx(0.1));
+  }
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2]})", "task.speeds: [0.2] is not allowed");
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2,0]})", "task.speeds[1]: 0 is not allowed");
+  CHECK(parse(json::parse(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2,0.3]})")).speeds.size() == 2);
   refused_file("x,y\n0,0\n1,0,2\n", bad + ":3: expected 2 columns (x,y)");
   refused_file("x,y\n0,0\n2e6,0\n", bad + ":3: x = 2000000.0 is beyond 1e6 m");
   refused_file("", bad + ": empty file");

@@ -273,3 +273,37 @@ TEST_CASE("path following: tt-figure8 as a path task beside the trajectory task"
   CHECK(r10.rms_contour < 0.003);     // joined
   CHECK(r.last_s - r.first_s >= 0.85 * probe.length());  // about a lap in the lap's time
 }
+
+// Per-point speeds: a 4 m straight route at 0.3 m/s for its first 2 m, then
+// 0.1 m/s (x,y,speed). The progress rate, and the robot, follow the speed at
+// the projected s: measured as the mean commanded speed over a stretch of each.
+TEST_CASE("path following: per-point speeds, the desired speed at the projected s", "[path]") {
+  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
+  Pts pts;
+  std::vector<double> speeds;
+  for (int i = 0; i <= 40; ++i) {
+    pts.push_back({0.1 * i, 0.0});
+    speeds.push_back(i <= 20 ? 0.3 : 0.1);
+  }
+  config::Config c = path_config(pts, false, 0.3, plant);
+  c.task.speeds = speeds;
+  auto mpc = make_controller(c);
+  sim::Plant plant_(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  const sim::RunLog log = sim::run_closed_loop(*mpc, plant_, 40.0);
+  double fast = 0, slow = 0;
+  int nf = 0, ns = 0;
+  for (const sim::TickRow& t : log.ticks) {
+    if (t.truth.x > 0.8 && t.truth.x < 1.6) fast += t.result.command.v, ++nf;
+    if (t.truth.x > 2.6 && t.truth.x < 3.4) slow += t.result.command.v, ++ns;
+  }
+  REQUIRE(nf > 0);
+  REQUIRE(ns > 0);
+  INFO(plant << ": mean v " << fast / nf << " on the 0.3 m/s stretch, " << slow / ns << " on the 0.1 m/s one; final x "
+             << log.final_state.x);
+  std::printf("{\"case\": \"per-point speeds\", \"plant\": \"%s\", \"fast_mean_v\": %.3f, \"slow_mean_v\": %.3f}\n",
+              plant.c_str(), fast / nf, slow / ns);
+  CHECK(log.commands_in_bounds);
+  CHECK(fast / nf == Approx(0.3).margin(0.03));
+  CHECK(slow / ns == Approx(0.1).margin(0.015));
+  CHECK(std::hypot(log.final_state.x - 4.0, log.final_state.y) <= 0.005);  // and it still ends at the end
+}
