@@ -247,11 +247,12 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: away from it be
 // beside the same curve as a closed path at its mean speed, 9.146 m / 60 s
 // (config/scenarios/pf-tt-figure8.json), from tt-figure8's start pose, 0.106
 // m off the curve: the contouring RMS over the lap and after the join (from
-// 10 s), printed side by side. Asserted: the path follower joins and stays
-// within 3 mm RMS, and makes about a lap. Not asserted: it is not below the
-// trajectory's here (docs/path-following.md): the trajectory slows to 0.11
-// m/s in the lobes, the path's constant speed does not, and its join from the
-// offset start is slower.
+// 10 s), printed side by side; and the path with tt-figure8's own speed at
+// each point (pf-tt-figure8.csv). Asserted: the path follower joins and stays
+// within 3 mm RMS, makes about a lap, and with the trajectory's speeds is
+// below the trajectory after the join on the lagged plant. Not asserted: at
+// one speed it is not below it (the trajectory slows to 0.11 m/s in the
+// lobes), nor over the whole lap (its join from the offset start is slower).
 TEST_CASE("path following: tt-figure8 as a path task beside the trajectory task", "[path]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   const auto trajectory = read_trajectory_csv(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/figure8.csv");
@@ -268,6 +269,15 @@ TEST_CASE("path following: tt-figure8 as a path task beside the trajectory task"
   report("tt-figure8 as a path, from 10 s", plant, probe, speed, r10, t10);
   INFO(plant << ": contouring RMS " << r.rms_contour << " m (trajectory " << t.rms_contour << "), from 10 s "
              << r10.rms_contour << " (" << t10.rms_contour << ")");
+  // The same with tt-figure8's own speed at each point (pf-tt-figure8.csv).
+  config::Config cs = c;
+  for (std::size_t i = 0; i + 1 < trajectory.size(); ++i) cs.task.speeds.push_back(trajectory[i].v);
+  const Run rs = run(cs, lap, 0.0);
+  const Run rs10 = run(cs, lap, 10.0);
+  report("tt-figure8 as a path, its speeds", plant, probe, speed, rs, t);
+  report("tt-figure8 as a path, its speeds, from 10 s", plant, probe, speed, rs10, t10);
+  CHECK(rs10.rms_contour < 0.003);
+  if (plant == "lagged") CHECK(rs10.rms_contour < t10.rms_contour);  // after the join, below the trajectory's
   CHECK(r.log.commands_in_bounds);
   CHECK(r.max_contour <= 0.107);      // never further than the start's offset
   CHECK(r10.rms_contour < 0.003);     // joined
