@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <Eigen/Dense>
+#include <unistd.h>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -116,7 +117,45 @@ TEST_CASE("path task: parsed from points and from a CSV file, refused with the k
   refused(R"({"type":"path","points":[[0,0],[1,0]],"speed":0})", "task.speed: 0 is not allowed");
   refused(R"({"type":"path"})", "give exactly one of points and file");
   refused(R"({"type":"path","points":[[0,0],[1,0]],"speeed":1})", "task.speeed: unknown key");
-  refused(R"({"type":"path","file":"no-such-route.csv"})", "cannot open path file");
+  refused(R"({"type":"path","file":"no-such-route.csv"})", "no-such-route.csv: cannot open file");
+  // A bad file: the error names the key, the file and its line (the reader
+  // shared with the trajectory files, solver/csv_rows.hpp).
+  char bad_name[] = "/tmp/nmpc-route-XXXXXX";
+  const int fd = mkstemp(bad_name);
+  REQUIRE(fd >= 0);
+  close(fd);
+  const std::string bad = bad_name;
+  auto refused_file = [&](const char* text, const std::string& what) {
+    std::ofstream(bad) << text;
+    refused(json{{"type", "path"}, {"file", bad}}.dump().c_str(), what.c_str());
+  };
+  refused_file("x,y\r\n0,0\r\n\n1,zero\n", "task.file: " + bad + ":4: bad number 'zero' in column 2");
+  refused_file("x,y,z\n0,0,0\n", bad + ":1: header must be 'x,y' or 'x,y,speed', got 'x,y,z'");
+  // Per-point speeds: x,y,speed, each in (0, 10] m/s and within the speed limit.
+  refused_file("x,y,speed\n0,0,0.2\n1,0,-0.1\n", bad + ":3: speed = -0.1 in column 3 is not allowed");
+  refused_file("x,y,speed\n0,0,0.2\n1,0,nan\n", bad + ":3: bad number 'nan' in column 3");
+  refused_file("x,y,speed\n0,0,0.2\n1,0\n", bad + ":3: expected 3 columns (x,y,speed)");
+  {
+    std::ofstream(bad) << "x,y,speed\n0,0,0.2\n1,0,0.4\n2,0,0.1\n";
+    const config::TaskConfig sp = parse(json{{"type", "path"}, {"file", bad}});
+    CHECK(sp.speeds == std::vector<double>{0.2, 0.4, 0.1});
+    const json cfg = {{"limits", {{"v_mps", {-0.3, 0.35}}}}, {"task", {{"type", "path"}, {"file", bad}}}};
+    CHECK_THROWS_WITH(config::load_text(cfg.dump(), "s.json", NMPC_SOURCE_DIR),
+                      Catch::Contains(bad + ":3: speed (column 3) = 0.4 is above the speed limit (limits.v_mps[1] = 0.35)"));
+    const PathTask task = make_path_task(sp.points, false, 0.3, false, sp.speeds);
+    CHECK(task.speed == 0.4);
+    CHECK(task.speed_at(0.0) == Approx(0.2));
+    CHECK(task.speed_at(task.path->point_s()[1]) == Approx(0.4));
+    CHECK(task.speed_at(0.5 * (task.path->point_s()[1] + task.path->point_s()[2])) == Approx(0.25));
+    CHECK(task.speed_at(task.path->length() + 1.0) == Approx(0.1));
+  }
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2]})", "task.speeds: [0.2] is not allowed");
+  refused(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2,0]})", "task.speeds[1]: 0 is not allowed");
+  CHECK(parse(json::parse(R"({"type":"path","points":[[0,0],[1,0]],"speeds":[0.2,0.3]})")).speeds.size() == 2);
+  refused_file("x,y\n0,0\n1,0,2\n", bad + ":3: expected 2 columns (x,y)");
+  refused_file("x,y\n0,0\n2e6,0\n", bad + ":3: x = 2000000.0 is beyond 1e6 m");
+  refused_file("", bad + ": empty file");
+  std::remove(bad.c_str());
   // A file: header x,y.
   const std::string csv = std::string(NMPC_SOURCE_DIR) + "/config/scenarios/pf-corner.csv";
   const config::TaskConfig f = parse(json{{"type", "path"}, {"file", csv}});
@@ -272,5 +311,48 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipo
   const std::string report = solver.derivative_test(1e-8, 1e-5);
   INFO(report);
   REQUIRE(report.find("Starting derivative checker for second derivatives") != std::string::npos);
+  CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
+}
+
+// An obstacle across the path ahead: the progress weight rises and node N's
+// terminal weight drops only while the path at the nominal progress is
+// blocked (see Ocp::kBlockedProgressFactor); the cost's derivatives stay
+// exact with those constants (Ipopt's checker).
+TEST_CASE("path OCP: an obstacle across the path ahead changes the progress and terminal weights, only then") {
+  const PathTask task{std::make_shared<Path>(rounded_rectangle(), true), 0.3, false};
+  OcpSettings s = path_settings();
+  s.terminal_factor = 1e4;
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  const OcpLayout probe = Ocp(model, s, {}, 0, &task).layout();
+  // The path at node N's nominal progress (s_0 = 0.2), and a point 1 m off it.
+  const double sN = 0.2 + probe.N * s.dt_s * task.speed;
+  const Path::Pose at = task.path->pose(sN);
+  const bool blocked = GENERATE(false, true);
+  INFO((blocked ? "obstacle on the path at node N" : "obstacle 1 m off the path"));
+  const Obstacle o = blocked ? Obstacle{at.x, at.y, 0.1} : Obstacle{at.x - std::sin(at.theta), at.y + std::cos(at.theta), 0.1};
+  Ocp ocp(model, s, {o}, 0, &task);
+  // x_0 on the path, along it: the cost's gradient in the fixed x_0 is 0
+  // (Ipopt's checker does not perturb fixed variables and expects 0 there).
+  const Path::Pose p0 = task.path->pose(0.2);
+  const double x0[3] = {p0.x, p0.y, p0.theta};
+  ocp.set_initial_state(x0);
+  ocp.set_progress_start(0.2);
+  std::vector<double> z = path_point(ocp, 7);
+  for (int k = 1; k <= probe.N; ++k) {  // near the path (the checker's forward differences need a moderate cost)
+    const Path::Pose q = task.path->pose(z[probe.ps(k)]);
+    z[probe.x(k)] = q.x + 0.02 * std::cos(k);
+    z[probe.x(k) + 1] = q.y + 0.02 * std::sin(k);
+    z[probe.x(k) + 2] = q.theta + 0.05 * std::cos(3 * k);
+  }
+  ocp.set_curvatures(z.data());
+  const double w = blocked ? Ocp::kBlockedProgressFactor * s.progress_weight : s.progress_weight;
+  const double f = blocked ? Ocp::kBlockedTerminalFactor : s.terminal_factor;
+  for (int k = 0; k < probe.N; ++k) CHECK(ocp.path_node(k).progress_weight == Approx(w));
+  for (int i = 0; i < 3; ++i) CHECK(ocp.path_terminal_weights()[i] == Approx(f * s.Q[i]));
+  IpoptSolver solver(ocp, SolverSettings{});
+  ocp.init_slacks(z.data());
+  std::copy(z.begin(), z.end(), solver.z().begin());
+  const std::string report = solver.derivative_test(1e-7, 1e-5);
+  INFO(report);
   CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
 }
