@@ -597,7 +597,7 @@ void run_path_cases(const std::string& dir, bool quick) {
       c.linear_solver = ls;
       auto mpc = make_bench_controller(c);
       if (track) {
-        const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse};
+        const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse, {}};
         mpc->set_reference(std::make_shared<TrajectoryReference>(path_as_trajectory(task, c.dt_s, 3.0)));
       }
       sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);

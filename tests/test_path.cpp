@@ -227,7 +227,7 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipo
   const bool actuated = GENERATE(false, true);
   const bool reverse = GENERATE(false, true);
   INFO((closed ? "closed" : "open") << (actuated ? ", actuated" : ", kinematic") << (reverse ? ", reverse" : ""));
-  const PathTask task{std::make_shared<Path>(closed ? rounded_rectangle() : corner_route(), closed), 0.3, reverse};
+  const PathTask task{std::make_shared<Path>(closed ? rounded_rectangle() : corner_route(), closed), 0.3, reverse, {}};
   Ocp ocp = make_path_ocp(task, actuated);
   const OcpLayout& L = ocp.layout();
   REQUIRE(L.progress);
@@ -319,7 +319,7 @@ TEST_CASE("path OCP: gradient, Jacobian and Hessian against differences, and Ipo
 // blocked (see Ocp::kBlockedProgressFactor); the cost's derivatives stay
 // exact with those constants (Ipopt's checker).
 TEST_CASE("path OCP: an obstacle across the path ahead changes the progress and terminal weights, only then") {
-  const PathTask task{std::make_shared<Path>(rounded_rectangle(), true), 0.3, false};
+  const PathTask task{std::make_shared<Path>(rounded_rectangle(), true), 0.3, false, {}};
   OcpSettings s = path_settings();
   s.terminal_factor = 1e4;
   auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);

@@ -72,7 +72,7 @@ Run run(const config::Config& c, double duration_s, double from_s, bool track = 
   if (track && trajectory) {
     mpc->set_reference(std::make_shared<TrajectoryReference>(*trajectory));
   } else if (track) {
-    const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse};
+    const PathTask task{std::make_shared<Path>(path), c.task.speed_mps, c.task.reverse, {}};
     mpc->set_reference(std::make_shared<TrajectoryReference>(path_as_trajectory(task, c.dt_s, 3.0)));
   }
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
