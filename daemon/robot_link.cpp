@@ -26,11 +26,11 @@ constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not re
 // The same rule lets a connection recover from a corrupt t that was accepted
 // (its first STATUS, or any in lockstep, where no lead is checked): the lines
 // after it are "not increasing" until kJumpConfirm of them agree.
-constexpr double kMaxClockLead_s = 1.0;
 constexpr int kJumpConfirm = 3;
-// No robot clock reads more than this (32 years), and beyond it a double no
-// longer resolves a microsecond: such a t (1e300) is corrupt, never the robot's time.
-constexpr double kMaxRobotTime_s = 1e9;
+// No robot clock reads more than this (126 years: Unix-epoch seconds are
+// 1.8e9 today), and a double still resolves a microsecond here: beyond it a t
+// (1e300) is corrupt, never the robot's time.
+constexpr double kMaxRobotTime_s = 4e9;
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
@@ -145,7 +145,7 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   const protocol::Status& s = std::get<protocol::Status>(m);
   const auto now = std::chrono::steady_clock::now();
   auto lead_ok = [&](double t_before, std::chrono::steady_clock::time_point arrived) {
-    return s.t - t_before <= std::chrono::duration<double>(now - arrived).count() + kMaxClockLead_s;
+    return s.t - t_before <= std::chrono::duration<double>(now - arrived).count() + RobotLink::kMaxClockLead_s;
   };
   // A t refused for its time alone: true (refused) until it is the
   // kJumpConfirm-th in a row that agrees with the one before (after it, and
@@ -182,6 +182,14 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   // that it cannot be the robot's clock, is never taken as the newest.
   if (!(std::fabs(s.t) <= kMaxRobotTime_s)) {
     reject("t_range", fmt::format("t {} is beyond {:g} s: not a robot clock", s.t_text, kMaxRobotTime_s));
+    return;
+  }
+  // A measured velocity far beyond what the robot is ever commanded is a
+  // corrupt line: it would be the start of the check's prediction and of the
+  // next command's rate limit (a brake ramped down from 1e6 m/s is no brake).
+  if (!(std::fabs(s.v) <= max_v_ && std::fabs(s.omega) <= max_omega_)) {
+    reject("v_range", fmt::format("v {} / omega {} beyond {:g} m/s / {:g} rad/s: not this robot's velocity",
+                                  s.v, s.omega, max_v_, max_omega_));
     return;
   }
   jumps_ = 0;

@@ -19,6 +19,7 @@
 #include <chrono>
 
 #include <deque>
+#include <limits>
 #include <functional>
 #include <string>
 
@@ -31,6 +32,9 @@ class RobotLink {
   // Takes one valid STATUS (t already checked increasing); the owner answers
   // it with exactly one reply() on the same connection.
   using StatusHandler = std::function<void(const protocol::Status&)>;
+  // In real time a STATUS t may run ahead of the previous one by the wall
+  // time between them plus this, before it is refused as t_jump.
+  static constexpr double kMaxClockLead_s = 1.0;
 
   RobotLink(boost::asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,
             StatusHandler on_status);
@@ -43,6 +47,13 @@ class RobotLink {
   // bad_status) as it is queued, so that the owner records it in the order
   // the lines go out (a CMD queued after it is what the robot runs).
   void on_own_stop(std::function<void(const std::string& line)> f) { on_own_stop_ = std::move(f); }
+
+  // STATUS lines whose |v| or |omega| is beyond these are refused as corrupt
+  // (ERR v_range); the owner sets them from the robot's command bounds.
+  void set_velocity_limits(double max_v, double max_omega) {
+    max_v_ = max_v;
+    max_omega_ = max_omega;
+  }
 
   void start();
   // The answer to the last STATUS handed out (a CMD, SKIP or STOP line).
@@ -86,6 +97,7 @@ class RobotLink {
   bool connected_ = false;
   int connections_ = 0;
   bool stale_sent_ = false;
+  double max_v_ = std::numeric_limits<double>::infinity(), max_omega_ = std::numeric_limits<double>::infinity();
   bool have_t_ = false;
   double last_t_ = 0.0;
   std::chrono::steady_clock::time_point last_t_arrival_;  // when the STATUS with last_t_ arrived

@@ -101,6 +101,7 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   // then on, until the next line to it. Recorded as it goes out, in the order
   // of the lines: a CMD for the same STATUS sent after it is what the robot runs.
   link_.on_own_stop([this](const std::string& line) { record_sent(line, link_state_.ctrl_t, &kBraking); });
+  set_velocity_limits();
   if (const std::string w = config::drive_model_warning(cfg_); !w.empty()) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
   operator_stop_ = saved_.operator_stop;
@@ -245,6 +246,14 @@ void Service::keep_restart_values(config::Config& c) const {
 }
 
 // On the I/O thread, once the worker runs the new controller.
+// A robot commanded within the bounds does not report twice their magnitude
+// and more (a STATUS that does is refused as corrupt: its v would start the
+// check's prediction and the next command's rate limit).
+void Service::set_velocity_limits() {
+  const auto mag = [](const std::array<double, 2>& b) { return std::max(std::fabs(b[0]), std::fabs(b[1])); };
+  link_.set_velocity_limits(2.0 * mag(cfg_.v_mps) + 0.5, 2.0 * mag(cfg_.omega_radps) + 1.0);
+}
+
 void Service::apply_reload(const Reload& r) {
   const config::TaskConfig task = r.task_changed ? r.c.task : task_;
   cfg_ = r.c;
@@ -253,6 +262,7 @@ void Service::apply_reload(const Reload& r) {
   save_state();  // the config's task as it is now
   reference_ = r.reference;
   check_.configure(r.settings);
+  set_velocity_limits();
   accepted_.reset();  // the old plan was for the old problem
   if (r.obstacles_changed && world_ == r.base) {  // (a set_obstacles since is newer)
     world_ = r.world;
@@ -295,13 +305,18 @@ double Service::controller_time(const protocol::Status& s) {
     }
     link_state_.clock_offset = offset;
     link_state_.period_s = 0.0;  // unknown until the second STATUS of this connection
-  } else if (s.t + link_state_.clock_offset <= link_state_.ctrl_t) {
-    // The link went on from a robot t before the newest (its clock stepped
-    // back, or the t it had accepted was corrupt): as on a new connection, the
-    // controller clock goes on one period later; it never runs back.
-    link_state_.clock_offset = link_state_.ctrl_t + cfg_.dt_s - s.t;
-    spdlog::info("robot link: robot time {} is before the previous: controller time continues at {:.3f} s", s.t_text,
-                 s.t + link_state_.clock_offset);
+  } else if (const double step = s.t + link_state_.clock_offset - link_state_.ctrl_t,
+             wall = std::chrono::duration<double>(arrival - link_state_.arrival).count();
+             step <= 0.0 || (!lockstep_ && step > wall + RobotLink::kMaxClockLead_s)) {
+    // The link went on from a robot t before the newest, or (real time) one
+    // further ahead than the wall clock went: the robot's clock stepped, or
+    // the t it had accepted was corrupt. The controller clock never runs back
+    // and never jumps: it goes on by the wall time since the previous STATUS
+    // (one period in lockstep), so that the moving obstacles, stamped in
+    // controller time, are predicted where they are.
+    link_state_.clock_offset = link_state_.ctrl_t + (lockstep_ ? cfg_.dt_s : std::max(wall, 1e-3)) - s.t;
+    spdlog::info("robot link: robot time {} stepped {} the previous: controller time continues at {:.3f} s", s.t_text,
+                 step <= 0.0 ? "before" : "ahead of", s.t + link_state_.clock_offset);
     link_state_.period_s = 0.0;
   } else {
     watch_period(s.t + link_state_.clock_offset - link_state_.ctrl_t);

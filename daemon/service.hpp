@@ -94,6 +94,7 @@ class Service {
     bool task_changed = false, obstacles_changed = false;
   };
   void keep_restart_values(config::Config& c) const;
+  void set_velocity_limits();
   void apply_reload(const Reload& r);
 
   boost::asio::io_context& io_;

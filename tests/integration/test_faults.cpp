@@ -483,3 +483,92 @@ TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the rob
   s.link.send("STATUS 4.75 1.15 1.55 0.02 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "4.75"));
 }
+
+namespace {
+// Every reply within `wait` of the one before: CMDs and time refusals counted.
+void drain(Conn& link, std::chrono::milliseconds wait, int& cmds, int& refused, std::string& seen) {
+  while (auto l = link.line(wait)) {
+    seen += *l + " | ";
+    if (l->rfind("CMD ", 0) == 0) ++cmds;
+    else if (l->rfind("ERR t_", 0) == 0) ++refused;
+  }
+}
+void send_status(Conn& link, double t) {
+  char line[128];
+  std::snprintf(line, sizeof line, "STATUS %.3f 1.15 1.55 0.02 0 0\n", t);
+  link.send(line);
+}
+}  // namespace
+
+TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle is predicted where it is") {
+  // Real time. An obstacle 3.65 m ahead of the robot's edge moves away at
+  // 1 m/s. The robot's clock steps back (3 lines at its pace) and then 100 s
+  // ahead (3 lines that agree): each time the link takes the new clock, and
+  // the controller clock goes on by the wall time, so the obstacle's predicted
+  // clearance grows with the wall time since its stamp, not with the robot's
+  // step (2+ periods behind, or 100 m ahead, before).
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto clearance = [&] {
+    api.send(R"({"cmd": "state"})" "\n");
+    return json::parse(api.line(5s).value_or("{}")).value("min_clearance_m", -1.0);
+  };
+  int cmds = 0, refused = 0;
+  std::string seen;
+  send_status(s.link, 10.0);
+  drain(s.link, 1500ms, cmds, refused, seen);
+  REQUIRE(cmds == 1);
+  api.send(R"({"cmd": "set_obstacles", "obstacles": [{"x": 5.0, "y": 1.55, "r": 0.2, "vx": 1.0, "vy": 0.0}]})" "\n");
+  REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
+  const auto stamped = Clock::now();
+  send_status(s.link, 10.25);  // the obstacle is stamped at this STATUS's controller time
+  drain(s.link, 250ms, cmds, refused, seen);
+  INFO(seen);
+  CHECK(clearance() == Approx(5.0 - 1.15 - 0.2).margin(1e-3));
+  for (const auto& ts : {std::vector<double>{3.0, 3.25, 3.5}, std::vector<double>{103.75, 104.0, 104.25}}) {
+    auto last = Clock::now();
+    for (double t : ts) {
+      last = Clock::now();
+      send_status(s.link, t);
+      drain(s.link, 250ms, cmds, refused, seen);
+    }
+    const double wall = std::chrono::duration<double>(last - stamped).count();
+    CHECK(clearance() == Approx(5.0 + wall - 1.35).margin(0.15));
+  }
+  CHECK(refused == 4);  // two of each three, then the clock is taken
+}
+
+TEST_CASE("Fault: a bridge on Unix-epoch seconds is served") {
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  int cmds = 0, refused = 0;
+  std::string seen;
+  for (int i = 0; i < 5; ++i) {
+    send_status(s.link, 1797570000.0 + 0.25 * i);
+    drain(s.link, 250ms, cmds, refused, seen);
+  }
+  INFO(seen);
+  CHECK(cmds == 5);
+  CHECK(refused == 0);
+}
+
+TEST_CASE("Fault: a STATUS with a velocity far beyond the robot's bounds is refused and the brake stays a brake") {
+  // Bounds 0.6 m/s, 0.7 rad/s, acceleration-limited 0.5 m/s^2 (0.125 m/s a
+  // tick). A first STATUS reporting v = 1e6 (or 2.0) would start the rate
+  // limit there: the "brake" went out as CMD 0.6, also toward an obstacle.
+  Scripted s(json{{"limits", {{"accel_v_mps2", 0.5}}}, {"robot", {{"status_timeout_s", 30.0}}}});
+  for (const char* line : {"STATUS 1 1.15 1.55 0.02 1e6 0\n", "STATUS 2 1.15 1.55 0.02 2.0 0\n",
+                           "STATUS 3 1.15 1.55 0.02 0 5.0\n"}) {
+    s.link.send(line);
+    const auto err = s.link.line(5s);
+    REQUIRE(err);
+    CHECK(err->rfind("ERR v_range ", 0) == 0);
+    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  }
+  // A robot at rest reporting so: served, and ramping from rest.
+  s.link.send("STATUS 4 1.15 1.55 0.02 0 0\n");
+  const auto cmd = s.link.line(30s);
+  REQUIRE(is_cmd_for(cmd, "4"));
+  const auto c = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*cmd));
+  CHECK(std::fabs(c.v) <= 0.125 + 1e-6);
+}
