@@ -49,7 +49,7 @@ for s in "${ids[@]}"; do
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
   duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" "$template" <<'PY'
-import json, math, sys
+import csv, json, math, os, sys
 src, dst, rport, cport, lagmodel, margin, template = sys.argv[1:8]
 c = json.load(open(src))
 if template:  # the template as shipped; the scenario gives only what an operator sets
@@ -68,9 +68,23 @@ if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
     c.setdefault("limits", {}).update({"accel_v_mps2": 0.5, "accel_omega_radps2": 2.0})
 if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
+t = c["task"]  # docs/scenarios.md: point 120 s, tracking two laps; an open path its length and 10 s
+if "file" in t:  # the run's config lives in the run's folder: the task's file stays the scenario's
+    t["file"] = os.path.join(os.path.dirname(os.path.abspath(src)), t["file"])
 json.dump(c, open(dst, "w"), indent=2)
-t = c["task"]  # docs/scenarios.md: point 120 s, tracking two laps
-print(120.0 if t["type"] == "point" else 2 * 2 * math.pi / abs(t.get("w0", 0.15)))
+rows = list(csv.DictReader(open(t["file"]))) if "file" in t else []
+if t["type"] == "point":
+    print(120.0)
+elif t["type"] == "trajectory":
+    print(2 * (float(rows[-1]["t"]) - float(rows[0]["t"])))
+elif t["type"] == "path":
+    pts = [(float(r["x"]), float(r["y"])) for r in rows] if rows else t["points"]
+    if t.get("closed"):
+        pts = pts + pts[:1]
+    length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+    print(2 * length / t["speed"] if t.get("closed") else length / t["speed"] + 10.0)
+else:
+    print(2 * 2 * math.pi / abs(t.get("w0", 0.15)))
 PY
 )
   echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose)"
