@@ -43,6 +43,15 @@ void expect_served(Conn& link, double t, double x = 1.15, double y = 1.55, doubl
   CHECK(safe_cmd(*r));
 }
 
+// The next two replies: "ERR <reason> ..." (reason "" for any) and STOP bad_status.
+void expect_refused(Conn& link, const std::string& reason) {
+  const auto e = link.line(5s);
+  REQUIRE(e);
+  INFO("reply: " << *e);
+  CHECK(e->rfind(reason.empty() ? "ERR " : "ERR " + reason + " ", 0) == 0);
+  CHECK(link.line(5s) == std::optional<std::string>("STOP bad_status"));
+}
+
 }  // namespace
 
 TEST_CASE("Fault: 64 KiB of random bytes get only ERR/STOP replies, then service resumes") {
@@ -71,8 +80,7 @@ TEST_CASE("Fault: a 1 MB line is one too_long error, then service resumes") {
   Scripted s;
   expect_served(s.link, 1);
   s.link.send("STATUS " + std::string(1 << 20, '7') + "\n");
-  CHECK(s.link.line(5s)->rfind("ERR too_long ", 0) == 0);
-  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_refused(s.link, "too_long");
   CHECK(!s.link.line(300ms));
   expect_served(s.link, 2);
 }
@@ -138,8 +146,7 @@ TEST_CASE("Fault: a bridge that closes mid-line, the fragment does not leak into
   REQUIRE(c.ok());
   CHECK(c.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
   c.send("55 0.02 0 0\n");  // would complete the old fragment if it were kept
-  CHECK(c.line(5s)->rfind("ERR ", 0) == 0);
-  CHECK(c.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_refused(c, "");
   expect_served(c, 3);
 }
 
@@ -382,10 +389,7 @@ TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the lin
   Scripted s(json{{"robot", {{"status_timeout_s", 30.0}}}});
   // Beyond any robot clock: refused; the robot stays braked, and its next STATUS is served.
   s.link.send("STATUS 1e300 1.15 1.55 0.02 0 0\n");
-  const auto err = s.link.line(5s);
-  REQUIRE(err);
-  CHECK(err->rfind("ERR t_range ", 0) == 0);
-  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_refused(s.link, "t_range");
   expect_served(s.link, 1);
   expect_served(s.link, 2);
   // A new connection whose first t is wrong but could be a clock (5e8): it is
@@ -399,10 +403,7 @@ TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the lin
   expect_served(s.link, 5e8);
   for (int t : {3, 4}) {
     s.link.send("STATUS " + std::to_string(t) + " 1.15 1.55 0.02 0 0\n");
-    const auto e = s.link.line(5s);
-    REQUIRE(e);
-    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
-    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+    expect_refused(s.link, "t_not_increasing");
   }
   expect_served(s.link, 5);
   expect_served(s.link, 6);
@@ -467,18 +468,10 @@ TEST_CASE("Fault: old STATUS lines re-sent in a burst are never taken as the rob
   expect_served(s.link, 5e8);
   s.link.send("STATUS 3 1.15 1.55 0.02 0 0\nSTATUS 3.25 1.15 1.55 0.02 0 0\n"
               "STATUS 3.5 1.15 1.55 0.02 0 0\nSTATUS 3.75 1.15 1.55 0.02 0 0\n");
-  for (int i = 0; i < 4; ++i) {
-    const auto e = s.link.line(5s);
-    REQUIRE(e);
-    CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
-    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
-  }
+  for (int i = 0; i < 4; ++i) expect_refused(s.link, "t_not_increasing");
   std::this_thread::sleep_for(500ms);
   s.link.send("STATUS 4.25 1.15 1.55 0.02 0 0\n");
-  const auto e = s.link.line(5s);
-  REQUIRE(e);
-  CHECK(e->rfind("ERR t_not_increasing ", 0) == 0);
-  CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+  expect_refused(s.link, "t_not_increasing");
   std::this_thread::sleep_for(500ms);
   s.link.send("STATUS 4.75 1.15 1.55 0.02 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "4.75"));
@@ -560,10 +553,7 @@ TEST_CASE("Fault: a STATUS with a velocity far beyond the robot's bounds is refu
   for (const char* line : {"STATUS 1 1.15 1.55 0.02 1e6 0\n", "STATUS 2 1.15 1.55 0.02 2.0 0\n",
                            "STATUS 3 1.15 1.55 0.02 0 5.0\n"}) {
     s.link.send(line);
-    const auto err = s.link.line(5s);
-    REQUIRE(err);
-    CHECK(err->rfind("ERR v_range ", 0) == 0);
-    CHECK(s.link.line(5s) == std::optional<std::string>("STOP bad_status"));
+    expect_refused(s.link, "v_range");
   }
   // A robot at rest reporting so: served, and ramping from rest.
   s.link.send("STATUS 4 1.15 1.55 0.02 0 0\n");
