@@ -152,14 +152,20 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   // in real time within the lead of it): then the clock stepped, and the
   // link goes on from this t. To go back to a t before the newest, lines in
   // real time must also have come at the pace of their clock (at least half
-  // as fast): a bridge that re-sends a buffer of old lines sends them in a
-  // burst, and old poses are never taken as the newest.
+  // as fast, measured from the first line of the run, so that a bridge that
+  // writes two lines at a time still agrees): a bridge that re-sends a buffer
+  // of old lines sends them in a burst, and old poses are never taken as the
+  // newest.
   auto refuse_time = [&](const char* reason, const std::string& text) {
     const bool back = s.t <= last_t_;
-    const double wall = std::chrono::duration<double>(now - jump_arrival_).count();
+    const double wall = std::chrono::duration<double>(now - run_arrival_).count();
     const bool agrees = jumps_ > 0 && s.t > jump_t_ &&
-                        (lockstep_ || (lead_ok(jump_t_, jump_arrival_) && (!back || wall >= 0.5 * (s.t - jump_t_))));
+                        (lockstep_ || (lead_ok(jump_t_, jump_arrival_) && (!back || wall >= 0.5 * (s.t - run_t_))));
     jumps_ = agrees ? jumps_ + 1 : 1;
+    if (!agrees) {
+      run_t_ = s.t;
+      run_arrival_ = now;
+    }
     jump_t_ = s.t;
     jump_arrival_ = now;
     if (jumps_ < kJumpConfirm) {

@@ -102,8 +102,10 @@ class RobotLink {
   double last_t_ = 0.0;
   std::chrono::steady_clock::time_point last_t_arrival_;  // when the STATUS with last_t_ arrived
   int jumps_ = 0;  // refused t_jump / t_not_increasing lines in a row that agree with each other (a stepped clock)
-  double jump_t_ = 0.0;
+  double jump_t_ = 0.0;  // the last of them, and when it arrived
   std::chrono::steady_clock::time_point jump_arrival_;
+  double run_t_ = 0.0;  // the first of them, and when it arrived (the pace is measured from it)
+  std::chrono::steady_clock::time_point run_arrival_;
   protocol::LineBuffer lines_;
   bool pending_ = false;  // a valid STATUS of the current read awaits its solve
   protocol::Status pending_status_;

@@ -532,6 +532,36 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
   CHECK(refused == 4);  // two of each three, then the clock is taken
 }
 
+TEST_CASE("Fault: after the robot's clock steps back a bridge that writes its lines in pairs is taken at its pace") {
+  // Real time. A wrong first t (5e8) was taken; the robot's real clock then
+  // runs at 8 Hz, two lines to a TCP write. Measured from the previous line
+  // the second of each pair never came at its clock's pace, and the link
+  // stayed locked out (braked) until a reconnect; measured from the run's
+  // first line the pairs agree, and the robot is served after 3 refusals.
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  int cmds = 0, refused = 0;
+  std::string seen;
+  send_status(s.link, 5e8);
+  drain(s.link, 1500ms, cmds, refused, seen);
+  REQUIRE(cmds == 1);
+  cmds = 0;
+  double t = 3.0;
+  for (int pair = 0; pair < 12; ++pair) {
+    char buf[256];
+    std::snprintf(buf, sizeof buf, "STATUS %.3f 1.15 1.55 0.02 0 0\nSTATUS %.3f 1.15 1.55 0.02 0 0\n", t, t + 0.125);
+    s.link.send(buf);
+    t += 0.25;
+    drain(s.link, 250ms, cmds, refused, seen);
+  }
+  drain(s.link, 1000ms, cmds, refused, seen);
+  INFO(seen);
+  CHECK(refused == 3);
+  int skips = 0;
+  for (std::size_t at = seen.find("SKIP "); at != std::string::npos; at = seen.find("SKIP ", at + 1)) ++skips;
+  CHECK(cmds + skips == 21);  // every line after them answered: the second of a pair solved, the first overtaken
+  CHECK(cmds >= 10);
+}
+
 TEST_CASE("Fault: a bridge on Unix-epoch seconds is served") {
   Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
   int cmds = 0, refused = 0;
