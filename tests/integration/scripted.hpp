@@ -41,6 +41,17 @@ inline std::string slurp(const std::string& path) {
   return ss.str();
 }
 
+// One control-API request (a JSON line) and nmpcd's reply to it, parsed; no reply is a failure.
+inline json ask(Conn& api, const std::string& request, std::chrono::milliseconds timeout = 10s) {
+  api.send(request + "\n");
+  const auto reply = api.line(timeout);
+  REQUIRE(reply);
+  return json::parse(*reply);
+}
+
+// The control API's `state`.
+inline json api_state(Conn& api) { return ask(api, R"({"cmd": "state"})"); }
+
 // nmpcd connected to a scripted bridge the test controls.
 struct Scripted {
   TempDir dir;

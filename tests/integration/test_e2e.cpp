@@ -109,8 +109,7 @@ TEST_CASE("End to end: the fake robot is killed and restarted mid-run on a circl
   // nmpcd's own account: a second connection, and it is on it.
   Conn api = Conn::connect(cp, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(api.line(5s).value_or("{}"));
+  const json st = api_state(api);
   CHECK(st["connections"] == 2);
   nmpcd.signal(SIGTERM);
   REQUIRE(nmpcd.wait(5s) == std::optional<int>(0));
@@ -174,8 +173,7 @@ TEST_CASE("End to end, real-time clock: a STATUS every dt of wall time, each ans
   CHECK(s["cmds"].get<int>() + s["stops"].get<int>() == s["statuses"].get<int>());
   Conn api = Conn::connect(cp, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(api.line(5s).value_or("{}"));
+  const json st = api_state(api);
   CHECK(st["ticks"] == s["statuses"]);
   // (Whether the robot got far in 3 s depends on how fast this machine solves:
   // a sanitizer build under load answers most ticks by the deadline.)
@@ -221,8 +219,7 @@ TEST_CASE("End to end, real-time clock, scripted bridge: every STATUS gets exact
   }
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(api.line(5s).value_or("{}"));
+  const json st = api_state(api);
   CHECK(st["ticks"] == n);
 }
 
@@ -230,18 +227,14 @@ TEST_CASE("Control API state: the first solve of a task starts cold, the next wa
   Scripted s;
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  auto state = [&] {
-    api.send(R"({"cmd": "state"})" "\n");
-    return json::parse(api.line(5s).value_or("{}"));
-  };
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
   REQUIRE(is_cmd_for(s.link.line(5s), "1"));
-  json st = state();
+  json st = api_state(api);
   CHECK(st["cold_start"] == true);
   CHECK(st["continued_ticks"] == 0);
   s.link.send("STATUS 1.25 1.15 1.55 0.02 0 0\n");
   REQUIRE(is_cmd_for(s.link.line(5s), "1.25"));
-  st = state();
+  st = api_state(api);
   CHECK(st["cold_start"] == false);
   CHECK(st["continued_ticks"] == 0);  // the first solve converged: nothing carried
 }
@@ -370,12 +363,6 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   Scripted s;  // lockstep: the quality below is the same on any machine
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  auto request = [&](const std::string& r) {
-    api.send(r + "\n");
-    const auto l = api.line(5s);
-    REQUIRE(l);
-    return json::parse(*l);
-  };
   sim::Plant plant({}, 1.1508, 1.5571, 0.0195);
   const double dt = 0.25;
   auto tick = [&](int k) {
@@ -387,16 +374,16 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   for (int k = 0; k < 40; ++k) tick(k);
 
   // Malformed, oversized and unknown requests while the robot is driven.
-  CHECK(request("{not json")["ok"] == false);
-  CHECK(request(R"({"cmd": "fly"})")["error"].get<std::string>().find("unknown cmd") != std::string::npos);
-  CHECK(request(R"({"cmd": "set_task", "task": {"type": "point", "goal": [1, 2]}})")["error"]
+  CHECK(ask(api, "{not json")["ok"] == false);
+  CHECK(ask(api, R"({"cmd": "fly"})")["error"].get<std::string>().find("unknown cmd") != std::string::npos);
+  CHECK(ask(api, R"({"cmd": "set_task", "task": {"type": "point", "goal": [1, 2]}})")["error"]
             .get<std::string>()
             .find("task.goal") != std::string::npos);
-  CHECK(request(std::string(100000, 'x'))["error"].get<std::string>().find("longer") != std::string::npos);
+  CHECK(ask(api, std::string(100000, 'x'))["error"].get<std::string>().find("longer") != std::string::npos);
   for (int k = 40; k < 60; ++k) tick(k);
 
   // New goal mid-run.
-  const json r = request(R"({"cmd": "set_task", "task": {"type": "point", "goal": [2.0, 0.0, 1.0]}})");
+  const json r = ask(api, R"({"cmd": "set_task", "task": {"type": "point", "goal": [2.0, 0.0, 1.0]}})");
   REQUIRE(r["ok"] == true);
   for (int k = 60; k < 540; ++k) tick(k);  // 120 s, the point-stabilization run length
   const sim::PlantState f = plant.truth();
@@ -404,7 +391,7 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   CHECK(std::hypot(f.x - 2.0, f.y) <= 0.005);
   CHECK(std::fabs(wrap_angle(f.theta - 1.0)) <= 0.01);
 
-  const json st = request(R"({"cmd": "state"})");
+  const json st = api_state(api);
   CHECK(st["ok"] == true);
   CHECK(st["task"]["goal"][0] == 2.0);
   CHECK(st["plan"].size() == 21);
@@ -412,11 +399,11 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
 
   // Operator stop: STOP operator goes out at once, with no STATUS waiting (so
   // without a t), then every STATUS is answered with STOP operator <its t> until resume.
-  CHECK(request(R"({"cmd": "stop"})")["ok"] == true);
+  CHECK(ask(api, R"({"cmd": "stop"})")["ok"] == true);
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator"));
   s.link.send("STATUS 600.250 2 0 1 0 0\n");
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator 600.250"));
-  CHECK(request(R"({"cmd": "resume"})")["ok"] == true);
+  CHECK(ask(api, R"({"cmd": "resume"})")["ok"] == true);
   s.link.send("STATUS 601 2 0 1 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "601"));
 }
@@ -528,10 +515,7 @@ TEST_CASE("Fake robot: moving obstacles are fed to nmpcd as a sensor would, and 
   // nmpcd has the newest set: the crossing obstacle with its velocity, stamped.
   Conn api = Conn::connect(cp, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const auto l = api.line(5s);
-  REQUIRE(l);
-  const json st = json::parse(*l);
+  const json st = api_state(api);
   REQUIRE(st["obstacles"].size() == 2);
   CHECK(st["obstacles"][0]["id"] == 0);
   CHECK(st["obstacles"][0]["vy"] == -0.2);

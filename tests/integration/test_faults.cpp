@@ -169,8 +169,7 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command, recovers when it
   for (int k = 1; k <= 5; ++k) expect_served(s.link, k);
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(*api.line(5s));
+  const json st = api_state(api);
   CHECK(st["min_clearance_m"].get<double>() < 0.0);
   // Deep inside (7 cm from the centre of a 0.5 m obstacle) the soft-row solve
   // may fail, and then the command is the checked fallback's brake; if it is
@@ -194,8 +193,7 @@ TEST_CASE("Fault: robot inside an obstacle gets a safe command, recovers when it
   // Solved again at the first tick after the removal (lockstep: no budget, the
   // same on any machine).
   expect_served(s.link, 6);
-  api.send(R"({"cmd": "state"})" "\n");
-  const json clear = json::parse(*api.line(5s));
+  const json clear = api_state(api);
   CHECK(clear["status"] == "solved");
   CHECK(clear["min_clearance_m"].is_null());  // no obstacles: clear
 }
@@ -218,8 +216,7 @@ TEST_CASE("Goal tolerance over the control API: at the goal the bridge gets CMD 
     INFO("reply: " << *r);
     CHECK(*r == "CMD " + std::to_string(k) + " 0 0");
   }
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(*api.line(5s));
+  const json st = api_state(api);
   CHECK(st["status"] == "holding");
   CHECK(st["solver_status"] == "not_run");
 }
@@ -316,10 +313,7 @@ TEST_CASE("Fault: out of file descriptors, the robot link is still served and th
   expect_served(link, 4);
   Conn api = Conn::connect(cp, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const auto r = api.line(5s);
-  REQUIRE(r);
-  CHECK(json::parse(*r)["ok"] == true);
+  CHECK(api_state(api)["ok"] == true);
 }
 
 // A cold solve of seconds in Release (N = 160, 30 obstacles beside the route,
@@ -362,10 +356,7 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   plant.advance(0.25);
   s.link.send(status_line(1.0, plant.truth()));
   bool solving = false;
-  for (int i = 0; i < 100 && !solving; ++i) {
-    api.send(R"({"cmd": "state"})" "\n");
-    solving = json::parse(api.line(5s).value_or("{}")).value("solving", false);
-  }
+  for (int i = 0; i < 100 && !solving; ++i) solving = api_state(api).value("solving", false);
   REQUIRE(solving);  // the STATUS is with the solver
   s.link.send("BOGUS LINE\n");
   const auto err = s.link.line(5s), stop = s.link.line(5s), cmd = s.link.line(kSolveWait);
@@ -411,8 +402,7 @@ TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the lin
   // connection's first STATUS, one dt on), 2.5 (5: one dt on again), 3.5 (6).
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  const json st = json::parse(api.line(5s).value_or("{}"));
+  const json st = api_state(api);
   CHECK(st["controller_t"].get<double>() == Approx(3.5).margin(1e-9));
 }
 
@@ -427,20 +417,16 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   Scripted s(long_cold_solve());
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  auto state = [&] {
-    api.send(R"({"cmd": "state"})" "\n");
-    return json::parse(api.line(5s).value_or("{}"));
-  };
   s.link.send("STATUS 1 0 0 0 0 0\n");
   bool solving = false;
-  for (int i = 0; i < 100 && !solving; ++i) solving = state().value("solving", false);
+  for (int i = 0; i < 100 && !solving; ++i) solving = api_state(api).value("solving", false);
   REQUIRE(solving);
   api.send(R"({"cmd": "stop"})" "\n");
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
   REQUIRE(s.link.line(5s) == std::optional<std::string>("STOP operator 1"));
   json st;
   const auto until = Clock::now() + kSolveWait;
-  while ((st = state()).value("solving", true) && Clock::now() < until) std::this_thread::sleep_for(100ms);
+  while ((st = api_state(api)).value("solving", true) && Clock::now() < until) std::this_thread::sleep_for(100ms);
   REQUIRE(st["solver_status"] == "converged");  // the stopped STATUS's solve, finished
   const int first = st["iterations"].get<int>();
   api.send(R"({"cmd": "resume"})" "\n");
@@ -449,7 +435,7 @@ TEST_CASE("Fault: a STATUS answered STOP operator while it was solved: after res
   const auto reply = s.link.line(kSolveWait);
   INFO("reply: " << reply.value_or("none"));
   REQUIRE(is_cmd_for(reply, "1.25"));
-  st = state();
+  st = api_state(api);
   INFO("cold solve " << first << " iterations; after resume " << st["iterations"] << " (" << st["solver_status"]
                      << ", cold_start " << st["cold_start"] << ")");
   CHECK(st["solver_status"] == "converged");
@@ -504,8 +490,7 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   auto clearance = [&] {
-    api.send(R"({"cmd": "state"})" "\n");
-    return json::parse(api.line(5s).value_or("{}")).value("min_clearance_m", -1.0);
+    return api_state(api).value("min_clearance_m", -1.0);
   };
   int cmds = 0, refused = 0;
   std::string seen;

@@ -18,17 +18,12 @@ using namespace std::chrono_literals;
 
 namespace {
 
-json ask_state(Conn& api) {
-  api.send(R"({"cmd": "state"})" "\n");
-  return json::parse(api.line(5s).value_or("{}"));
-}
-
 // Polls state until pred holds (at most 10 s of wall time).
 template <class Pred>
 json wait_state(Conn& api, Pred pred) {
   json st;
   for (int i = 0; i < 200; ++i) {
-    st = ask_state(api);
+    st = api_state(api);
     if (pred(st)) break;
     std::this_thread::sleep_for(50ms);
   }

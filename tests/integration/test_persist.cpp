@@ -14,13 +14,6 @@ using namespace nmpc::it;
 
 namespace {
 
-json ask(Conn& api, const std::string& request) {
-  api.send(request + "\n");
-  const auto l = api.line(10s);
-  REQUIRE(l);
-  return json::parse(*l);
-}
-
 // Kills nmpcd without a chance to clean up, starts it again on the same
 // config, and takes the new robot connection.
 void crash_and_restart(Scripted& s) {
@@ -53,7 +46,7 @@ TEST_CASE("State file: an operator stop survives kill -9 and a restart, until re
   CHECK(s.link.line(30s) == std::optional<std::string>("STOP operator 2"));
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   CHECK(st["operator_stop"] == true);
   CHECK(st["state_file"] == s.dir.path + "/state.json");
   CHECK(st["state_file_error"].is_null());
@@ -84,7 +77,7 @@ TEST_CASE("State file: a task set over the control API survives a restart, and t
   crash_and_restart(s);
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   CHECK(st["task"]["goal"] == json::array({2.0, 0.5, 1.0}));
   CHECK(st["drive_model_warning"].is_null());
 
@@ -95,7 +88,7 @@ TEST_CASE("State file: a task set over the control API survives a restart, and t
   crash_and_restart(s);
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  CHECK(ask(api, R"({"cmd": "state"})")["task"]["goal"] == json::array({3.0, 1.0, 0.0}));
+  CHECK(api_state(api)["task"]["goal"] == json::array({3.0, 1.0, 0.0}));
 }
 
 TEST_CASE("State file: a corrupt one is a clear error naming the file, at start and in --check-config") {

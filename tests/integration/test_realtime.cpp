@@ -37,13 +37,6 @@ json heavy(double deadline_s = 0.2, const char* linear_solver = "nmpc") {
 
 const protocol::Cmd* as_cmd(const protocol::NmpcdMessage& m) { return std::get_if<protocol::Cmd>(&m); }
 
-json ask(Conn& api, const std::string& request) {
-  api.send(request + "\n");
-  const auto l = api.line(10s);
-  REQUIRE(l);
-  return json::parse(*l);
-}
-
 }  // namespace
 
 TEST_CASE("Real time: operator stop goes out at once while a long solve runs, and with no STATUS waiting") {
@@ -54,7 +47,7 @@ TEST_CASE("Real time: operator stop goes out at once while a long solve runs, an
   std::this_thread::sleep_for(50ms);
   // state answers while the solve runs
   auto t0 = Clock::now();
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   INFO("state answered in " << ms_since(t0) << " ms");
   CHECK(st["solving"] == true);
   // solving == true already shows the answer came while the solve ran; the bound
@@ -149,7 +142,7 @@ TEST_CASE("Real time: N=160 with 30 obstacles and a task set mid-run, every STAT
     plant.advance(dt);
   }
   CHECK(!s.link.line(300ms));  // nothing extra: one reply per STATUS
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   INFO("worst STATUS-to-reply " << worst_ms << " ms; late replies (deadline) " << st["late_replies"]);
   CHECK(cmds == 28);
   CHECK(late == 0);
@@ -185,7 +178,7 @@ TEST_CASE("Fallback: an obstacle set ahead of a robot driving at full speed is n
   }
   INFO("distance to the centre: " << 0.35 << " when it appeared, closest " << closest);
   CHECK(closest >= 0.35 - 1e-3);
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   CHECK(st["brakes"].get<int>() >= 1);
 }
 
@@ -300,7 +293,7 @@ TEST_CASE("World: an obstacle set while a solve runs is respected by the reply t
   }
   INFO("replies that drove into the obstacle: " << unsafe << " of " << tested
                                                   << "; commands the check refused: "
-                                                  << ask(api, R"({"cmd": "state"})")["refused"]);
+                                                  << api_state(api)["refused"]);
   CHECK(tested >= 1);
   CHECK(unsafe == 0);
 }
@@ -327,7 +320,7 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   REQUIRE(ok["ok"] == true);
   const long generation = ok["world_generation"];
   CHECK(generation == 1);
-  const json before = ask(api, R"({"cmd": "state"})")["obstacles"];
+  const json before = api_state(api)["obstacles"];
   REQUIRE(before.size() == 2);
   CHECK(before[0]["id"] == 4);
   CHECK(before[1]["vx"] == -0.1);
@@ -350,11 +343,11 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
     CHECK(reply["ok"] == false);
     for (const auto& w : words) CHECK_THAT(reply["error"].get<std::string>(), Catch::Contains(w));
   }
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   CHECK(st["world_generation"] == generation);
   CHECK(st["obstacles"] == before);
   tick();  // the STATUS at 10.25: the first after the set stamps the moving obstacle given without t
-  const json stamped = ask(api, R"({"cmd": "state"})");
+  const json stamped = api_state(api);
   CHECK(stamped["obstacles"][1]["t"] == 10.25);
   CHECK(stamped["obstacles"][0]["t"] == 10.0);
   CHECK(stamped["world_generation"] == generation);  // the same set, stamped
@@ -385,7 +378,7 @@ TEST_CASE("World: after a 5 s outage with the robot moved 1 m, the plan from bef
   sim::Plant plant({}, 0.0, 0.0, 0.0);
   s.link.send(status_line(50.0, plant.truth()));
   REQUIRE(s.link.line(5s));  // the deadline's brake; the cold solve runs on
-  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  for (int i = 0; i < 300 && api_state(api)["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
   // With a plan now: the next reply replays it (the deadline comes first).
   s.link.send(status_line(50.25, plant.truth()));
   const auto replay = s.link.line(5s);
@@ -394,7 +387,7 @@ TEST_CASE("World: after a 5 s outage with the robot moved 1 m, the plan from bef
   REQUIRE(as_cmd(rm));
   INFO("reply before the outage: " << *replay);
   REQUIRE(as_cmd(rm)->v > 0.1);  // the plan drives towards the goal
-  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  for (int i = 0; i < 300 && api_state(api)["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
   s.link.close();
   std::this_thread::sleep_for(5s);
   Conn c = s.bridge.accept(10s);
@@ -455,7 +448,7 @@ TEST_CASE("World: the deadline replay is checked with the actuated model from th
   // robot keeps the earlier command meanwhile).
   s.link.send(status_line(t, plant.truth()));
   REQUIRE(s.link.line(5s));
-  for (int i = 0; i < 300 && ask(api, R"({"cmd": "state"})")["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
+  for (int i = 0; i < 300 && api_state(api)["solving"] == true; ++i) std::this_thread::sleep_for(100ms);
   plant.advance(0.25);
   t += 0.25;
   const double r = 0.3, cx = plant.truth().x + 0.40 + r;
@@ -524,7 +517,7 @@ TEST_CASE("World: after an outage a moving obstacle is predicted where it is now
   c.send(status_line(0.5, plant.truth()));  // the bridge's clock restarted
   const double outage_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - dropped).count();
   REQUIRE(c.line(5s));
-  const json st = ask(api, R"({"cmd": "state"})");
+  const json st = api_state(api);
   const double now = st["controller_t"].get<double>();
   REQUIRE(now == Approx(50.5).margin(1e-9));  // one dt after the last STATUS
   const json& o = st["obstacles"][0];
