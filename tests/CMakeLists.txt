@@ -42,9 +42,6 @@ catch_discover_tests(nmpc_scenario_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "
 add_executable(nmpc_lag_tests test_lag.cpp test_moving.cpp test_path_loop.cpp)
 target_link_libraries(nmpc_lag_tests PRIVATE nmpc_test_main nmpc_sim)
 target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
-  target_compile_definitions(nmpc_lag_tests PRIVATE NMPC_SANITIZED)
-endif()
 catch_discover_tests(nmpc_lag_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "lag: ")
 
 # nmpc-identify on logs of the simulated drive, written by nmpcd's telemetry writer.
@@ -69,10 +66,14 @@ target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PRO
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}" NMPC_TEST_IPOPT_VERSION="${IPOPT_VERSION}"
                            NMPC_TEST_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot nmpc-score)
-if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
-  target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SANITIZED)
-endif()
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+
+# Under a sanitizer (~10x slower) these run fewer seeds, ticks or scenarios: NMPC_SANITIZED.
+if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
+  foreach(t nmpc_kkt_tests nmpc_scenario_tests nmpc_lag_tests nmpc_integration_tests)
+    target_compile_definitions(${t} PRIVATE NMPC_SANITIZED)
+  endforeach()
+endif()
 
 # nmpcd's solve worker: stop() against a reload on the worker thread (the TSan stage's target).
 add_executable(nmpc_worker_tests test_solve_worker.cpp)

@@ -659,6 +659,13 @@ struct Sent {
   double min_gap = std::numeric_limits<double>::infinity();  // min |eigenvalue| / max |eigenvalue|, scaled
 };
 Sent g_sent;  // test only; the wrapper runs in this thread
+// The dense oracle is slow (an eigendecomposition per matrix, ~10x slower under the
+// sanitizers): the first kDenseChecks matrices are checked.
+#ifdef NMPC_SANITIZED
+constexpr int kDenseChecks = 15;
+#else
+constexpr int kDenseChecks = 60;
+#endif
 void checking_ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A, int* LA, int* IW, int* LIW,
                      int* IKEEP, int* NSTEPS, int* MAXFRT, int* IW1, int* ICNTL, double* CNTL, int* INFO) {
   Triplets t;
@@ -687,7 +694,7 @@ void checking_ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A,
     g_sent.zero_diagonal_rows = static_cast<int>(std::count(has_diag.begin(), has_diag.end(), 0));
   }
   if (INFO[0] == -5) ++g_sent.singular;
-  if (INFO[0] != 0 || g_sent.checked >= 60) return;  // the dense oracle is slow: the first 60
+  if (INFO[0] != 0 || g_sent.checked >= kDenseChecks) return;
   // Barrier terms spread the eigenvalues over ~13 decades, beyond what a
   // dense eigensolver resolves (n eps max|ev|). S M S with S = diag(1 /
   // sqrt(max_j |m_ij|)) has the same inertia (Sylvester) and far less spread.
@@ -715,7 +722,7 @@ TEST_CASE("On every KKT matrix Ipopt sends in a closed loop, INFO(15) is the den
   INFO("n " << g_sent.n << ", NZ " << g_sent.nz << " (" << g_sent.lower << " below, " << g_sent.upper
             << " above, " << g_sent.diagonal << " on the diagonal, " << g_sent.duplicates << " duplicates, "
             << g_sent.zero_diagonal_rows << " rows without a diagonal entry)");
-  CHECK(g_sent.checked >= 50);
+  CHECK(g_sent.checked >= kDenseChecks * 5 / 6);
   CHECK(g_sent.wrong == 0);
   CHECK(g_sent.ambiguous == 0);
   WARN("Ipopt's KKT: n " << g_sent.n << ", NZ " << g_sent.nz << " (" << g_sent.lower << " below, " << g_sent.upper

@@ -293,8 +293,12 @@ TEST_CASE("Obstacle slots: changing the count never rebuilds the problem until t
 }
 
 TEST_CASE("Every thesis scenario gives the same result with nmpcd's LDL' as with MUMPS") {
+#ifdef NMPC_SANITIZED  // one of each kind (without and with an obstacle): the rest is the Release build's
+  const std::string id = GENERATE(as<std::string>{}, "ps-mocap", "ps-obst", "tt-map", "tt-obst");
+#else
   const std::string id =
       GENERATE(as<std::string>{}, "ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst");
+#endif
   config::Config cm = load(id), cn = load(id);
   cm.linear_solver = "mumps";
   cn.linear_solver = "nmpc";
