@@ -222,9 +222,16 @@ class Ocp {
   // of stopping), and every way round leaves node N off the path at 1e4 Q,
   // while stopping keeps the progress with the robot at zero lag. Where the
   // path is clear (and at an open path's end) the terminal cost is the full
-  // one: it is what makes the plan rejoin the path briskly.
-  static constexpr double kBlockedProgressFactor = 100.0;
-  static constexpr double kBlockedTerminalFactor = 100.0;
+  // one: it is what makes the plan rejoin the path briskly. The factors:
+  // at 100 / 100 the progress still gave way while blocked, the detour came
+  // later than tracking's and its rejoin fell into the clear stretch after
+  // the obstacle (contouring there 3.62 mm against tracking's 3.20); at 1000
+  // the progress keeps the task's pace through the detour (it is tracking's),
+  // and node N, inside the obstacle, pulls at 300 Q: less than tracking's
+  // 1e4 Q towards a point inside, so the rejoin is steeper (3.16 / 2.10 mm
+  // against 3.20 / 2.59, perfect / lagged; docs/path-following.md).
+  static constexpr double kBlockedProgressFactor = 1000.0;
+  static constexpr double kBlockedTerminalFactor = 300.0;
   const Path* path() const { return path_.path.get(); }
   const PathTask& path_task() const { return path_; }
   // Another path for the same layout (throws if the problem has none, or if

@@ -224,10 +224,13 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: around it and b
   CHECK(r.rms_contour < t.rms_contour);                      // the second lap as a whole
 }
 
-// The target not reached: the contouring RMS away from the obstacle below
-// tracking's (measured 3.62 / 3.20 mm perfect, 2.82 / 2.59 mm lagged: the
-// path follower starts its detour later and rejoins a little later).
-TEST_CASE("path following: the tt-obst circle with its obstacle: away from it below tracking (known to fail)", "[.][path-obstacle]") {
+// The issue's check: after the obstacle (the ticks more than 0.6 m beyond
+// its radius) the contouring RMS is below tracking's on both plants. While
+// the path ahead is blocked the progress is held to the task's pace
+// (kBlockedProgressFactor) and node N, inside the obstacle, pulls at
+// kBlockedTerminalFactor Q: the detour is then the tracker's, and the rejoin
+// after it steeper than the tracker's (pulled at 1e4 Q to a point inside).
+TEST_CASE("path following: the tt-obst circle with its obstacle: away from it below tracking", "[path][path-obstacle]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   config::Config c = path_config(obst_circle(), true, 0.225, plant);
   c.obstacles.push_back({0.663, -2.103, 0.5});
@@ -317,3 +320,4 @@ TEST_CASE("path following: per-point speeds, the desired speed at the projected 
   CHECK(slow / ns == Approx(0.1).margin(0.015));
   CHECK(std::hypot(log.final_state.x - 4.0, log.final_state.y) <= 0.005);  // and it still ends at the end
 }
+
