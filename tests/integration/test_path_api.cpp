@@ -1,9 +1,13 @@
 // A path task set over the control API of the real nmpcd, driven by a
 // scripted bridge over loopback TCP (lockstep): refused with the key when
-// invalid, followed when valid, its progress reported by the state request.
+// invalid, followed when valid, its progress reported by the state request,
+// and restored with its per-point speeds after a crash and restart.
 #include <catch2/catch.hpp>
 
+#include <signal.h>
+
 #include <cmath>
+#include <cstdio>
 
 #include "solver/path.hpp"
 #include "tests/integration/scripted.hpp"
@@ -69,4 +73,66 @@ TEST_CASE("Control API: set_task path is validated, followed to its end, and its
   CHECK(st["task"]["type"] == "path");
   CHECK(st["path"]["progress_fraction"].get<double>() > 0.99);
   CHECK(st["status"] == "holding");
+}
+
+// A path task with per-point speeds, set over the control API, survives kill
+// -9 and a restart of nmpcd (the state file): the restored task reports its
+// speeds, and the robot drives them: a 3 m straight route at 0.25 m/s for its
+// first 1.5 m, then 0.1 m/s. Its `speed` is 0.25, so a restored task that lost
+// its speeds would drive the slow stretch at 0.25.
+TEST_CASE("Control API: a path task with per-point speeds survives a restart and drives at its speeds") {
+  Scripted s(json{{"state_file", "state.json"}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  auto request = [&](const std::string& r) {
+    api.send(r + "\n");
+    const auto l = api.line(10s);
+    REQUIRE(l);
+    return json::parse(*l);
+  };
+  json points = json::array(), speeds = json::array();
+  for (int i = 0; i <= 12; ++i) {
+    points.push_back({0.25 * i, 0.0});
+    speeds.push_back(i <= 6 ? 0.25 : 0.1);
+  }
+  const json task = {{"type", "path"}, {"points", points},         {"speeds", speeds},
+                     {"speed", 0.25},  {"tolerance", {0.005, 0.01}}};
+  REQUIRE(request(json{{"cmd", "set_task"}, {"task", task}}.dump())["ok"] == true);
+
+  // kill -9, and the same config again.
+  s.nmpcd->signal(SIGKILL);
+  REQUIRE(s.nmpcd->wait(10s) == std::optional<int>(128 + SIGKILL));
+  s.nmpcd = std::make_unique<Process>(std::vector<std::string>{binary("nmpcd"), "--config", s.cfg},
+                                      s.dir.path + "/nmpcd-2.log");
+  s.link = s.bridge.accept(10s);
+  REQUIRE(s.link.ok());
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  const json restored = request(R"({"cmd": "state"})")["task"];
+  CHECK(restored["type"] == "path");
+  CHECK(restored["speeds"] == speeds);
+
+  sim::Plant plant({}, 0.0, 0.0, 0.0);  // at the route's start
+  const double dt = 0.25;
+  double fast = 0.0, slow = 0.0;
+  int nf = 0, ns = 0;
+  for (int k = 0; k < 160; ++k) {  // 40 s: 1.5 m at 0.25 m/s, 1.5 m at 0.1 m/s, the stop at the end
+    const double x = plant.truth().x;
+    const protocol::Cmd c = drive_tick(s.link, plant, k * dt, 30s, dt, "%.2f");
+    if (x > 0.5 && x < 1.1) fast += c.v, ++nf;
+    if (x > 1.9 && x < 2.6) slow += c.v, ++ns;
+  }
+  REQUIRE(nf > 0);
+  REQUIRE(ns > 0);
+  const sim::PlantState f = plant.truth();
+  std::printf("{\"case\": \"per-point speeds after a restart\", \"fast_mean_v\": %.3f, \"slow_mean_v\": %.3f, "
+              "\"final_mm\": %.2f}\n",
+              fast / nf, slow / ns, 1e3 * std::hypot(f.x - 3.0, f.y));
+  INFO("mean v " << fast / nf << " on the 0.25 m/s stretch, " << slow / ns << " on the 0.1 m/s one; final " << f.x
+                 << ", " << f.y);
+  CHECK(fast / nf == Approx(0.25).margin(0.03));
+  CHECK(slow / ns == Approx(0.1).margin(0.015));
+  CHECK(std::hypot(f.x - 3.0, f.y) <= 0.005);
+  CHECK(slurp(s.dir.path + "/nmpcd-2.log").find("task restored") != std::string::npos);
 }
