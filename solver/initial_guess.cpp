@@ -129,7 +129,12 @@ void rollout_guess(const Ocp& ocp, const double* x0, const Command& last, double
   Command prev = clip_command(s, last);
   for (int k = 0; k < L.N; ++k) {
     const double* x = &z[L.x(k)];
-    const RefPoint& r = ocp.refs()[k];
+    RefPoint r = ocp.refs()[k];
+    if (const Path* path = ocp.path()) {  // a path task: the path at z's s_k (from the projected s_0), at v_s,k
+      const double sign = ocp.path_task().reverse ? -1.0 : 1.0, vs = z[L.pv(k)];
+      const Path::Pose q = path->pose(z[L.ps(k)]);
+      r = {q.x, q.y, q.theta + (sign < 0.0 ? kPi : 0.0), sign * vs, q.kappa * vs};
+    }
     const bool moving = std::fabs(r.v) > 1e-9 || std::fabs(r.omega) > 1e-9;
     Command u = rate_limit(s, moving ? tracking_law(x, th, r) : point_law(ocp, k, x, th, r), &prev);
     double* next = &z[L.x(k + 1)];

@@ -640,11 +640,13 @@ void MpcController::solve_from(const double* x0, const Command& last, bool first
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((r.t_s - t) / s_.ocp.dt_s)); };
   const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N && !jumped(shift, x0);
+  // A cold path start takes its progress first: the rollout follows the path from it.
+  if (L.progress && !warm) start_progress(warm, shift, x0);
   if (warm)
     warm_start(shift, x0);
   else
     cold_start(x0, last);
-  if (L.progress) start_progress(warm, shift, x0);
+  if (L.progress && warm) start_progress(warm, shift, x0);
   r.cold = !warm;
   ocp_->set_initial_state(x0);
   const double u_prev[2] = {last.v, last.omega};

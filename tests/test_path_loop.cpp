@@ -321,3 +321,35 @@ TEST_CASE("path following: per-point speeds, the desired speed at the projected 
   CHECK(std::hypot(log.final_state.x - 4.0, log.final_state.y) <= 0.005);  // and it still ends at the end
 }
 
+
+// The cold start of a path task started mid-path: the rollout guess follows
+// the path from the projected s_0 (the nearest point) at the desired speed,
+// not the time-parametrised curve from the path's start (which led the guess
+// back to the first point). Measured: the first (cold) solve's iterations
+// from 2 m along a straight route are those from its start (the same problem,
+// shifted), and the first plan heads along the path.
+TEST_CASE("path following: the cold start mid-path rolls out from the projected progress", "[path]") {
+  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
+  Pts pts;
+  for (int i = 0; i <= 50; ++i) pts.push_back({0.1 * i, 0.0});
+  auto first_tick = [&](double x) {
+    config::Config c = path_config(pts, false, 0.3, plant);
+    c.sim.start = {x, -0.05, 0.0};
+    auto mpc = make_controller(c);
+    sim::Plant p(sim::plant_settings(c.sim), x, -0.05, 0.0);
+    const sim::RunLog log = sim::run_closed_loop(*mpc, p, 1.0);
+    REQUIRE(!log.ticks.empty());
+    return log.ticks.front().result;
+  };
+  const TickResult at_start = first_tick(0.0), mid = first_tick(2.0);
+  std::printf("{\"case\": \"cold start mid-path\", \"plant\": \"%s\", \"iterations_at_start\": %d, "
+              "\"iterations_mid\": %d, \"v_mid\": %.3f}\n",
+              plant.c_str(), at_start.solve.iterations, mid.solve.iterations, mid.command.v);
+  INFO(plant << ": iterations from the start " << at_start.solve.iterations << ", from 2 m " << mid.solve.iterations
+             << "; progress " << mid.progress_s);
+  CHECK(mid.cold);
+  CHECK(std::fabs(mid.progress_s - 2.0) < 0.02);  // joined at the nearest point
+  CHECK(mid.solve.status == SolveStatus::Converged);
+  CHECK(mid.solve.iterations <= at_start.solve.iterations + 1);
+  CHECK(mid.command.v >= 0.0);
+}
