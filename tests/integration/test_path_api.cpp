@@ -20,8 +20,7 @@ TEST_CASE("Control API: a reverse path on a robot that cannot reverse is refused
   Scripted s(json{{"limits", {{"v_mps", {0.0, 0.6}}}}});
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [5, 0]], "reverse": true}})" "\n");
-  const json r = json::parse(api.line(5s).value_or("{}"));
+  const json r = ask(api, R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [5, 0]], "reverse": true}})");
   CHECK(r["ok"] == false);
   CHECK(r["error"].get<std::string>().find("task.reverse: true needs limits.v_mps[0] < 0") != std::string::npos);
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");  // the old task is served
@@ -33,23 +32,17 @@ TEST_CASE("Control API: set_task path is validated, followed to its end, and its
   Scripted s;  // ps-mocap's config (lockstep)
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  auto request = [&](const std::string& r) {
-    api.send(r + "\n");
-    const auto l = api.line(5s);
-    REQUIRE(l);
-    return json::parse(*l);
-  };
-  CHECK(request(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [1, 0], [1, 0]]}})")["error"]
+  CHECK(ask(api, R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0], [1, 0], [1, 0]]}})")["error"]
             .get<std::string>()
             .find("task.points[2] repeats points[1]") != std::string::npos);
-  CHECK(request(R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0]]}})")["error"]
+  CHECK(ask(api, R"({"cmd": "set_task", "task": {"type": "path", "points": [[0, 0]]}})")["error"]
             .get<std::string>()
             .find("task.points") != std::string::npos);
   // An L-shaped route from beside the robot, rounded at its corner, with a tolerance at its end.
   const char* task =
       R"({"type": "path", "points": [[0, 0], [0.5, 0], [1, 0], [1.35, 0.15], [1.5, 0.5], [1.5, 1], [1.5, 1.5]],)"
       R"( "speed": 0.25, "tolerance": [0.005, 0.01]})";
-  REQUIRE(request(std::string(R"({"cmd": "set_task", "task": )") + task + "}")["ok"] == true);
+  REQUIRE(ask(api, std::string(R"({"cmd": "set_task", "task": )") + task + "}")["ok"] == true);
   const Path path({{0, 0}, {0.5, 0}, {1, 0}, {1.35, 0.15}, {1.5, 0.5}, {1.5, 1}, {1.5, 1.5}}, false);
   sim::Plant plant({}, 0.3, -0.05, 0.0);  // beside the route, 0.3 m along it
   const double dt = 0.25;
@@ -57,7 +50,7 @@ TEST_CASE("Control API: set_task path is validated, followed to its end, and its
   for (int k = 0; k < 160; ++k) {  // 40 s: the route is ~2.7 m at 0.25 m/s
     drive_tick(s.link, plant, k * dt, 30s, dt, "%.2f");
     if (k == 0) {
-      const json st = request(R"({"cmd": "state"})");
+      const json st = api_state(api);
       REQUIRE(st.contains("path"));
       first_progress = st["path"]["progress_s"].get<double>();
     }
@@ -65,7 +58,7 @@ TEST_CASE("Control API: set_task path is validated, followed to its end, and its
   }
   const sim::PlantState f = plant.truth();
   const Path::Pose end = path.pose(path.length());
-  const json st = request(R"({"cmd": "state"})");
+  const json st = api_state(api);
   INFO("first progress " << first_progress << ", worst contouring " << worst << ", final " << f.x << ", " << f.y);
   CHECK(std::fabs(first_progress - 0.3) < 0.03);  // joined at the nearest point, not the first
   CHECK(worst < 0.03);
@@ -84,12 +77,6 @@ TEST_CASE("Control API: a path task with per-point speeds survives a restart and
   Scripted s(json{{"state_file", "state.json"}});
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  auto request = [&](const std::string& r) {
-    api.send(r + "\n");
-    const auto l = api.line(10s);
-    REQUIRE(l);
-    return json::parse(*l);
-  };
   json points = json::array(), speeds = json::array();
   for (int i = 0; i <= 12; ++i) {
     points.push_back({0.25 * i, 0.0});
@@ -97,7 +84,7 @@ TEST_CASE("Control API: a path task with per-point speeds survives a restart and
   }
   const json task = {{"type", "path"}, {"points", points},         {"speeds", speeds},
                      {"speed", 0.25},  {"tolerance", {0.005, 0.01}}};
-  REQUIRE(request(json{{"cmd", "set_task"}, {"task", task}}.dump())["ok"] == true);
+  REQUIRE(ask(api, json{{"cmd", "set_task"}, {"task", task}}.dump())["ok"] == true);
 
   // kill -9, and the same config again.
   s.nmpcd->signal(SIGKILL);
@@ -109,7 +96,7 @@ TEST_CASE("Control API: a path task with per-point speeds survives a restart and
   REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  const json restored = request(R"({"cmd": "state"})")["task"];
+  const json restored = api_state(api)["task"];
   CHECK(restored["type"] == "path");
   CHECK(restored["speeds"] == speeds);
 
