@@ -3,6 +3,11 @@ include(Catch)
 
 add_library(nmpc_test_main OBJECT test_main.cpp)
 target_link_libraries(nmpc_test_main PUBLIC Catch2::Catch2)
+if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
+  # Catch2's runner (all of Catch2 in this one file, nothing of ours) compiles in ~27 s of CPU
+  # unoptimised against minutes at -O2 under a sanitizer; it stays instrumented.
+  set_source_files_properties(test_main.cpp PROPERTIES COMPILE_OPTIONS "-O0")
+endif()
 
 # Fast unit tests: mathematics of each piece.
 add_executable(nmpc_unit_tests
