@@ -51,6 +51,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.obstacle_capacity = c.obstacles_capacity;
   s.prune_obstacles = c.prune_obstacles;
   s.cold_guess = c.cold_guess == "hold" ? ColdGuess::Hold : ColdGuess::Rollout;
+  s.stall_window_s = c.stall_window_s;
   return s;
 }
 

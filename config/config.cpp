@@ -402,7 +402,7 @@ void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_u
   if (top.has("solver")) {
     const Obj o(top.at("solver"), "solver", origin);
     o.only({"tol", "max_iter", "linear_solver", "budget_s", "first_budget_s", "accept_violation",
-            "fallback_intervals", "obstacles_capacity", "prune_obstacles", "cold_guess", "ipopt"});
+            "fallback_intervals", "obstacles_capacity", "prune_obstacles", "cold_guess", "stall_window_s", "ipopt"});
     o.number("tol", c.tol, 0.0, 1.0, true);
     o.integer("max_iter", c.max_iter, 1, 100000);
     o.string("linear_solver", c.linear_solver, {"mumps", "nmpc"});
@@ -413,6 +413,7 @@ void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_u
     o.integer("obstacles_capacity", c.obstacles_capacity, 0, 10000);
     o.boolean("prune_obstacles", c.prune_obstacles);
     o.string("cold_guess", c.cold_guess, {"rollout", "hold"});
+    o.number("stall_window_s", c.stall_window_s, 0.0, 3600.0, true);
     if (o.has("ipopt")) {
       const Obj ip(o.at("ipopt"), "solver.ipopt", origin);
       for (auto it = o.at("ipopt").begin(); it != o.at("ipopt").end(); ++it) {

@@ -144,6 +144,7 @@ struct Config {
   int obstacles_capacity = 0;   // obstacle slots to start with (grown when more are reachable)
   bool prune_obstacles = true;  // only obstacles the horizon can reach become rows
   std::string cold_guess = "rollout";  // solver.cold_guess: rollout (a feedback law's path) | hold (every node at x_0)
+  double stall_window_s = 8.0;  // solver.stall_window_s: at rest without progress this long: `stalled`
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)

@@ -525,6 +525,15 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
   else if (!inside && inside_obstacle_)
     spdlog::info("t={}: robot is clear of all obstacles again", t_text);
   inside_obstacle_ = inside;
+  // The controller's stall signal (a late reply carries no tick of its own).
+  if (!late && r.stalled && !stalled_)
+    spdlog::warn("t={}: stalled: at ({:.3f}, {:.3f}) for {:.1f} s without progress toward the task (error {:.3f} m); "
+                 "commanding v={:.3f} omega={:.3f}",
+                 t_text, link_state_.status.x, link_state_.status.y, r.stalled_s, std::hypot(r.error[0], r.error[1]),
+                 r.command.v, r.command.omega);
+  else if (!late && !r.stalled && stalled_)
+    spdlog::info("t={}: no longer stalled", t_text);
+  if (!late) stalled_ = r.stalled;
 }
 
 // A point goal inside an obstacle cannot be reached: the robot will stop at
@@ -575,6 +584,8 @@ json Service::state() const {
     j["iterations"] = last_tick_.solve.iterations;
     j["continued_ticks"] = last_tick_.continued_ticks;  // ticks this cut-short solve has been carried
     j["cold_start"] = last_tick_.cold;
+    j["stalled"] = last_tick_.stalled;  // at rest without progress for solver.stall_window_s
+    j["stalled_s"] = last_tick_.stalled_s;
     j["solve_ms"] = 1e3 * last_tick_.solve.time_s;
     j["task_time_s"] = last_tick_.task_time_s;
     j["error"] = {last_tick_.error[0], last_tick_.error[1], last_tick_.error[2]};

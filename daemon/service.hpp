@@ -152,7 +152,7 @@ class Service {
 
   long task_seq_ = 0;        // seq of the last STATUS before the current task was set
   bool operator_stop_ = false;
-  bool degraded_ = false, inside_obstacle_ = false, late_ = false;  // for log_transitions
+  bool degraded_ = false, inside_obstacle_ = false, late_ = false, stalled_ = false;  // for log_transitions
   long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"
 
   // Task time of the newest finished tick, to place the reference at a deadline reply.

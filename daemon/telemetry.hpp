@@ -27,7 +27,8 @@ class Telemetry {
       "t,x,y,theta,v,omega,ref_x,ref_y,ref_theta,ref_v,ref_omega,err_x,err_y,err_theta,"
       "cmd_v,cmd_omega,sent,status,solver_status,iterations,solve_ms,min_clearance_m,plan_slack,"
       "progress_s,progress_fraction,contouring_m,lag_m,"  // path following (nan otherwise)
-      "continued_ticks,cold_start\n";  // ticks a cut-short solve has been carried; 1: the solve started cold
+      "continued_ticks,cold_start,"  // ticks a cut-short solve has been carried; 1: the solve started cold
+      "stalled,stalled_s\n";         // 1: at rest without progress for solver.stall_window_s; seconds so
   static constexpr std::size_t kMaxQueued = 10000;
 
   // max_bytes 0: never rotate. Throws std::runtime_error if the file cannot be opened.

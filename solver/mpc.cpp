@@ -27,6 +27,7 @@ MpcController::MpcController(const MpcSettings& settings,
   if (!reference_) throw std::invalid_argument("MpcController: no reference");
   if (!(s_.budget_s > 0.0) || !(s_.first_budget_s > 0.0))
     throw std::invalid_argument("MpcController: budgets must be > 0");
+  if (!(s_.stall_window_s > 0.0)) throw std::invalid_argument("MpcController: stall_window_s must be > 0");
   if (s_.fallback_intervals < 0) throw std::invalid_argument("MpcController: fallback_intervals must be >= 0");
   for (int i = 0; i < 2; ++i)
     if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
@@ -157,6 +158,7 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   }
   progress_ = std::numeric_limits<double>::quiet_NaN();
   have_guess_ = false;
+  stall_valid_ = false;
   task_started_ = false;
   holding_ = false;
   plan_.u.clear();
@@ -565,7 +567,56 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   if (reference_->path_task()) r.progress_s = progress_;
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
   describe_tick(*reference_, r.task_time_s, in.pose, world_->obstacles, r);
+  update_stall(in, r);
   return r;
+}
+
+// Whether a moving obstacle can reach a node of the horizon from p at time t
+// (the pruning's bound): the way may open, so a robot standing then waits.
+bool MpcController::moving_obstacle_near(const double* p, double t) const {
+  const double vmax = std::max(std::fabs(s_.ocp.u_min[0]), std::fabs(s_.ocp.u_max[0]));
+  const double horizon = (ocp_->layout().N + 1) * s_.ocp.dt_s;
+  for (const Obstacle& o : world_->obstacles)
+    if (o.speed() > 0.0 && std::hypot(p[kPoseX] - o.x_at(t), p[kPoseY] - o.y_at(t)) -
+                                   obstacle_node_radius(o.r, s_.ocp, o.speed()) <=
+                               (vmax + o.speed()) * horizon)
+      return true;
+  return false;
+}
+
+// The stall signal (TickResult::stalled). The error is the distance to the
+// reference (a point goal; a trajectory's reference moves on, so a robot
+// standing sees it grow), or minus the robot's arc position on a path (the
+// nearest point near the progress state: the progress state itself may run
+// on without the robot). The clock restarts on any tick that moves the
+// robot (its estimated position) more than kStallMoveM from where the clock
+// started, holds, is at the task's end, or may be waiting for a moving
+// obstacle; and on a fall of the error by kStallProgressM, or (a distance)
+// by kStallProgressShare of itself if less (the last decimetres to a goal
+// are slow, and progress). Displacement, not
+// speed: trapped under pose noise the robot dithers in place at up to
+// 0.1 m/s, and that is as much a stall as standing.
+void MpcController::update_stall(const TickInput& in, TickResult& r) {
+  double e = std::hypot(r.error[0], r.error[1]);
+  bool reached = e <= std::max(kStallProgressM, reference_->tolerance().active() ? reference_->tolerance().xy_m : 0.0);
+  const PathTask* path = reference_->path_task();
+  if (path) {
+    const double along = r.progress_s - r.lag_m;
+    e = -along;
+    reached = !path->path->closed() && along >= path->path->length() - kStallProgressM;
+  }
+  const double* p = r.estimate;
+  const bool moved = std::hypot(p[kPoseX] - stall_x0_, p[kPoseY] - stall_y0_) > kStallMoveM;
+  if (!stall_valid_ || moved || holding_ || reached || !std::isfinite(e) || moving_obstacle_near(in.pose, in.t_s) ||
+      e < stall_e0_ - (path ? kStallProgressM : std::min(kStallProgressM, kStallProgressShare * stall_e0_))) {
+    stall_valid_ = std::isfinite(e);
+    stall_t0_ = r.t_s;
+    stall_e0_ = e;
+    stall_x0_ = p[kPoseX];
+    stall_y0_ = p[kPoseY];
+  }
+  r.stalled_s = r.t_s - stall_t0_;
+  r.stalled = r.stalled_s >= s_.stall_window_s - 1e-9;
 }
 // (1) What was sent: on a new connection forget it; record the command sent
 // for the previous STATUS (if told) and forget what can no longer be acting.

@@ -78,6 +78,10 @@ struct MpcSettings {
   // more obstacles are reachable at once); prune: only reachable ones take one.
   int obstacle_capacity = 0;
   bool prune_obstacles = true;
+  // solver.stall_window_s: seconds at rest without progress before a tick
+  // reports `stalled` (see MpcController::update_stall). Longer than a turn on
+  // the spot by pi at the default 0.7 rad/s (4.5 s) and its acceleration.
+  double stall_window_s = 8.0;
 };
 
 enum class TickStatus {
@@ -137,6 +141,14 @@ struct TickResult {
   // no usable iterate, or the pose jumped away from the iterate's (more than
   // kJumpM / kJumpRad).
   bool cold = false;
+  // Stall: for stalled_s seconds the robot has stayed within kStallMoveM of
+  // one spot (standing, or dithering there), not holding, not at its task's
+  // end, no moving obstacle within the horizon's reach (it may be waiting for
+  // one), and its error to the task has not fallen (kStallProgressM);
+  // stalled once that is at least MpcSettings::stall_window_s. A signal
+  // only: the command is unchanged.
+  bool stalled = false;
+  double stalled_s = 0.0;
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task
@@ -192,6 +204,12 @@ class MpcController {
   // A pose this far from the latest iterate's (at the time of x_0) is a jump
   // (a re-localisation, the robot moved by hand): the iterate is no start.
   static constexpr double kJumpM = 0.3, kJumpRad = 0.3;
+  // The stall detector (TickResult::stalled): the displacement (m) that
+  // counts as moving, and the least fall of the error (m: distance to the
+  // reference, or the robot's arc position on a path) that counts as
+  // progress (or kStallProgressShare of the error, if less); within kStallProgressM of a point goal (or of its tolerance, if
+  // larger) or an open path's end the task counts as reached.
+  static constexpr double kStallMoveM = 0.1, kStallProgressM = 0.05, kStallProgressShare = 0.1;
   // Records a command sent for the STATUS at t_s (the daemon: one whose tick
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
@@ -242,6 +260,8 @@ class MpcController {
   bool jumped(int shift, const double* x0) const;
   void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s, const TickResult& r);
+  void update_stall(const TickInput& in, TickResult& r);
+  bool moving_obstacle_near(const double* p, double t) const;
   void keep_plan(double t_s);
   void fill_plan(Plan& plan, double t_s) const;
   FallbackDecision check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const;
@@ -292,6 +312,10 @@ class MpcController {
   std::vector<char> reachable_;  // assign_slots()'s workspace
   long builds_ = 0;
   long world_generation_ = 0;
+  // The stall detector: the time, error and position of the last tick that
+  // moved or made progress (valid: set since the task started).
+  bool stall_valid_ = false;
+  double stall_t0_ = 0.0, stall_e0_ = 0.0, stall_x0_ = 0.0, stall_y0_ = 0.0;
 };
 
 }  // namespace nmpc

@@ -16,6 +16,7 @@
 #include "app/setup.hpp"
 #include "config/config.hpp"
 #include "sim/closed_loop.hpp"
+#include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "solver/initial_guess.hpp"
 
@@ -255,4 +256,36 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   CHECK(least >= 0.0);
   CHECK(end[0] > 2.5);                                    // past the pair
   CHECK(std::hypot(end[0] - 4.0, end[1]) < 1.0);          // and on to the goal
+}
+
+TEST_CASE("No stall is reported on the eight thesis scenarios (perfect plant), holding at the goal included",
+          "[converge][stall]") {
+  for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
+    const config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/" + id + ".json");
+    auto mpc = make_controller(c);
+    sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+    const sim::RunLog log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
+    int stalled = 0;
+    double longest = 0.0;
+    for (const sim::TickRow& t : log.ticks) {
+      stalled += t.result.stalled;
+      longest = std::max(longest, t.result.stalled_s);
+    }
+    INFO(id << ": " << log.ticks.size() << " ticks, longest time without progress " << longest << " s");
+    CHECK(stalled == 0);
+  }
+}
+
+TEST_CASE("solver.stall_window_s: 8 s by default, a positive number of seconds, anything else refused naming the key",
+          "[converge][stall]") {
+  using Catch::Matchers::Contains;
+  const config::Config def = config::load_text("{}", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(def).stall_window_s == 8.0);
+  CHECK(MpcSettings{}.stall_window_s == 8.0);
+  const config::Config three = config::load_text(R"({"solver": {"stall_window_s": 3}})", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(three).stall_window_s == 3.0);
+  for (const char* bad : {"0", "-1", "\"5\"", "7200"})
+    CHECK_THROWS_WITH(config::load_text(std::string(R"({"solver": {"stall_window_s": )") + bad + "}}", "t.json",
+                                        NMPC_SOURCE_DIR),
+                      Contains("solver.stall_window_s") && Contains(bad));
 }

@@ -63,6 +63,12 @@ struct Outcome {
   double held_share = 0.0;  // share of the last 20 s of ticks that held the goal
 };
 
+int stalled_ticks(const sim::RunLog& log) {
+  int n = 0;
+  for (const sim::TickRow& t : log.ticks) n += t.result.stalled;
+  return n;
+}
+
 Outcome run(const config::Config& c) {
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
@@ -110,6 +116,7 @@ void check(const std::string& id, const std::string& plant, unsigned seed = 1) {
   CHECK(o.log.commands_in_bounds);
   CHECK(o.accel_ok);
   CHECK(o.log.min_clearance_m >= 0.0);
+  CHECK(stalled_ticks(o.log) == 0);  // reaching the goal (and holding there) is no stall
   if (c.task.type == config::TaskConfig::Type::Point) {
     // 10 mm / 0.02 rad, on the true pose, stopped at the goal.
     CHECK(o.held_share >= 0.5);
@@ -206,7 +213,7 @@ std::vector<config::ObstacleConfig> random_field(const config::Config& c, unsign
 }
 
 void check_fields(bool noise) {
-  int reached = 0;
+  int reached = 0, ever_stalled = 0;
   double worst = std::numeric_limits<double>::infinity();
   for (int seed = 1; seed <= kFields; ++seed) {
     config::Config c = load("ps-obst");
@@ -222,10 +229,21 @@ void check_fields(bool noise) {
     CHECK(o.log.commands_in_bounds);
     CHECK(o.accel_ok);
     worst = std::min(worst, o.log.min_clearance_m);
+    const int stalled = stalled_ticks(o.log);
     if (o.err_pos <= 0.01) ++reached;
+    else std::printf("  field %d %s noise: not reached, final %.3f m, stalled on %d ticks\n", seed, noise ? "with" : "without",
+                     o.err_pos, stalled);
+    // A robot trapped in a field ends stalled; one at its goal does not (on
+    // the way it may have been stalled for a while and got out: then the
+    // flag cleared).
+    const bool stalled_at_end = !o.log.ticks.empty() && o.log.ticks.back().result.stalled;
+    if (o.err_pos <= 0.01) CHECK(!stalled_at_end);
+    if (o.err_pos >= 0.5) CHECK(stalled_at_end);
+    if (stalled > 0) ++ever_stalled;
   }
-  std::printf("random fields %s noise: %d of %d reached the goal within 1 cm in 40 s; least clearance %.4f m\n",
-              noise ? "with" : "without", reached, kFields, worst);
+  std::printf("random fields %s noise: %d of %d reached the goal within 1 cm in 40 s; least clearance %.4f m; "
+              "%d stalled on some tick\n",
+              noise ? "with" : "without", reached, kFields, worst, ever_stalled);
   CHECK(reached * 5 >= kFields * 4);  // and it drives: a robot that stood still would be "clear" too
 }
 
@@ -260,4 +278,40 @@ TEST_CASE("Lagging plant: the lag model is what keeps tt-obst clear and the comm
   CHECK(!unmodelled.accel_ok);                   // and asks for jumps no drive can follow
   CHECK(modelled.log.min_clearance_m >= 0.0);
   CHECK(modelled.accel_ok);
+}
+
+// The stall signal: random field 25 traps the robot in a notch of its wall
+// of discs (with either guess, with and without noise). From the tick it
+// comes to rest there (the last tick further than kStallMoveM from where it
+// ends) the controller reports `stalled` within the window and a few ticks,
+// and keeps reporting it to the end, with stalled_s growing.
+TEST_CASE("Lagging plant: a robot trapped in front of a wall of discs is reported stalled within the window",
+          "[stall]") {
+  config::Config c = load("ps-obst");
+  c.obstacles = random_field(c, 25);
+  c.sim.noise_xy_m = c.sim.noise_theta_rad = 0.0;
+  c.sim.seed = 25;
+  c.sim.duration_s = 30.0;
+  c = matched(c, "lagged");
+  const Outcome o = run(c);
+  const auto& ticks = o.log.ticks;
+  REQUIRE(!ticks.empty());
+  const sim::PlantState end = ticks.back().truth;
+  double rest_t = ticks.front().result.t_s;
+  for (const sim::TickRow& t : ticks)
+    if (std::hypot(t.truth.x - end.x, t.truth.y - end.y) > MpcController::kStallMoveM) rest_t = t.result.t_s;
+  double set_t = -1.0;
+  for (const sim::TickRow& t : ticks)
+    if (t.result.stalled && set_t < 0.0) set_t = t.result.t_s;
+  bool stays = set_t >= 0.0;
+  for (const sim::TickRow& t : ticks)
+    if (t.result.t_s >= set_t && !t.result.stalled) stays = false;
+  const double window = mpc_settings(c).stall_window_s;
+  INFO("final " << o.err_pos << " m; at rest from t = " << rest_t << " s, stalled from " << set_t
+                << " s, stalled_s at the end " << ticks.back().result.stalled_s << " s");
+  REQUIRE(o.err_pos > 1.0);  // the trap this is about
+  CHECK(set_t >= 0.0);
+  CHECK(set_t <= rest_t + window + 3 * c.dt_s);
+  CHECK(stays);
+  CHECK(ticks.back().result.stalled_s >= ticks.back().result.t_s - set_t + window - 1e-9);
 }

@@ -102,6 +102,8 @@ void check_case(const char* name, const Setup& su, const Outcome& o) {
   CHECK(o.log.commands_in_bounds);
   CHECK(o.log.min_clearance_m >= 0.0);
   CHECK(o.err_pos <= final_bound(su));
+  // Waiting for an obstacle to cross (or pass) is no stall (MpcController::update_stall).
+  CHECK(std::none_of(o.log.ticks.begin(), o.log.ticks.end(), [](const sim::TickRow& t) { return t.result.stalled; }));
   std::printf("  %-10s %-34s clearance %+.4f m  final %.4f m\n", name, describe(su).c_str(), o.log.min_clearance_m,
               o.err_pos);
 }
