@@ -65,8 +65,12 @@ void travel_direction(const Ocp& ocp, int k, double px, double py, double gx, do
       const double qx = ocp.centre_x(i, k), qy = ocp.centre_y(i, k), Ri = ocp.node_radius(i);
       const double sx = qx - ox, sy = qy - oy, len2 = sx * sx + sy * sy;
       if (len2 >= (R + Ri) * (R + Ri)) continue;
+      // A partner whose node radius holds the goal pushes nothing (the goal is
+      // in it): no capsule with it, this slot then pushes on its own (as a
+      // capsule member it pushed nothing either, and the guess ran through it).
+      if (std::hypot(gx - qx, gy - qy) + 1e-9 < Ri) continue;
       paired = true;
-      if (i < j || std::hypot(gx - qx, gy - qy) + 1e-9 < Ri) continue;  // each pair once
+      if (i < j) continue;  // each pair once
       const double t = len2 > 1e-18 ? std::clamp(((px - ox) * sx + (py - oy) * sy) / len2, 0.0, 1.0) : 0.0;
       // Toward the nearer end (the first one at the middle: a fixed choice);
       // for a pair that stands still only (moving ones part again: measured,

@@ -258,6 +258,45 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   CHECK(std::hypot(end[0] - 4.0, end[1]) < 1.0);          // and on to the goal
 }
 
+TEST_CASE("The rollout guess goes round a disc paired with one whose node radius holds the goal",
+          "[converge]") {
+  // Disc B stands across the way, its node radius overlapping that of disc A,
+  // whose node radius holds the goal (the goal is 1 cm outside A itself). A
+  // pushes nothing (the goal is in it); paired into a capsule with A, B
+  // pushed nothing either, and the guess ran straight through B.
+  OcpSettings s;
+  s.steps = 40;
+  s.dt_s = 0.25;
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  Obstacle a, b;
+  a.x = 4.0, a.y = 0.31, a.r = 0.3;
+  b.x = 3.5, b.y = 0.0, b.r = 0.3;
+  Ocp ocp(model, s, {a, b});
+  for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
+  REQUIRE(std::hypot(4.0 - a.x, 0.0 - a.y) < ocp.node_radius(0));               // A's node radius holds the goal
+  REQUIRE(std::hypot(a.x - b.x, a.y - b.y) < ocp.node_radius(0) + ocp.node_radius(1));  // a capsule pair
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z(L.n_vars(), 0.0);
+  const double x0[3] = {0.0, 0.0, 0.0};
+  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
+  double least = std::numeric_limits<double>::infinity();  // from B
+  for (int k = 0; k <= L.N; ++k)
+    least = std::min(least, std::hypot(z[L.x(k)] - b.x, z[L.x(k) + 1] - b.y) - ocp.node_radius(1));
+  // The cold solve of the same start, through the controller.
+  config::Config c = standstill(40, 0, 100);
+  c.task.goal = {4.0, 0.0, 0.0};
+  c.obstacles = {{a.x, a.y, a.r}, {b.x, b.y, b.r}};
+  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  const double pose[3] = {0.0, 0.0, 0.0};
+  const TickResult r = mpc.tick(0.0, pose);
+  INFO("least clearance of a guess node from B " << least << " m; cold solve " << r.solve.iterations
+                                                  << " iterations, " << to_string(r.solve.status));
+  // Measured: 0.345 m and 36 iterations; without B's own push the guess
+  // scraped along B at 0.008 m (the rollout's extreme-control escape), 41.
+  CHECK(least >= 0.1);
+  CHECK(r.status == TickStatus::Solved);
+}
+
 TEST_CASE("No stall is reported on the eight thesis scenarios (perfect plant), holding at the goal included",
           "[converge][stall]") {
   for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
