@@ -354,6 +354,28 @@ void MpcController::start_progress(bool warm, int shift, const double* x0) {
   ocp_->set_curvatures(z.data());
 }
 
+// The guess's first command did not go out, so the robot did not follow the
+// guess: it braked or stood (a brake, a STOP), or ran on with the command
+// before or a replay of the last plan (a SKIP, a deadline reply). Where it
+// now is tells which: the shift, from 0 to the intervals elapsed, whose node
+// lies nearest the predicted state (position, and heading at kHeadingM a
+// radian). A robot that stood gets 0 (no gap opens at x_0); one that ran on
+// gets about the intervals elapsed, as if the command had gone out.
+int MpcController::fitted_shift(int elapsed, const double* x0) const {
+  constexpr double kHeadingM = 0.5;
+  const OcpLayout& L = ocp_->layout();
+  const int th = model_->heading_index();
+  int best = 0;
+  double best_d = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= std::min(elapsed, L.N - 1); ++k) {
+    const double* g = &guess_z_[L.x(k)];
+    const double d = std::hypot(g[kPoseX] - x0[kPoseX], g[kPoseY] - x0[kPoseY]) +
+                     kHeadingM * std::fabs(wrap_angle(g[th] - x0[th]));
+    if (d < best_d) best = k, best_d = d;
+  }
+  return best;
+}
+
 bool MpcController::jumped(int shift, const double* x0) const {
   const OcpLayout& L = ocp_->layout();
   const double* g = &guess_z_[L.x(shift)];
@@ -363,7 +385,7 @@ bool MpcController::jumped(int shift, const double* x0) const {
 }
 
 void MpcController::command_not_sent(double t_s) {
-  if (have_guess_ && std::fabs(guess_t_ - t_s) < 1e-9) guess_applied_ = false;
+  if (have_guess_ && std::fabs(guess_t_ - t_s) < 1e-9 && guess_applied_) guess_applied_ = false, guess_overridden_ = true;
 }
 
 void MpcController::keep_iterate(double t_s, const TickResult& r) {
@@ -680,16 +702,20 @@ void MpcController::hold(const Command& last, TickResult& r) {
   have_guess_ = false;
 }
 
-// (4) The start: the latest iterate shifted by the intervals elapsed since it
-// (not shifted when its first control was not sent: the robot is still at
-// its x_0), or cold. Then the solve, within the budget: only a task's very
+// (4) The start: the latest iterate shifted by the intervals elapsed since it;
+// not shifted after this controller's own fallback or brake (the plan it
+// replayed is another; measured: fitting the shift there too lost two noisy
+// lagged-plant random fields); when the daemon sent something else for an
+// applied plan (command_not_sent), by the shift that fits where the robot
+// went (fitted_shift). Or cold. Then the solve, within the budget: only a task's very
 // first solve gets the long one; a later cold start (after a failed solve)
 // must still answer within the tick. A solve cut short resumes at its barrier.
 void MpcController::solve_from(const double* x0, const Command& last, bool first_of_task, double max_budget_s,
                                TickResult& r) {
   const OcpLayout& L = ocp_->layout();
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((r.t_s - t) / s_.ocp.dt_s)); };
-  const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
+  const int elapsed = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
+  const int shift = !have_guess_ || guess_applied_ ? elapsed : guess_overridden_ ? fitted_shift(elapsed, x0) : 0;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N && !jumped(shift, x0);
   if (warm)
     warm_start(shift, x0);
@@ -740,6 +766,7 @@ void MpcController::apply_or_fall_back(const double* x0, const Command& last, Ti
     apply = check_plan(candidate_, r.t_s, x0, last).replay;
   }
   guess_applied_ = apply;
+  guess_overridden_ = false;
   if (apply) {
     r.status = st == SolveStatus::Converged || acceptable ? TickStatus::Solved : TickStatus::Truncated;
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);

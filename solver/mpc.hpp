@@ -214,8 +214,9 @@ class MpcController {
   // was not solved here, or an answer that differed from this controller's).
   void record_sent(double t_s, const Command& u);
   // The command this controller gave for the STATUS at t_s did not go out (the
-  // daemon sent a replay, a brake or a STOP instead): the robot did not move
-  // along that tick's iterate, which the next solve then starts from unshifted.
+  // daemon sent a replay, a brake, a SKIP or a STOP instead): the robot did not
+  // move along that tick's iterate; the next solve shifts it to where the
+  // robot then is (fitted_shift), not by the intervals elapsed.
   void command_not_sent(double t_s);
   // The state at t + dead time from the measured state x (model size), through
   // the commands sent before t (history).
@@ -258,6 +259,7 @@ class MpcController {
   void warm_start(int shift, const double* x0);
   void start_progress(bool warm, int shift, const double* x0);
   bool jumped(int shift, const double* x0) const;
+  int fitted_shift(int elapsed, const double* x0) const;
   void cold_start(const double* x0, const Command& last);
   void keep_iterate(double t_s, const TickResult& r);
   void update_stall(const TickInput& in, TickResult& r);
@@ -292,9 +294,12 @@ class MpcController {
   // converged) and how many ticks in a row it has been continued.
   double guess_mu_ = 0.0;
   int guess_continued_ = 0;
-  // Whether the guess's first control was sent: if not (a fallback, a brake),
-  // the robot did not move along it, and shifting it would open a gap at x_0.
+  // Whether the guess's first control was sent: if not (a fallback, a brake,
+  // a SKIP), the robot did not move along it, and the shift fits where it is.
   bool guess_applied_ = false;
+  // The guess was applied here, but the daemon sent something else for it
+  // (command_not_sent): the next shift is fitted to the robot's pose.
+  bool guess_overridden_ = false;
   std::vector<double> guess_z_, guess_lambda_, guess_zl_, guess_zu_;
   // Commands sent, by the time of the STATUS they answered (oldest first):
   // those of the last dead time + 2 dt, for the prediction.

@@ -328,3 +328,63 @@ TEST_CASE("solver.stall_window_s: 8 s by default, a positive number of seconds, 
                                         NMPC_SOURCE_DIR),
                       Contains("solver.stall_window_s") && Contains(bad));
 }
+
+namespace {
+
+// ps-obst on the perfect plant, driven tick by tick for `ticks` ticks; then
+// the command of the last tick goes out (Sent), or does not and the robot runs
+// on with the command before (a SKIP, RanOn) or stops (a STOP, Stood). Returns
+// the iterations of the solve after that.
+enum class Unsent { Sent, RanOn, Stood };
+int next_iterations(Unsent what, int ticks) {
+  const config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/ps-obst.json");
+  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  Command before{0.0, 0.0};
+  TickInput in;
+  for (int k = 0; k <= ticks; ++k) {
+    const sim::PlantState m = plant.truth();
+    in.t_s = k * c.dt_s;
+    in.pose[0] = m.x, in.pose[1] = m.y, in.pose[2] = m.theta;
+    in.v = m.v, in.omega = m.omega;
+    const TickResult r = mpc.tick(in);
+    if (k == ticks) return r.solve.iterations;
+    Command sent = r.command;
+    in.has_previous = false;
+    if (k == ticks - 1 && what != Unsent::Sent) {
+      mpc.command_not_sent(in.t_s);
+      sent = what == Unsent::RanOn ? before : Command{0.0, 0.0};
+      in.has_previous = true;
+      in.previous_t_s = in.t_s;
+      in.previous = sent;
+    }
+    before = sent;
+    plant.command(sent.v, sent.omega);
+    plant.advance(c.dt_s);
+  }
+  return -1;
+}
+
+}  // namespace
+
+TEST_CASE("After a command that did not go out, the warm start fits where the robot went", "[converge][unsent]") {
+  // Not shifting the plan fits only a robot that stood: one that ran on with
+  // the command before (a SKIP, a deadline reply) is an interval further,
+  // and the warm start then opens a gap at x_0.
+  // Measured (sent / ran on / stood, after ticks 7, 15, 23): 11 / 11 / 2,
+  // 9 / 9 / 3, 5 / 5 / 5; with the plan left unshifted the robot that ran on
+  // took 13, 11 and 6.
+  int sent_sum = 0, ran_on_sum = 0;
+  for (const int ticks : {8, 16, 24}) {
+    const int sent = next_iterations(Unsent::Sent, ticks);
+    const int ran_on = next_iterations(Unsent::RanOn, ticks);
+    const int stood = next_iterations(Unsent::Stood, ticks);
+    INFO("after tick " << ticks - 1 << ": next solve " << sent << " iterations when sent, " << ran_on
+                       << " when the robot ran on, " << stood << " when it stood");
+    sent_sum += sent;
+    ran_on_sum += ran_on;
+    CHECK(stood <= sent + 3);  // a robot that stood still starts from the unshifted plan, as before
+  }
+  INFO("next solves, summed: " << sent_sum << " iterations when sent, " << ran_on_sum << " when the robot ran on");
+  CHECK(ran_on_sum <= sent_sum + 1);  // as if the command had gone out (unshifted: 30 against 25)
+}
