@@ -27,6 +27,7 @@ MpcController::MpcController(const MpcSettings& settings,
   if (!reference_) throw std::invalid_argument("MpcController: no reference");
   if (!(s_.budget_s > 0.0) || !(s_.first_budget_s > 0.0))
     throw std::invalid_argument("MpcController: budgets must be > 0");
+  if (!(s_.stall_window_s > 0.0)) throw std::invalid_argument("MpcController: stall_window_s must be > 0");
   if (s_.fallback_intervals < 0) throw std::invalid_argument("MpcController: fallback_intervals must be >= 0");
   for (int i = 0; i < 2; ++i)
     if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
@@ -157,6 +158,7 @@ void MpcController::set_reference(std::shared_ptr<const Reference> reference) {
   }
   progress_ = std::numeric_limits<double>::quiet_NaN();
   have_guess_ = false;
+  stall_valid_ = false;
   task_started_ = false;
   holding_ = false;
   plan_.u.clear();
@@ -352,6 +354,28 @@ void MpcController::start_progress(bool warm, int shift, const double* x0) {
   ocp_->set_curvatures(z.data());
 }
 
+// The guess's first command did not go out, so the robot did not follow the
+// guess: it braked or stood (a brake, a STOP), or ran on with the command
+// before or a replay of the last plan (a SKIP, a deadline reply). Where it
+// now is tells which: the shift, from 0 to the intervals elapsed, whose node
+// lies nearest the predicted state (position, and heading at kHeadingM a
+// radian). A robot that stood gets 0 (no gap opens at x_0); one that ran on
+// gets about the intervals elapsed, as if the command had gone out.
+int MpcController::fitted_shift(int elapsed, const double* x0) const {
+  constexpr double kHeadingM = 0.5;
+  const OcpLayout& L = ocp_->layout();
+  const int th = model_->heading_index();
+  int best = 0;
+  double best_d = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= std::min(elapsed, L.N - 1); ++k) {
+    const double* g = &guess_z_[L.x(k)];
+    const double d = std::hypot(g[kPoseX] - x0[kPoseX], g[kPoseY] - x0[kPoseY]) +
+                     kHeadingM * std::fabs(wrap_angle(g[th] - x0[th]));
+    if (d < best_d) best = k, best_d = d;
+  }
+  return best;
+}
+
 bool MpcController::jumped(int shift, const double* x0) const {
   const OcpLayout& L = ocp_->layout();
   const double* g = &guess_z_[L.x(shift)];
@@ -361,7 +385,7 @@ bool MpcController::jumped(int shift, const double* x0) const {
 }
 
 void MpcController::command_not_sent(double t_s) {
-  if (have_guess_ && std::fabs(guess_t_ - t_s) < 1e-9) guess_applied_ = false;
+  if (have_guess_ && std::fabs(guess_t_ - t_s) < 1e-9 && guess_applied_) guess_applied_ = false, guess_overridden_ = true;
 }
 
 void MpcController::keep_iterate(double t_s, const TickResult& r) {
@@ -565,7 +589,56 @@ TickResult MpcController::tick(const TickInput& in, double max_budget_s) {
   if (reference_->path_task()) r.progress_s = progress_;
   // The figures reported beside the tick (telemetry, state): not part of the algorithm.
   describe_tick(*reference_, r.task_time_s, in.pose, world_->obstacles, r);
+  update_stall(in, r);
   return r;
+}
+
+// Whether a moving obstacle can reach a node of the horizon from p at time t
+// (the pruning's bound): the way may open, so a robot standing then waits.
+bool MpcController::moving_obstacle_near(const double* p, double t) const {
+  const double vmax = std::max(std::fabs(s_.ocp.u_min[0]), std::fabs(s_.ocp.u_max[0]));
+  const double horizon = (ocp_->layout().N + 1) * s_.ocp.dt_s;
+  for (const Obstacle& o : world_->obstacles)
+    if (o.speed() > 0.0 && std::hypot(p[kPoseX] - o.x_at(t), p[kPoseY] - o.y_at(t)) -
+                                   obstacle_node_radius(o.r, s_.ocp, o.speed()) <=
+                               (vmax + o.speed()) * horizon)
+      return true;
+  return false;
+}
+
+// The stall signal (TickResult::stalled). The error is the distance to the
+// reference (a point goal; a trajectory's reference moves on, so a robot
+// standing sees it grow), or minus the robot's arc position on a path (the
+// nearest point near the progress state: the progress state itself may run
+// on without the robot). The clock restarts on any tick that moves the
+// robot (its estimated position) more than kStallMoveM from where the clock
+// started, holds, is at the task's end, or may be waiting for a moving
+// obstacle; and on a fall of the error by kStallProgressM, or (a distance)
+// by kStallProgressShare of itself if less (the last decimetres to a goal
+// are slow, and progress). Displacement, not
+// speed: trapped under pose noise the robot dithers in place at up to
+// 0.1 m/s, and that is as much a stall as standing.
+void MpcController::update_stall(const TickInput& in, TickResult& r) {
+  double e = std::hypot(r.error[0], r.error[1]);
+  bool reached = e <= std::max(kStallProgressM, reference_->tolerance().active() ? reference_->tolerance().xy_m : 0.0);
+  const PathTask* path = reference_->path_task();
+  if (path) {
+    const double along = r.progress_s - r.lag_m;
+    e = -along;
+    reached = !path->path->closed() && along >= path->path->length() - kStallProgressM;
+  }
+  const double* p = r.estimate;
+  const bool moved = std::hypot(p[kPoseX] - stall_x0_, p[kPoseY] - stall_y0_) > kStallMoveM;
+  if (!stall_valid_ || moved || holding_ || reached || !std::isfinite(e) || moving_obstacle_near(in.pose, in.t_s) ||
+      e < stall_e0_ - (path ? kStallProgressM : std::min(kStallProgressM, kStallProgressShare * stall_e0_))) {
+    stall_valid_ = std::isfinite(e);
+    stall_t0_ = r.t_s;
+    stall_e0_ = e;
+    stall_x0_ = p[kPoseX];
+    stall_y0_ = p[kPoseY];
+  }
+  r.stalled_s = r.t_s - stall_t0_;
+  r.stalled = r.stalled_s >= s_.stall_window_s - 1e-9;
 }
 // (1) What was sent: on a new connection forget it; record the command sent
 // for the previous STATUS (if told) and forget what can no longer be acting.
@@ -629,16 +702,20 @@ void MpcController::hold(const Command& last, TickResult& r) {
   have_guess_ = false;
 }
 
-// (4) The start: the latest iterate shifted by the intervals elapsed since it
-// (not shifted when its first control was not sent: the robot is still at
-// its x_0), or cold. Then the solve, within the budget: only a task's very
+// (4) The start: the latest iterate shifted by the intervals elapsed since it;
+// not shifted after this controller's own fallback or brake (the plan it
+// replayed is another; measured: fitting the shift there too lost two noisy
+// lagged-plant random fields); when the daemon sent something else for an
+// applied plan (command_not_sent), by the shift that fits where the robot
+// went (fitted_shift). Or cold. Then the solve, within the budget: only a task's very
 // first solve gets the long one; a later cold start (after a failed solve)
 // must still answer within the tick. A solve cut short resumes at its barrier.
 void MpcController::solve_from(const double* x0, const Command& last, bool first_of_task, double max_budget_s,
                                TickResult& r) {
   const OcpLayout& L = ocp_->layout();
   auto intervals_since = [&](double t) { return static_cast<int>(std::lround((r.t_s - t) / s_.ocp.dt_s)); };
-  const int shift = !have_guess_ ? L.N + 1 : guess_applied_ ? intervals_since(guess_t_) : 0;
+  const int elapsed = have_guess_ ? intervals_since(guess_t_) : L.N + 1;
+  const int shift = !have_guess_ || guess_applied_ ? elapsed : guess_overridden_ ? fitted_shift(elapsed, x0) : 0;
   const bool warm = have_guess_ && shift >= 0 && shift < L.N && !jumped(shift, x0);
   // A cold path start takes its progress first: the rollout follows the path from it.
   if (L.progress && !warm) start_progress(warm, shift, x0);
@@ -691,6 +768,7 @@ void MpcController::apply_or_fall_back(const double* x0, const Command& last, Ti
     apply = check_plan(candidate_, r.t_s, x0, last).replay;
   }
   guess_applied_ = apply;
+  guess_overridden_ = false;
   if (apply) {
     r.status = st == SolveStatus::Converged || acceptable ? TickStatus::Solved : TickStatus::Truncated;
     r.command = rate_limit(s_.ocp, {z[L.u(0)], z[L.u(0) + 1]}, &last);

@@ -16,6 +16,7 @@
 #include "app/setup.hpp"
 #include "config/config.hpp"
 #include "sim/closed_loop.hpp"
+#include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "solver/initial_guess.hpp"
 
@@ -255,4 +256,135 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   CHECK(least >= 0.0);
   CHECK(end[0] > 2.5);                                    // past the pair
   CHECK(std::hypot(end[0] - 4.0, end[1]) < 1.0);          // and on to the goal
+}
+
+TEST_CASE("The rollout guess goes round a disc paired with one whose node radius holds the goal",
+          "[converge]") {
+  // Disc B stands across the way, its node radius overlapping that of disc A,
+  // whose node radius holds the goal (the goal is 1 cm outside A itself). A
+  // pushes nothing (the goal is in it); paired into a capsule with A, B
+  // pushed nothing either, and the guess ran straight through B.
+  OcpSettings s;
+  s.steps = 40;
+  s.dt_s = 0.25;
+  auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
+  Obstacle a, b;
+  a.x = 4.0, a.y = 0.31, a.r = 0.3;
+  b.x = 3.5, b.y = 0.0, b.r = 0.3;
+  Ocp ocp(model, s, {a, b});
+  for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
+  REQUIRE(std::hypot(4.0 - a.x, 0.0 - a.y) < ocp.node_radius(0));               // A's node radius holds the goal
+  REQUIRE(std::hypot(a.x - b.x, a.y - b.y) < ocp.node_radius(0) + ocp.node_radius(1));  // a capsule pair
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z(L.n_vars(), 0.0);
+  const double x0[3] = {0.0, 0.0, 0.0};
+  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
+  double least = std::numeric_limits<double>::infinity();  // from B
+  for (int k = 0; k <= L.N; ++k)
+    least = std::min(least, std::hypot(z[L.x(k)] - b.x, z[L.x(k) + 1] - b.y) - ocp.node_radius(1));
+  // The cold solve of the same start, through the controller.
+  config::Config c = standstill(40, 0, 100);
+  c.task.goal = {4.0, 0.0, 0.0};
+  c.obstacles = {{a.x, a.y, a.r}, {b.x, b.y, b.r}};
+  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  const double pose[3] = {0.0, 0.0, 0.0};
+  const TickResult r = mpc.tick(0.0, pose);
+  INFO("least clearance of a guess node from B " << least << " m; cold solve " << r.solve.iterations
+                                                  << " iterations, " << to_string(r.solve.status));
+  // Measured: 0.345 m and 36 iterations; without B's own push the guess
+  // scraped along B at 0.008 m (the rollout's extreme-control escape), 41.
+  CHECK(least >= 0.1);
+  CHECK(r.status == TickStatus::Solved);
+}
+
+TEST_CASE("No stall is reported on the eight thesis scenarios (perfect plant), holding at the goal included",
+          "[converge][stall]") {
+  for (const char* id : {"ps-map", "ps-mocap", "ps-dgps", "ps-obst", "tt-map", "tt-mocap", "tt-dgps", "tt-obst"}) {
+    const config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/" + id + ".json");
+    auto mpc = make_controller(c);
+    sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+    const sim::RunLog log = sim::run_closed_loop(*mpc, plant, sim::scoring_duration_s(c));
+    int stalled = 0;
+    double longest = 0.0;
+    for (const sim::TickRow& t : log.ticks) {
+      stalled += t.result.stalled;
+      longest = std::max(longest, t.result.stalled_s);
+    }
+    INFO(id << ": " << log.ticks.size() << " ticks, longest time without progress " << longest << " s");
+    CHECK(stalled == 0);
+  }
+}
+
+TEST_CASE("solver.stall_window_s: 8 s by default, a positive number of seconds, anything else refused naming the key",
+          "[converge][stall]") {
+  using Catch::Matchers::Contains;
+  const config::Config def = config::load_text("{}", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(def).stall_window_s == 8.0);
+  CHECK(MpcSettings{}.stall_window_s == 8.0);
+  const config::Config three = config::load_text(R"({"solver": {"stall_window_s": 3}})", "t.json", NMPC_SOURCE_DIR);
+  CHECK(mpc_settings(three).stall_window_s == 3.0);
+  for (const char* bad : {"0", "-1", "\"5\"", "7200"})
+    CHECK_THROWS_WITH(config::load_text(std::string(R"({"solver": {"stall_window_s": )") + bad + "}}", "t.json",
+                                        NMPC_SOURCE_DIR),
+                      Contains("solver.stall_window_s") && Contains(bad));
+}
+
+namespace {
+
+// ps-obst on the perfect plant, driven tick by tick for `ticks` ticks; then
+// the command of the last tick goes out (Sent), or does not and the robot runs
+// on with the command before (a SKIP, RanOn) or stops (a STOP, Stood). Returns
+// the iterations of the solve after that.
+enum class Unsent { Sent, RanOn, Stood };
+int next_iterations(Unsent what, int ticks) {
+  const config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/ps-obst.json");
+  MpcController mpc(mpc_settings(c), make_reference(c.task), make_obstacles(c.obstacles));
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  Command before{0.0, 0.0};
+  TickInput in;
+  for (int k = 0; k <= ticks; ++k) {
+    const sim::PlantState m = plant.truth();
+    in.t_s = k * c.dt_s;
+    in.pose[0] = m.x, in.pose[1] = m.y, in.pose[2] = m.theta;
+    in.v = m.v, in.omega = m.omega;
+    const TickResult r = mpc.tick(in);
+    if (k == ticks) return r.solve.iterations;
+    Command sent = r.command;
+    in.has_previous = false;
+    if (k == ticks - 1 && what != Unsent::Sent) {
+      mpc.command_not_sent(in.t_s);
+      sent = what == Unsent::RanOn ? before : Command{0.0, 0.0};
+      in.has_previous = true;
+      in.previous_t_s = in.t_s;
+      in.previous = sent;
+    }
+    before = sent;
+    plant.command(sent.v, sent.omega);
+    plant.advance(c.dt_s);
+  }
+  return -1;
+}
+
+}  // namespace
+
+TEST_CASE("After a command that did not go out, the warm start fits where the robot went", "[converge][unsent]") {
+  // Not shifting the plan fits only a robot that stood: one that ran on with
+  // the command before (a SKIP, a deadline reply) is an interval further,
+  // and the warm start then opens a gap at x_0.
+  // Measured (sent / ran on / stood, after ticks 7, 15, 23): 11 / 11 / 2,
+  // 9 / 9 / 3, 5 / 5 / 5; with the plan left unshifted the robot that ran on
+  // took 13, 11 and 6.
+  int sent_sum = 0, ran_on_sum = 0;
+  for (const int ticks : {8, 16, 24}) {
+    const int sent = next_iterations(Unsent::Sent, ticks);
+    const int ran_on = next_iterations(Unsent::RanOn, ticks);
+    const int stood = next_iterations(Unsent::Stood, ticks);
+    INFO("after tick " << ticks - 1 << ": next solve " << sent << " iterations when sent, " << ran_on
+                       << " when the robot ran on, " << stood << " when it stood");
+    sent_sum += sent;
+    ran_on_sum += ran_on;
+    CHECK(stood <= sent + 3);  // a robot that stood still starts from the unshifted plan, as before
+  }
+  INFO("next solves, summed: " << sent_sum << " iterations when sent, " << ran_on_sum << " when the robot ran on");
+  CHECK(ran_on_sum <= sent_sum + 1);  // as if the command had gone out (unshifted: 30 against 25)
 }
