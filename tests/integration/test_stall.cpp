@@ -19,8 +19,7 @@ json final_state(FakeRobotRun& run, int control_port) {
   REQUIRE(run.robot.wait(180s) == std::optional<int>(0));
   Conn api = Conn::connect(control_port, 5s);
   REQUIRE(api.ok());
-  api.send(R"({"cmd": "state"})" "\n");
-  return json::parse(api.line(5s).value_or("{}"));
+  return api_state(api);
 }
 
 constexpr double kWindow = 4.0;  // solver.stall_window_s of both runs
