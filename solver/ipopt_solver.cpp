@@ -322,18 +322,6 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   o.SetNumericValue("warm_start_slack_bound_push", 1e-9);
   o.SetNumericValue("warm_start_slack_bound_frac", 1e-9);
   o.SetNumericValue("warm_start_mult_bound_push", 1e-9);
-  // The constraint multipliers take the step that minimises the new dual
-  // infeasibility, not the primal step (Ipopt's default). Near the goal under
-  // pose noise the filter can cut the primal step to 2^-7 for tens of
-  // iterations; with the default the gap rows' multipliers then moved 1/128 of
-  // their Newton step while the bound multipliers took the full one, the dual
-  // infeasibility stayed at ~7e-4, the Hessian kept the stale multipliers and
-  // the next direction was as poor: a max_iter crawl. The bound multipliers'
-  // step instead (bound-mult) froze them where that step is cut to 1e-8 (a
-  // plan through an obstacle, tt-obst with MUMPS: max_iter). Measured on the
-  // noisy lockstep sweep and the scenarios (docs/convergence.md, "The last
-  // fallback tick").
-  o.SetStringValue("alpha_for_y", "min-dual-infeas");
   // Measured with callgrind on ps-obst (instruction counts, same results):
   // AMD ordering and no forced refinement step cut the work per tick by 28 %;
   // MUMPS's analysis runs on every solve, so its ordering cost matters.

@@ -203,15 +203,12 @@ TEST_CASE("Under pose noise the warm solves at the goal stop at the noise's leve
   // steps, then tens of filter trials at alpha ~4e-4, mu 1e-6, inf_pr stuck
   // near 3e-6, and at N = 160 the robot braked on 4 of them. The acceptable
   // stop fitted to the noise (SolverSettings) takes such a point instead.
-  // (The multipliers' step, alpha_for_y, also ends most of that crawl: the
-  // "before" side puts Ipopt's default back for it too.)
   for (const int N : {80, 160}) {
     const config::Config c = noisy_goal(N);
     SolverSettings ipopt_default = mpc_settings(c).solver;
     ipopt_default.acceptable_tol = 1e-6;
     ipopt_default.acceptable_iter = 15;
     ipopt_default.acceptable_violation = 1e-2;
-    ipopt_default.options.push_back({"alpha_for_y", std::string("primal")});
     const Crawl before = crawl(c, &ipopt_default);
     const Crawl after = crawl(c);
     INFO("N " << N << ": max_iter ticks " << before.max_iter << " -> " << after.max_iter << ", fallbacks "
