@@ -59,6 +59,8 @@ struct UnicycleDynamics {
   static constexpr int nx = 3;
   static constexpr int nu = 2;
   static constexpr const char* name = "unicycle";
+  // The states f reads (Rk4Model::step_derivatives): the flow does not depend on the position.
+  static constexpr bool reads_state[nx] = {false, false, true};
   template <class T>
   void f(const T* x, const T* u, T* xdot) const {
     xdot[0] = u[0] * cos(x[2]);
@@ -75,6 +77,7 @@ struct ActuatedUnicycleDynamics {
   static constexpr int nx = 5;
   static constexpr int nu = 2;
   static constexpr const char* name = "actuated";
+  static constexpr bool reads_state[nx] = {false, false, true, true, true};
   double tau_v_s = 0.3, tau_omega_s = 0.3;
   template <class T>
   void f(const T* x, const T* u, T* xdot) const {
@@ -95,6 +98,13 @@ class Rk4Model final : public DiscreteModel {
   static constexpr int NX = Dynamics::nx;
   static constexpr int NU = Dynamics::nu;
   static constexpr int NZ = NX + NU;
+  // The variables f reads: the controls and the states Dynamics::reads_state marks.
+  static constexpr int count_read() {
+    int n = NU;
+    for (int i = 0; i < NX; ++i) n += Dynamics::reads_state[i] ? 1 : 0;
+    return n;
+  }
+  static constexpr int NA = count_read();
 
   Rk4Model(double dt_s, int substeps, Dynamics dyn = {}) : dt_(dt_s), substeps_(substeps), dyn_(dyn) {
     if (!(dt_s > 0.0)) throw std::invalid_argument("Rk4Model: dt_s must be > 0");
@@ -160,17 +170,41 @@ class Rk4Model final : public DiscreteModel {
     }
   }
 
+  // A state that f never reads (the position) enters every RK4 stage as
+  // x_i + (a function of the variables f reads), and so does every output:
+  // d out_j / d x_i = delta_ij, and every second derivative with x_i is 0.
+  // So the Jets carry only the variables f reads, Jet<NA> instead of Jet<NZ>
+  // (the unicycle: 3 instead of 5, Hessians of 9 entries instead of 25), and
+  // the unread states' columns are filled in here. The same arithmetic on the
+  // entries that remain: the derivatives are exactly those of Jet<NZ>.
   void step_derivatives(const double* x, const double* u, double* x_next, double* jac,
                         double* hess) const override {
-    using J = Jet<NZ>;
+    using J = Jet<NA>;
     J xj[NX], uj[NU], out[NX];
-    for (int i = 0; i < NX; ++i) xj[i] = J::variable(x[i], i);
-    for (int i = 0; i < NU; ++i) uj[i] = J::variable(u[i], NX + i);
+    int column[NA];  // the (x, u) index of Jet variable a
+    int a = 0;
+    for (int i = 0; i < NX; ++i) {
+      if (Dynamics::reads_state[i]) {
+        column[a] = i;
+        xj[i] = J::variable(x[i], a++);
+      } else {
+        xj[i] = J(x[i]);
+      }
+    }
+    for (int i = 0; i < NU; ++i) {
+      column[a] = NX + i;
+      uj[i] = J::variable(u[i], a++);
+    }
     integrate(xj, uj, out);
+    std::fill(jac, jac + NX * NZ, 0.0);
+    std::fill(hess, hess + NX * NZ * NZ, 0.0);
     for (int i = 0; i < NX; ++i) {
       x_next[i] = out[i].v;
-      for (int k = 0; k < NZ; ++k) jac[i * NZ + k] = out[i].g[k];
-      for (int k = 0; k < NZ * NZ; ++k) hess[i * NZ * NZ + k] = out[i].h[k];
+      if (!Dynamics::reads_state[i]) jac[i * NZ + i] = 1.0;
+      for (int p = 0; p < NA; ++p) {
+        jac[i * NZ + column[p]] = out[i].g[p];
+        for (int q = 0; q < NA; ++q) hess[i * NZ * NZ + column[p] * NZ + column[q]] = out[i].h[p * NA + q];
+      }
     }
   }
 

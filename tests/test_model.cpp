@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <random>
 
 #include "solver/model.hpp"
 
@@ -66,6 +67,36 @@ TEST_CASE("RK4 Jacobian and Hessians match central finite differences") {
         CHECK(hess[i * 25 + r * 5 + c] == Approx((jp[i * 5 + r] - jm[i * 5 + r]) / (2 * h)).margin(1e-7));
     }
   }
+}
+
+// step_derivatives carries Jets over the variables f reads only; the same
+// flow carried over all of (x, u) must give the same derivatives.
+template <class Model>
+void check_against_full_jets(const Model& m, unsigned seed) {
+  constexpr int NX = Model::NX, NU = Model::NU, NZ = NX + NU;
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> d(-1.5, 1.5);
+  for (int trial = 0; trial < 20; ++trial) {
+    double z[NZ];
+    for (double& v : z) v = d(rng);
+    double next[NX], jac[NX * NZ], hess[NX * NZ * NZ];
+    m.step_derivatives(z, z + NX, next, jac, hess);
+    using J = Jet<NZ>;
+    J xj[NX], uj[NU], out[NX];
+    for (int i = 0; i < NX; ++i) xj[i] = J::variable(z[i], i);
+    for (int i = 0; i < NU; ++i) uj[i] = J::variable(z[NX + i], NX + i);
+    m.integrate(xj, uj, out);
+    for (int i = 0; i < NX; ++i) {
+      CHECK(next[i] == out[i].v);
+      for (int k = 0; k < NZ; ++k) CHECK(jac[i * NZ + k] == Approx(out[i].g[k]).margin(1e-14));
+      for (int k = 0; k < NZ * NZ; ++k) CHECK(hess[i * NZ * NZ + k] == Approx(out[i].h[k]).margin(1e-14));
+    }
+  }
+}
+
+TEST_CASE("RK4 derivatives over the variables the dynamics read equal those over all of (x, u)") {
+  check_against_full_jets(UnicycleModel(0.25, 3), 1);
+  check_against_full_jets(ActuatedUnicycleModel(0.25, 4, ActuatedUnicycleDynamics{0.3, 0.2}), 2);
 }
 
 TEST_CASE("Unicycle model keeps the non-holonomic constraint") {
