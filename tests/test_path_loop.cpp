@@ -200,9 +200,14 @@ TEST_CASE("path following: a reverse path is driven backwards to its end", "[pat
 // default weights: the path ahead is blocked, so the progress keeps its pull
 // and node N is not pinned to the path inside the obstacle (Ocp,
 // kBlockedProgressFactor): the robot goes round, rejoins and keeps the task's
-// pace. Over the whole run its contouring RMS is below tracking's; away from
-// the obstacle it is close to it but not below (the case after this one).
-TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back with the default weights", "[path]") {
+// pace. The issue's check: after the obstacle (the ticks more than 0.6 m
+// beyond its radius) the contouring RMS is below tracking's on both plants.
+// While the path ahead is blocked the progress is held to the task's pace and
+// node N, inside the obstacle, pulls at kBlockedTerminalFactor Q: the detour
+// is then the tracker's, and the rejoin after it steeper than the tracker's
+// (pulled at 1e4 Q to a point inside).
+TEST_CASE("path following: the tt-obst circle with its obstacle: around it and back with the default weights and below tracking away from it",
+          "[path][path-obstacle]") {
   const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
   config::Config c = path_config(obst_circle(), true, 0.225, plant);
   c.obstacles.push_back({0.663, -2.103, 0.5});
@@ -220,31 +225,9 @@ TEST_CASE("path following: the tt-obst circle with its obstacle: around it and b
   CHECK(r.max_contour > 0.05);                               // it left the path (the obstacle is across it)
   CHECK(r.last_s - r.first_s >= 0.9 * 0.225 * 2.0 * lap);    // kept the pace over both laps
   CHECK(r.away_rms < 0.005);                                 // back on the path away from the obstacle
-  CHECK(r.away_rms < 1.2 * t.away_rms);
+  CHECK(r.away_rms < t.away_rms);                            // and below tracking there
   CHECK(r.rms_contour < t.rms_contour);                      // the second lap as a whole
 }
-
-// The issue's check: after the obstacle (the ticks more than 0.6 m beyond
-// its radius) the contouring RMS is below tracking's on both plants. While
-// the path ahead is blocked the progress is held to the task's pace
-// (kBlockedProgressFactor) and node N, inside the obstacle, pulls at
-// kBlockedTerminalFactor Q: the detour is then the tracker's, and the rejoin
-// after it steeper than the tracker's (pulled at 1e4 Q to a point inside).
-TEST_CASE("path following: the tt-obst circle with its obstacle: away from it below tracking", "[path][path-obstacle]") {
-  const std::string plant = GENERATE(as<std::string>{}, "perfect", "lagged");
-  config::Config c = path_config(obst_circle(), true, 0.225, plant);
-  c.obstacles.push_back({0.663, -2.103, 0.5});
-  const Path path(c.task.points, true);
-  const double lap = path.length() / 0.225;
-  const Run r = run(c, 2.0 * lap, lap);
-  const Run t = run(c, 2.0 * lap, lap, true);
-  report("tt-obst circle", plant, path, 0.225, r, t);
-  CHECK(r.log.min_clearance_m >= 0.0);
-  CHECK(r.max_contour > 0.05);  // it left the path (the obstacle is across it)
-  CHECK(r.away_rms < t.away_rms);
-  CHECK(r.last_s - r.first_s >= 0.85 * 0.225 * 2.0 * lap);
-}
-
 
 // tt-figure8 (a 60 s lap of the figure-eight, config/scenarios/tt-figure8.json)
 // beside the same curve as a closed path at its mean speed, 9.146 m / 60 s
