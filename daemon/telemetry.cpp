@@ -5,6 +5,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <string>
 #include <stdexcept>
 
 namespace nmpc {
@@ -31,8 +32,14 @@ void Telemetry::open_file() {
     const bool has_line = std::fgets(first, sizeof first, in) != nullptr;
     std::fclose(in);
     if (has_line && std::strcmp(first, kHeader) != 0) {
-      spdlog::warn("telemetry: {} has another header: moved to {}.1", path_, path_);
-      std::rename(path_.c_str(), (path_ + ".1").c_str());
+      // To a name of its own: <csv>.1 may hold this file's rotated rows.
+      std::string aside = path_ + ".old-header";
+      for (int k = 2; std::FILE* taken = std::fopen(aside.c_str(), "r"); ++k) {
+        std::fclose(taken);
+        aside = path_ + ".old-header." + std::to_string(k);
+      }
+      spdlog::warn("telemetry: {} has another header (an older nmpcd): moved to {}", path_, aside);
+      std::rename(path_.c_str(), aside.c_str());
     }
   }
   f_ = std::fopen(path_.c_str(), "a");

@@ -610,7 +610,7 @@ bool MpcController::moving_obstacle_near(const double* p, double t) const {
 // reference (a point goal; a trajectory's reference moves on, so a robot
 // standing sees it grow), or minus the robot's arc position on a path (the
 // nearest point near the progress state: the progress state itself may run
-// on without the robot). The clock restarts on any tick that moves the
+// on without the robot). The clock restarts after a gap in the ticks, on any tick that moves the
 // robot (its estimated position) more than kStallMoveM from where the clock
 // started, holds, is at the task's end, or may be waiting for a moving
 // obstacle; and on a fall of the error by kStallProgressM, or (a distance)
@@ -629,7 +629,11 @@ void MpcController::update_stall(const TickInput& in, TickResult& r) {
   }
   const double* p = r.estimate;
   const bool moved = std::hypot(p[kPoseX] - stall_x0_, p[kPoseY] - stall_y0_) > kStallMoveM;
-  if (!stall_valid_ || moved || holding_ || reached || !std::isfinite(e) || moving_obstacle_near(in.pose, in.t_s) ||
+  // A gap in the ticks (an operator stop, an outage): the controller did not
+  // command the robot in it, so the time is no time without progress.
+  const bool gap = r.t_s - stall_last_t_ > 2.0 * s_.ocp.dt_s;
+  stall_last_t_ = r.t_s;
+  if (!stall_valid_ || gap || moved || holding_ || reached || !std::isfinite(e) || moving_obstacle_near(in.pose, in.t_s) ||
       e < stall_e0_ - (path ? kStallProgressM : std::min(kStallProgressM, kStallProgressShare * stall_e0_))) {
     stall_valid_ = std::isfinite(e);
     stall_t0_ = r.t_s;

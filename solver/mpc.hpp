@@ -321,6 +321,7 @@ class MpcController {
   // moved or made progress (valid: set since the task started).
   bool stall_valid_ = false;
   double stall_t0_ = 0.0, stall_e0_ = 0.0, stall_x0_ = 0.0, stall_y0_ = 0.0;
+  double stall_last_t_ = 0.0;  // the previous tick's time (a gap restarts the clock)
 };
 
 }  // namespace nmpc

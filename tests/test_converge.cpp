@@ -315,6 +315,26 @@ TEST_CASE("No stall is reported on the eight thesis scenarios (perfect plant), h
   }
 }
 
+// An operator stop (or an outage) leaves the controller without ticks while
+// controller time goes on: the first tick after it is not "stalled" for the
+// length of the stop. ps-mocap's robot, 10 s without a tick, then the same pose.
+TEST_CASE("No stall is reported on the first tick after a gap in the ticks (an operator stop)", "[converge][stall]") {
+  const config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/ps-mocap.json");
+  auto mpc = make_controller(c);
+  TickInput in;
+  in.pose[0] = c.sim.start[0];
+  in.pose[1] = c.sim.start[1];
+  in.pose[2] = c.sim.start[2];
+  in.t_s = 0.0;
+  const TickResult first = mpc->tick(in);
+  REQUIRE(first.command.v != 0.0);  // the robot is far from its goal: a stop is a stop, not an arrival
+  in.t_s = 10.0;                    // longer than the stall window, the robot where it was
+  const TickResult after = mpc->tick(in);
+  INFO("stalled_s after the gap " << after.stalled_s);
+  CHECK_FALSE(after.stalled);
+  CHECK(after.stalled_s < c.stall_window_s);
+}
+
 TEST_CASE("solver.stall_window_s: 8 s by default, a positive number of seconds, anything else refused naming the key",
           "[converge][stall]") {
   using Catch::Matchers::Contains;

@@ -88,8 +88,10 @@ void check_against_full_jets(const Model& m, unsigned seed) {
     m.integrate(xj, uj, out);
     for (int i = 0; i < NX; ++i) {
       CHECK(next[i] == out[i].v);
-      for (int k = 0; k < NZ; ++k) CHECK(jac[i * NZ + k] == Approx(out[i].g[k]).margin(1e-14));
-      for (int k = 0; k < NZ * NZ; ++k) CHECK(hess[i * NZ * NZ + k] == Approx(out[i].h[k]).margin(1e-14));
+      // Bit for bit: the same arithmetic on every entry the dynamics read, and
+      // exact zeros and ones (the position enters only additively) elsewhere.
+      for (int k = 0; k < NZ; ++k) CHECK(jac[i * NZ + k] == out[i].g[k]);
+      for (int k = 0; k < NZ * NZ; ++k) CHECK(hess[i * NZ * NZ + k] == out[i].h[k]);
     }
   }
 }

@@ -5,6 +5,7 @@
 #include <signal.h>
 
 #include <cmath>
+#include <fstream>
 #include <cstdlib>
 #include <sstream>
 #include <thread>
@@ -141,6 +142,34 @@ TEST_CASE("Telemetry: a restart appends under one header, and a full file rotate
   CHECK(std::stod(read_csv(csv + ".1").front()[0]) == 1.0);          // the first run's rows, kept
   CHECK(old_text.size() <= max_bytes);
   CHECK(new_text.size() <= max_bytes);
+}
+
+// An upgrade that adds columns: the old file is moved aside whole, to a name
+// that is not the rotation's, so its rotated rows in .1 stay too.
+TEST_CASE("Telemetry: a file with another header is moved aside whole and the rotated .1 is kept") {
+  Scripted s(json{{"telemetry", {{"csv", "telemetry.csv"}}}}, "ps-mocap");
+  s.nmpcd->signal(SIGTERM);
+  REQUIRE(s.nmpcd->wait(10s) == std::optional<int>(0));
+  const std::string csv = s.dir.path + "/telemetry.csv";
+  const std::string old_rows = "t,x,y\n1,2,3\n", rotated = "t,x,y\n0,1,2\n";
+  for (const auto& [path, text] : {std::pair{csv, old_rows}, std::pair{csv + ".1", rotated}, std::pair{csv + ".old-header", old_rows}}) {
+    std::ofstream out(path);
+    out << text;
+  }
+  Process again({binary("nmpcd"), "--config", s.cfg}, s.dir.path + "/nmpcd2.log");
+  Conn link = s.bridge.accept(10s);
+  REQUIRE(link.ok());
+  REQUIRE(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  link.send("STATUS 1 1.1508 1.5571 0.0195 0 0\n");
+  REQUIRE(is_cmd_for(link.line(30s), "1"));
+  again.signal(SIGTERM);
+  REQUIRE(again.wait(10s) == std::optional<int>(0));
+  CHECK(slurp(csv + ".1") == rotated);                // the rotation's file, untouched
+  CHECK(slurp(csv + ".old-header") == old_rows);      // an earlier upgrade's, untouched
+  CHECK(slurp(csv + ".old-header.2") == old_rows);    // this one's, whole
+  CHECK(slurp(csv).rfind("t,x,y,theta,", 0) == 0);    // the new file under the new header
+  CHECK(read_csv(csv).size() == 1);
+  CHECK(slurp(s.dir.path + "/nmpcd2.log").find("moved to " + csv + ".old-header.2") != std::string::npos);
 }
 
 TEST_CASE("nmpcd --version names the git revision it was built from") {
