@@ -3,6 +3,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <signal.h>
+
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -69,6 +71,16 @@ struct Scripted {
     REQUIRE(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
   }
   std::string log() { return slurp(dir.path + "/nmpcd.log"); }
+  // Kills nmpcd without a chance to clean up (kill -9), starts it again on the
+  // same config (its log to nmpcd-2.log), and takes the new robot connection.
+  void crash_and_restart() {
+    nmpcd->signal(SIGKILL);
+    REQUIRE(nmpcd->wait(10s) == std::optional<int>(128 + SIGKILL));
+    nmpcd = std::make_unique<Process>(std::vector<std::string>{binary("nmpcd"), "--config", cfg}, dir.path + "/nmpcd-2.log");
+    link = bridge.accept(10s);
+    REQUIRE(link.ok());
+    REQUIRE(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  }
 };
 
 inline bool is_cmd_for(const std::optional<std::string>& l, const std::string& t) {

@@ -87,13 +87,7 @@ TEST_CASE("Control API: a path task with per-point speeds survives a restart and
   REQUIRE(ask(api, json{{"cmd", "set_task"}, {"task", task}}.dump())["ok"] == true);
 
   // kill -9, and the same config again.
-  s.nmpcd->signal(SIGKILL);
-  REQUIRE(s.nmpcd->wait(10s) == std::optional<int>(128 + SIGKILL));
-  s.nmpcd = std::make_unique<Process>(std::vector<std::string>{binary("nmpcd"), "--config", s.cfg},
-                                      s.dir.path + "/nmpcd-2.log");
-  s.link = s.bridge.accept(10s);
-  REQUIRE(s.link.ok());
-  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  s.crash_and_restart();
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   const json restored = api_state(api)["task"];

@@ -14,18 +14,6 @@ using namespace nmpc::it;
 
 namespace {
 
-// Kills nmpcd without a chance to clean up, starts it again on the same
-// config, and takes the new robot connection.
-void crash_and_restart(Scripted& s) {
-  s.nmpcd->signal(SIGKILL);
-  REQUIRE(s.nmpcd->wait(10s) == std::optional<int>(128 + SIGKILL));
-  s.nmpcd = std::make_unique<Process>(std::vector<std::string>{binary("nmpcd"), "--config", s.cfg},
-                                      s.dir.path + "/nmpcd-2.log");
-  s.link = s.bridge.accept(10s);
-  REQUIRE(s.link.ok());
-  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
-}
-
 const json kStateFile = {{"state_file", "state.json"}};  // beside the config
 
 }  // namespace
@@ -41,7 +29,7 @@ TEST_CASE("State file: an operator stop survives kill -9 and a restart, until re
   const json saved = json::parse(slurp(s.dir.path + "/state.json"));
   CHECK(saved["operator_stop"] == true);
 
-  crash_and_restart(s);
+  s.crash_and_restart();
   s.link.send("STATUS 2 1.1508 1.5571 0.0195 0 0\n");
   CHECK(s.link.line(30s) == std::optional<std::string>("STOP operator 2"));
   api = Conn::connect(s.control_port, 5s);
@@ -60,7 +48,7 @@ TEST_CASE("State file: an operator stop survives kill -9 and a restart, until re
   CHECK(ask(api, R"({"cmd": "resume"})")["ok"] == true);
   s.link.send("STATUS 3 1.1508 1.5571 0.0195 0 0\n");
   CHECK(is_cmd_for(s.link.line(30s), "3"));
-  crash_and_restart(s);
+  s.crash_and_restart();
   s.link.send("STATUS 4 1.1508 1.5571 0.0195 0 0\n");
   CHECK(is_cmd_for(s.link.line(30s), "4"));
 }
@@ -74,7 +62,7 @@ TEST_CASE("State file: a task set over the control API survives a restart, and t
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   REQUIRE(ask(api, R"({"cmd": "set_task", "task": {"type": "point", "goal": [2.0, 0.5, 1.0]}})")["ok"] == true);
-  crash_and_restart(s);
+  s.crash_and_restart();
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   const json st = api_state(api);
@@ -85,7 +73,7 @@ TEST_CASE("State file: a task set over the control API survives a restart, and t
   json patch = drive;
   patch["task"] = {{"type", "point"}, {"goal", {3.0, 1.0, 0.0}}};
   write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port, patch);
-  crash_and_restart(s);
+  s.crash_and_restart();
   api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
   CHECK(api_state(api)["task"]["goal"] == json::array({3.0, 1.0, 0.0}));
