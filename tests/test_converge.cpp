@@ -195,6 +195,32 @@ Crawl crawl(const config::Config& c, const SolverSettings* solver = nullptr) {
   return k;
 }
 
+// The two capsule cases below: a 40-node problem (dt 0.25 s) toward a point
+// goal, and its rollout guess from rest at the origin.
+OcpSettings capsule_settings() {
+  OcpSettings s;
+  s.steps = 40;
+  s.dt_s = 0.25;
+  return s;
+}
+
+std::vector<double> rollout_from_origin(const Ocp& ocp) {
+  std::vector<double> z(ocp.layout().n_vars(), 0.0);
+  const double x0[3] = {0.0, 0.0, 0.0};
+  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
+  return z;
+}
+
+// The least clearance of any node of the guess from disc j's node radius.
+double least_node_clearance(const Ocp& ocp, const std::vector<double>& z, int j) {
+  const OcpLayout& L = ocp.layout();
+  double least = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= L.N; ++k)
+    least = std::min(least, std::hypot(z[L.x(k)] - ocp.centre_x(j, k), z[L.x(k) + 1] - ocp.centre_y(j, k)) -
+                                ocp.node_radius(j));
+  return least;
+}
+
 }  // namespace
 
 TEST_CASE("Under pose noise the warm solves at the goal stop at the noise's level, not at max_iter",
@@ -230,9 +256,7 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   // there), and the solve converged to a plan wedged in it, at rest (a
   // lagged-plant random field of test_lag stalled so). As one capsule, they
   // send the guess round the pair.
-  OcpSettings s;
-  s.steps = 40;
-  s.dt_s = 0.25;
+  const OcpSettings s = capsule_settings();
   auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
   Obstacle up, down;
   up.x = down.x = 2.0;
@@ -242,16 +266,9 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   Ocp ocp(model, s, {up, down});
   for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
   REQUIRE(ocp.node_radius(0) + ocp.node_radius(1) > 0.67);  // the gap is closed
-  const OcpLayout& L = ocp.layout();
-  std::vector<double> z(L.n_vars(), 0.0);
-  const double x0[3] = {0.0, 0.0, 0.0};
-  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
-  double least = std::numeric_limits<double>::infinity();
-  for (int k = 0; k <= L.N; ++k)
-    for (int j = 0; j < 2; ++j)
-      least = std::min(least, std::hypot(z[L.x(k)] - ocp.centre_x(j, k), z[L.x(k) + 1] - ocp.centre_y(j, k)) -
-                                  ocp.node_radius(j));
-  const double* end = &z[L.x(L.N)];
+  const std::vector<double> z = rollout_from_origin(ocp);
+  const double least = std::min(least_node_clearance(ocp, z, 0), least_node_clearance(ocp, z, 1));
+  const double* end = &z[ocp.layout().x(ocp.layout().N)];
   INFO("least clearance of a node " << least << " m; last node (" << end[0] << ", " << end[1] << ")");
   CHECK(least >= 0.0);
   CHECK(end[0] > 2.5);                                    // past the pair
@@ -264,9 +281,7 @@ TEST_CASE("The rollout guess goes round a disc paired with one whose node radius
   // whose node radius holds the goal (the goal is 1 cm outside A itself). A
   // pushes nothing (the goal is in it); paired into a capsule with A, B
   // pushed nothing either, and the guess ran straight through B.
-  OcpSettings s;
-  s.steps = 40;
-  s.dt_s = 0.25;
+  const OcpSettings s = capsule_settings();
   auto model = std::make_shared<UnicycleModel>(s.dt_s, 2);
   Obstacle a, b;
   a.x = 4.0, a.y = 0.31, a.r = 0.3;
@@ -275,13 +290,7 @@ TEST_CASE("The rollout guess goes round a disc paired with one whose node radius
   for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
   REQUIRE(std::hypot(4.0 - a.x, 0.0 - a.y) < ocp.node_radius(0));               // A's node radius holds the goal
   REQUIRE(std::hypot(a.x - b.x, a.y - b.y) < ocp.node_radius(0) + ocp.node_radius(1));  // a capsule pair
-  const OcpLayout& L = ocp.layout();
-  std::vector<double> z(L.n_vars(), 0.0);
-  const double x0[3] = {0.0, 0.0, 0.0};
-  rollout_guess(ocp, x0, Command{0.0, 0.0}, z.data());
-  double least = std::numeric_limits<double>::infinity();  // from B
-  for (int k = 0; k <= L.N; ++k)
-    least = std::min(least, std::hypot(z[L.x(k)] - b.x, z[L.x(k) + 1] - b.y) - ocp.node_radius(1));
+  const double least = least_node_clearance(ocp, rollout_from_origin(ocp), 1);  // from B
   // The cold solve of the same start, through the controller.
   config::Config c = standstill(40, 0, 100);
   c.task.goal = {4.0, 0.0, 0.0};
