@@ -573,6 +573,20 @@ std::string drive_model_warning(const Config& c) {
          "set them to the drive's values (config/seekur-jr.json has the Seekur Jr.'s)";
 }
 
+std::string soft_weight_warning(const Config& c) {
+  if (!(c.soft_obstacle_weight > 0.0 && c.soft_obstacle_weight < 1e4)) return "";
+  return c.file + ": clearance.soft_weight = " + show(json(c.soft_obstacle_weight)) +
+         " is below 1e4: while a path task's way is blocked, plans can enter the obstacle margin or the robot "
+         "brakes in front of the obstacle and stalls; keep it at 1e4 or more (default 1e8), or 0 for hard rows";
+}
+
+std::vector<std::string> config_warnings(const Config& c) {
+  std::vector<std::string> all;
+  for (std::string w : {drive_model_warning(c), soft_weight_warning(c)})
+    if (!w.empty()) all.push_back(std::move(w));
+  return all;
+}
+
 Config load_file(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw ConfigError(path + ": cannot open config file");

@@ -169,6 +169,13 @@ Config load_text(const std::string& text, const std::string& origin, const std::
 // control API always can): without them the plan assumes commands act at once
 // and at any rate, and can clip an obstacle. Empty when all are set.
 std::string drive_model_warning(const Config& c);
+// One line when clearance.soft_weight is above 0 (hard rows) but below 1e4:
+// while a path ahead is blocked the plan trades slack for progress, so at 1e3
+// applied plans enter the obstacle margin late in the horizon and at 1e2 the
+// robot brakes in front of the obstacle and stalls. Empty otherwise.
+std::string soft_weight_warning(const Config& c);
+// Every warning above that applies, for the log at start and in --check-config.
+std::vector<std::string> config_warnings(const Config& c);
 // Validates one task object (as in the config's "task", or a control request).
 TaskConfig parse_task(const nlohmann::json& j, const std::string& origin, const std::string& base_dir);
 std::vector<ObstacleConfig> parse_obstacles(const nlohmann::json& j, const std::string& origin);

@@ -55,9 +55,9 @@ int main(int argc, char** argv) {
       }
       const std::string problem = nmpc::check_one_solve(cfg);
       if (!problem.empty()) throw std::runtime_error(cfg.file + ": " + problem);
-      const std::string drive = nmpc::config::drive_model_warning(cfg);
-      if (!drive.empty()) spdlog::warn("{}", drive);
-      std::printf("%s: ok%s\n", argv[2], drive.empty() ? "" : " (with the warning above)");
+      const std::vector<std::string> warnings = nmpc::config::config_warnings(cfg);
+      for (const std::string& w : warnings) spdlog::warn("{}", w);
+      std::printf("%s: ok%s\n", argv[2], warnings.empty() ? "" : warnings.size() == 1 ? " (with the warning above)" : " (with the warnings above)");
       return 0;
     }
     boost::asio::io_context io;

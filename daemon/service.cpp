@@ -102,7 +102,7 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   // of the lines: a CMD for the same STATUS sent after it is what the robot runs.
   link_.on_own_stop([this](const std::string& line) { record_sent(line, link_state_.ctrl_t, &kBraking); });
   set_velocity_limits();
-  if (const std::string w = config::drive_model_warning(cfg_); !w.empty()) spdlog::warn("{}", w);
+  for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
   operator_stop_ = saved_.operator_stop;
   if (cfg_.state_file.empty())

@@ -31,6 +31,21 @@ TEST_CASE("Template: seekur-jr.json ships the drive model, margin, estimator, go
   CHECK(c.task.tolerance[1] > 0.0);
   CHECK(c.state_file == "/var/lib/nmpcd/state.json");
   CHECK(config::drive_model_warning(c).empty());
+  CHECK(config::config_warnings(c).empty());  // a user who copies the template gets no warning
+}
+
+TEST_CASE("Template: a clearance.soft_weight above 0 and below 1e4 gets one warning naming the key and value") {
+  config::Config c = config::load_file(kTemplate);
+  c.soft_obstacle_weight = 1000.0;
+  const std::vector<std::string> w = config::config_warnings(c);
+  REQUIRE(w.size() == 1);
+  INFO(w[0]);
+  CHECK(w[0].find(kTemplate + ": clearance.soft_weight = 1000.0 is below 1e4") == 0);
+  CHECK(w[0] == config::soft_weight_warning(c));
+  for (const double fine : {0.0, 1e4, 1e8}) {  // hard rows, the threshold, the default
+    c.soft_obstacle_weight = fine;
+    CHECK(config::soft_weight_warning(c).empty());
+  }
 }
 
 TEST_CASE("Template: a config without the drive keys gets one warning naming the missing ones") {
