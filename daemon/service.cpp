@@ -578,6 +578,10 @@ json Service::state() const {
   const protocol::Status& s = link_state_.status;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {
+    // The fields below describe the last tick the controller ran, at tick_t:
+    // during an operator stop (or a gap in the link) none runs, so they keep
+    // their values while controller_t moves on; last_sent is what went out.
+    j["tick_t"] = last_tick_.t_s;
     j["command"] = {{"v", last_tick_.command.v}, {"omega", last_tick_.command.omega}};
     j["status"] = to_string(last_tick_.status);
     j["solver_status"] = to_string(last_tick_.solve.status);

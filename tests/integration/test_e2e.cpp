@@ -403,9 +403,17 @@ TEST_CASE("Control API: a goal set mid-run is reached, bad requests get errors, 
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator"));
   s.link.send("STATUS 600.250 2 0 1 0 0\n");
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP operator 600.250"));
+  // No tick ran for that STATUS: state's tick fields are still the last
+  // tick's (tick_t says when), while the controller's clock moved on.
+  const json stopped = api_state(api);
+  CHECK(stopped["operator_stop"] == true);
+  CHECK(stopped["controller_t"].get<double>() == Approx(600.25));
+  CHECK(stopped["tick_t"].get<double>() == Approx(539 * dt));
+  CHECK(stopped["last_sent"] == "STOP operator 600.250");
   CHECK(ask(api, R"({"cmd": "resume"})")["ok"] == true);
   s.link.send("STATUS 601 2 0 1 0 0\n");
   CHECK(is_cmd_for(s.link.line(5s), "601"));
+  CHECK(api_state(api)["tick_t"].get<double>() == Approx(601.0));
 }
 
 TEST_CASE("Control API token: requests without it are refused, guesses slowed, the operator not") {
