@@ -5,11 +5,13 @@
 # odometry the controller saw, as docs/scenarios.md defines, and plots both.
 #
 #   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]
-#                          [--template FILE]
+#                          [--template FILE] [--dead-time S]
 #
 # --pose-source simulator: nmpcd is given the simulator's true pose (a perfect localization,
 #   1 mm / 1 degree) instead of the drifting odometry.
 # --lag-model: nmpcd is told AMRISim's Seekur Jr. acceleration limits (0.5 m/s², 2 rad/s²).
+# --dead-time S: nmpcd is told the drive's dead time, robot.dead_time_s = S (AMRISim's Seekur
+#   Jr.: about 0.25 s from command to first effect).
 # --margin M: clearance.margin_m = M (room for what the controller's model does not know).
 # --template FILE: nmpcd runs FILE (e.g. config/seekur-jr.json) as shipped, only its ports, its
 #   telemetry and state file (into the run's folder) replaced, and the scenario's task (a point
@@ -22,14 +24,15 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M] [--template FILE]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M] [--template FILE] [--dead-time S]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; lagmodel=0; margin=""; template=""
+ids=(); pose=odometry; lagmodel=0; margin=""; template=""; deadtime=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
     --lag-model) lagmodel=1 ;;
     --margin) [ $# -ge 2 ] || usage; margin=$2; shift ;;
+    --dead-time) [ $# -ge 2 ] || usage; deadtime=$2; shift ;;
     --template) [ $# -ge 2 ] || usage; template=$2; shift; [ -f "$template" ] || { echo "no template $template" >&2; exit 2; } ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
@@ -48,9 +51,9 @@ for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" "$template" <<'PY'
+  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" "$template" "$deadtime" <<'PY'
 import csv, json, math, os, sys
-src, dst, rport, cport, lagmodel, margin, template = sys.argv[1:8]
+src, dst, rport, cport, lagmodel, margin, template, deadtime = sys.argv[1:9]
 c = json.load(open(src))
 if template:  # the template as shipped; the scenario gives only what an operator sets
     s, c = c, json.load(open(template))
@@ -66,6 +69,8 @@ c["control"]["port"] = int(cport)
 c["telemetry"] = {"csv": "telemetry.csv"}
 if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
     c.setdefault("limits", {}).update({"accel_v_mps2": 0.5, "accel_omega_radps2": 2.0})
+if deadtime:
+    c["robot"]["dead_time_s"] = float(deadtime)
 if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
 t = c["task"]  # docs/scenarios.md: point 120 s, tracking two laps; an open path its length and 10 s

@@ -336,3 +336,75 @@ TEST_CASE("path following: the cold start mid-path rolls out from the projected 
   CHECK(mid.solve.iterations <= at_start.solve.iterations + 1);
   CHECK(mid.command.v >= 0.0);
 }
+
+
+// tt-figure8 and pf-tt-figure8 as scripts/run_amrisim.sh runs them on AMRISim
+// (the scenario files as shipped: nmpcd is not told the drive's dead time;
+// 120 s, two laps of the path's time), here on the plant with AMRISim's
+// Seekur Jr. drive (sim::mobilesim_profile(): 0.25 s from command to effect,
+// 0.3 m/s^2, 100 deg/s^2). Contouring: the true pose's distance to the curve,
+// over [10, 60) s, where both drive their first lap after the join, and over
+// [60, 120) s, the path follower's second lap. tt-figure8's trajectory is one
+// 60 s lap: over [60, 120) the tracker stands at its end, so a "second lap"
+// score of it is mostly the contouring of a robot at rest (what made the path
+// follower look 5-10x worse than tracking on AMRISim). Asserted: the tracker
+// stands there; driving, the path follower is within 1.5x of the tracker
+// (both are 4-5 mm off: the unmodelled dead time; AMRISim shows the same,
+// docs/path-following.md); told the dead time (robot.dead_time_s), both drop
+// below a quarter of that.
+namespace {
+struct DriveRun {
+  double rms_first = 0, max_first = 0;    // [10, 60) s
+  double rms_second = 0, max_second = 0;  // [60, 120) s
+  double moved_second_m = 0;              // distance driven over [60, 120) s
+};
+
+DriveRun drive_scenario(const std::string& id, double told_dead_time_s) {
+  config::Config c = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/scenarios/" + id + ".json");
+  c.robot.dead_time_s = told_dead_time_s;
+  const Path probe(figure8_points(), true);
+  auto mpc = make_controller(c);
+  sim::Plant plant(sim::mobilesim_profile(), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  const sim::RunLog log = sim::run_closed_loop(*mpc, plant, 120.0);
+  DriveRun r;
+  double s1 = 0, s2 = 0;
+  int n1 = 0, n2 = 0;
+  for (const sim::TickRow& t : log.ticks) {
+    const double d = probe.distance(t.truth.x, t.truth.y);
+    if (t.truth.t >= 10.0 && t.truth.t < 60.0) {
+      s1 += d * d, ++n1;
+      r.max_first = std::max(r.max_first, d);
+    } else if (t.truth.t >= 60.0) {
+      s2 += d * d, ++n2;
+      r.max_second = std::max(r.max_second, d);
+      r.moved_second_m += std::fabs(t.truth.v) * c.dt_s;
+    }
+  }
+  r.rms_first = std::sqrt(s1 / std::max(n1, 1));
+  r.rms_second = std::sqrt(s2 / std::max(n2, 1));
+  return r;
+}
+
+void report_drive(const char* id, double told, const DriveRun& r) {
+  std::printf("{\"case\": \"%s on the mobilesim drive\", \"dead_time_told_s\": %.2f, \"rms_10_60_mm\": %.2f, "
+              "\"max_10_60_mm\": %.2f, \"rms_60_120_mm\": %.2f, \"max_60_120_mm\": %.2f, \"moved_60_120_m\": %.3f}\n",
+              id, told, 1e3 * r.rms_first, 1e3 * r.max_first, 1e3 * r.rms_second, 1e3 * r.max_second, r.moved_second_m);
+}
+}  // namespace
+
+TEST_CASE("path following: tt-figure8 and pf-tt-figure8 on AMRISim's drive, the dead time not told, side by side while both drive",
+          "[path]") {
+  const DriveRun pf = drive_scenario("pf-tt-figure8", 0.0), tt = drive_scenario("tt-figure8", 0.0);
+  const DriveRun pf_told = drive_scenario("pf-tt-figure8", 0.25), tt_told = drive_scenario("tt-figure8", 0.25);
+  report_drive("pf-tt-figure8", 0.0, pf);
+  report_drive("tt-figure8", 0.0, tt);
+  report_drive("pf-tt-figure8", 0.25, pf_told);
+  report_drive("tt-figure8", 0.25, tt_told);
+  const double lap_m = Path(figure8_points(), true).length();
+  CHECK(tt.moved_second_m < 0.1 * lap_m);  // the one-lap trajectory has ended: the tracker stops and stands
+  CHECK(pf.moved_second_m > 0.9 * lap_m);  // the path follower drives its second lap
+  CHECK(pf.rms_first < 1.5 * tt.rms_first);
+  CHECK(pf.rms_second < 1.5 * tt.rms_first);
+  CHECK(pf_told.rms_second < 0.25 * pf.rms_second);  // the offset is the unmodelled dead time
+  CHECK(tt_told.rms_first < 0.25 * tt.rms_first);
+}
