@@ -29,7 +29,8 @@
 // callgrind's instruction counts compare the same work:
 //   valgrind --tool=callgrind nmpc-bench --quick --lockstep --only 'sweep-N20-obs3$' --linear-solver nmpc
 //
-// Cases: every thesis scenario (perfect plant), then a sweep over the horizon
+// Cases: ipopt-floor (Ipopt's fixed cost of a re-solve, run_floor), every thesis
+// scenario (perfect plant), then a sweep over the horizon
 // N in {10, 20, 40, 80, 160} and 0 / 3 / 10 / 30 obstacles on ps-obst with
 // small plant noise (2 mm, 2 mrad) so that warm starts are not trivially optimal,
 // then two controllers solving at once in two threads (threads2-*, N = 20, 3
@@ -59,6 +60,7 @@
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
+#include "solver/ipopt_solver.hpp"
 #include "solver/kkt_ldl.hpp"
 #include "solver/path.hpp"
 #include "solver/reference.hpp"
@@ -537,6 +539,36 @@ void run_standstill(const config::Config& base) {
     }
 }
 
+// ipopt-floor: Ipopt's fixed cost of a warm re-solve with nmpcd's options
+// (solver/ipopt_solver.hpp, measure_ipopt_floor), 2000 solves of a
+// 3-variable NLP, per linear solver, its target still (target_step 0: every
+// solve starts at the optimum) or moved before every solve; "per_solve_options":
+// false skips the options nmpcd sets before every solve. Compare with ps-obst's median tick
+// (one iteration) in the same run.
+void run_floor(const config::Config& base) {
+  if (!selected("ipopt-floor")) return;
+  for (const std::string& ls : g_solvers)
+    for (const double step : {0.0, 1e-3})
+    for (const bool per_solve : {true, false}) {
+      SolverSettings s;
+      s.tol = base.tol;
+      s.max_iter = base.max_iter;
+      s.linear_solver = ls == "mumps" ? LinearSolver::Mumps : LinearSolver::Nmpc;
+      const std::vector<FloorSolve> r = measure_ipopt_floor(s, 2000, per_solve, step);
+      std::vector<double> ms;
+      std::vector<int> it;
+      for (const FloorSolve& f : r) ms.push_back(1e3 * f.time_s), it.push_back(f.iterations);
+      std::sort(ms.begin(), ms.end());
+      std::sort(it.begin(), it.end());
+      const auto at = [&](double q) { return ms[static_cast<std::size_t>(q * static_cast<double>(ms.size() - 1))]; };
+      std::printf("{\"case\": \"ipopt-floor\", \"linear_solver\": \"%s\", \"per_solve_options\": %s, \"target_step\": %g, \"solves\": %zu, "
+                  "\"median_ms\": %.4f, \"p10_ms\": %.4f, \"p90_ms\": %.4f, \"iters_median\": %d, \"iters_max\": %d}\n",
+                  ls.c_str(), per_solve ? "true" : "false", step, ms.size(), at(0.5), at(0.1), at(0.9), it[it.size() / 2],
+                  it.back());
+      std::fflush(stdout);
+    }
+}
+
 // Returns false (after printing the usage) for an unknown argument.
 bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
   for (int i = 1; i < argc; ++i) {
@@ -623,8 +655,9 @@ int main(int argc, char** argv) {
   bool quick = false;
   if (!parse_args(argc, argv, dir, quick)) return 2;
   try {
-    run_scenarios(dir, quick);
     const config::Config base = config::load_file(dir + "/ps-obst.json");
+    run_floor(base);
+    run_scenarios(dir, quick);
     run_sweep(base, quick);
     run_field(base, quick);
     run_moving_cases(base, quick);

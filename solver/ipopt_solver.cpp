@@ -121,6 +121,85 @@ void set_option(Ipopt::IpoptApplication& app, const IpoptOption& o) {
   if (!ok) throw std::invalid_argument("Ipopt option '" + o.name + "': unknown name or bad value");
 }
 
+// Which of the options nmpcd sets per solve are its own (not given in solver.ipopt).
+struct OwnOptions {
+  bool acceptable = true;   // acceptable_tol / acceptable_iter
+  bool alpha_for_y = true;
+};
+
+// nmpcd's options on a new application (Initialize included), the user's last.
+OwnOptions configure(Ipopt::IpoptApplication& app, const SolverSettings& s) {
+  std::istringstream no_options_file;  // never read ipopt.opt from the working directory
+  app.Initialize(no_options_file);
+  Ipopt::OptionsList& o = *app.Options();
+  OwnOptions own;
+  o.SetIntegerValue("print_level", 0);
+  o.SetStringValue("sb", "yes");
+  o.SetStringValue("hessian_approximation", "exact");
+  o.SetNumericValue("tol", s.tol);
+  o.SetIntegerValue("max_iter", s.max_iter);
+  o.SetNumericValue("acceptable_constr_viol_tol", s.acceptable_violation);
+  // Warm starts: keep the shifted primal-dual point close to where it was put.
+  o.SetStringValue("mu_strategy", "monotone");
+  o.SetNumericValue("warm_start_bound_push", 1e-9);
+  o.SetNumericValue("warm_start_bound_frac", 1e-9);
+  o.SetNumericValue("warm_start_slack_bound_push", 1e-9);
+  o.SetNumericValue("warm_start_slack_bound_frac", 1e-9);
+  o.SetNumericValue("warm_start_mult_bound_push", 1e-9);
+  // Measured with callgrind on ps-obst (instruction counts, same results):
+  // AMD ordering and no forced refinement step cut the work per tick by 28 %;
+  // MUMPS's analysis runs on every solve, so its ordering cost matters.
+  o.SetIntegerValue("mumps_pivot_order", 0);
+  o.SetIntegerValue("min_refinement_steps", 0);
+  // nmpcd's LDL' is registered as Ipopt's MA27 (kkt_ldl.hpp).
+  o.SetStringValue("linear_solver", s.linear_solver == LinearSolver::Nmpc ? "ma27" : "mumps");
+  for (const IpoptOption& opt : s.options) {
+    if (opt.name == "hessian_approximation")
+      throw std::invalid_argument(
+          "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
+    // With nmpc no mutex is taken: another Ipopt linear solver (MUMPS) would run unserialised.
+    if (opt.name == "linear_solver" && s.linear_solver == LinearSolver::Nmpc)
+      throw std::invalid_argument(
+          "Ipopt option 'linear_solver' cannot be set with solver.linear_solver nmpc (it takes no solver mutex)");
+    set_option(app, opt);
+    if (opt.name == "acceptable_tol" || opt.name == "acceptable_iter") own.acceptable = false;
+    if (opt.name == "alpha_for_y") own.alpha_for_y = false;
+  }
+  return own;
+}
+
+// The options that depend on the solve: warm or cold, continued, its barrier.
+void set_per_solve(Ipopt::OptionsList& o, const SolverSettings& s, OwnOptions own, bool warm, bool continued,
+                   double mu_init) {
+  o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
+  // A warm start is already near the central path: start with a small barrier.
+  // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
+  // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
+  // iterations than 1e-4, the same results. A continued solve (cut short)
+  // passes the barrier it had reached instead (docs/convergence.md).
+  o.SetNumericValue("mu_init", mu_init);
+  // The acceptable stop fitted to pose noise is for warm starts (the noise
+  // keeps them just off their plan); a cold solve runs to tol, with Ipopt's
+  // own acceptable level (1e-6 over 15 iterates), so the first plan is exact.
+  if (own.acceptable) {
+    o.SetNumericValue("acceptable_tol", warm ? s.acceptable_tol : 1e-6);
+    o.SetIntegerValue("acceptable_iter", warm ? s.acceptable_iter : 15);
+  }
+
+  // The constraint multipliers' step. Ipopt's default (primal) moves them by
+  // the primal step only: where the filter cuts that to 2^-6 ... 2^-11 for
+  // tens of iterations, they stay stale, the dual infeasibility cannot fall
+  // and the Hessian built with them gives the same poor direction (a max_iter
+  // fallback of the noisy sweep). min-dual-infeas lets them take the step
+  // that minimises the new dual infeasibility. Only on a fresh warm start
+  // (neither cold nor continued): on every solve, a cold solve of a
+  // moving-obstacle test ended on another plan, the solves after it hit
+  // max_iter 18 ticks in a row (continued with it), the robot braked and the
+  // obstacle walked into it where it stood (docs/convergence.md, "The last
+  // fallback tick").
+  if (own.alpha_for_y) o.SetStringValue("alpha_for_y", warm && !continued ? "min-dual-infeas" : "primal");
+}
+
 }  // namespace
 
 const char* ipopt_version() { return IPOPT_VERSION; }
@@ -289,7 +368,7 @@ struct IpoptSolver::Impl {
   Ipopt::SmartPtr<Nlp> nlp;
   SolverSettings settings;
   bool solved_once = false;
-  bool own_acceptable = true;  // no solver.ipopt acceptable_tol / acceptable_iter: set per solve
+  OwnOptions own;  // the per-solve options not given in solver.ipopt
 };
 
 IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::atomic<bool>* abort)
@@ -306,40 +385,7 @@ IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::at
   impl_->app = IpoptApplicationFactory();
   impl_->nlp = new Nlp(ocp, *this);
   impl_->nlp->abort = abort;
-  std::istringstream no_options_file;  // never read ipopt.opt from the working directory
-  impl_->app->Initialize(no_options_file);
-  Ipopt::OptionsList& o = *impl_->app->Options();
-  o.SetIntegerValue("print_level", 0);
-  o.SetStringValue("sb", "yes");
-  o.SetStringValue("hessian_approximation", "exact");
-  o.SetNumericValue("tol", settings.tol);
-  o.SetIntegerValue("max_iter", settings.max_iter);
-  o.SetNumericValue("acceptable_constr_viol_tol", settings.acceptable_violation);
-  // Warm starts: keep the shifted primal-dual point close to where it was put.
-  o.SetStringValue("mu_strategy", "monotone");
-  o.SetNumericValue("warm_start_bound_push", 1e-9);
-  o.SetNumericValue("warm_start_bound_frac", 1e-9);
-  o.SetNumericValue("warm_start_slack_bound_push", 1e-9);
-  o.SetNumericValue("warm_start_slack_bound_frac", 1e-9);
-  o.SetNumericValue("warm_start_mult_bound_push", 1e-9);
-  // Measured with callgrind on ps-obst (instruction counts, same results):
-  // AMD ordering and no forced refinement step cut the work per tick by 28 %;
-  // MUMPS's analysis runs on every solve, so its ordering cost matters.
-  o.SetIntegerValue("mumps_pivot_order", 0);
-  o.SetIntegerValue("min_refinement_steps", 0);
-  // nmpcd's LDL' is registered as Ipopt's MA27 (kkt_ldl.hpp).
-  o.SetStringValue("linear_solver", settings.linear_solver == LinearSolver::Nmpc ? "ma27" : "mumps");
-  for (const IpoptOption& opt : settings.options) {
-    if (opt.name == "hessian_approximation")
-      throw std::invalid_argument(
-          "Ipopt option 'hessian_approximation' cannot be set: nmpcd always uses the exact Hessian");
-    // With nmpc no mutex is taken: another Ipopt linear solver (MUMPS) would run unserialised.
-    if (opt.name == "linear_solver" && settings.linear_solver == LinearSolver::Nmpc)
-      throw std::invalid_argument(
-          "Ipopt option 'linear_solver' cannot be set with solver.linear_solver nmpc (it takes no solver mutex)");
-    set_option(*impl_->app, opt);
-    if (opt.name == "acceptable_tol" || opt.name == "acceptable_iter") impl_->own_acceptable = false;
-  }
+  impl_->own = configure(*impl_->app, settings);
 }
 
 IpoptSolver::~IpoptSolver() {
@@ -351,21 +397,9 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm, double mu_init) {
   const std::unique_lock<std::mutex> lock = solver_lock(impl_->settings.linear_solver);
   Nlp& nlp = *impl_->nlp;
   Ipopt::OptionsList& o = *impl_->app->Options();
-  o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
-  // A warm start is already near the central path: start with a small barrier.
-  // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
-  // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
-  // iterations than 1e-4, the same results. A continued solve (cut short)
-  // passes the barrier it had reached instead (docs/convergence.md).
+  const bool continued = warm && mu_init > 0.0;  // the caller passes a cut solve's barrier
   if (!(mu_init > 0.0)) mu_init = warm ? kWarmMu : 0.1;
-  o.SetNumericValue("mu_init", mu_init);
-  // The acceptable stop fitted to pose noise is for warm starts (the noise
-  // keeps them just off their plan); a cold solve runs to tol, with Ipopt's
-  // own acceptable level (1e-6 over 15 iterates), so the first plan is exact.
-  if (impl_->own_acceptable) {
-    o.SetNumericValue("acceptable_tol", warm ? impl_->settings.acceptable_tol : 1e-6);
-    o.SetIntegerValue("acceptable_iter", warm ? impl_->settings.acceptable_iter : 15);
-  }
+  set_per_solve(o, impl_->settings, impl_->own, warm, continued, mu_init);
 
   const auto t0 = Clock::now();
   nlp.deadline = std::isfinite(budget_s)
@@ -439,6 +473,100 @@ std::string IpoptSolver::derivative_test(double perturbation, double tol) {
   ss << in.rdbuf();
   std::remove(path);
   return ss.str();
+}
+
+namespace {
+
+// min sum (x_i - c_i)^2  s.t.  x_0 + x_1 + x_2 = 1,  -10 <= x_i <= 10.
+class FloorNlp final : public Ipopt::TNLP {
+ public:
+  static constexpr Index kN = 3;
+  double c[kN] = {0.2, 0.5, 0.9};
+  double x[kN] = {0, 0, 0}, zl[kN] = {0, 0, 0}, zu[kN] = {0, 0, 0}, lambda = 0.0;
+  int iterations = 0;
+
+  bool get_nlp_info(Index& n, Index& m, Index& nnz_jac, Index& nnz_h, IndexStyleEnum& style) override {
+    n = kN, m = 1, nnz_jac = kN, nnz_h = kN, style = C_STYLE;
+    return true;
+  }
+  bool get_bounds_info(Index, Number* x_l, Number* x_u, Index, Number* g_l, Number* g_u) override {
+    for (Index i = 0; i < kN; ++i) x_l[i] = -10.0, x_u[i] = 10.0;
+    g_l[0] = g_u[0] = 1.0;
+    return true;
+  }
+  bool get_starting_point(Index, bool init_x, Number* x0, bool init_z, Number* z_l, Number* z_u, Index,
+                          bool init_lambda, Number* l) override {
+    if (init_x) std::copy(x, x + kN, x0);
+    if (init_z) std::copy(zl, zl + kN, z_l), std::copy(zu, zu + kN, z_u);
+    if (init_lambda) l[0] = lambda;
+    return true;
+  }
+  bool eval_f(Index, const Number* v, bool, Number& f) override {
+    f = 0.0;
+    for (Index i = 0; i < kN; ++i) f += (v[i] - c[i]) * (v[i] - c[i]);
+    return true;
+  }
+  bool eval_grad_f(Index, const Number* v, bool, Number* g) override {
+    for (Index i = 0; i < kN; ++i) g[i] = 2.0 * (v[i] - c[i]);
+    return true;
+  }
+  bool eval_g(Index, const Number* v, bool, Index, Number* g) override {
+    g[0] = v[0] + v[1] + v[2];
+    return true;
+  }
+  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index* rows, Index* cols, Number* values) override {
+    for (Index i = 0; i < kN; ++i) {
+      if (values == nullptr) rows[i] = 0, cols[i] = i;
+      else values[i] = 1.0;
+    }
+    return true;
+  }
+  bool eval_h(Index, const Number*, bool, Number obj_factor, Index, const Number*, bool, Index, Index* rows,
+              Index* cols, Number* values) override {
+    for (Index i = 0; i < kN; ++i) {
+      if (values == nullptr) rows[i] = cols[i] = i;
+      else values[i] = 2.0 * obj_factor;
+    }
+    return true;
+  }
+  bool intermediate_callback(Ipopt::AlgorithmMode, Index iter, Number, Number, Number, Number, Number, Number,
+                             Number, Number, Index, const Ipopt::IpoptData*,
+                             Ipopt::IpoptCalculatedQuantities*) override {
+    iterations = iter;
+    return true;
+  }
+  void finalize_solution(Ipopt::SolverReturn, Index, const Number* v, const Number* z_l, const Number* z_u, Index,
+                         const Number*, const Number* l, Number, const Ipopt::IpoptData*,
+                         Ipopt::IpoptCalculatedQuantities*) override {
+    std::copy(v, v + kN, x), std::copy(z_l, z_l + kN, zl), std::copy(z_u, z_u + kN, zu);
+    lambda = l[0];
+  }
+};
+
+}  // namespace
+
+std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool per_solve_options,
+                                            double target_step) {
+  if (settings.linear_solver == LinearSolver::Nmpc) kkt::register_with_ipopt();
+  const std::unique_lock<std::mutex> lock = solver_lock(settings.linear_solver);
+  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
+  Ipopt::SmartPtr<FloorNlp> nlp = new FloorNlp;
+  const OwnOptions own = configure(*app, settings);
+  Ipopt::OptionsList& o = *app->Options();
+  set_per_solve(o, settings, own, false, false, 0.1);
+  app->OptimizeTNLP(nlp);
+  o.SetStringValue("warm_start_same_structure", "yes");
+  if (!per_solve_options) set_per_solve(o, settings, own, true, false, IpoptSolver::kWarmMu);  // once
+  std::vector<FloorSolve> out;
+  out.reserve(static_cast<std::size_t>(std::max(solves, 0)));
+  for (int k = 0; k < solves; ++k) {
+    for (double& ci : nlp->c) ci += target_step * ((k % 2) ? -1.0 : 1.0);  // the target moves, as a tick's x_0 does
+    const auto t0 = Clock::now();
+    if (per_solve_options) set_per_solve(o, settings, own, true, false, IpoptSolver::kWarmMu);
+    app->ReOptimizeTNLP(nlp);
+    out.push_back({seconds_since(t0), nlp->iterations});
+  }
+  return out;
 }
 
 }  // namespace nmpc

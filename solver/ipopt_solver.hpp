@@ -138,4 +138,17 @@ class IpoptSolver {
   std::unique_ptr<Impl> impl_;
 };
 
+// Ipopt's own fixed cost of a warm re-solve with nmpcd's options and linear
+// solver, measured on a 3-variable NLP (a quadratic, one linear equality,
+// bounds far away) whose target moves by target_step before every solve
+// (0: every solve starts at the optimum): the floor under any tick
+// (nmpc-bench's ipopt-floor case). per_solve_options false skips the options
+// nmpcd sets before every solve (their cost is the difference).
+struct FloorSolve {
+  double time_s = 0.0;
+  int iterations = 0;
+};
+std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool per_solve_options = true,
+                                            double target_step = 1e-3);
+
 }  // namespace nmpc

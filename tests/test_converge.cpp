@@ -210,6 +210,9 @@ TEST_CASE("Under pose noise the warm solves at the goal stop at the noise's leve
     ipopt_default.acceptable_tol = 1e-6;
     ipopt_default.acceptable_iter = 15;
     ipopt_default.acceptable_violation = 1e-2;
+    // and Ipopt's own multipliers' step, which fresh warm starts no longer take: with
+    // it alone (min-dual-infeas) N = 80 no longer crawls either.
+    ipopt_default.options.push_back({"alpha_for_y", std::string("primal")});
     const Crawl before = crawl(c, &ipopt_default);
     const Crawl after = crawl(c);
     INFO("N " << N << ": max_iter ticks " << before.max_iter << " -> " << after.max_iter << ", fallbacks "

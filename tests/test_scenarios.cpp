@@ -341,3 +341,33 @@ TEST_CASE("Every thesis scenario gives the same result with nmpcd's LDL' as with
   WARN(id << ": " << what << "; iterations equal on " << same << ", within +-1 on " << within_one << " of "
           << ticks << " ticks; iteration median " << tm.iters_median << " / " << tn.iters_median);
 }
+
+TEST_CASE("The noisy sweep's last fallback (N = 40, 3 obstacles) is gone: the multipliers' step on warm starts") {
+  // nmpc-bench's sweep-N40-obs3 in lockstep: ps-obst at N = 40 under 2 mm /
+  // 2 mrad of pose noise for 60 s. With Ipopt's default multipliers' step on
+  // every solve (alpha_for_y primal) tick 123 crawls to max_iter (the filter
+  // cuts the primal step to 2^-6 ... 2^-11 and the constraint multipliers
+  // move by that only) and falls back; with min-dual-infeas on fresh warm
+  // starts, nmpcd's default, no tick falls back or reaches max_iter.
+  auto sweep = [](bool primal) {
+    config::Config c = load("ps-obst");
+    c.steps = 40;
+    c.sim.noise_xy_m = c.sim.noise_theta_rad = 0.002;
+    if (primal) c.ipopt.push_back({"alpha_for_y", std::string("primal")});
+    auto mpc = make_controller(c);
+    sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+    const sim::RunLog log = sim::run_closed_loop(*mpc, plant, 60.0);
+    int max_iter = 0;
+    for (const sim::TickRow& t : log.ticks) max_iter += t.result.solve.status == SolveStatus::MaxIterations;
+    CHECK(log.min_clearance_m >= 0.0);
+    CHECK(log.commands_in_bounds);
+    return std::array<int, 2>{sim::score_timing(log).fallbacks, max_iter};
+  };
+  const std::array<int, 2> ours = sweep(false), primal = sweep(true);
+  INFO("fallbacks / max_iter ticks: nmpcd " << ours[0] << " / " << ours[1] << ", alpha_for_y primal " << primal[0]
+                                            << " / " << primal[1]);
+  CHECK(ours[0] == 0);
+  CHECK(ours[1] == 0);
+  CHECK(primal[0] >= 1);
+  CHECK(primal[1] >= 1);
+}
