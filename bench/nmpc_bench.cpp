@@ -542,28 +542,28 @@ void run_standstill(const config::Config& base) {
 // ipopt-floor: Ipopt's fixed cost of a warm re-solve with nmpcd's options
 // (solver/ipopt_solver.hpp, measure_ipopt_floor), 2000 solves of a
 // 3-variable NLP, per linear solver, its target still (target_step 0: every
-// solve starts at the optimum) or moved before every solve; "per_solve_options":
-// false skips the options nmpcd sets before every solve. Compare with ps-obst's median tick
+// solve starts at the optimum) or moved before every solve; "options_set":
+// "when_changed" (as nmpcd sets its per-solve options) or "every_solve". Compare with ps-obst's median tick
 // (one iteration) in the same run.
 void run_floor(const config::Config& base) {
   if (!selected("ipopt-floor")) return;
   for (const std::string& ls : g_solvers)
     for (const double step : {0.0, 1e-3})
-    for (const bool per_solve : {true, false}) {
+    for (const bool when_changed : {true, false}) {
       SolverSettings s;
       s.tol = base.tol;
       s.max_iter = base.max_iter;
       s.linear_solver = ls == "mumps" ? LinearSolver::Mumps : LinearSolver::Nmpc;
-      const std::vector<FloorSolve> r = measure_ipopt_floor(s, 2000, per_solve, step);
+      const std::vector<FloorSolve> r = measure_ipopt_floor(s, 2000, when_changed, step);
       std::vector<double> ms;
       std::vector<int> it;
       for (const FloorSolve& f : r) ms.push_back(1e3 * f.time_s), it.push_back(f.iterations);
       std::sort(ms.begin(), ms.end());
       std::sort(it.begin(), it.end());
       const auto at = [&](double q) { return ms[static_cast<std::size_t>(q * static_cast<double>(ms.size() - 1))]; };
-      std::printf("{\"case\": \"ipopt-floor\", \"linear_solver\": \"%s\", \"per_solve_options\": %s, \"target_step\": %g, \"solves\": %zu, "
+      std::printf("{\"case\": \"ipopt-floor\", \"linear_solver\": \"%s\", \"options_set\": \"%s\", \"target_step\": %g, \"solves\": %zu, "
                   "\"median_ms\": %.4f, \"p10_ms\": %.4f, \"p90_ms\": %.4f, \"iters_median\": %d, \"iters_max\": %d}\n",
-                  ls.c_str(), per_solve ? "true" : "false", step, ms.size(), at(0.5), at(0.1), at(0.9), it[it.size() / 2],
+                  ls.c_str(), when_changed ? "when_changed" : "every_solve", step, ms.size(), at(0.5), at(0.1), at(0.9), it[it.size() / 2],
                   it.back());
       std::fflush(stdout);
     }

@@ -168,20 +168,36 @@ OwnOptions configure(Ipopt::IpoptApplication& app, const SolverSettings& s) {
   return own;
 }
 
+// The per-solve options as last set: each is set only when it changes. Every
+// Set*Value costs Ipopt a registry look-up, lower-casing and validation, about
+// 1-2 us each: 5-7 % of Ipopt's fixed cost of a one-iteration re-solve
+// (nmpc-bench's ipopt-floor), for values that stay the same from one warm
+// tick to the next.
+struct PerSolveSet {
+  bool valid = false;
+  bool warm = false, mdi = false;
+  double mu_init = 0.0;
+};
+
 // The options that depend on the solve: warm or cold, continued, its barrier.
 void set_per_solve(Ipopt::OptionsList& o, const SolverSettings& s, OwnOptions own, bool warm, bool continued,
-                   double mu_init) {
-  o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
+                   double mu_init, PerSolveSet& last) {
+  const bool mdi = warm && !continued;
+  const bool warm_changed = !last.valid || warm != last.warm;
+  const bool mu_changed = !last.valid || mu_init != last.mu_init;
+  const bool mdi_changed = !last.valid || mdi != last.mdi;
+  last = {true, warm, mdi, mu_init};
+  if (warm_changed) o.SetStringValue("warm_start_init_point", warm ? "yes" : "no");
   // A warm start is already near the central path: start with a small barrier.
   // 1e-6 measured against 1e-3 ... 1e-8 on the noisy sweep and the thesis
   // scenarios (nmpc-bench --lockstep, README "Iterations"): 19 % fewer
   // iterations than 1e-4, the same results. A continued solve (cut short)
   // passes the barrier it had reached instead (docs/convergence.md).
-  o.SetNumericValue("mu_init", mu_init);
+  if (mu_changed) o.SetNumericValue("mu_init", mu_init);
   // The acceptable stop fitted to pose noise is for warm starts (the noise
   // keeps them just off their plan); a cold solve runs to tol, with Ipopt's
   // own acceptable level (1e-6 over 15 iterates), so the first plan is exact.
-  if (own.acceptable) {
+  if (own.acceptable && warm_changed) {
     o.SetNumericValue("acceptable_tol", warm ? s.acceptable_tol : 1e-6);
     o.SetIntegerValue("acceptable_iter", warm ? s.acceptable_iter : 15);
   }
@@ -197,7 +213,7 @@ void set_per_solve(Ipopt::OptionsList& o, const SolverSettings& s, OwnOptions ow
   // max_iter 18 ticks in a row (continued with it), the robot braked and the
   // obstacle walked into it where it stood (docs/convergence.md, "The last
   // fallback tick").
-  if (own.alpha_for_y) o.SetStringValue("alpha_for_y", warm && !continued ? "min-dual-infeas" : "primal");
+  if (own.alpha_for_y && mdi_changed) o.SetStringValue("alpha_for_y", mdi ? "min-dual-infeas" : "primal");
 }
 
 }  // namespace
@@ -369,6 +385,7 @@ struct IpoptSolver::Impl {
   SolverSettings settings;
   bool solved_once = false;
   OwnOptions own;  // the per-solve options not given in solver.ipopt
+  PerSolveSet last_set;
 };
 
 IpoptSolver::IpoptSolver(Ocp& ocp, const SolverSettings& settings, const std::atomic<bool>* abort)
@@ -399,7 +416,7 @@ SolveReport IpoptSolver::solve(double budget_s, bool warm, double mu_init) {
   Ipopt::OptionsList& o = *impl_->app->Options();
   const bool continued = warm && mu_init > 0.0;  // the caller passes a cut solve's barrier
   if (!(mu_init > 0.0)) mu_init = warm ? kWarmMu : 0.1;
-  set_per_solve(o, impl_->settings, impl_->own, warm, continued, mu_init);
+  set_per_solve(o, impl_->settings, impl_->own, warm, continued, mu_init, impl_->last_set);
 
   const auto t0 = Clock::now();
   nlp.deadline = std::isfinite(budget_s)
@@ -545,7 +562,7 @@ class FloorNlp final : public Ipopt::TNLP {
 
 }  // namespace
 
-std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool per_solve_options,
+std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool options_when_changed,
                                             double target_step) {
   if (settings.linear_solver == LinearSolver::Nmpc) kkt::register_with_ipopt();
   const std::unique_lock<std::mutex> lock = solver_lock(settings.linear_solver);
@@ -553,16 +570,17 @@ std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int 
   Ipopt::SmartPtr<FloorNlp> nlp = new FloorNlp;
   const OwnOptions own = configure(*app, settings);
   Ipopt::OptionsList& o = *app->Options();
-  set_per_solve(o, settings, own, false, false, 0.1);
+  PerSolveSet last;
+  set_per_solve(o, settings, own, false, false, 0.1, last);
   app->OptimizeTNLP(nlp);
   o.SetStringValue("warm_start_same_structure", "yes");
-  if (!per_solve_options) set_per_solve(o, settings, own, true, false, IpoptSolver::kWarmMu);  // once
   std::vector<FloorSolve> out;
   out.reserve(static_cast<std::size_t>(std::max(solves, 0)));
   for (int k = 0; k < solves; ++k) {
     for (double& ci : nlp->c) ci += target_step * ((k % 2) ? -1.0 : 1.0);  // the target moves, as a tick's x_0 does
     const auto t0 = Clock::now();
-    if (per_solve_options) set_per_solve(o, settings, own, true, false, IpoptSolver::kWarmMu);
+    if (!options_when_changed) last.valid = false;  // set every one, as before the cache
+    set_per_solve(o, settings, own, true, false, IpoptSolver::kWarmMu, last);
     app->ReOptimizeTNLP(nlp);
     out.push_back({seconds_since(t0), nlp->iterations});
   }

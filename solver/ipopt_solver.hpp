@@ -142,13 +142,14 @@ class IpoptSolver {
 // solver, measured on a 3-variable NLP (a quadratic, one linear equality,
 // bounds far away) whose target moves by target_step before every solve
 // (0: every solve starts at the optimum): the floor under any tick
-// (nmpc-bench's ipopt-floor case). per_solve_options false skips the options
-// nmpcd sets before every solve (their cost is the difference).
+// (nmpc-bench's ipopt-floor case). The per-solve options are set as
+// IpoptSolver::solve sets them, only when they change; options_when_changed
+// false sets them before every solve (their cost is the difference).
 struct FloorSolve {
   double time_s = 0.0;
   int iterations = 0;
 };
-std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool per_solve_options = true,
+std::vector<FloorSolve> measure_ipopt_floor(const SolverSettings& settings, int solves, bool options_when_changed = true,
                                             double target_step = 1e-3);
 
 }  // namespace nmpc
