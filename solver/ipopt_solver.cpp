@@ -210,7 +210,7 @@ void set_per_solve(Ipopt::OptionsList& o, const SolverSettings& s, OwnOptions ow
   // that minimises the new dual infeasibility. Only on a fresh warm start
   // (neither cold nor continued): on every solve, a cold solve of a
   // moving-obstacle test ended on another plan, the solves after it hit
-  // max_iter 18 ticks in a row (continued with it), the robot braked and the
+  // max_iter 19 ticks in a row (continued with it), the robot braked and the
   // obstacle walked into it where it stood (docs/convergence.md, "The last
   // fallback tick").
   if (own.alpha_for_y && mdi_changed) o.SetStringValue("alpha_for_y", mdi ? "min-dual-infeas" : "primal");
