@@ -5,6 +5,7 @@
 
 #include <Eigen/Dense>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <tuple>
 
@@ -388,4 +389,56 @@ TEST_CASE("Obstacle node radius with the relative motion keeps every arc clear o
   // The static radius does not cover an obstacle moving at up to 2 m/s: the
   // relative chord is what makes the bound hold.
   CHECK(closest_approach(false) < r - 0.01);
+}
+
+TEST_CASE("Cold, warm and continued solves in any order each get their own options back") {
+  // IpoptSolver sets its per-solve options (warm start, mu_init, the acceptable
+  // stop, the multipliers' step) only when they change: each kind of solve must
+  // still get every one of its values, whatever ran before it. A cold solve
+  // from the same point repeats the first bit for bit; a warm one from the
+  // optimum, the pose moved 1 cm, repeats the first warm one (a cold start or
+  // another barrier takes other iterations). The multipliers' step makes no
+  // difference on this small problem: test_scenarios' noisy-sweep case shows it.
+  Ocp ocp = make_ocp(small_settings());
+  IpoptSolver solver(ocp, SolverSettings{});
+  const std::vector<double> z0 = test_point(ocp, 7);
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  const double x0[3] = {z0[0], z0[1], z0[2]}, moved[3] = {z0[0] + 0.01, z0[1], z0[2]};
+  auto cold = [&] {
+    ocp.set_initial_state(x0);
+    std::copy(z0.begin(), z0.end(), solver.z().begin());
+    std::fill(solver.lambda().begin(), solver.lambda().end(), 0.0);
+    std::fill(solver.z_lower().begin(), solver.z_lower().end(), 0.0);
+    std::fill(solver.z_upper().begin(), solver.z_upper().end(), 0.0);
+    return solver.solve(kInf, false);
+  };
+  const SolveReport first = cold();
+  REQUIRE(first.status == SolveStatus::Converged);
+  REQUIRE(first.iterations > 3);
+  const std::vector<double> z_opt = solver.z(), l_opt = solver.lambda(), zl_opt = solver.z_lower(),
+                            zu_opt = solver.z_upper();
+  auto warm = [&](double mu, bool multipliers = true) {
+    ocp.set_initial_state(moved);
+    solver.z() = z_opt, solver.lambda() = l_opt, solver.z_lower() = zl_opt, solver.z_upper() = zu_opt;
+    if (!multipliers) {
+      std::fill(solver.lambda().begin(), solver.lambda().end(), 0.0);
+      std::fill(solver.z_lower().begin(), solver.z_lower().end(), 0.0);
+      std::fill(solver.z_upper().begin(), solver.z_upper().end(), 0.0);
+    }
+    std::copy(moved, moved + 3, solver.z().begin());
+    return solver.solve(kInf, true, mu);
+  };
+  const SolveReport w1 = warm(0.0);
+  CHECK(w1.iterations < first.iterations);
+  const std::vector<double> z_w1 = solver.z();
+  warm(0.0, false);
+  CHECK(solver.z() != z_w1);  // it is a warm start: the multipliers given are used (a cold one ignores them)
+  const SolveReport again = cold();
+  CHECK(again.iterations == first.iterations);
+  CHECK(again.cost == first.cost);
+  CHECK(solver.z() == z_opt);
+  CHECK(warm(0.0).iterations == w1.iterations);  // warm again after a cold solve
+  CHECK(warm(1e-2).iterations != w1.iterations);  // a continued solve starts at its own barrier
+  CHECK(warm(0.0).iterations == w1.iterations);  // and the warm barrier is back
+  CHECK(cold().iterations == first.iterations);
 }
