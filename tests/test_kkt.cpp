@@ -711,7 +711,7 @@ void checking_ma27bd(int* N, int* NZ, const int* IRN, const int* ICN, double* A,
 }
 }  // namespace
 
-TEST_CASE("On every KKT matrix Ipopt sends in a closed loop, INFO(15) is the dense negative count") {
+TEST_CASE("On the first 60 KKT matrices Ipopt sends in a closed loop (15 under the sanitizers) INFO(15) is the dense negative count") {
   const bool many = GENERATE(false, true);  // 3 obstacles at N = 20, or 20 at N = 10
   kkt::register_with_ipopt();
   g_sent = Sent{};

@@ -292,7 +292,7 @@ TEST_CASE("Obstacle slots: changing the count never rebuilds the problem until t
   CHECK(mpc->ocp().capacity() == 16);
 }
 
-TEST_CASE("Every thesis scenario gives the same result with nmpcd's LDL' as with MUMPS") {
+TEST_CASE("Every thesis scenario (4 of the 8 under the sanitizers) gives the same result with nmpcd's LDL' as with MUMPS") {
 #ifdef NMPC_SANITIZED  // one of each kind (without and with an obstacle): the rest is the Release build's
   const std::string id = GENERATE(as<std::string>{}, "ps-mocap", "ps-obst", "tt-map", "tt-obst");
 #else
