@@ -73,15 +73,15 @@ if deadtime:
     c["robot"]["dead_time_s"] = float(deadtime)
 if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
-t = c["task"]  # docs/scenarios.md: point 120 s, tracking two laps; an open path its length and 10 s
+t = c["task"]  # docs/scenarios.md: point 120 s, a circle two laps; a trajectory file its length and 10 s; an open path its length and 10 s
 if "file" in t:  # the run's config lives in the run's folder: the task's file stays the scenario's
     t["file"] = os.path.join(os.path.dirname(os.path.abspath(src)), t["file"])
 json.dump(c, open(dst, "w"), indent=2)
 rows = list(csv.DictReader(open(t["file"]))) if "file" in t else []
 if t["type"] == "point":
     print(120.0)
-elif t["type"] == "trajectory":
-    print(2 * (float(rows[-1]["t"]) - float(rows[0]["t"])))
+elif t["type"] == "trajectory":  # as nmpc-score: the file's last time and 10 s to stop
+    print(float(rows[-1]["t"]) + 10.0)
 elif t["type"] == "path":
     pts = [(float(r["x"]), float(r["y"])) for r in rows] if rows else t["points"]
     if t.get("closed"):
