@@ -169,10 +169,11 @@ OwnOptions configure(Ipopt::IpoptApplication& app, const SolverSettings& s) {
 }
 
 // The per-solve options as last set: each is set only when it changes. Every
-// Set*Value costs Ipopt a registry look-up, lower-casing and validation, about
-// 1-2 us each: 5-7 % of Ipopt's fixed cost of a one-iteration re-solve
-// (nmpc-bench's ipopt-floor), for values that stay the same from one warm
-// tick to the next.
+// Set*Value costs Ipopt a registry look-up, lower-casing and validation: 21 k
+// instructions a solve by callgrind, 1.8 % of Ipopt's fixed cost of a
+// one-iteration re-solve (nmpc-bench's ipopt-floor), for values that stay the
+// same from one warm tick to the next. The cache holds only because nothing
+// but set_per_solve writes these options on this application.
 struct PerSolveSet {
   bool valid = false;
   bool warm = false, mdi = false;
@@ -207,12 +208,13 @@ void set_per_solve(Ipopt::OptionsList& o, const SolverSettings& s, OwnOptions ow
   // tens of iterations, they stay stale, the dual infeasibility cannot fall
   // and the Hessian built with them gives the same poor direction (a max_iter
   // fallback of the noisy sweep). min-dual-infeas lets them take the step
-  // that minimises the new dual infeasibility. Only on a fresh warm start
-  // (neither cold nor continued): on every solve, a cold solve of a
-  // moving-obstacle test ended on another plan, the solves after it hit
-  // max_iter 19 ticks in a row (continued with it), the robot braked and the
+  // that minimises the new dual infeasibility. Only on a fresh warm start.
+  // Cold solves are the measured hazard: with it on every solve, the cold
+  // solve that left a moving-obstacle test's hold ended on another plan, the
+  // solves after it hit max_iter 19 ticks in a row, the robot braked and the
   // obstacle walked into it where it stood (docs/convergence.md, "The last
-  // fallback tick").
+  // fallback tick"). Continued solves keep the primal step as a precaution,
+  // not a measured need: with it on them too, that test and the sweep pass.
   if (own.alpha_for_y && mdi_changed) o.SetStringValue("alpha_for_y", mdi ? "min-dual-infeas" : "primal");
 }
 

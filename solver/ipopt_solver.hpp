@@ -122,7 +122,9 @@ class IpoptSolver {
   // to start from (<= 0: 0.1 cold, kWarmMu warm). A solve cut short continues
   // at the barrier it had reached, not at kWarmMu: its iterate is centred for
   // that barrier, far from the optimum, and at a tiny barrier Ipopt takes
-  // short steps (the fraction to the boundary) for tens of iterations.
+  // short steps (the fraction to the boundary) for tens of iterations. A warm
+  // solve with mu_init > 0 is taken as such a continued solve (its multipliers
+  // take Ipopt's primal step, a fresh warm solve's min-dual-infeas).
   SolveReport solve(double budget_s, bool warm, double mu_init = 0.0);
   static constexpr double kWarmMu = 1e-6;
 

@@ -397,8 +397,10 @@ TEST_CASE("Cold, warm and continued solves in any order each get their own optio
   // still get every one of its values, whatever ran before it. A cold solve
   // from the same point repeats the first bit for bit; a warm one from the
   // optimum, the pose moved 1 cm, repeats the first warm one (a cold start or
-  // another barrier takes other iterations). The multipliers' step makes no
-  // difference on this small problem: test_scenarios' noisy-sweep case shows it.
+  // another barrier takes other iterations), compared bit for bit: the
+  // multipliers' step (min-dual-infeas on a fresh warm solve, primal on cold
+  // and continued ones) changes the iterates here, so a step left over from the
+  // solve before shows in z.
   Ocp ocp = make_ocp(small_settings());
   IpoptSolver solver(ocp, SolverSettings{});
   const std::vector<double> z0 = test_point(ocp, 7);
@@ -438,7 +440,10 @@ TEST_CASE("Cold, warm and continued solves in any order each get their own optio
   CHECK(again.cost == first.cost);
   CHECK(solver.z() == z_opt);
   CHECK(warm(0.0).iterations == w1.iterations);  // warm again after a cold solve
+  CHECK(solver.z() == z_w1);
   CHECK(warm(1e-2).iterations != w1.iterations);  // a continued solve starts at its own barrier
-  CHECK(warm(0.0).iterations == w1.iterations);  // and the warm barrier is back
+  CHECK(warm(0.0).iterations == w1.iterations);  // and the warm barrier and step are back
+  CHECK(solver.z() == z_w1);
   CHECK(cold().iterations == first.iterations);
+  CHECK(solver.z() == z_opt);
 }
