@@ -276,6 +276,7 @@ void Service::apply_reload(const Reload& r) {
   reload_error_.clear();
   spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
                r.task_changed ? "from the file: " + reference_->describe() : "kept", world_->obstacles.size());
+  for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   warn_if_goal_blocked();
 }
 
@@ -560,6 +561,7 @@ json Service::state() const {
             {"state_file_error", state_error_.empty() ? json(nullptr) : json(state_error_)},
             {"drive_model_warning", config::drive_model_warning(cfg_).empty() ? json(nullptr)
                                                                               : json(config::drive_model_warning(cfg_))},
+            {"config_warnings", config::config_warnings(cfg_)},  // every warning of the running config
             {"task", task_to_json(task_)},
             {"obstacles", obstacles_to_json(world_->obstacles)},
             {"world_generation", world_->generation},

@@ -84,12 +84,18 @@ TEST_CASE("SIGHUP reload: a task set over the control API survives a reload that
   REQUIRE(api.ok());
   api.send(R"({"cmd": "set_task", "task": {"type": "point", "goal": [1.0, 1.0, 0.0]}})" "\n");
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
-  write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port, {{"weights", {{"R", {60, 40}}}}});
+  CHECK(api_state(api)["config_warnings"].size() == 1);  // ps-mocap does not tell the drive's limits
+  // The reloaded file also sets a soft weight too low for a blocked path: warned in the log and in state.
+  write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port,
+               {{"weights", {{"R", {60, 40}}}}, {"clearance", {{"soft_weight", 500}}}});
   s.nmpcd->signal(SIGHUP);
   json st = wait_state(api, [](const json& j) { return j["reloads"] == 1; });
   INFO(st.dump());
   REQUIRE(st["reloads"] == 1);
   CHECK(st["task"]["goal"][0] == 1.0);
+  REQUIRE(st["config_warnings"].size() == 2);
+  CHECK(st["config_warnings"][1].get<std::string>().find("clearance.soft_weight = 500.0 is below 1e4") != std::string::npos);
+  CHECK(s.log().find("clearance.soft_weight = 500.0 is below 1e4") != std::string::npos);
   // A reload that changes the task in the file takes the file's.
   write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port,
                {{"task", {{"type", "point"}, {"goal", {2.0, 0.0, 0.0}}}}});
@@ -97,6 +103,7 @@ TEST_CASE("SIGHUP reload: a task set over the control API survives a reload that
   st = wait_state(api, [](const json& j) { return j["reloads"] == 2; });
   REQUIRE(st["reloads"] == 2);
   CHECK(st["task"]["goal"][0] == 2.0);
+  CHECK(st["config_warnings"].size() == 1);  // the soft weight is back to its default
 }
 
 TEST_CASE("Telemetry: a restart appends under one header, and a full file rotates to .1") {
