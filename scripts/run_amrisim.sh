@@ -32,7 +32,8 @@ while [ $# -gt 0 ]; do
     --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
     --lag-model) lagmodel=1 ;;
     --margin) [ $# -ge 2 ] || usage; margin=$2; shift ;;
-    --dead-time) [ $# -ge 2 ] || usage; deadtime=$2; shift ;;
+    --dead-time) [ $# -ge 2 ] || usage; deadtime=$2; shift
+      [[ $deadtime =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "--dead-time: '$deadtime' is not a number of seconds >= 0" >&2; exit 2; } ;;
     --template) [ $# -ge 2 ] || usage; template=$2; shift; [ -f "$template" ] || { echo "no template $template" >&2; exit 2; } ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
