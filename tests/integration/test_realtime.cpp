@@ -21,11 +21,11 @@ using namespace nmpc::it;
 
 namespace {
 
-// N = 160 with 30 obstacles off the route: a cold solve takes seconds on any
-// machine (first_budget_s 30 s lets it run on in the background).
-// N = 160 with 30 obstacles. A cold solve that runs past the deadline needs
-// MUMPS (~35 ms an iteration here): the default nmpc solves it cold in ~55 ms
-// from the rollout guess, within the deadline.
+// N = 160 with 30 obstacles (first_budget_s 30 s lets a cold solve run on in
+// the background). A cold solve that runs past the deadline, or is surely
+// still running 50 ms after its STATUS, needs MUMPS (~35 ms an iteration here,
+// about 0.5 s cold): the default nmpc solves it cold in 40-55 ms from the
+// rollout guess, so a test that waited 50 ms for "during the solve" raced it.
 json heavy(double deadline_s = 0.2, const char* linear_solver = "nmpc") {
   json obs = json::array();
   for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
@@ -40,10 +40,10 @@ const protocol::Cmd* as_cmd(const protocol::NmpcdMessage& m) { return std::get_i
 }  // namespace
 
 TEST_CASE("Real time: operator stop goes out at once while a long solve runs, and with no STATUS waiting") {
-  Scripted s(heavy());
+  Scripted s(heavy(0.2, "mumps"));
   Conn api = Conn::connect(s.control_port, 5s);
   REQUIRE(api.ok());
-  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");  // starts a cold N = 160 solve (seconds)
+  s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");  // starts a cold N = 160 solve (about 0.5 s)
   std::this_thread::sleep_for(50ms);
   // state answers while the solve runs
   auto t0 = Clock::now();
@@ -51,7 +51,7 @@ TEST_CASE("Real time: operator stop goes out at once while a long solve runs, an
   INFO("state answered in " << ms_since(t0) << " ms");
   CHECK(st["solving"] == true);
   // solving == true already shows the answer came while the solve ran; the bound
-  // catches an API that waits for it (the solve takes seconds), with room for a loaded machine.
+  // catches an API that waits for it (the solve takes about 0.5 s), with room for a loaded machine.
   CHECK(ms_since(t0) < 1000);
   // stop before the reply deadline: STOP operator is the answer to STATUS 1
   t0 = Clock::now();
@@ -74,9 +74,12 @@ TEST_CASE("Real time: operator stop goes out at once while a long solve runs, an
 }
 
 TEST_CASE("Real time: SIGTERM during a long solve sends STOP shutdown at once and exits 0") {
-  Scripted s(heavy());
+  Scripted s(heavy(0.2, "mumps"));
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
   s.link.send("STATUS 1 1.15 1.55 0.02 0 0\n");
   std::this_thread::sleep_for(50ms);
+  REQUIRE(api_state(api)["solving"] == true);  // the signal comes during the solve
   const auto t0 = Clock::now();
   s.nmpcd->signal(SIGTERM);
   CHECK(s.link.line(5s) == std::optional<std::string>("STOP shutdown"));
