@@ -87,7 +87,7 @@ Plan SolveWorker::plan() const {
 
 bool SolveWorker::busy() const {
   std::lock_guard<std::mutex> lock(m_);
-  return solving_ || job_.has_value();
+  return solving_ || job_.has_value() || undelivered_ > 0;
 }
 
 void SolveWorker::run() {
@@ -182,8 +182,15 @@ void SolveWorker::run() {
     lock.lock();
     if (!new_reference_) plan_ = mpc_->plan();  // a task set meanwhile: its plan is not this one
     solving_ = false;
+    ++undelivered_;
     lock.unlock();
-    boost::asio::post(io_, [this, seq = job->seq, r, plan = std::move(plan)] { done_(seq, r, plan); });
+    boost::asio::post(io_, [this, seq = job->seq, r, plan = std::move(plan)] {
+      {  // state() runs on this thread too, so it cannot see the count fall before done_ ran
+        std::lock_guard<std::mutex> delivered(m_);
+        --undelivered_;
+      }
+      done_(seq, r, plan);
+    });
   }
 }
 

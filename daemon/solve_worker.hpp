@@ -88,6 +88,9 @@ class SolveWorker {
   mutable std::mutex m_;
   std::condition_variable cv_;
   bool stop_ = false, solving_ = false;
+  // Results posted to the I/O thread and not yet handed to done: busy() stays
+  // true until then, so a state that says "not solving" has the solve's result.
+  int undelivered_ = 0;
   std::optional<Job> job_;
   std::vector<std::pair<double, Command>> unrecorded_;  // commands of jobs replaced before they ran
   std::vector<double> unsent_;  // unsent_t_s of jobs replaced before they ran
