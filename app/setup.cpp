@@ -21,6 +21,8 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.ocp.obstacle_margin_m = c.obstacle_margin_m;
   constexpr double inf = std::numeric_limits<double>::infinity();
   s.ocp.accel = {c.accel_v_mps2 > 0 ? c.accel_v_mps2 : inf, c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : inf};
+  const double same = std::numeric_limits<double>::quiet_NaN();  // the accel limits
+  s.ocp.brake = {c.brake_v_mps2 > 0 ? c.brake_v_mps2 : same, c.brake_omega_radps2 > 0 ? c.brake_omega_radps2 : same};
   s.model = c.model.type == "actuated" ? ModelType::Actuated : ModelType::Kinematic;
   s.tau_v_s = c.model.tau_v_s;
   s.tau_omega_s = c.model.tau_omega_s;
@@ -84,7 +86,10 @@ std::vector<Obstacle> make_obstacles(const std::vector<config::ObstacleConfig>& 
   std::vector<Obstacle> out;
   // t: as given (the daemon turns robot time into controller time and stamps
   // those without one at the next STATUS).
-  for (const auto& o : obs) out.push_back({o.x, o.y, o.r, o.vx, o.vy, o.has_t ? o.t : 0.0, o.id});
+  for (const auto& o : obs) {
+    out.push_back(o);
+    if (!o.has_t) out.back().t = 0.0;
+  }
   return out;
 }
 

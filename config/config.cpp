@@ -237,9 +237,9 @@ void read_disc(const Obj& o, Disc& ob) {
   o.required("x");
   o.required("y");
   o.required("r");
-  o.number("x", ob.x, -kBig, kBig);
-  o.number("y", ob.y, -kBig, kBig);
-  o.number("r", ob.r, 0.0, 1e3, true);
+  o.number("x", ob.x, -kMaxCoordinate_m, kMaxCoordinate_m);
+  o.number("y", ob.y, -kMaxCoordinate_m, kMaxCoordinate_m);
+  o.number("r", ob.r, 0.0, kMaxObstacleRadius_m, true);
   o.number("vx", ob.vx, -kMaxObstacleSpeed, kMaxObstacleSpeed);
   o.number("vy", ob.vy, -kMaxObstacleSpeed, kMaxObstacleSpeed);
   if (std::hypot(ob.vx, ob.vy) > kMaxObstacleSpeed) {
@@ -253,15 +253,26 @@ std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& pat
                                            const std::string& origin) {
   if (!j.is_array())
     throw ConfigError(origin + ": " + path + ": " + show(j) +
-                      " is not allowed; expected an array of {id, x, y, r, vx, vy, t}");
+                      " is not allowed; expected an array of {id, x, y, r, vx, vy, t, kind, max_speed, max_accel}");
   std::vector<ObstacleConfig> out;
   for (std::size_t i = 0; i < j.size(); ++i) {
     Obj o(j[i], path + "[" + std::to_string(i) + "]", origin);
-    o.only({"id", "x", "y", "r", "vx", "vy", "t"});
+    o.only({"id", "x", "y", "r", "vx", "vy", "t", "kind", "max_speed", "max_accel"});
     ObstacleConfig ob;
     read_disc(o, ob);
     ob.has_t = o.has("t");
-    o.number("t", ob.t, -1e9, 1e9);
+    o.number("t", ob.t, -kMaxTime_s, kMaxTime_s);
+    if (o.has("kind")) {
+      std::string kind;
+      o.string("kind", kind, {"unknown", "static", "person", "robot"});
+      parse_kind(kind, ob.kind);
+    }
+    o.number("max_speed", ob.max_speed, 0.0, kMaxObstacleSpeed);
+    o.number("max_accel", ob.max_accel, 0.0, kMaxObstacleAccel);
+    // The one check every reader of an obstacle relies on (world.hpp): the
+    // ranges above are its, so this names only what they cannot (none today).
+    if (const std::string why = why_invalid(ob); !why.empty())
+      throw ConfigError(origin + ": " + path + "[" + std::to_string(i) + "]: " + why);
     if (o.has("id")) {
       int id = -1;
       o.integer("id", id, 0, 2147483647);
@@ -340,11 +351,18 @@ void read_connection(const Obj& top, Config& c, const std::string& origin, [[may
 void read_drive(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("limits")) {
     const Obj o(top.at("limits"), "limits", origin);
-    o.only({"v_mps", "omega_radps", "accel_v_mps2", "accel_omega_radps2"});
+    o.only({"v_mps", "omega_radps", "accel_v_mps2", "accel_omega_radps2", "brake_v_mps2", "brake_omega_radps2"});
     read_limits(o, "v_mps", c.v_mps);
     read_limits(o, "omega_radps", c.omega_radps);
     o.number("accel_v_mps2", c.accel_v_mps2, 0.0, 1e4, true);
     o.number("accel_omega_radps2", c.accel_omega_radps2, 0.0, 1e4, true);
+    o.number("brake_v_mps2", c.brake_v_mps2, 0.0, 1e4, true);
+    o.number("brake_omega_radps2", c.brake_omega_radps2, 0.0, 1e4, true);
+    // A brake softer than the acceleration would let the plan count on stops the drive cannot make.
+    if (c.brake_v_mps2 > 0.0 && c.accel_v_mps2 > 0.0 && c.brake_v_mps2 < c.accel_v_mps2)
+      o.fail(o.key("brake_v_mps2"), o.at("brake_v_mps2"), "a braking limit >= accel_v_mps2");
+    if (c.brake_omega_radps2 > 0.0 && c.accel_omega_radps2 > 0.0 && c.brake_omega_radps2 < c.accel_omega_radps2)
+      o.fail(o.key("brake_omega_radps2"), o.at("brake_omega_radps2"), "a braking limit >= accel_omega_radps2");
   }
   if (top.has("estimator")) {
     const Obj o(top.at("estimator"), "estimator", origin);

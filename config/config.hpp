@@ -13,6 +13,8 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "solver/world.hpp"
+
 namespace nmpc::config {
 
 struct ConfigError : std::runtime_error {
@@ -76,17 +78,12 @@ struct TaskConfig {
   bool closed = false, reverse = false;
 };
 
-// An obstacle as given (config or set_obstacles): centre (x, y) measured at
-// robot time t, moving at (vx, vy). Without t (has_t false) nmpcd stamps it
-// with the robot time of the first STATUS after the set is applied.
-struct ObstacleConfig {
-  double x = 0, y = 0, r = 0;
-  double vx = 0, vy = 0;  // m/s
+// An obstacle as given (config or set_obstacles): the controller's Obstacle
+// (solver/world.hpp), its t in robot time. Without t (has_t false) nmpcd
+// stamps it on the conservative side (daemon/service.cpp, publish_world).
+struct ObstacleConfig : Obstacle {
   bool has_t = false;
-  double t = 0;           // robot time (s) of the measurement
-  long id = -1;           // track id (>= 0); -1: none
 };
-constexpr double kMaxObstacleSpeed = 10.0;  // m/s: anything faster is a sensor error
 
 // An obstacle of the simulated world (the fake robot moves it and feeds it to
 // nmpcd over the control API, as a sensor would). A walker changes its
@@ -122,6 +119,8 @@ struct Config {
   std::array<double, 2> v_mps{-0.3, 0.6};
   std::array<double, 2> omega_radps{-0.7, 0.7};
   double accel_v_mps2 = 0.0, accel_omega_radps2 = 0.0;  // 0: no limit
+  // The drive's braking limits, when it brakes harder than it accelerates (0: the accel limits).
+  double brake_v_mps2 = 0.0, brake_omega_radps2 = 0.0;
   ModelConfig model;
   EstimatorConfig estimator;
   std::array<double, 3> Q{1, 1, 1};

@@ -1,5 +1,7 @@
 #include "daemon/robot_link.hpp"
 
+#include "solver/world.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -27,10 +29,9 @@ constexpr std::size_t kMaxQueuedBytes = 64 * 1024;  // a bridge that does not re
 // (its first STATUS, or any in lockstep, where no lead is checked): the lines
 // after it are "not increasing" until kJumpConfirm of them agree.
 constexpr int kJumpConfirm = 3;
-// No robot clock reads more than this (126 years: Unix-epoch seconds are
-// 1.8e9 today), and a double still resolves a microsecond here: beyond it a t
-// (1e300) is corrupt, never the robot's time.
-constexpr double kMaxRobotTime_s = 4e9;
+// No robot clock reads more than kMaxTime_s (world.hpp: the one range of
+// every time key, obstacle stamps included): beyond it a t (1e300) is corrupt.
+constexpr double kMaxRobotTime_s = kMaxTime_s;
 }  // namespace
 
 RobotLink::RobotLink(asio::io_context& io, std::string host, int port, double status_timeout_s, bool lockstep,

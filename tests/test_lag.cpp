@@ -205,7 +205,8 @@ std::vector<config::ObstacleConfig> random_field(const config::Config& c, unsign
   std::vector<config::ObstacleConfig> field;
   while (static_cast<int>(field.size()) < count) {
     const double a = along(rng) * len, b = across(rng), r = radius(rng);
-    const config::ObstacleConfig o{sx + a * ux - b * uy, sy + a * uy + b * ux, r};
+    config::ObstacleConfig o;
+    o.x = sx + a * ux - b * uy, o.y = sy + a * uy + b * ux, o.r = r;
     if (std::hypot(o.x - sx, o.y - sy) < r + 0.3 || std::hypot(o.x - gx, o.y - gy) < r + 0.3) continue;
     field.push_back(o);
   }
