@@ -49,6 +49,7 @@ add_library(nmpc_solver
   solver/kkt_ldl.cpp
   solver/ipopt_solver.cpp
   solver/fallback.cpp
+  solver/in_flight.cpp
   solver/command_check.cpp
   solver/estimator.cpp
   solver/initial_guess.cpp

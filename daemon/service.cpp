@@ -47,6 +47,9 @@ json obstacles_to_json(const std::vector<Obstacle>& obs) {
   for (const auto& o : obs) {
     json j = {{"x", o.x}, {"y", o.y}, {"r", o.r}, {"vx", o.vx}, {"vy", o.vy}, {"t", o.t}};
     if (o.id >= 0) j["id"] = o.id;
+    if (o.kind != ObstacleKind::Unknown) j["kind"] = to_string(o.kind);
+    if (!std::isnan(o.max_speed)) j["max_speed"] = o.max_speed;
+    if (!std::isnan(o.max_accel)) j["max_accel"] = o.max_accel;
     a.push_back(j);
   }
   return a;
@@ -65,7 +68,8 @@ std::string folder_of(const std::string& path) {
   return slash == std::string::npos ? "." : path.substr(0, slash);
 }
 
-// What a STOP leaves the robot doing: braking to rest (the next command ramps from zero).
+// What a STOP leaves the robot doing: braking to rest by itself, from what it
+// was doing (in_flight.hpp: the next command ramps from the measured velocities).
 constexpr Command kBraking{0.0, 0.0};
 
 }  // namespace
@@ -368,6 +372,12 @@ void Service::on_status(const protocol::Status& s) {
     link_state_.connection_t0 = t;
   }
   stamp_pending(t);
+  // What the robot does beats what was sent (a STOP that acted, a stop nmpcd never heard of).
+  const bool off = check_.reconcile({t, {0, 0, 0}, s.v, s.omega});
+  if (off && !link_state_.drive_off)
+    spdlog::info("robot link: t={}: the robot reports v={:.3f} omega={:.3f}, not what was sent: the next commands "
+                 "start from what it does (until it follows them again)", s.t_text, s.v, s.omega);
+  link_state_.drive_off = off || (link_state_.drive_off && check_.in_flight().last() == nullptr);
   // Answered on arrival (above); kept for a STATUS handed over without one.
   if (link_state_.outstanding) answer(protocol::format_skip(link_state_.outstanding->status.t_text), nullptr);
   Outstanding o;
@@ -393,11 +403,8 @@ void Service::on_status(const protocol::Status& s) {
   job.input.reset = new_connection;
   job.unsent_t_s = link_state_.unsent_t;  // the controller learns it before this tick
   link_state_.unsent_t = std::numeric_limits<double>::quiet_NaN();
-  if (const CommandCheck::Sent* sent = check_.last_recorded()) {
-    job.input.has_previous = true;
-    job.input.previous_t_s = sent->t_s;
-    job.input.previous = sent->u;
-  }
+  // The one record of what went out, as the check of this STATUS's reply will read it.
+  job.input.in_flight = std::make_shared<const InFlight>(check_.in_flight());
   if (!lockstep_) {
     job.deadline = Clock::now() + seconds(cfg_.robot.reply_deadline_s);
     deadline_timer_.expires_at(job.deadline);
@@ -426,15 +433,25 @@ void Service::answer(const std::string& line, const Command* acting, bool own_pl
 
 void Service::record_sent(const std::string& line, double t_s, const Command* acting) {
   if (!line.empty()) link_state_.sent_line = line.substr(0, line.size() - 1);
-  if (acting) check_.record_sent(t_s, *acting);
+  // It acts as much later as it went out after its STATUS arrived; a STOP is the drive's own brake.
+  if (acting) check_.record_sent(t_s, *acting, since_arrival(), line.rfind("STOP", 0) == 0);
+}
+
+// Wall time since the newest STATUS arrived (0 in lockstep): how much later
+// than a prompt reply a line sent now acts.
+double Service::since_arrival() const {
+  if (lockstep_ || !link_state_.have_ctrl_t) return 0.0;
+  return std::max(0.0, std::chrono::duration<double>(Clock::now() - link_state_.arrival).count());
 }
 
 void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) {
-  const Measured m{o.t_s, {o.pose[0], o.pose[1], o.pose[2]}, o.status.v, o.status.omega};
+  Measured m{o.t_s, {o.pose[0], o.pose[1], o.pose[2]}, o.status.v, o.status.omega};
+  m.late_s = since_arrival();  // a deadline reply acts that much later than a prompt one
   const Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
   r.command = out.command;
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
+  if (out.what == Outgoing::What::Yield) ++yields_;
   if (*out.reason) r.brake_reason = out.reason;
   ++ticks_;
   if (p.late) ++late_replies_;
@@ -570,6 +587,7 @@ json Service::state() const {
             {"ticks", ticks_},
             {"fallbacks", fallbacks_},
             {"brakes", brakes_},
+            {"yields", yields_},
             {"late_replies", late_replies_},
             {"solving", worker_.busy()},
             {"controller_t", link_state_.ctrl_t},

@@ -68,6 +68,7 @@ class Service {
   // the STATUS at t_s, into the check's record of commands in flight (the one
   // that the next tick's previous command and every rate limit read).
   void record_sent(const std::string& line, double t_s, const Command* acting);
+  double since_arrival() const;
   // The world: validation of a set at run time, and publishing a new one.
   std::string refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const;
   void publish_world(const std::vector<config::ObstacleConfig>& obs);
@@ -133,6 +134,7 @@ class Service {
     long seq = 0;                            // of the newest STATUS
     protocol::Status status{};               // the newest STATUS
     Clock::time_point arrival{};             // of the newest STATUS (wall clock: outages)
+    bool drive_off = false;                  // logged: the robot is not doing what was sent
     std::string sent_line = "none";          // the last line sent (state's last_sent)
     // Controller time of the newest STATUS whose solve's command did not go
     // out (NaN: none since the last job); told to the controller with the next job.
@@ -153,7 +155,7 @@ class Service {
   long task_seq_ = 0;        // seq of the last STATUS before the current task was set
   bool operator_stop_ = false;
   bool degraded_ = false, inside_obstacle_ = false, late_ = false, stalled_ = false;  // for log_transitions
-  long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0;  // counters reported by "state"
+  long ticks_ = 0, fallbacks_ = 0, brakes_ = 0, late_replies_ = 0, yields_ = 0;  // counters reported by "state"
 
   // Task time of the newest finished tick, to place the reference at a deadline reply.
   double task_t0_ = 0.0;

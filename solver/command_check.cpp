@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -17,81 +18,121 @@ void CommandCheck::configure(const MpcSettings& s) {
   else
     model_ = std::make_unique<UnicycleModel>(s_.ocp.dt_s, s_.substeps);
   if (model_->nx() > kMaxStates) throw std::invalid_argument("CommandCheck: model larger than kMaxStates");
-  // As the controller: the commands of the last dead time + 2 dt can be acting.
-  cap_ = static_cast<std::size_t>(std::ceil(s_.dead_time_s / s_.ocp.dt_s)) + 8;
-  if (history_.size() > cap_) history_.erase(history_.begin(), history_.end() - static_cast<long>(cap_));
-  history_.reserve(cap_);
-}
-
-void CommandCheck::reset() { history_.clear(); }
-
-void CommandCheck::record_sent(double t_s, const Command& u) {
-  if (!history_.empty() && std::fabs(history_.back().t_s - t_s) < 1e-9) {
-    history_.back().u = u;  // a STOP after a CMD for the same STATUS: the STOP acts
-    return;
-  }
-  if (!history_.empty() && t_s < history_.back().t_s) return;
-  if (history_.size() >= cap_) history_.erase(history_.begin());
-  history_.push_back({t_s, u});
-}
-
-// The command the next one is rate-limited after: the last one sent, or
-// without one, what the robot reports it is doing.
-Command CommandCheck::last_sent(const Measured& m) const {
-  return history_.empty() ? Command{m.v, m.omega} : history_.back().u;
+  in_flight_.configure(in_flight_settings(s_));
 }
 
 void CommandCheck::predict(const Measured& m, double* x0) const {
-  const int nx = model_->nx();
   double x[kMaxStates] = {m.pose[kPoseX], m.pose[kPoseY], m.pose[kPoseTheta]};
-  if (nx > kPoseSize) {  // the actuated model: the achieved velocities are states
+  if (model_->nx() > kPoseSize) {  // the actuated model: the achieved velocities are states
     x[kPoseSize] = m.v;
     x[kPoseSize + 1] = m.omega;
   }
-  // Over [t, t + d) the commands sent for earlier STATUS act (the one sent for
-  // the STATUS at t_i from t_i + d); before the first known one, the measured
-  // velocities go on.
-  const double d = s_.dead_time_s, t_to = m.t_s + d;
-  Command acting{m.v, m.omega};
-  std::size_t i = 0;
-  while (i < history_.size() && history_[i].t_s + d <= m.t_s + 1e-12) acting = history_[i++].u;
-  double tau = m.t_s, next[kMaxStates];
-  while (tau < t_to - 1e-12) {
-    const double change = i < history_.size() ? std::min(t_to, history_[i].t_s + d) : t_to;
-    if (change > tau) {
-      const double u[2] = {acting.v, acting.omega};
-      model_->advance(x, u, change - tau, next);
-      std::copy(next, next + nx, x);
-    }
-    tau = std::max(tau, change);
-    if (i < history_.size() && history_[i].t_s + d <= tau + 1e-12) acting = history_[i++].u;
-  }
-  std::copy(x, x + nx, x0);
+  in_flight_.predict(*model_, m.t_s, acts_at(m), x, Command{m.v, m.omega}, x0);
 }
 
 FallbackDecision CommandCheck::check(const Plan& plan, int intervals, const Measured& m, const World& world) const {
   double x0[kMaxStates];
   predict(m, x0);
-  const Command last = last_sent(m);
-  // x0 is the state at t + dead time: the obstacles are taken from there on.
+  const Command last = in_flight_.ramp_from({m.v, m.omega});
+  // x0 is the state when the command acts: the obstacles are taken from there on.
   return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0, {model_.get(), x0},
-                          m.t_s + s_.dead_time_s);
+                          acts_at(m));
 }
 
 FallbackDecision CommandCheck::check_brake(const Measured& m, const World& world) const {
-  Plan stop;  // zero from now on: rate_limit ramps to it from the last command sent
+  Plan stop;  // zero from now on: the first control ramps to it from the last command sent
   stop.t_s = m.t_s;
   stop.dt_s = s_.ocp.dt_s;
   stop.u.assign(2, Command{0.0, 0.0});
-  return check(stop, 1, m, world);
+  FallbackDecision d = check(stop, 1, m, world);
+  const Command last = in_flight_.ramp_from({m.v, m.omega});
+  d.command = brake_command(s_.ocp, &last);  // as fast as the drive brakes, not as it accelerates
+  return d;
+}
+
+double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const Measured& m,
+                                         const World& world) const {
+  double x[kMaxStates], next[kMaxStates];
+  predict(m, x);
+  const int nx = model_->nx();
+  Command prev = in_flight_.ramp_from({m.v, m.omega});
+  const double dt = s_.ocp.dt_s, look = s_.ocp.steps * dt;  // the horizon's look-ahead
+  const double t0 = acts_at(m);
+  const long k0 = std::lround((m.t_s - plan.t_s) / dt);  // the plan's interval for this STATUS
+  double tau = t0;
+  const double t_end = tau + std::max(look, static_cast<double>(plan.u.size()) * dt);
+  double worst = std::numeric_limits<double>::infinity();
+  auto clearance = [&](const double* p, double at) {
+    for (const Obstacle& o : world.obstacles)
+      worst = std::min(worst, std::hypot(p[0] - o.x_at(at), p[1] - o.y_at(at)) - o.r - s_.ocp.obstacle_margin_m);
+  };
+  clearance(x, tau);
+  for (int k = 0; tau < t_end - 1e-9 && k < 4000; ++k) {
+    const long j = k0 + static_cast<long>(std::floor((tau - t0) / dt + 1e-9));
+    prev = j >= 0 && j - k0 < intervals && j < static_cast<long>(plan.u.size()) ? rate_limit(s_.ocp, plan.u[j], &prev)
+                                                                                : brake_command(s_.ocp, &prev);
+    const double u[2] = {prev.v, prev.omega};
+    for (int s = 0; s < 4; ++s) {
+      model_->advance(x, u, dt / 4, next);
+      std::copy(next, next + nx, x);
+      tau += dt / 4;
+      clearance(x, tau);
+    }
+  }
+  return worst;
+}
+
+// Instead of the brake: the fresh plan over its whole horizon, or an arc away,
+// whichever passes the check and keeps the most room from the obstacles as
+// predicted; only if that is more room than the brake leaves, or the brake did
+// not pass.
+void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const {
+  if (world.obstacles.empty()) return;
+  const FallbackDecision brake = check_brake(m, world);
+  Plan stop;
+  stop.t_s = m.t_s;
+  stop.dt_s = s_.ocp.dt_s;
+  stop.u.assign(2, Command{0.0, 0.0});
+  const double stay = predicted_clearance(stop, 0, m, world);
+  if (brake.replay && stay > 0.0) return;  // it stops, and nothing is predicted to come where it stands
+  double best = brake.replay ? stay : -std::numeric_limits<double>::infinity();
+  const char* chosen = nullptr;
+  auto consider = [&](const Plan& cand, int intervals, const char* sent, Outgoing::What what) {
+    const FallbackDecision d = check(cand, intervals, m, world);
+    if (!d.replay) return;
+    const double c = predicted_clearance(cand, intervals, m, world);
+    if (c > best + 0.02) {  // 2 cm more room, or any that passes when the brake does not
+      best = c;
+      chosen = sent;
+      out.command = d.command;
+      out.what = what;
+    }
+  };
+  if (p.kind == Proposal::Kind::Plan && p.plan && !p.plan->empty())
+    consider(*p.plan, static_cast<int>(p.plan->u.size()), kSentEvade, Outgoing::What::Plan);
+  Plan arc;
+  arc.t_s = m.t_s;
+  arc.dt_s = s_.ocp.dt_s;
+  const double vs[3] = {s_.ocp.u_max[0], 0.5 * s_.ocp.u_max[0], s_.ocp.u_min[0]};
+  const double ws[5] = {s_.ocp.u_min[1], 0.5 * s_.ocp.u_min[1], 0.0, 0.5 * s_.ocp.u_max[1], s_.ocp.u_max[1]};
+  for (int n : kYieldIntervals)
+    for (double v : vs)
+      for (double w : ws) {
+        if (v == 0.0) continue;
+        arc.u.assign(n + 1, Command{v, w});
+        consider(arc, n, kSentYield, Outgoing::What::Yield);
+      }
+  if (!chosen) return;
+  out.sent = chosen;
+  out.refused = false;
 }
 
 Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const {
   Outgoing out;
-  const Command last = last_sent(m);
+  const Command last = in_flight_.ramp_from({m.v, m.omega});
   auto replay_or_brake = [&](const char* sent_replay, const char* sent_brake) {
     const FallbackDecision d = check(accepted, s_.fallback_intervals, m, world);
-    out.command = d.command;  // the replayed control, or the brake
+    out.command = d.replay ? d.command : brake_command(s_.ocp, &last);  // the replayed control, or the brake
     out.what = d.replay ? Outgoing::What::Replay : Outgoing::What::Brake;
     if (!d.replay && !*out.reason) out.reason = d.reason;
     if (sent_replay) out.sent = d.replay ? sent_replay : sent_brake;
@@ -103,7 +144,7 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       // late in the horizon (the controller applies it when its start is
       // safe), and with a sensor updating every tick every plan is solved
       // against the set before; what makes a command safe is that the robot
-      // can still stop clear if no later solve succeeds.
+      // can still stop, passively safe, if no later solve succeeds.
       const FallbackDecision d =
           p.plan ? check(*p.plan, s_.fallback_intervals, m, world) : FallbackDecision{false, {}, "no plan"};
       if (d.replay) {
@@ -115,26 +156,10 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       out.refused = true;
       out.reason = d.reason;
       out.sent = p.world_generation < world.generation ? kSentStaleWorld : kSentRefused;
-      // The last accepted plan, unless it is the one just refused.
-      if (p.plan != &accepted) {
-        replay_or_brake(nullptr, nullptr);
-      } else {
-        out.command = rate_limit(s_.ocp, {0.0, 0.0}, &last);
-        out.what = Outgoing::What::Brake;
-      }
-      // Nothing that stops clear (an obstacle is coming at the robot faster than
-      // it can get out of the way by stopping): a fresh plan that stays clear
-      // over its whole horizon, and stops clear after it, is then the safer command.
-      if (out.what == Outgoing::What::Brake && p.plan && !check_brake(m, world).replay) {
-        const FallbackDecision whole = check(*p.plan, static_cast<int>(p.plan->u.size()), m, world);
-        if (whole.replay) {
-          out.command = whole.command;
-          out.what = Outgoing::What::Plan;
-          out.sent = kSentEvade;
-          out.refused = false;
-        }
-      }
-      return out;
+      // The last accepted plan (never the one just refused: the daemon holds
+      // a fresh plan apart until it passes).
+      replay_or_brake(nullptr, nullptr);
+      break;
     }
     case Proposal::Kind::Replay: {
       replay_or_brake(p.late ? kSentLateReplay : kSentReplay, p.late ? kSentLateBrake : kSentReplayRefused);
@@ -144,14 +169,15 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
         out.refused = why != "no plan" && why != "plan too old";
         if (!out.refused) out.sent = kSentBrake;
       }
-      return out;
+      break;
     }
     case Proposal::Kind::Brake:
+      out.command = brake_command(s_.ocp, &last);
+      out.what = Outgoing::What::Brake;
+      out.sent = p.late ? kSentLateBrake : kSentBrake;
       break;
   }
-  out.command = rate_limit(s_.ocp, {0.0, 0.0}, &last);
-  out.what = Outgoing::What::Brake;
-  out.sent = p.late ? kSentLateBrake : kSentBrake;
+  if (out.what == Outgoing::What::Brake) seek_way_out(p, m, world, out);
   return out;
 }
 

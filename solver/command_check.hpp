@@ -2,34 +2,45 @@
 //
 // Whatever produced a command (a fresh solve, a solve that finished after a
 // newer obstacle set arrived, the deadline fallback, the controller's own
-// replay), it goes out only through CommandCheck::decide, at the moment it is
-// sent, against the world as it is then (the newest World):
+// replay or brake), it goes out only through CommandCheck::decide, at the
+// moment it is sent, against the world as it is then (the newest World).
+//
+// Its invariant is passive motion safety: whatever the obstacles do within
+// their motion bounds (world.hpp: a person's reach grows from its stamp), if a
+// contact happens the robot is at rest.
 //
 //   1. the state when the command will act: from the measured state of the
-//      STATUS it answers (pose and measured v, omega), through the commands
-//      already in flight over the dead time, with the controller's own model
-//      (lag included) — MpcController::predict's computation, on the
-//      daemon's side;
-//   2. the proposal re-simulated from there with that model, each control
-//      rate-limited after the one before, then braking to rest
-//      (checked_fallback): a fresh plan and a replay of the last accepted
-//      plan alike for at most fallback_intervals (the robot can always stop
-//      clear after what it was sent, whether or not a later solve succeeds);
+//      STATUS it answers, through the commands in flight (in_flight.hpp: the
+//      one record of what went out, shared with the controller; a late reply
+//      acts later), with the controller's model (lag included);
+//   2. the proposal re-simulated from there, each control rate-limited after
+//      the one before, then braking at the drive's braking limit until the
+//      robot is at rest (checked_fallback): while it moves, no obstacle may
+//      be able to cover it, and it never goes deeper into one it is already
+//      inside of. A fresh plan and a replay of the last accepted plan alike
+//      for at most fallback_intervals (the robot can always stop after what
+//      it was sent, whether or not a later solve succeeds);
 //   3. passed: its first control goes out. Refused: the checked replay of the
-//      last accepted plan, else the brake (zero, as fast as the acceleration
-//      limits allow: the least a drive can do). Only when the brake itself
-//      does not stop clear either (an obstacle coming at the robot) does a
-//      fresh plan that is clear over its whole horizon go out instead (evade).
+//      last accepted plan, else the brake (zero as fast as the drive brakes:
+//      the one that stops soonest).
+//   4. Whenever the brake is what would go out and it does not pass either,
+//      or the robot will stand where an obstacle is predicted to come (a
+//      person walking at a robot that holds its goal, brakes or whose solves
+//      fail), a motion away is sought: the fresh plan over its whole horizon
+//      (evade) or one of a few arcs away (yield), each through the same
+//      check; the one that keeps most room from the predicted obstacles goes out.
 //
 // Outgoing::sent names what went out and, when the proposal was refused, why
 // (telemetry's `sent` column): see kSent* below.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <memory>
 #include <vector>
 
 #include "solver/fallback.hpp"
+#include "solver/in_flight.hpp"
 #include "solver/model.hpp"
 #include "solver/mpc.hpp"
 #include "solver/world.hpp"
@@ -41,6 +52,9 @@ struct Measured {
   double t_s = 0.0;            // controller time of the STATUS
   double pose[3] = {0, 0, 0};  // x, y, theta
   double v = 0.0, omega = 0.0;
+  // The reply goes out this long after its STATUS arrived (real time): it acts
+  // that much later than at t_s + dead time; until then what is in flight acts.
+  double late_s = 0.0;
 };
 
 // What is proposed to go out.
@@ -57,7 +71,8 @@ struct Proposal {
 
 struct Outgoing {
   Command command;
-  enum class What { Plan, Replay, Brake } what = What::Brake;
+  // Yield: an arc away from an obstacle coming at the robot (not a plan of the controller's).
+  enum class What { Plan, Replay, Brake, Yield } what = What::Brake;
   const char* sent = "";    // telemetry's `sent`
   const char* reason = "";  // why a proposal was refused or why it brakes ("" when it went out as proposed)
   bool refused = false;     // the proposal did not pass
@@ -83,6 +98,9 @@ inline constexpr const char* kSentRefused = "refused";
 inline constexpr const char* kSentEvade = "evade";
 // A replay proposed by the controller failed the check against the newest set.
 inline constexpr const char* kSentReplayRefused = "replay_refused";
+// Instead of the brake (the robot would stand where an obstacle is predicted
+// to come, or the brake itself did not pass): an arc away that passed the check.
+inline constexpr const char* kSentYield = "yield";
 
 class CommandCheck {
  public:
@@ -93,37 +111,49 @@ class CommandCheck {
   void configure(const MpcSettings& s);
   // A new connection: the robot may have stopped or been moved; nothing
   // sent before is known to be in flight.
-  void reset();
-  // The command that went out for the STATUS at controller time t_s. This is
-  // the daemon's one record of what was sent (it reads last_recorded()).
-  void record_sent(double t_s, const Command& u);
-  struct Sent {
-    double t_s;  // controller time of the STATUS it answered
-    Command u;
-  };
-  // The newest command recorded since the last reset (null: none).
-  const Sent* last_recorded() const { return history_.empty() ? nullptr : &history_.back(); }
+  void reset() { in_flight_.reset(); }
+  // The line that went out for the STATUS at controller time t_s (a STOP:
+  // stop true; late_s: how much later than a prompt reply it went out). This
+  // is the daemon's one record of what was sent; the controller gets a copy.
+  void record_sent(double t_s, const Command& u, double late_s = 0.0, bool stop = false) {
+    in_flight_.record(t_s, u, late_s, stop);
+  }
+  // The STATUS m arrived: what no longer acts is forgotten, and what acted
+  // when the drive is not following it (in_flight.hpp). True: it was not.
+  bool reconcile(const Measured& m) { return in_flight_.reconcile(m.t_s, {m.v, m.omega}); }
+  const InFlight& in_flight() const { return in_flight_; }
 
-  // The state (model size) when a command for m would act, at m.t_s + dead time.
+  // When a command for m acts: m.t_s + dead time + m.late_s.
+  double acts_at(const Measured& m) const { return m.t_s + s_.dead_time_s + std::max(0.0, m.late_s); }
+  // The state (model size) then.
   void predict(const Measured& m, double* x0) const;
   // checked_fallback of `plan` from that state for `intervals` intervals.
   FallbackDecision check(const Plan& plan, int intervals, const Measured& m, const World& world) const;
-  // The same for braking now (zero, as fast as the acceleration limits allow).
+  // The same for braking now (zero, as fast as the drive brakes).
   FallbackDecision check_brake(const Measured& m, const World& world) const;
 
   // THE decision: the proposal if it passes, else the checked replay of
-  // `accepted` (the last plan that went out; may be empty), else the brake.
+  // `accepted` (the last plan that went out; may be empty), else the brake,
+  // or instead of the brake a motion away (see the top).
   Outgoing decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const;
+
+  // The least clearance (m) from the obstacles' predicted centres (their
+  // reported motion, no bounds) of the robot driving `plan` from m's state
+  // for `intervals`, braking, then standing, over the look-ahead (the
+  // horizon). -inf-free: +inf without obstacles.
+  double predicted_clearance(const Plan& plan, int intervals, const Measured& m, const World& world) const;
+  // The arcs a yield chooses from (v, omega for some intervals, then the brake).
+  static constexpr int kYieldIntervals[3] = {2, 4, 8};
 
   const MpcSettings& settings() const { return s_; }
 
  private:
-  Command last_sent(const Measured& m) const;
+  // A motion away instead of the brake in `out`, if one passes and keeps more room.
+  void seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const;
 
   MpcSettings s_;
   std::unique_ptr<DiscreteModel> model_;
-  std::vector<Sent> history_;  // oldest first; those that may still act
-  std::size_t cap_ = 0;
+  InFlight in_flight_;
 };
 
 }  // namespace nmpc

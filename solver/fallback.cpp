@@ -13,6 +13,15 @@ Command clip_command(const OcpSettings& s, Command c) {
   return c;
 }
 
+Command brake_command(const OcpSettings& s, const Command* last) {
+  Command c = clip_command(s, {0.0, 0.0});
+  if (!last) return c;
+  const double d[2] = {s.brake_limit(0) * s.dt_s, s.brake_limit(1) * s.dt_s};
+  if (std::isfinite(d[0])) c.v = std::clamp(c.v, last->v - d[0], last->v + d[0]);
+  if (std::isfinite(d[1])) c.omega = std::clamp(c.omega, last->omega - d[1], last->omega + d[1]);
+  return clip_command(s, c);
+}
+
 Command rate_limit(const OcpSettings& s, Command c, const Command* last) {
   c = clip_command(s, c);
   if (!last) return c;
@@ -39,7 +48,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
                                   const OcpSettings& limits, const Command* last, double lead_s,
                                   FallbackModel m, double start_t_s) {
   FallbackDecision d;
-  d.command = rate_limit(limits, {0.0, 0.0}, last);
+  d.command = brake_command(limits, last);
   if (plan.empty()) {
     d.reason = "no plan";
     return d;
@@ -51,18 +60,21 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
     return d;
   }
   constexpr int kSamples = 16;
-  // Distance to each centre at time tau; at the start it tells "outside" from "inside".
+  // The centre at the start tells "outside" from "inside".
   const double t_start = std::isnan(start_t_s) ? t_s : start_t_s;
   double tau = t_start;  // the time of the simulated state p
-  auto dist = [](const double* p, const Obstacle& o, double at) {
-    return std::hypot(p[0] - o.x_at(at), p[1] - o.y_at(at));
-  };
   // The simulated state: the pose (x, y, theta), then the model's further states.
   const int nx = m.model ? m.model->nx() : 3;
   double p[kMaxStates] = {pose[kPoseX], pose[kPoseY], pose[kPoseTheta]};
   if (m.model) std::copy(m.state, m.state + nx, p);
   const double start[2] = {p[0], p[1]};
-  // Drives u for h seconds from p; false if that comes too close.
+  // A model with lag states: the robot moves while they do, whatever is commanded.
+  const bool lag = m.model && nx >= kPoseSize + 2;
+  auto at_rest = [&](const double* x, const Command& u) {
+    const bool still = !lag || (std::fabs(x[kPoseSize]) < kRestSpeed && std::fabs(x[kPoseSize + 1]) < kRestSpeed);
+    return still && u.v == 0.0 && u.omega == 0.0;
+  };
+  // Drives u for h seconds from p; false if that may end in a contact while the robot moves.
   auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
       const double tq = tau + h / kSamples;
@@ -73,13 +85,25 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
       } else {
         unicycle_arc(p, u.v, u.omega, h / kSamples, q);
       }
-      for (const Obstacle& o : obstacles) {
-        const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
-        const double d0 = dist(start, o, t_start), dq = dist(q, o, tq);
-        const bool inside = d0 < r;
-        if ((!inside && dq < r) || (inside && dq < d0 - 1e-9)) {
-          d.reason = inside ? "plan goes deeper into an obstacle" : "plan hits an obstacle";
-          return false;
+      // At rest at the end of the sample (and through it: the model's
+      // velocities are monotone while braking), a contact is the obstacle's.
+      if (!at_rest(q, u) || !at_rest(p, u)) {
+        for (const Obstacle& o : obstacles) {
+          const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
+          const double d0 = std::hypot(start[0] - o.x_at(t_start), start[1] - o.y_at(t_start));
+          if (d0 < r) {
+            // Inside (a late detection, a person stepped in): never deeper.
+            if (std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < d0 - 1e-9) {
+              d.reason = "plan goes deeper into an obstacle";
+              return false;
+            }
+          } else if (o.may_cover(q[0], q[1], tq, limits.obstacle_margin_m)) {
+            // Passive safety: wherever the obstacle may be within its bounds.
+            d.reason = std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < r
+                           ? "plan hits an obstacle"
+                           : "plan may meet an obstacle before it is at rest";
+            return false;
+          }
         }
       }
       std::copy(q, q + nx, p);
@@ -95,10 +119,12 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
     prev = j == k ? first : rate_limit(limits, plan.u[j], &prev);
     if (!drive(prev, plan.dt_s)) return d;
   }
-  // Then down to zero as fast as allowed (at once without acceleration limits).
-  for (int j = 0; j < 1000 && (prev.v != 0.0 || prev.omega != 0.0); ++j) {
-    const Command next = rate_limit(limits, {0.0, 0.0}, &prev);
-    if (next.v == prev.v && next.omega == prev.omega) break;  // zero is outside the bounds
+  // Then to rest as fast as the drive brakes, checked until the robot is at
+  // rest (not a fixed number of intervals).
+  for (int j = 0; j < 4000 && !at_rest(p, prev); ++j) {
+    const Command next = brake_command(limits, &prev);
+    if (next.v == prev.v && next.omega == prev.omega && (next.v != 0.0 || next.omega != 0.0))
+      break;  // zero is outside the bounds
     prev = next;
     if (!drive(prev, plan.dt_s)) return d;
   }

@@ -31,9 +31,13 @@ struct FallbackDecision {
 // Within the bounds of s; a non-finite component becomes 0 first.
 Command clip_command(const OcpSettings& s, Command c);
 
-// Within the bounds, and within accel dt of `last` when there is one (so a
-// brake is as fast as allowed, not a jump to zero).
+// Within the bounds, and within accel dt of `last` when there is one.
 Command rate_limit(const OcpSettings& s, Command c, const Command* last);
+// Zero within the bounds, reached from `last` as fast as the drive brakes
+// (OcpSettings::brake_limit: brake dt per control).
+Command brake_command(const OcpSettings& s, const Command* last);
+// Below this (m/s, rad/s) a lag state counts as at rest.
+inline constexpr double kRestSpeed = 1e-3;
 
 // `limits`: bounds and acceleration limits; what is simulated is what would
 // be sent (each replayed control rate-limited after the one before), then the

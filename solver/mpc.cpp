@@ -44,8 +44,7 @@ MpcController::MpcController(const MpcSettings& settings,
   if (model_->nx() > kMaxStates)
     throw std::invalid_argument("MpcController: a model of at most kMaxStates = " + std::to_string(kMaxStates) +
                                 " states (the stack workspaces)");
-  history_cap_ = static_cast<std::size_t>(std::ceil(s_.dead_time_s / s_.ocp.dt_s)) + 8;
-  history_.reserve(history_cap_);
+  in_flight_.configure(in_flight_settings(s_));
   if (s_.estimate) ekf_ = std::make_unique<Ekf>(model_, s_.estimator);
   if (s_.obstacle_capacity < 0) throw std::invalid_argument("MpcController: obstacle_capacity must be >= 0");
   check_world(obstacles);
@@ -521,51 +520,19 @@ FallbackDecision MpcController::check_plan(const Plan& plan, double t_s, const d
                           {model_.get(), x0}, t_s + s_.dead_time_s);
 }
 
-// The commands acting over [t_from, t_to): the one sent for the STATUS at t_i
-// acts from t_i + d; before the first known one, `before`. f(u, h) per piece.
-template <class F>
-void MpcController::for_each_acting(double t_from, double t_to, Command before, F&& f) const {
-  const double d = s_.dead_time_s;
-  Command acting = before;
-  std::size_t i = 0;
-  while (i < history_.size() && history_[i].t_s + d <= t_from + 1e-12) acting = history_[i++].u;
-  double tau = t_from;
-  while (tau < t_to - 1e-12) {
-    const double change = i < history_.size() ? std::min(t_to, history_[i].t_s + d) : t_to;
-    const double u[2] = {acting.v, acting.omega};
-    if (change > tau) f(u, change - tau);
-    tau = std::max(tau, change);
-    if (i < history_.size() && history_[i].t_s + d <= tau + 1e-12) acting = history_[i++].u;
-  }
-}
-
 // From t to t + d the robot runs on commands already sent. x has the model's
 // state followed by the measured (v, omega), taken to continue before the
 // first known command.
 void MpcController::predict(double t_s, const double* x, double* out) const {
   const int nx = model_->nx();
-  std::copy(x, x + nx, out);
-  double next[kMaxStates];
-  for_each_acting(t_s, t_s + s_.dead_time_s, Command{x[nx], x[nx + 1]}, [&](const double* u, double h) {
-    model_->advance(out, u, h, next);
-    std::copy(next, next + nx, out);
-  });
+  in_flight_.predict(*model_, t_s, t_s + s_.dead_time_s, x, Command{x[nx], x[nx + 1]}, out);
 }
 
-void MpcController::record_sent(double t_s, const Command& u) {
-  if (!history_.empty() && std::fabs(history_.back().t_s - t_s) < 1e-9) {
-    history_.back().u = u;
-    return;
-  }
-  if (!history_.empty() && t_s < history_.back().t_s) return;  // older than what is known
-  if (history_.size() >= history_cap_) history_.erase(history_.begin());
-  history_.push_back({t_s, u});
-}
+void MpcController::record_sent(double t_s, const Command& u) { in_flight_.record(t_s, u); }
 
 void MpcController::inherit(const MpcController& old, bool same_task) {
-  history_.clear();
-  const std::size_t skip = old.history_.size() > history_cap_ ? old.history_.size() - history_cap_ : 0;
-  history_.insert(history_.end(), old.history_.begin() + static_cast<long>(skip), old.history_.end());
+  in_flight_.assign(old.in_flight_);
+  in_flight_.configure(in_flight_settings(s_));  // this controller's dead time and capacity
   if (same_task && old.task_started_) {
     task_started_ = true;
     task_t0_ = old.task_t0_;
@@ -576,9 +543,9 @@ TickResult MpcController::tick(double t_s, const double pose[3], double max_budg
   TickInput in;
   in.t_s = t_s;
   std::copy(pose, pose + 3, in.pose);
-  if (!history_.empty()) {
-    in.v = history_.back().u.v;
-    in.omega = history_.back().u.omega;
+  if (const InFlight::Sent* last = in_flight_.last()) {
+    in.v = last->u.v;
+    in.omega = last->u.omega;
   }
   return tick(in, max_budget_s);
 }
@@ -649,14 +616,18 @@ void MpcController::update_stall(const TickInput& in, TickResult& r) {
 // Returns the last command sent (the measured velocities when none is known).
 Command MpcController::record_previous(const TickInput& in) {
   if (in.reset) {
-    history_.clear();
+    in_flight_.reset();
     holding_ = false;
     if (ekf_) ekf_->clear();
   }
-  if (in.has_previous) record_sent(in.previous_t_s, in.previous);
-  while (!history_.empty() && history_.front().t_s < in.t_s - s_.dead_time_s - 2.0 * s_.ocp.dt_s)
-    history_.erase(history_.begin());  // no allocation
-  return history_.empty() ? Command{in.v, in.omega} : history_.back().u;
+  if (in.in_flight) {
+    in_flight_.assign(*in.in_flight);  // the daemon's record of what went out: the one the check uses
+  } else if (in.has_previous) {
+    record_sent(in.previous_t_s, in.previous);
+  }
+  const Command measured{in.v, in.omega};
+  in_flight_.reconcile(in.t_s, measured);
+  return in_flight_.ramp_from(measured);
 }
 
 // The first tick of a task: task time starts, no plan, no guess (a cold solve).
@@ -686,8 +657,8 @@ void MpcController::estimate_state(const TickInput& in, double* measured, TickRe
     if (!ekf_->initialized() || t_s < ekf_->time() - 1e-9 || t_s - ekf_->time() > 10.0) {
       ekf_->reset(t_s, measured);
     } else {
-      for_each_acting(ekf_->time(), t_s, Command{in.v, in.omega},
-                      [&](const double* u, double h) { ekf_->predict(u, h); });
+      in_flight_.for_each_acting(ekf_->time(), t_s, Command{in.v, in.omega},
+                                 [&](const double* u, double h) { ekf_->predict(u, h); });
       r.estimator_reset = !ekf_->update(t_s, measured);
     }
     std::copy(ekf_->state(), ekf_->state() + nx, measured);
@@ -816,6 +787,28 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   }
   record_sent(in.t_s, r.command);  // what is sent, unless the caller says otherwise next tick
   return r;
+}
+
+}  // namespace nmpc
+
+namespace nmpc {
+
+InFlightSettings in_flight_settings(const MpcSettings& s) {
+  InFlightSettings f;
+  f.dead_time_s = s.dead_time_s;
+  f.dt_s = s.ocp.dt_s;
+  for (int i = 0; i < 2; ++i) {
+    const double lim = s.ocp.brake_limit(i);
+    f.brake[i] = std::isfinite(lim) ? lim : 1e300;
+    // A drive that follows its commands is within two acceleration steps of
+    // the one acting (a dead time told a little wrong), plus a tenth of its
+    // range for noise; a lagging drive's lag is its model's (the measured
+    // velocities are its lag states): only a much larger gap is "not following".
+    const double range = s.ocp.u_max[i] - s.ocp.u_min[i];
+    const double step = std::isfinite(s.ocp.accel[i]) ? std::min(range, 2.0 * s.ocp.accel[i] * s.ocp.dt_s) : range;
+    f.follow_tolerance[i] = 0.1 * range + step + (s.model == ModelType::Actuated ? 0.5 * range : 0.0);
+  }
+  return f;
 }
 
 }  // namespace nmpc

@@ -41,6 +41,7 @@
 
 #include "solver/estimator.hpp"
 #include "solver/fallback.hpp"
+#include "solver/in_flight.hpp"
 #include "solver/ipopt_solver.hpp"
 #include "solver/model.hpp"
 #include "solver/ocp.hpp"
@@ -84,6 +85,10 @@ struct MpcSettings {
   double stall_window_s = 8.0;
 };
 
+// The commands-in-flight settings of a controller's (dead time, period,
+// braking limits, how far a drive may be from what it was sent).
+InFlightSettings in_flight_settings(const MpcSettings& s);
+
 enum class TickStatus {
   Solved,     // converged; first control applied
   Truncated,  // stopped by budget, max_iter or a tiny step at a feasible point; first control applied
@@ -107,6 +112,10 @@ struct TickInput {
   bool has_previous = false;
   double previous_t_s = 0.0;
   Command previous;
+  // The daemon's record of every line that went out (in_flight.hpp): when
+  // given, it replaces the controller's own record, so the controller and the
+  // check of every outgoing command predict from the same commands in flight.
+  std::shared_ptr<const InFlight> in_flight;
 };
 
 struct TickResult {
@@ -234,8 +243,8 @@ class MpcController {
   double plan_time() const { return plan_.t_s; }
 
   Command clip(Command c) const { return clip_command(s_.ocp, c); }
-  // Zero velocity, as fast as the acceleration limits allow after `last`.
-  Command brake(const Command* last = nullptr) const { return rate_limit(s_.ocp, {0.0, 0.0}, last); }
+  // Zero velocity, as fast as the drive brakes after `last`.
+  Command brake(const Command* last = nullptr) const { return brake_command(s_.ocp, last); }
 
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
@@ -267,8 +276,6 @@ class MpcController {
   void keep_plan(double t_s);
   void fill_plan(Plan& plan, double t_s) const;
   FallbackDecision check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const;
-  template <class F>
-  void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
 
   MpcSettings s_;
   std::shared_ptr<const DiscreteModel> model_;
@@ -301,14 +308,8 @@ class MpcController {
   // (command_not_sent): the next shift is fitted to the robot's pose.
   bool guess_overridden_ = false;
   std::vector<double> guess_z_, guess_lambda_, guess_zl_, guess_zu_;
-  // Commands sent, by the time of the STATUS they answered (oldest first):
-  // those of the last dead time + 2 dt, for the prediction.
-  struct Sent {
-    double t_s;
-    Command u;
-  };
-  std::vector<Sent> history_;
-  std::size_t history_cap_ = 0;  // from the dead time: no allocation on the tick path
+  // The commands in flight (the daemon's record when it gives one), for the prediction.
+  InFlight in_flight_;
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
   // The world (every obstacle), and the slot each holds in the problem (-1: pruned).
   WorldPtr world_;

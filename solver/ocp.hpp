@@ -57,6 +57,10 @@ struct OcpSettings {
   bool continuous_clearance = true;
   // |u_k - u_{k-1}| <= accel * dt_s per control (m/s^2, rad/s^2); +inf: none.
   std::array<double, 2> accel{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
+  // The drive's braking limits (m/s^2, rad/s^2), which may be harder than
+  // accel: how fast a brake ramps to zero (NaN: accel).
+  std::array<double, 2> brake{std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::quiet_NaN()};
+  double brake_limit(int i) const { return std::isnan(brake[i]) ? accel[i] : brake[i]; }
   // L1 penalty per m^2 of obstacle-row slack (see the top); 0: hard rows.
   double soft_obstacle_weight = 1e8;
   // Added to every r_o in the plan: room for what the model does not know

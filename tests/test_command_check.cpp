@@ -122,27 +122,27 @@ TEST_CASE("Command check: the replay is simulated with the lag model from the me
 }
 
 TEST_CASE("Command check: obstacles are taken at the time the command acts (t + dead time), not at the STATUS's") {
-  // The robot stands; its plan is to stay. An obstacle comes at it along +x at
-  // 0.8 m/s. The check simulates the three intervals after the command acts,
-  // t + 0.5 s (the dead time) to t + 1.25 s: the obstacle's centre reaches the
-  // robot at t + 1.25 s. Taken from the STATUS's time instead (t to t + 0.75 s)
-  // its edge would stay 0.10 m away and the plan would pass.
+  // The robot drives +x at 0.4 m/s (no acceleration limits: it stops at
+  // once); dead time 0.5 s. Its command acts over [t + 0.5, t + 1.0] s, from
+  // x = 0.2 to 0.4, then it stops. An obstacle (bounds zero: it moves on its
+  // line) comes along -x at 0.8 m/s: at t + 1.0 s its centre is at 0.65, 0.25 m
+  // from the robot, inside r = 0.3. Taken over [t, t + 0.5] s instead it would
+  // stay 0.85 m away and the plan would pass.
   const CommandCheck c(settings(ModelType::Kinematic, 0.5));
-  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.0, 0.0};
-  const Plan stay = straight(10.0, 0.0, 0.0);
-  Proposal p;
-  p.kind = Proposal::Kind::Plan;
-  p.plan = &stay;
-  Obstacle o{-1.0, 0.0, 0.3};
-  o.vx = 0.8;
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.4, 0.0};
+  const Plan drive = straight(10.0, 0.0, 0.4);
+  Obstacle o{1.45, 0.0, 0.3};
+  o.vx = -0.8;
   o.t = 10.0;
-  const Outgoing out = c.decide(p, Plan{}, m, world(0, {o}));
-  CHECK(out.refused);
-  CHECK(std::string(out.reason) == "plan hits an obstacle");
-  // The same track stamped 0.5 s later (0.4 m further back at t): its edge
-  // ends 0.10 m away, and the plan passes.
+  o.max_speed = 0.0;
+  o.max_accel = 0.0;
+  const FallbackDecision d = c.check(drive, 2, m, world(0, {o}));
+  CHECK_FALSE(d.replay);
+  CHECK(std::string(d.reason) == "plan hits an obstacle");
+  // The same track stamped 0.5 s later (0.4 m further back at t): 0.65 m at
+  // the end, and the plan passes.
   o.t = 10.5;
-  CHECK_FALSE(c.decide(p, Plan{}, m, world(0, {o})).refused);
+  CHECK(c.check(drive, 2, m, world(0, {o})).replay);
 }
 
 TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear over its whole horizon goes out (evade)") {
@@ -164,6 +164,8 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   Obstacle o{-1.0, 0.0, 0.3};
   o.vx = 1.2;
   o.t = 10.0;
+  o.max_speed = 0.0;  // it keeps to its line (a person's bounds: the property test below)
+  o.max_accel = 0.0;
   const World w = world(1, {o});
   REQUIRE_FALSE(c.check(turn, s.fallback_intervals, m, w).replay);  // stop after two intervals: caught
   REQUIRE_FALSE(c.check_brake(m, w).replay);                         // brake now: caught
@@ -173,10 +175,21 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   CHECK_FALSE(out.refused);
   CHECK(out.command.v == Approx(0.6));
   CHECK(out.command.omega == Approx(0.7));
-  // A plan that is not clear over its horizon either (straight on, overtaken) is not sent: the brake is.
+  // A plan that is not clear over its horizon either (straight on, overtaken)
+  // is not sent: instead of the brake, which is caught, an arc off the
+  // obstacle's track that passes the check (a yield) goes out.
   const Plan on = straight(10.0, 0.0, 0.6);
   p.plan = &on;
-  const Outgoing braked = c.decide(p, Plan{}, m, w);
+  REQUIRE_FALSE(c.check(on, static_cast<int>(on.u.size()), m, w).replay);
+  const Outgoing yielded = c.decide(p, Plan{}, m, w);
+  CHECK(yielded.what == Outgoing::What::Yield);
+  CHECK(std::string(yielded.sent) == kSentYield);
+  CHECK(std::fabs(yielded.command.omega) > 0.3);  // it turns off the track
+  // Nothing to turn into (omega bounds zero): the brake that stops soonest.
+  MpcSettings straight_only = s;
+  straight_only.ocp.u_min[1] = 0.0;
+  straight_only.ocp.u_max[1] = 0.0;
+  const Outgoing braked = CommandCheck(straight_only).decide(p, Plan{}, m, w);
   CHECK(braked.what == Outgoing::What::Brake);
   CHECK(std::string(braked.sent) == kSentRefused);
   CHECK(braked.command.v == Approx(0.6 - 0.3 * 0.25));
