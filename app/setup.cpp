@@ -50,6 +50,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.first_budget_s = lockstep ? std::numeric_limits<double>::infinity() : c.first_budget_s;
   s.accept_violation = c.accept_violation;
   s.fallback_intervals = c.fallback_intervals;
+  s.yield = c.yield;
   s.obstacle_capacity = c.obstacles_capacity;
   s.prune_obstacles = c.prune_obstacles;
   s.cold_guess = c.cold_guess == "hold" ? ColdGuess::Hold : ColdGuess::Rollout;

@@ -129,6 +129,9 @@ struct Config {
   std::string stabilizer = "terminal_cost";  // terminal_cost | none
   double terminal_factor = 1e4;
   bool continuous_clearance = true;
+  // clearance.yield: a robot that would stand where an obstacle is predicted
+  // to come (or cannot brake clear) moves away along a checked arc (command_check.hpp).
+  bool yield = true;
   double soft_obstacle_weight = 1e8;  // clearance.soft_weight: L1 penalty of obstacle-row slack (0: hard rows)
   double obstacle_margin_m = 0.0;     // clearance.margin_m: added to every obstacle's r in the plan
   TaskConfig task;

@@ -463,7 +463,11 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
                   p.world_generation, world_->generation, out.reason,
                   out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
   }
-  if (out.what == Outgoing::What::Plan && held_plan_ && p.plan == held_plan_.get()) accepted_ = held_plan_;
+  if (out.what == Outgoing::What::Plan && held_plan_ && p.plan == held_plan_.get()) {
+    auto accepted = std::make_shared<Plan>(*held_plan_);  // the check says how far it may be replayed
+    accepted->certified_intervals = out.certified;
+    accepted_ = std::move(accepted);
+  }
   answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega), &r.command,
          p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
   log_transitions(o.status.t_text, r, p.late);
@@ -672,12 +676,15 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
 }
 
 // A new World (generation + 1) for an accepted set: stamps in controller time
-// (robot time plus the clock offset of the current connection); an obstacle
-// without a stamp gets the newest STATUS's time until the next STATUS stamps it.
+// (robot time plus the clock offset of the current connection). An obstacle
+// without a stamp is taken to have been seen at the newest STATUS's time: the
+// conservative side (its reach grows from then, and a moving one is predicted
+// on from there; stamped at the next STATUS instead it was predicted up to a
+// period behind). Before any STATUS the first one stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
   World w{world_->generation + 1, make_obstacles(obs)};
   for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
-  unstamped_ = unstamped(obs);
+  unstamped_ = link_state_.have_ctrl_t ? std::vector<char>{} : unstamped(obs);
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);
 }

@@ -7,8 +7,8 @@
 namespace nmpc::sim {
 
 ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, ObstacleField* field,
-                       SensorSettings sensor)
-    : mpc_(mpc), plant_(plant), field_(field), sensor_(sensor) {
+                       SensorSettings sensor, bool check)
+    : mpc_(mpc), plant_(plant), field_(field), sensor_(sensor), check_on_(check), check_(mpc.settings()) {
   log_.ticks.reserve(std::max(0, expected_ticks));
   log_.min_clearance_m = clearance(plant_.truth());
   inside_ = log_.min_clearance_m < 0.0;
@@ -54,13 +54,47 @@ const TickRow& ClosedLoop::step() {
   in.pose[kPoseTheta] = row.measured.theta;
   in.v = row.measured.v;
   in.omega = row.measured.omega;
+  const Measured m{in.t_s, {in.pose[0], in.pose[1], in.pose[2]}, in.v, in.omega};
+  if (check_on_) {
+    check_.reconcile(m);
+    in.in_flight = std::make_shared<const InFlight>(check_.in_flight());
+  }
   row.result = mpc_.tick(in);
+  if (check_on_) decide(m, row);
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
   plant_.command(c.v, c.omega);
   plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) { track(s); });
   log_.ticks.push_back(row);
   return log_.ticks.back();
+}
+
+// What the daemon does with a tick's result (Service::on_solved, answer_cmd).
+void ClosedLoop::decide(const Measured& m, TickRow& row) {
+  TickResult& r = row.result;
+  Proposal p;
+  p.world_generation = r.world_generation;
+  const bool fresh = r.status == TickStatus::Solved || r.status == TickStatus::Truncated;
+  if (fresh && mpc_.has_plan()) {
+    p.kind = Proposal::Kind::Plan;
+    p.plan = &mpc_.plan();
+  } else if (r.status == TickStatus::Fallback) {
+    p.kind = Proposal::Kind::Replay;
+  } else {
+    p.kind = Proposal::Kind::Brake;
+  }
+  const Outgoing out = check_.decide(p, accepted_, m, *mpc_.world());
+  if (p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan) {
+    accepted_ = mpc_.plan();
+    accepted_.certified_intervals = out.certified;
+  }
+  if (p.kind == Proposal::Kind::Plan && !(out.what == Outgoing::What::Plan)) mpc_.command_not_sent(m.t_s);
+  r.command = out.command;
+  if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
+  if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
+  if (*out.reason) r.brake_reason = out.reason;
+  row.sent = out.sent;
+  check_.record_sent(m.t_s, r.command);
 }
 
 RunLog ClosedLoop::finish() {
@@ -70,9 +104,9 @@ RunLog ClosedLoop::finish() {
 }
 
 RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s, ObstacleField* field,
-                       SensorSettings sensor) {
+                       SensorSettings sensor, bool check) {
   const int ticks = static_cast<int>(std::lround(duration_s / mpc.settings().ocp.dt_s));
-  ClosedLoop loop(mpc, plant, ticks, field, sensor);
+  ClosedLoop loop(mpc, plant, ticks, field, sensor, check);
   for (int i = 0; i < ticks; ++i) loop.step();
   return loop.finish();
 }

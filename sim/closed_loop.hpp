@@ -5,6 +5,7 @@
 
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
+#include "solver/command_check.hpp"
 #include "solver/mpc.hpp"
 
 namespace nmpc::sim {
@@ -12,7 +13,8 @@ namespace nmpc::sim {
 struct TickRow {
   PlantState truth;     // plant state when the status was taken
   PlantState measured;  // what the controller saw
-  TickResult result;
+  TickResult result;    // the command is what went out (after the check)
+  const char* sent = "";  // what the check let out (telemetry's `sent`: command_check.hpp)
 };
 
 struct RunLog {
@@ -36,10 +38,16 @@ struct RunLog {
 // With an ObstacleField the obstacles are the field's: before every tick the
 // controller is fed what the sensor sees at the status time (a new World,
 // same ids), and the clearance is against the field's true positions.
+//
+// As in the daemon, every command goes out through the one check
+// (CommandCheck::decide, against the newest world), the check keeps the one
+// record of what went out (in_flight.hpp) and the controller gets a copy of
+// it with every tick. check = false: the controller's command goes out as it
+// is (for comparing the two).
 class ClosedLoop {
  public:
   ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0, ObstacleField* field = nullptr,
-             SensorSettings sensor = {});
+             SensorSettings sensor = {}, bool check = true);
   const TickRow& step();
   const RunLog& log() const { return log_; }
   // The log, with final_state set to the plant's state now.
@@ -48,6 +56,7 @@ class ClosedLoop {
  private:
   double clearance(const PlantState& s) const;
   void track(const PlantState& s);
+  void decide(const Measured& m, TickRow& row);
   MpcController& mpc_;
   Plant& plant_;
   RunLog log_;
@@ -55,12 +64,15 @@ class ClosedLoop {
   SensorSettings sensor_;
   std::vector<Obstacle> sensed_;
   bool inside_ = false;
+  bool check_on_ = true;
+  CommandCheck check_;
+  Plan accepted_;  // the last fresh plan that went out (the check's replay)
 };
 
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller
 // ticks and its command is applied at once (lockstep).
 RunLog run_closed_loop(MpcController& mpc, Plant& plant, double duration_s, ObstacleField* field = nullptr,
-                       SensorSettings sensor = {});
+                       SensorSettings sensor = {}, bool check = true);
 
 // The true path at every status time, and the ticks as telemetry would show them.
 std::vector<PathSample> true_path(const RunLog& log);

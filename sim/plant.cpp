@@ -143,6 +143,9 @@ void ObstacleField::sense(double t, const SensorSettings& s, std::vector<Obstacl
     o.vy = s.hide_motion ? 0.0 : vy;
     o.t = t;
     o.id = s.ids ? id_[i] : -1;
+    o.kind = s.kind;
+    o.max_speed = s.max_speed;
+    o.max_accel = s.max_accel;
     out.push_back(o);
   }
 }

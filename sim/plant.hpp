@@ -95,6 +95,10 @@ struct SensorSettings {
   bool ids = true;           // report the track ids
   bool shuffle = false;      // report in a random order every time (sensors do not keep one)
   unsigned seed = 7;
+  // What the sensor says each obstacle is (world.hpp: its motion bounds).
+  ObstacleKind kind = ObstacleKind::Unknown;
+  double max_speed = std::numeric_limits<double>::quiet_NaN();
+  double max_accel = std::numeric_limits<double>::quiet_NaN();
 };
 
 class ObstacleField {

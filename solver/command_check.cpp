@@ -87,7 +87,7 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
 // predicted; only if that is more room than the brake leaves, or the brake did
 // not pass.
 void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const {
-  if (world.obstacles.empty()) return;
+  if (!s_.yield || world.obstacles.empty()) return;
   const FallbackDecision brake = check_brake(m, world);
   Plan stop;
   stop.t_s = m.t_s;
@@ -108,8 +108,6 @@ void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const Worl
       out.what = what;
     }
   };
-  if (p.kind == Proposal::Kind::Plan && p.plan && !p.plan->empty())
-    consider(*p.plan, static_cast<int>(p.plan->u.size()), kSentEvade, Outgoing::What::Plan);
   Plan arc;
   arc.t_s = m.t_s;
   arc.dt_s = s_.ocp.dt_s;
@@ -131,7 +129,7 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
   Outgoing out;
   const Command last = in_flight_.ramp_from({m.v, m.omega});
   auto replay_or_brake = [&](const char* sent_replay, const char* sent_brake) {
-    const FallbackDecision d = check(accepted, s_.fallback_intervals, m, world);
+    const FallbackDecision d = check(accepted, std::max(s_.fallback_intervals, accepted.certified_intervals), m, world);
     out.command = d.replay ? d.command : brake_command(s_.ocp, &last);  // the replayed control, or the brake
     out.what = d.replay ? Outgoing::What::Replay : Outgoing::What::Brake;
     if (!d.replay && !*out.reason) out.reason = d.reason;
@@ -145,12 +143,17 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       // safe), and with a sensor updating every tick every plan is solved
       // against the set before; what makes a command safe is that the robot
       // can still stop, passively safe, if no later solve succeeds.
+      // Failing that, over its whole horizon and the stop after it (a plan
+      // that weaves between moving obstacles cannot always stop where it is).
       const FallbackDecision d =
           p.plan ? check(*p.plan, s_.fallback_intervals, m, world) : FallbackDecision{false, {}, "no plan"};
-      if (d.replay) {
-        out.command = d.command;
+      const int whole = p.plan ? static_cast<int>(p.plan->u.size()) : 0;
+      const FallbackDecision w = d.replay || !p.plan ? d : check(*p.plan, whole, m, world);
+      if (d.replay || w.replay) {
+        out.command = d.replay ? d.command : w.command;
         out.what = Outgoing::What::Plan;
-        out.sent = p.late ? kSentLateReplay : kSentCmd;
+        out.certified = d.replay ? s_.fallback_intervals : whole;
+        out.sent = p.late ? kSentLateReplay : d.replay || check_brake(m, world).replay ? kSentCmd : kSentEvade;
         return out;
       }
       out.refused = true;

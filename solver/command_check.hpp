@@ -17,8 +17,9 @@
 //      the one before, then braking at the drive's braking limit until the
 //      robot is at rest (checked_fallback): while it moves, no obstacle may
 //      be able to cover it, and it never goes deeper into one it is already
-//      inside of. A fresh plan and a replay of the last accepted plan alike
-//      for at most fallback_intervals (the robot can always stop after what
+//      inside of. A fresh plan for fallback_intervals, or else for its whole
+//      horizon; a replay of the last accepted plan for as many intervals as
+//      it was passed for (the robot can always be brought to rest after what
 //      it was sent, whether or not a later solve succeeds);
 //   3. passed: its first control goes out. Refused: the checked replay of the
 //      last accepted plan, else the brake (zero as fast as the drive brakes:
@@ -76,6 +77,9 @@ struct Outgoing {
   const char* sent = "";    // telemetry's `sent`
   const char* reason = "";  // why a proposal was refused or why it brakes ("" when it went out as proposed)
   bool refused = false;     // the proposal did not pass
+  // A fresh plan that went out: the intervals it was checked for (the
+  // caller keeps it as the accepted plan with Plan::certified_intervals = this).
+  int certified = 0;
 };
 
 // Values of Outgoing::sent.
@@ -92,9 +96,9 @@ inline constexpr const char* kSentStaleWorld = "stale_world";
 // clear: e.g. a moving obstacle alongside, or the measured state differs from
 // what the solve predicted).
 inline constexpr const char* kSentRefused = "refused";
-// A fresh plan failed the stop-clear check, and so did every alternative (the
-// replay, the brake itself: an obstacle is coming at the robot), but the plan
-// stays clear over its whole horizon and stops clear after it: the plan went out.
+// A fresh plan failed the check of its first intervals and the stop after
+// them, and so did the brake itself (an obstacle is coming at the robot), but
+// it passed over its whole horizon and the stop after it: the plan went out.
 inline constexpr const char* kSentEvade = "evade";
 // A replay proposed by the controller failed the check against the newest set.
 inline constexpr const char* kSentReplayRefused = "replay_refused";

@@ -71,7 +71,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   // A model with lag states: the robot moves while they do, whatever is commanded.
   const bool lag = m.model && nx >= kPoseSize + 2;
   auto at_rest = [&](const double* x, const Command& u) {
-    const bool still = !lag || (std::fabs(x[kPoseSize]) < kRestSpeed && std::fabs(x[kPoseSize + 1]) < kRestSpeed);
+    const bool still = !lag || (std::fabs(x[kPoseSize]) < kRestSpeed && std::fabs(x[kPoseSize + 1]) < kRestTurnRate);
     return still && u.v == 0.0 && u.omega == 0.0;
   };
   // Drives u for h seconds from p; false if that may end in a contact while the robot moves.
@@ -98,6 +98,8 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
               return false;
             }
           } else if (o.may_cover(q[0], q[1], tq, limits.obstacle_margin_m)) {
+            // (between two samples, dt / 16 apart, a person at 1.5 m/s moves 2.3 cm at dt 0.25 s:
+            // clearance.margin_m is the room for that too, docs/safety.md)
             // Passive safety: wherever the obstacle may be within its bounds.
             d.reason = std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < r
                            ? "plan hits an obstacle"

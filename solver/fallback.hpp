@@ -36,8 +36,10 @@ Command rate_limit(const OcpSettings& s, Command c, const Command* last);
 // Zero within the bounds, reached from `last` as fast as the drive brakes
 // (OcpSettings::brake_limit: brake dt per control).
 Command brake_command(const OcpSettings& s, const Command* last);
-// Below this (m/s, rad/s) a lag state counts as at rest.
-inline constexpr double kRestSpeed = 1e-3;
+// Below these a lag state counts as at rest (m/s, rad/s): a first-order lag
+// creeps on for seconds after its command is zero, and a contact at 2 cm/s
+// is the obstacle's (the crowd benchmark counts contacts above 5 cm/s).
+inline constexpr double kRestSpeed = 0.02, kRestTurnRate = 0.05;
 
 // `limits`: bounds and acceleration limits; what is simulated is what would
 // be sent (each replayed control rate-limited after the one before), then the

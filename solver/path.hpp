@@ -31,11 +31,16 @@
 
 namespace nmpc {
 
+// A path's limits (Path's, and the parser's through why_path_invalid): points
+// closer than this count as repeated; a direction change larger than this at
+// a point is a cusp (the robot would have to stop and reverse).
+inline constexpr double kPathMinPointDistance = 1e-6;
+inline constexpr double kPathCuspAngleRad = 150.0 * 3.14159265358979323846 / 180.0;
+
 // Why `points` cannot make a path ("" when they can): header-only, for the
 // config's task parser, which does not link the solver.
 inline std::string why_path_invalid(const std::vector<std::array<double, 2>>& pts_in, bool closed) {
-  constexpr double kMinPointDistance = 1e-6;  // Path::kMinPointDistance
-  constexpr double kCuspAngleRad = 150.0 * 3.14159265358979323846 / 180.0;  // Path::kCuspAngleRad
+  constexpr double kMinPointDistance = kPathMinPointDistance, kCuspAngleRad = kPathCuspAngleRad;
   auto point_name = [](std::size_t i) { return "points[" + std::to_string(i) + "]"; };
   std::vector<std::array<double, 2>> pts = pts_in;
   for (std::size_t i = 0; i < pts.size(); ++i)
@@ -75,11 +80,8 @@ inline std::string why_path_invalid(const std::vector<std::array<double, 2>>& pt
 class Path {
  public:
   static constexpr double kMaxKnotSpacing = 0.05;  // m between the knots of the arc-length spline
-  // Points closer than this count as repeated.
-  static constexpr double kMinPointDistance = 1e-6;
-  // Direction changes larger than this at a point (between the segments to
-  // and from it) are a cusp: the robot would have to stop and reverse.
-  static constexpr double kCuspAngleRad = 150.0 * 3.14159265358979323846 / 180.0;
+  static constexpr double kMinPointDistance = kPathMinPointDistance;  // (above)
+  static constexpr double kCuspAngleRad = kPathCuspAngleRad;
 
   // Throws std::invalid_argument naming the point ("points[3] ...") for fewer
   // than 2 points (3 when closed), a non-finite coordinate, a repeated point

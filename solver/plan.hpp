@@ -19,6 +19,9 @@ struct Plan {
   double dt_s = 0.0;
   std::vector<std::array<double, 3>> x;
   std::vector<Command> u;
+  // The check of every outgoing command passed it for this many intervals and
+  // the stop after them (0: not yet checked): a replay may go as far.
+  int certified_intervals = 0;
   bool empty() const { return u.empty(); }
 };
 

@@ -3,8 +3,11 @@
 // measured v, omega) and what it decides (the proposal, the replay, the brake).
 #include <catch2/catch.hpp>
 
+#include <array>
 #include <cmath>
 #include <limits>
+#include <random>
+#include <vector>
 
 #include "solver/command_check.hpp"
 
@@ -193,4 +196,295 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   CHECK(braked.what == Outgoing::What::Brake);
   CHECK(std::string(braked.sent) == kSentRefused);
   CHECK(braked.command.v == Approx(0.6 - 0.3 * 0.25));
+}
+
+namespace {
+
+// The property test's robot: what the check simulates, simulated again
+// independently and finely (2 ms exact arcs): the command in flight over the
+// dead time, the plan's first `intervals` controls each rate-limited after
+// the one before, then the brake at the braking limit to rest.
+struct Driven {
+  std::vector<std::array<double, 4>> path;  // t, x, y, moving (1) or at rest (0)
+};
+
+Driven drive_then_brake(const MpcSettings& s, const Measured& m, const Command& in_flight, const Plan& plan,
+                        int intervals) {
+  Driven d;
+  double p[3] = {m.pose[0], m.pose[1], m.pose[2]}, t = m.t_s;
+  constexpr double h = 0.002;
+  auto run = [&](const Command& u, double T) {
+    for (long a = 0, n = std::lround(T / h); a < n; ++a) {  // the dead time and dt are whole steps
+      double q[3];
+      unicycle_arc(p, u.v, u.omega, h, q);
+      std::copy(q, q + 3, p);
+      t += h;
+      d.path.push_back({t, p[0], p[1], (u.v != 0.0 || u.omega != 0.0) ? 1.0 : 0.0});
+    }
+  };
+  run(in_flight, s.dead_time_s);
+  Command prev = in_flight;
+  for (int j = 0; j <= intervals && j < static_cast<int>(plan.u.size()); ++j) {  // as the check: the first and `intervals` more
+    prev = rate_limit(s.ocp, plan.u[j], &prev);
+    run(prev, s.ocp.dt_s);
+  }
+  for (int j = 0; j < 200 && (prev.v != 0.0 || prev.omega != 0.0); ++j) {
+    prev = brake_command(s.ocp, &prev);
+    run(prev, s.ocp.dt_s);
+  }
+  return d;
+}
+
+// An obstacle moving adversarially within its bounds from its stamp: each
+// strategy picks an acceleration (at most max_accel) per step; the speed is
+// capped at max_speed. Returns the least distance from the robot's path
+// (while it moves) to the obstacle's centre, less r (< 0: a contact while moving).
+template <class Strategy>
+double adversary(const Obstacle& o, const Driven& robot, Strategy&& accel) {
+  const MotionBounds b = o.bounds();
+  double x = o.x, y = o.y, vx = o.vx, vy = o.vy, t = o.t;
+  double worst = std::numeric_limits<double>::infinity();
+  constexpr double h = 0.002;
+  const double t0 = robot.path.front()[0] - h;  // the robot's sample i is at t0 + (i + 1) h
+  while (t < robot.path.back()[0]) {
+    const long i = std::lround((t - t0) / h) - 1;  // the robot's sample nearest t (within 1 ms)
+    if (i >= 0) {
+      const auto& r = robot.path[static_cast<std::size_t>(i)];
+      if (r[3] > 0.0) worst = std::min(worst, std::hypot(r[1] - x, r[2] - y) - o.r);
+    }
+    double ax, ay;
+    accel(t, x, y, vx, vy, ax, ay);
+    const double an = std::hypot(ax, ay);
+    if (an > b.accel) ax *= b.accel / an, ay *= b.accel / an;
+    vx += ax * h, vy += ay * h;
+    const double sp = std::hypot(vx, vy);
+    if (sp > b.speed) vx *= b.speed / sp, vy *= b.speed / sp;
+    x += vx * h, y += vy * h;
+    t += h;
+  }
+  return worst;
+}
+
+}  // namespace
+
+TEST_CASE("Passive safety: no command the check accepts ends in a contact while the robot moves, whatever people do within their bounds") {
+  // Random worlds (a robot driving at up to its top speed, 1-4 people around
+  // it, 0.9-6 m away, reported up to 0.3 s ago, walking at up to 1 m/s), random plans, and
+  // for every plan the check accepts, adversarial people within a person's
+  // bounds (1.5 m/s, 1.5 m/s^2): each aims at the robot's position at one of
+  // eight moments of its motion (with the acceleration that gets it there),
+  // pursues it, or turns at random every 0.2-0.8 s; and the same after going
+  // straight on until a random moment (the turn at the worst time).
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.u_min = {-0.3, -0.7};
+  s.ocp.u_max = {0.6, 0.7};
+  s.ocp.accel = {0.3, 1.745};
+  s.ocp.obstacle_margin_m = 0.03;  // the template's: the robot's own sampling gap (< 5 mm) is inside it
+  std::mt19937 rng(20261222);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  auto uni = [&](double a, double b) { return a + (b - a) * U(rng); };
+  int worlds = 0, accepted = 0, violations = 0, straight_line_contacts = 0, adversaries = 0;
+  double least = std::numeric_limits<double>::infinity();
+  for (int w = 0; w < 1500; ++w, ++worlds) {
+    CommandCheck c(s);
+    const Command u_prev{uni(-0.3, 0.6), uni(-0.7, 0.7)};
+    c.record_sent(9.75, u_prev);  // acting from 9.95: the robot runs it when measured at 10
+    const Measured m{10.0, {0.0, 0.0, uni(-kPi, kPi)}, u_prev.v, u_prev.omega};
+    World world;
+    const int n = 1 + static_cast<int>(U(rng) * 4);
+    for (int k = 0; k < n; ++k) {
+      Obstacle o;
+      const double a = uni(-kPi, kPi), d = uni(0.9, 6.0), sp = uni(0.0, 1.0), head = uni(-kPi, kPi);
+      o.x = d * std::cos(a), o.y = d * std::sin(a), o.r = 0.3 + 0.55;
+      o.vx = sp * std::cos(head), o.vy = sp * std::sin(head);
+      o.t = 10.0 - uni(0.0, 0.3);
+      o.kind = ObstacleKind::Person;
+      world.obstacles.push_back(o);
+    }
+    Plan plan;
+    plan.t_s = 10.0;
+    plan.dt_s = 0.25;
+    const Command u{uni(-0.3, 0.6), uni(-0.7, 0.7)};
+    plan.u.assign(8, u);
+    plan.x.assign(9, {0.0, 0.0, 0.0});
+    const int intervals = U(rng) < 0.5 ? s.fallback_intervals : 8;
+    // The same plan against people taken to walk their straight line (bounds zero):
+    // passed there, the adversary must be able to reach it (the test has teeth).
+    World line = world;
+    for (Obstacle& o : line.obstacles) o.max_speed = 0.0, o.max_accel = 0.0;
+    const bool passes = c.check(plan, intervals, m, world).replay;
+    const bool passes_line = c.check(plan, intervals, m, line).replay;
+    if (!passes && !passes_line) continue;
+    const Driven robot = drive_then_brake(s, m, u_prev, plan, intervals);
+    double worst = std::numeric_limits<double>::infinity();
+    for (const Obstacle& o : world.obstacles) {
+      const MotionBounds b = o.bounds();
+      auto toward = [&](double tx, double ty, double x, double y, double& ax, double& ay) {
+        ax = tx - x, ay = ty - y;
+        const double nn = std::hypot(ax, ay);
+        if (nn > 1e-9) ax *= b.accel / nn, ay *= b.accel / nn;
+      };
+      // Aim at the robot's position at a moment of its motion.
+      for (int k = 1; k <= 8; ++k) {
+        const auto& target = robot.path[robot.path.size() * k / 9];
+        worst = std::min(worst, adversary(o, robot, [&](double t, double x, double y, double vx, double vy, double& ax,
+                                                        double& ay) {
+          const double left = std::max(target[0] - t, 0.05);
+          // The constant acceleration that puts it there then (clipped to its bound).
+          ax = 2.0 * (target[1] - x - vx * left) / (left * left);
+          ay = 2.0 * (target[2] - y - vy * left) / (left * left);
+        }));
+        ++adversaries;
+      }
+      // Pursuit of the robot's current position, from the start or after a straight walk.
+      for (double go = 0.0; go < 1.0; go += 0.25) {
+        const double turn_at = o.t + go * (robot.path.back()[0] - o.t);
+        worst = std::min(worst, adversary(o, robot, [&](double t, double x, double y, double, double, double& ax,
+                                                        double& ay) {
+          ax = ay = 0.0;
+          if (t < turn_at) return;
+          std::size_t i = 0;
+          while (i + 1 < robot.path.size() && robot.path[i][0] < t) ++i;
+          toward(robot.path[i][1], robot.path[i][2], x, y, ax, ay);
+        }));
+        ++adversaries;
+      }
+      // Random turns at full acceleration.
+      double next = o.t, dir = 0.0;
+      worst = std::min(worst, adversary(o, robot, [&](double t, double, double, double, double, double& ax, double& ay) {
+        if (t >= next) next = t + uni(0.2, 0.8), dir = uni(-kPi, kPi);
+        ax = b.accel * std::cos(dir), ay = b.accel * std::sin(dir);
+      }));
+      ++adversaries;
+    }
+    if (passes) {
+      ++accepted;
+      least = std::min(least, worst);
+      if (worst < 0.0) ++violations;
+    } else if (worst < 0.0) {
+      ++straight_line_contacts;
+    }
+  }
+  INFO(worlds << " worlds, " << accepted << " plans accepted, " << adversaries << " adversarial motions, least clearance "
+              << least << " m; plans a straight-line check passes and an adversary reaches: " << straight_line_contacts);
+  CHECK(accepted > 200);  // the check does not refuse everything
+  CHECK(violations == 0);
+  CHECK(least >= 0.0);
+  CHECK(straight_line_contacts > 50);  // the adversaries reach what a straight-line prediction lets through
+  WARN("passive safety: " << worlds << " worlds, " << accepted << " accepted plans, " << adversaries
+                          << " adversarial motions, 0 contacts while moving required, " << violations
+                          << " found; least clearance " << least << " m; straight-line check: "
+                          << straight_line_contacts << " plans reached");
+}
+
+TEST_CASE("Commands in flight: a STOP is the drive's own brake from what it does, and the next command ramps from the measured speed") {
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.accel = {0.3, 1.745};
+  CommandCheck c(s);
+  c.record_sent(9.75, {0.6, 0.0});               // acting from 9.95
+  c.record_sent(10.0, {0.0, 0.0}, 0.0, true);    // STOP bad_status, acting from 10.2
+  // At 10.25 the robot reports 0.585 m/s: braking by itself at 0.3 m/s^2.
+  const Measured m{10.25, {1.0, 0.0, 0.0}, 0.585, 0.0};
+  CHECK_FALSE(c.reconcile(m));  // braking after a STOP is what a STOP does
+  double x0[kMaxStates];
+  c.predict(m, x0);
+  // Over the dead time it brakes on from 0.585 at 0.3 m/s^2 (pieces of dt / 4, mid-point speeds).
+  CHECK(x0[0] == Approx(1.0 + 0.585 * 0.2 - 0.5 * 0.3 * 0.2 * 0.2).margin(2e-3));
+  CHECK(x0[0] > 1.0 + 0.1);  // not taken to be at rest
+  // The next command ramps from the measured 0.585, not from the STOP's zero.
+  Plan on = straight(10.25, 1.0, 0.6);
+  const Outgoing out = c.decide({Proposal::Kind::Plan, &on, 0, false}, Plan{}, m, world(0, {}));
+  CHECK(out.command.v == Approx(0.6));  // within one ramp (0.075) of 0.585: the plan's own speed
+}
+
+TEST_CASE("Commands in flight: a stop nmpcd never sent (the robot reports rest while 0.5 m/s acts) is believed") {
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.accel = {0.3, 1.745};
+  CommandCheck c(s);
+  c.record_sent(9.5, {0.5, 0.0});
+  c.record_sent(9.75, {0.5, 0.0});  // acting from 9.95
+  const Measured m{10.0, {1.0, 0.0, 0.0}, 0.0, 0.0};  // an e-stop, the bridge's own hold
+  CHECK(c.reconcile(m));
+  double x0[kMaxStates];
+  c.predict(m, x0);
+  CHECK(x0[0] == Approx(1.0).margin(1e-12));  // at rest, as measured
+  Plan on = straight(10.0, 1.0, 0.6);
+  const Outgoing out = c.decide({Proposal::Kind::Plan, &on, 0, false}, Plan{}, m, world(0, {}));
+  CHECK(out.command.v == Approx(0.3 * 0.25));  // one ramp from rest, not from the 0.5 sent
+  // A drive that follows (0.48 against 0.5: within two ramps): nothing is forgotten.
+  CommandCheck f(s);
+  f.record_sent(9.75, {0.5, 0.0});
+  CHECK_FALSE(f.reconcile({10.0, {1.0, 0.0, 0.0}, 0.48, 0.0}));
+}
+
+TEST_CASE("Commands in flight: a reply sent late acts as much later, and the check predicts the state then") {
+  CommandCheck c(settings(ModelType::Kinematic, 0.2));
+  c.record_sent(9.75, {0.4, 0.0});  // acting from 9.95
+  Measured m{10.0, {0.0, 0.0, 0.0}, 0.4, 0.0};
+  m.late_s = 0.2;  // answered at the reply deadline
+  CHECK(c.acts_at(m) == Approx(10.4));
+  double x0[kMaxStates];
+  c.predict(m, x0);
+  CHECK(x0[0] == Approx(0.4 * 0.4).margin(1e-12));  // 0.4 s of 0.4 m/s, not 0.2 s
+  c.record_sent(10.0, {0.2, 0.0}, 0.2);
+  REQUIRE(c.in_flight().last());
+  CHECK(c.in_flight().last()->acts_s == Approx(10.4));
+}
+
+TEST_CASE("Commands in flight: after a SKIP the controller predicts from what went out, as the check does") {
+  // The controller's own command for the STATUS at 0 was not sent (a SKIP: a
+  // newer STATUS overtook it); the daemon's record has the brake before it.
+  // Given the daemon's record, the controller's x0 is the check's, bit for bit.
+  MpcSettings s = settings(ModelType::Kinematic, 0.3);
+  s.ocp.steps = 10;
+  auto ref = std::make_shared<GoalReference>(3.0, 0.0, 0.0);
+  MpcController mpc(s, ref);
+  CommandCheck c(s);
+  TickInput in;
+  in.t_s = 0.0;
+  in.v = 0.2;
+  c.reconcile({0.0, {0, 0, 0}, 0.2, 0.0});
+  in.in_flight = std::make_shared<const InFlight>(c.in_flight());
+  const TickResult first = mpc.tick(in);
+  REQUIRE(first.command.v > 0.2);  // it would speed up: that command is never sent
+  c.record_sent(-0.25, {0.2, 0.0});  // what the daemon knows went out before
+  TickInput next;
+  next.t_s = 0.25;
+  next.pose[0] = 0.05;
+  next.v = 0.2;
+  const Measured m{0.25, {0.05, 0.0, 0.0}, 0.2, 0.0};
+  c.reconcile(m);
+  next.in_flight = std::make_shared<const InFlight>(c.in_flight());
+  const TickResult r = mpc.tick(next);
+  double x0[kMaxStates];
+  c.predict(m, x0);
+  CHECK(r.initial_state[0] == x0[0]);
+  CHECK(r.initial_state[1] == x0[1]);
+  CHECK(r.initial_state[2] == x0[2]);
+}
+
+TEST_CASE("Never deeper: inside a person's disc only commands that take the robot no closer to its centre go out") {
+  // A person stepped in: the robot (at the origin, heading +x, 0.3 m/s) is
+  // 0.5 m from the centre of a disc of r 0.85, which is ahead of it. The plan
+  // goes on straight (deeper); the brake would still take it 2 cm closer
+  // (no dead time, 0.3 m/s^2: 0.15 s of braking). What goes out must not.
+  MpcSettings s = settings(ModelType::Kinematic, 0.0);
+  s.ocp.accel = {0.3, 1.745};
+  const CommandCheck c(s);
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.3, 0.0};
+  Obstacle person{0.5, 0.0, 0.85};
+  person.t = 10.0;
+  person.kind = ObstacleKind::Person;
+  const World w = world(1, {person});
+  const Plan on = straight(10.0, 0.0, 0.3);
+  const Outgoing out = c.decide({Proposal::Kind::Plan, &on, 1, false}, Plan{}, m, w);
+  CHECK(out.refused);
+  CHECK(std::string(out.reason) == "plan goes deeper into an obstacle");
+  // Driven for a period (the command, then the check's own brake), the robot ends no closer to the centre.
+  double p[3] = {0, 0, 0}, q[3];
+  unicycle_arc(p, out.command.v, out.command.omega, 0.25, q);
+  INFO("sent " << out.sent << " v " << out.command.v << " omega " << out.command.omega);
+  CHECK(std::string(out.sent) == kSentYield);  // the way out: backing off
+  CHECK(std::hypot(q[0] - 0.5, q[1]) >= 0.5 - 1e-9);
+  CHECK(out.command.v < 0.3);
 }

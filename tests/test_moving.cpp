@@ -8,6 +8,11 @@
 // Each property is also shown to fail when its ingredient is taken away: the
 // same run with the motion hidden from the controller (it is fed vx = vy = 0,
 // a static disc that jumps every tick) enters the obstacle.
+//
+// These discs keep to their lines (a cart, a robot that shares its plan), and
+// the sensor says so (motion bounds zero: world.hpp), so the check of every
+// command predicts them on their lines; people who turn without telling, and
+// the reach the check then keeps from them, are the crowd tests' (test_crowd.cpp).
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -17,6 +22,7 @@
 #include "app/setup.hpp"
 #include "config/config.hpp"
 #include "sim/closed_loop.hpp"
+#include "solver/command_check.hpp"
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 
@@ -68,6 +74,14 @@ config::Config make_config(const Setup& su, std::array<double, 3> start, std::ar
   return c;
 }
 
+// A sensor that reports each disc as keeping to its line.
+sim::SensorSettings line_keeping() {
+  sim::SensorSettings s;
+  s.max_speed = 0.0;  // no faster than it goes
+  s.max_accel = 0.0;  // on its line
+  return s;
+}
+
 struct Outcome {
   sim::RunLog log;
   double err_pos = 0, err_theta = 0;
@@ -75,8 +89,10 @@ struct Outcome {
 };
 
 Outcome run(const Setup& su, std::array<double, 3> start, std::array<double, 3> goal,
-            std::vector<sim::TrueObstacle> obstacles, double duration_s, sim::SensorSettings sensor = {}) {
-  const config::Config c = make_config(su, start, goal);
+            std::vector<sim::TrueObstacle> obstacles, double duration_s, sim::SensorSettings sensor = line_keeping(),
+            bool yield = true) {
+  config::Config c = make_config(su, start, goal);
+  c.yield = yield;
   auto mpc = make_controller(c);
   sim::Plant plant(sim::plant_settings(c.sim), start[0], start[1], start[2]);
   sim::ObstacleField field(std::move(obstacles), su.seed);
@@ -152,7 +168,7 @@ TEST_CASE("Moving obstacles: the same runs with the motion hidden from the contr
   // will be, and is hit. (Overtaking a slower obstacle that moves away is
   // safe either way; an obstacle from behind is shown to need the prediction
   // by the held robot's test below.)
-  sim::SensorSettings hidden;
+  sim::SensorSettings hidden = line_keeping();
   hidden.hide_motion = true;
   for (const Setup& su : {Setup{"perfect", false}, Setup{"lagged", false}}) {
     INFO(describe(su));
@@ -177,7 +193,7 @@ TEST_CASE("A held robot that an obstacle walks towards leaves the hold, keeps cl
   const std::array<double, 3> g{3.0, 0.0, 0.0};
   const std::vector<sim::TrueObstacle> from_side{{3.0, -3.5, 0.5, 0.0, 0.3, 0.0, 1}};
   const std::vector<sim::TrueObstacle> from_behind{{0.0, 0.02, 0.5, 0.25, 0.0, 0.0, 1}};
-  sim::SensorSettings hidden;
+  sim::SensorSettings hidden = line_keeping();
   hidden.hide_motion = true;
   for (const Setup& su : kSetups)
     for (const auto* obs : {&from_side, &from_behind}) {
@@ -266,7 +282,7 @@ TEST_CASE("Walker: a disc that turns every 4 s without telling, crossing the rob
       Setup s = su;
       s.seed = seed;
       std::vector<sim::TrueObstacle> walker{{3.0, -1.5, 0.5, 0.0, 0.4, 4.0, 1}};
-      sim::SensorSettings sensor;
+      sim::SensorSettings sensor;  // a walker: a person's bounds (the default for a moving obstacle of no kind)
       sensor.noise_xy_m = 0.01;
       sensor.seed = seed;
       const Outcome o = run(s, kStart, kGoal, walker, 60.0, sensor);
@@ -284,4 +300,40 @@ TEST_CASE("Walker: a disc that turns every 4 s without telling, crossing the rob
                   failed, slack);
       CHECK(o.log.commands_in_bounds);
     }
+}
+
+TEST_CASE("Yield: a robot holding its goal moves out of the way of a person walking at it, and is never moving in a contact",
+          "[moving][yield]") {
+  // The robot holds its goal (3, 0); a person (disc r 0.85: 0.3 m + the
+  // robot's 0.55) walks straight at it along -x at 0.5 m/s, blind to it, and
+  // on through. The sensor says "person" (1.5 m/s, 1.5 m/s^2). Without
+  // yielding the robot stands and is walked through (passively safe: at
+  // rest); yielding, it backs or turns away along arcs the check passes.
+  const std::array<double, 3> g{3.0, 0.0, 0.0};
+  const std::vector<sim::TrueObstacle> walker{{9.0, 0.05, 0.85, -0.5, 0.0, 0.0, 1}};
+  sim::SensorSettings person;
+  person.kind = ObstacleKind::Person;
+  for (const Setup& su : {Setup{"perfect", false}, Setup{"lagged", false}}) {
+    double contact_s[2] = {0, 0};
+    int moving_in_contact[2] = {0, 0}, yields[2] = {0, 0};
+    for (int y = 0; y < 2; ++y) {
+      const Outcome o = run(su, g, g, walker, 30.0, person, y == 1);
+      contact_s[y] = o.log.violated_s;
+      sim::ObstacleField field(walker, su.seed);
+      for (const sim::TickRow& r : o.log.ticks) {
+        yields[y] += std::string(r.sent) == kSentYield;
+        moving_in_contact[y] += field.clearance(r.truth.x, r.truth.y, r.truth.t) < 0.0 && std::fabs(r.truth.v) > 0.05;
+      }
+    }
+    std::printf("  yield      %-34s in contact %.2f s standing, %.2f s yielding (%d yield ticks); moving in a "
+                "contact: %d / %d ticks\n",
+                describe(su).c_str(), contact_s[0], contact_s[1], yields[1], moving_in_contact[0], moving_in_contact[1]);
+    INFO(describe(su));
+    CHECK(contact_s[0] > 1.0);               // standing, it is walked through
+    CHECK(yields[0] == 0);
+    CHECK(yields[1] > 0);
+    CHECK(contact_s[1] < 0.5 * contact_s[0]);  // yielding at least halves the time in contact
+    CHECK(moving_in_contact[0] == 0);
+    CHECK(moving_in_contact[1] == 0);
+  }
 }

@@ -24,7 +24,7 @@ TEST_CASE("Template: seekur-jr.json ships the drive model, margin, estimator, go
   CHECK(c.robot.clock == "realtime");
   CHECK(c.accel_v_mps2 == 0.3);        // what AMRISim's Seekur Jr. does (identified)
   CHECK(c.accel_omega_radps2 == 1.745);
-  CHECK(c.robot.dead_time_s == 0.2);   // SIP cycle + the drive's latency (identified 0.23 +- 0.07 s)
+  CHECK(c.robot.dead_time_s == 0.3);   // SIP cycle + the drive's latency: the safe end of 0.23 +- 0.07 s
   CHECK(c.obstacle_margin_m == 0.03);
   CHECK(c.estimator.type == "ekf");
   CHECK(c.task.tolerance[0] > 0.0);
@@ -66,7 +66,7 @@ namespace {
 // The template's controller as shipped, with a scenario's task, obstacles and
 // start (as an operator would set them over the control API); lockstep, so
 // that the result does not depend on this machine's speed. The plant: dead
-// time 0.25 s (a little longer than the template tells), the acceleration
+// time 0.25 s (a little shorter than the template tells: the side that costs little), the acceleration
 // limits AMRISim's Seekur Jr. was identified with, ARIA's odometry resolution
 // as noise.
 config::Config template_on(const std::string& id) {
@@ -79,7 +79,7 @@ config::Config template_on(const std::string& id) {
   c.obstacles = s.obstacles;
   c.sim = s.sim;
   c.sim.plant = "mobilesim";
-  c.sim.dead_time_s = 0.25;  // a little longer than the template says
+  c.sim.dead_time_s = 0.25;  // a little shorter than the template says
   c.sim.accel_v_mps2 = 0.3;
   c.sim.accel_omega_radps2 = 1.745;
   c.sim.noise_xy_m = 0.001;

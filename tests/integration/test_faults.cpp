@@ -337,15 +337,16 @@ json long_cold_solve() {
           {"robot", {{"status_timeout_s", 3000.0}}}};  // no STOP stale while the test waits for a solve
 }
 
-TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, and the next command ramps from the CMD after it") {
+TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out first, the CMD after it ramps from the measured speed, the next from that CMD") {
   // Acceleration-limited (0.5 m/s^2: 0.125 m/s a tick), lockstep. The robot
   // drives at 0.6 m/s when its first STATUS comes; that solve is cold and
   // long (long_cold_solve). A bad line while it
   // runs gets ERR and STOP bad_status at once; the STATUS's CMD follows, so
-  // the robot runs that CMD. Every command ramps from the line before it that
-  // the robot got: the CMD from the STOP's zero, the next one from that CMD
-  // (had the STOP been recorded after it, the next would ramp from zero again
-  // and the check would predict braking while the robot runs the CMD).
+  // the robot runs that CMD. After the STOP the drive brakes by itself from
+  // what it does: the CMD ramps from the measured 0.6 m/s (not from zero, as
+  // if the robot had stopped at once), and the next one from that CMD (had
+  // the STOP been recorded after it, the check would predict braking while
+  // the robot runs the CMD).
   json cfg = long_cold_solve();
   cfg["limits"] = {{"accel_v_mps2", 0.5}};
   Scripted s(cfg);
@@ -366,14 +367,40 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   CHECK(stop == std::optional<std::string>("STOP bad_status"));
   REQUIRE(is_cmd_for(cmd, "1.000"));  // after the STOP: what the robot runs
   const auto c1 = std::get<protocol::Cmd>(protocol::parse_nmpcd_line(*cmd));
-  CHECK(c1.v > 0.0);
-  CHECK(c1.v <= 0.125 + 1e-6);  // one ramp from the STOP that went out before it
+  CHECK(c1.v >= 0.6 - 0.125 - 1e-6);  // one ramp from the measured speed, the STOP notwithstanding
   plant.command(c1.v, c1.omega);
   plant.advance(0.25);
   const protocol::Cmd c2 = drive_tick(s.link, plant, 1.25, kSolveWait);
   INFO("CMD 1.000 v " << c1.v << ", the next v " << c2.v);
   CHECK(std::fabs(c2.v - c1.v) <= 0.125 + 1e-6);  // one ramp from CMD 1.000, which the robot runs
-  CHECK(c2.v > c1.v + 0.1);  // ramping on from it (goal ahead), not again from the STOP's zero
+  CHECK(c2.v > 0.6 - 2 * 0.125);  // on from it (goal ahead), not from the STOP's zero
+}
+
+TEST_CASE("Fault: a repeated STATUS at 0.6 m/s gets STOP bad_status; the next replies continue from the measured speed") {
+  // The template's drive (0.3 m/s^2: 0.075 m/s a tick), lockstep. The robot
+  // drives at 0.6 m/s towards a goal far ahead; a STATUS line sent twice is
+  // refused (t not increasing) with STOP bad_status. The drive brakes by
+  // itself: the next STATUS reports 0.525 m/s. Its CMD must continue from
+  // that (one ramp of it), not ramp from zero as if the STOP had stopped the
+  // robot at once (it was 0.075: CMD ... 0.075 0).
+  Scripted s(json{{"limits", {{"accel_v_mps2", 0.3}}}, {"task", {{"type", "point"}, {"goal", {20.0, 0.0, 0.0}}}}});
+  sim::PlantState m;
+  m.x = 0.0, m.v = 0.6;
+  const protocol::Cmd c0 = exchange(s.link, m, 1.0, kSolveWait);
+  CHECK(c0.v >= 0.6 - 0.075 - 1e-6);
+  s.link.send(status_line(1.0, m));  // the same line again
+  const auto err = s.link.line(5s), stop = s.link.line(5s);
+  REQUIRE(err);
+  CHECK(err->rfind("ERR t_not_increasing ", 0) == 0);
+  CHECK(stop == std::optional<std::string>("STOP bad_status"));
+  m.x = 0.15, m.v = 0.525;  // braking by itself at 0.3 m/s^2
+  const protocol::Cmd c1 = exchange(s.link, m, 1.25, kSolveWait);
+  INFO("after the STOP: v " << c1.v);
+  CHECK(c1.v >= 0.525 - 0.075 - 1e-6);
+  m.x = 0.28, m.v = c1.v;
+  const protocol::Cmd c2 = exchange(s.link, m, 1.5, kSolveWait);
+  CHECK(std::fabs(c2.v - c1.v) <= 0.075 + 1e-6);
+  CHECK(c2.v > 0.4);
 }
 
 TEST_CASE("Fault: a corrupt t on a connection's first STATUS never locks the link out") {

@@ -329,7 +329,8 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   CHECK(before[1]["vx"] == -0.1);
   CHECK(before[1].count("id") == 0);
   // Stamps in controller time (the first connection: robot time). The one
-  // given without t carries the newest STATUS's time until the next STATUS.
+  // given without t is taken to be seen at the newest STATUS's time (the
+  // conservative side), and keeps it.
   CHECK(before[0]["t"] == 10.0);
   CHECK(before[1]["t"] == 10.0);
   const std::vector<std::pair<std::string, std::vector<std::string>>> bad = {
@@ -349,11 +350,11 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   const json st = api_state(api);
   CHECK(st["world_generation"] == generation);
   CHECK(st["obstacles"] == before);
-  tick();  // the STATUS at 10.25: the first after the set stamps the moving obstacle given without t
+  tick();  // the STATUS at 10.25 does not re-stamp it: it would then be predicted a period behind
   const json stamped = api_state(api);
-  CHECK(stamped["obstacles"][1]["t"] == 10.25);
+  CHECK(stamped["obstacles"][1]["t"] == 10.0);
   CHECK(stamped["obstacles"][0]["t"] == 10.0);
-  CHECK(stamped["world_generation"] == generation);  // the same set, stamped
+  CHECK(stamped["world_generation"] == generation);
   // And the robot is still driven against the old set: it goes past the
   // obstacle on its way without entering it.
   double closest = 1e9;
