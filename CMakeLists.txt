@@ -67,7 +67,7 @@ add_library(nmpc_app app/setup.cpp app/periodic_pool.cpp)
 target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver Threads::Threads)
 
 # sim: plant model, lockstep closed loop (no sockets) and the one scorer.
-add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp)
+add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp sim/crowd.cpp sim/crowd_scenes.cpp)
 target_link_libraries(nmpc_sim PUBLIC nmpc_app)
 
 # protocol: robot-link line codec (depends on nothing else of ours).

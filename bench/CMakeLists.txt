@@ -27,3 +27,8 @@ add_dependencies(nmpc-latency nmpcd)
 add_executable(nmpc-multi nmpc_multi.cpp)
 target_link_libraries(nmpc-multi PRIVATE nmpc_sim Threads::Threads)
 target_compile_definitions(nmpc-multi PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# The crowd benchmark: scenes of walkers who do not avoid the robot, many seeds, lockstep (docs/crowd.md).
+add_executable(nmpc-crowd nmpc_crowd.cpp)
+target_link_libraries(nmpc-crowd PRIVATE nmpc_sim Threads::Threads)
+target_compile_definitions(nmpc-crowd PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -459,13 +459,59 @@ void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_u
     top.fail("description", top.at("description"), "a string");
 }
 
+// An [lo, hi] pair with lo <= hi (both within [min, max]).
+void range(const Obj& o, const std::string& k, std::array<double, 2>& out, double min, double max) {
+  o.numbers(k, out, min, max);
+  if (o.has(k) && !(out[0] <= out[1])) {
+    char what[96];
+    std::snprintf(what, sizeof what, "[lo, hi] with lo <= hi, within [%g, %g]", min, max);
+    o.fail(o.key(k), o.at(k), what);
+  }
+}
+
+SimWalker read_walker(const Obj& w) {
+  w.only({"start", "speed", "r", "heading_deg", "turn", "turn_rate_radps", "accel_mps2", "goal", "at_goal",
+          "trigger_m", "hidden_until_start"});
+  SimWalker s;
+  w.required("start");
+  w.required("speed");
+  w.numbers("start", s.start, -kBig, kBig);
+  w.number("speed", s.speed_mps, 0.0, 5.0, true);
+  w.number("r", s.r, 0.0, 5.0, true);
+  w.number("heading_deg", s.heading_deg, -360.0, 360.0);
+  if (w.has("turn")) {
+    const Obj t(w.at("turn"), w.key("turn"), w.origin());
+    t.only({"every_s", "deg", "aimed"});
+    t.required("every_s");
+    range(t, "every_s", s.turn_every_s, 0.0, 1e6);
+    if (!(s.turn_every_s[0] > 0.0)) t.fail(t.key("every_s"), t.at("every_s"), "[a, b] with 0 < a <= b (seconds between turns)");
+    range(t, "deg", s.turn_deg, 0.0, 180.0);
+    t.number("aimed", s.aimed, 0.0, 1.0);
+  }
+  w.number("turn_rate_radps", s.turn_rate_radps, 0.0, 100.0, true);
+  w.number("accel_mps2", s.accel_mps2, 0.0, 100.0, true);
+  s.has_goal = w.has("goal");
+  w.numbers("goal", s.goal, -kBig, kBig);
+  if (w.has("at_goal")) {
+    if (!s.has_goal) w.fail(w.key("at_goal"), w.at("at_goal"), "no at_goal without a goal");
+    std::string a;
+    w.string("at_goal", a, {"stop", "walk_on"});
+    s.walk_on = a == "walk_on";
+  }
+  w.number("trigger_m", s.trigger_m, 0.0, 1e6, true);
+  w.boolean("hidden_until_start", s.hidden_until_start);
+  if (s.hidden_until_start && !(s.trigger_m > 0.0))
+    w.fail(w.key("hidden_until_start"), w.at("hidden_until_start"), "true only with trigger_m (it is hidden while it stands)");
+  return s;
+}
+
 // Sim (the fake robot's world).
 void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("sim")) {
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
             "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv",
-            "obstacles", "feed"});
+            "obstacles", "feed", "walkers", "tracker"});
     SimConfig& s = c.sim;
     o.numbers("start", s.start, -kBig, kBig);
     o.string("plant", s.plant, {"perfect", "mobilesim", "lagged"});
@@ -503,6 +549,17 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
       const Obj f(o.at("feed"), "sim.feed", origin);
       f.only({"noise_m"});
       f.number("noise_m", s.feed_noise_m, 0.0, 10.0);
+    }
+    if (o.has("walkers")) {
+      const json& a = o.at("walkers");
+      if (!a.is_array()) o.fail("sim.walkers", a, "an array of {start, speed, ...}");
+      for (std::size_t i = 0; i < a.size(); ++i) s.walkers.push_back(read_walker(Obj(a[i], "sim.walkers[" + std::to_string(i) + "]", origin)));
+    }
+    if (o.has("tracker")) {
+      const Obj f(o.at("tracker"), "sim.tracker", origin);
+      f.only({"noise_m", "robot_radius_m"});
+      f.number("noise_m", s.tracker_noise_m, 0.0, 1.0);
+      f.number("robot_radius_m", s.robot_radius_m, 0.0, 10.0);
     }
   }
 }

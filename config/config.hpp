@@ -97,6 +97,25 @@ struct SimObstacle {
   double turn_every_s = 0.0;  // > 0: a walker
 };
 
+// A walker of the simulated world (sim.walkers[i]; sim/crowd.hpp moves it):
+// a person, blind to the robot, who turns without telling.
+struct SimWalker {
+  std::array<double, 2> start{0, 0};        // start: [x, y] (required)
+  double speed_mps = 0.5;                   // speed (required), m/s
+  double r = 0.3;                           // r: the person's radius (m)
+  double heading_deg = 0.0;                 // heading_deg: initial heading (with a goal: towards it)
+  std::array<double, 2> turn_every_s{0, 0}; // turn.every_s: [a, b] s between turns (absent: never turns)
+  std::array<double, 2> turn_deg{45, 135};  // turn.deg: [lo, hi] degrees, either way
+  double aimed = 0.0;                       // turn.aimed: share of turns straight towards the robot (0..1)
+  double turn_rate_radps = 3.0;             // turn_rate_radps: heading rate bound
+  double accel_mps2 = 1.5;                  // accel_mps2: speed change / centripetal bound
+  bool has_goal = false;
+  std::array<double, 2> goal{0, 0};         // goal: [x, y]: walks there,
+  bool walk_on = false;                     // at_goal: "stop" (default) | "walk_on"
+  double trigger_m = 0.0;                   // trigger_m: stands until the robot is this close to its start
+  bool hidden_until_start = false;          // hidden_until_start: the tracker does not see it standing
+};
+
 struct SimConfig {
   std::array<double, 3> start{0, 0, 0};
   std::string plant = "perfect";  // perfect | mobilesim | lagged
@@ -108,6 +127,9 @@ struct SimConfig {
   std::string trajectory_csv;     // where the fake robot writes the true path
   std::vector<SimObstacle> obstacles;  // moving obstacles, fed to nmpcd every tick
   double feed_noise_m = 0.0;           // sim.feed.noise_m: position noise of the fed obstacles
+  std::vector<SimWalker> walkers;      // sim.walkers: people, reported by the tracker every tick
+  double tracker_noise_m = 0.01;       // sim.tracker.noise_m: std dev of a reported walker centre
+  double robot_radius_m = 0.55;        // sim.tracker.robot_radius_m: added to a walker's r
 };
 
 using OptionValue = std::variant<std::string, int, double>;

@@ -14,7 +14,23 @@ ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, Obs
   inside_ = log_.min_clearance_m < 0.0;
 }
 
+void ClosedLoop::set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics) {
+  crowd_ = crowd;
+  tracker_ = tracker;
+  statics_ = std::move(statics);
+  log_.min_clearance_m = clearance(plant_.truth());
+  inside_ = log_.min_clearance_m < 0.0;
+}
+
 double ClosedLoop::clearance(const PlantState& s) const {
+  if (crowd_) {
+    double c = field_ ? field_->clearance(s.x, s.y, s.t) : std::numeric_limits<double>::infinity();
+    for (const Obstacle& o : statics_) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+    const double rr = tracker_ ? tracker_->settings().robot_radius_m : 0.0;
+    for (std::size_t i = 0; i < crowd_->size(); ++i)
+      c = std::min(c, std::hypot(s.x - crowd_->state(i).x, s.y - crowd_->state(i).y) - crowd_->spec(i).r - rr);
+    return c;
+  }
   if (field_) return field_->clearance(s.x, s.y, s.t);
   double c = std::numeric_limits<double>::infinity();
   for (const Obstacle& o : mpc_.obstacles())
@@ -38,8 +54,13 @@ const TickRow& ClosedLoop::step() {
   TickRow row;
   row.truth = plant_.truth();
   row.measured = plant_.measured();
-  if (field_) {  // the sensor's view at the status time, fed as a new set
-    field_->sense(row.measured.t, sensor_, sensed_);
+  if (field_ || crowd_) {  // the sensor's view at the status time, fed as a new set
+    sensed_.clear();
+    if (field_) field_->sense(row.measured.t, sensor_, sensed_);
+    if (crowd_) {
+      sensed_.insert(sensed_.end(), statics_.begin(), statics_.end());
+      if (tracker_) tracker_->sense(*crowd_, row.measured.t, sensed_);
+    }
     auto world = std::make_shared<World>();
     world->generation = mpc_.world_generation() + 1;
     world->obstacles = sensed_;
@@ -58,7 +79,11 @@ const TickRow& ClosedLoop::step() {
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
   plant_.command(c.v, c.omega);
-  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) { track(s); });
+  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) {
+    if (crowd_) crowd_->advance_to(s.t, s.x, s.y);
+    track(s);
+    if (on_step) on_step(s);
+  });
   log_.ticks.push_back(row);
   return log_.ticks.back();
 }

@@ -1,8 +1,10 @@
 // Lockstep closed loop of a controller and a simulated plant (scored by sim/score.hpp).
 #pragma once
 
+#include <functional>
 #include <vector>
 
+#include "sim/crowd.hpp"
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
 #include "solver/mpc.hpp"
@@ -40,6 +42,16 @@ class ClosedLoop {
  public:
   ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0, ObstacleField* field = nullptr,
              SensorSettings sensor = {});
+  // Walkers (sim/crowd.hpp): the crowd moves with every fine plant step (its
+  // aimed turns and triggers see the robot's true position); before every
+  // tick the tracker's sighting at the status time, with `statics` (the
+  // world's static obstacles, which the set replaces too), is fed as a new
+  // World. The clearance then counts each walker's disc as its radius plus
+  // the tracker's robot radius, at its true position.
+  void set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics);
+  // Called after every fine plant step with the true state (the crowd, if
+  // any, already moved to the same time): for scoring.
+  std::function<void(const PlantState&)> on_step;
   const TickRow& step();
   const RunLog& log() const { return log_; }
   // The log, with final_state set to the plant's state now.
@@ -55,6 +67,9 @@ class ClosedLoop {
   SensorSettings sensor_;
   std::vector<Obstacle> sensed_;
   bool inside_ = false;
+  Crowd* crowd_ = nullptr;
+  Tracker* tracker_ = nullptr;
+  std::vector<Obstacle> statics_;
 };
 
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller

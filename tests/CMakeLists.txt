@@ -21,7 +21,8 @@ add_executable(nmpc_unit_tests
   test_score.cpp
   test_periodic_pool.cpp
   test_template.cpp
-  test_path.cpp)
+  test_path.cpp
+  test_walkers.cpp)
 target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
@@ -72,6 +73,15 @@ target_compile_definitions(nmpc_integration_tests PRIVATE NMPC_SOURCE_DIR="${PRO
                            NMPC_TEST_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(nmpc_integration_tests nmpcd nmpc-fake-robot nmpc-score)
 catch_discover_tests(nmpc_integration_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "integration: " PROPERTIES RUN_SERIAL TRUE)
+
+# The crowd scenes in closed loop, a few seeds (docs/crowd.md; nmpc-crowd runs 50). Release
+# only: numerics the ASan build runs elsewhere, ~10x slower there.
+if(NOT (NMPC_SANITIZE OR NMPC_SANITIZE_THREAD))
+  add_executable(nmpc_crowd_tests test_crowd.cpp)
+  target_link_libraries(nmpc_crowd_tests PRIVATE nmpc_test_main nmpc_sim)
+  target_compile_definitions(nmpc_crowd_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  catch_discover_tests(nmpc_crowd_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "crowd: ")
+endif()
 
 # Under a sanitizer (~10x slower) these run fewer seeds, ticks or scenarios: NMPC_SANITIZED.
 if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
