@@ -56,6 +56,37 @@ HEADER = ("| scenario | plant | ours: x / y / θ (v / ω) | min clearance m | in
           "|---|---|---|---|---|---|---|")
 
 
+def draw_walkers(ax, run_dir, cfg, truth):
+    """The walkers' true tracks (RUN_DIR/walkers.csv, written by the fake robot), each with its
+    disc (walker + robot radius) every 2 s and where the robot was then, and where it ended."""
+    path = os.path.join(run_dir, "walkers.csv")
+    if not os.path.exists(path):
+        return
+    rows = list(csv.DictReader(open(path)))
+    robot_r = cfg.get("sim", {}).get("tracker", {}).get("robot_radius_m", 0.55)
+    at = {round(float(r["t"]), 4): r for r in truth}
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, wid in enumerate(sorted({r["id"] for r in rows}, key=int)):
+        w = [r for r in rows if r["id"] == wid]
+        c = colors[(k + 3) % len(colors)]
+        xs, ys = [float(r["x"]) for r in w], [float(r["y"]) for r in w]
+        ax.plot(xs, ys, ":", color=c, lw=1.2, label="walker {} (true)".format(wid) if k < 6 else None)
+        ax.plot(xs[0], ys[0], "s", color=c, ms=4)
+        last = -1e9
+        for r in w:
+            t = float(r["t"])
+            if t - last < 2.0 and r is not w[-1]:
+                continue
+            last = t
+            x, y = float(r["x"]), float(r["y"])
+            ax.add_patch(plt.Circle((x, y), float(r["r"]) + robot_r, fill=False, color=c, alpha=0.35, lw=0.8))
+            ax.annotate("{:.0f}".format(t), (x, y), fontsize=6, color=c)
+            p = at.get(round(t, 4))
+            if p is not None:  # the robot at the same time
+                ax.plot(float(p["x"]), float(p["y"]), ".", color="tab:blue", ms=4)
+                ax.annotate("{:.0f}".format(t), (float(p["x"]), float(p["y"])), fontsize=6, color="tab:blue")
+
+
 def main():
     run_dir, scenario = sys.argv[1], sys.argv[2]
     cfg = json.load(open(os.path.join(run_dir, "config.json")))
@@ -83,6 +114,7 @@ def main():
         ax.plot(o["x"], o["y"], "x", color="tab:red")
     ax.plot(tcol("x"), tcol("y"), color="tab:blue", label="robot (true)")
     ax.plot(tcol("x")[0], tcol("y")[0], "o", color="tab:blue", label="start")
+    draw_walkers(ax, run_dir, cfg, truth)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

@@ -10,8 +10,11 @@
 #              (--kinematic: plan with the kinematic model even on the lagged plant);
 # --ekf: it estimates the state with the EKF (pose and reported v, omega);
 # --hold: point goals get a tolerance of 5 mm / 0.01 rad (stop and hold there).
-# ID: a file config/scenarios/ID.json (the eight thesis scenarios, tt-figure8 a trajectory task).
-# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,summary.json,reference.csv,*.log,run.png,result.md};
+# ID: a file config/scenarios/ID.json (the eight thesis scenarios, tt-figure8 a trajectory task;
+#     crowd-walker and crowd-circle: walkers who turn without telling, docs/crowd.md; their
+#     tracks are drawn from runs/ID/walkers.csv).
+# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,summary.json,reference.csv,*.log,run.png,result.md}
+# (and walkers.csv for a scene with sim.walkers);
 # for `all` also runs/summary.md and runs/thumbnails.png. Ports: NMPC_ROBOT_PORT
 # (default 17272) and NMPC_CONTROL_PORT (default 17373).
 set -euo pipefail
@@ -74,7 +77,8 @@ json.dump(c, open(dst, "w"), indent=2)
 PY
   echo "== $s ($clock clock, plant ${plant:-from scenario})"
   build/nmpc-fake-robot --config "$out/config.json" \
-      --trajectory-csv "$out/truth.csv" --summary-json "$out/robot.json" > "$out/robot.log" 2>&1 &
+      --trajectory-csv "$out/truth.csv" --summary-json "$out/robot.json" --walkers-csv "$out/walkers.csv" \
+      > "$out/robot.log" 2>&1 &
   robot=$!
   build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
   nmpcd=$!

@@ -4,6 +4,7 @@
 //   nmpc-fake-robot --config SCENARIO.json [--host H] [--port P]
 //                   [--clock lockstep|realtime] [--plant perfect|mobilesim|lagged]
 //                   [--duration S] [--trajectory-csv FILE] [--summary-json FILE]
+//                   [--walkers-csv FILE]
 //
 // The clock defaults to the config's robot.clock, which nmpcd reads too.
 // lockstep: after HELLO it sends STATUS; every CMD (or STOP) is applied and the
@@ -22,6 +23,15 @@
 // at their true positions at the previous STATUS's time (plus sim.feed.noise_m
 // of position noise), stamped with that time. The reported min_clearance_m is
 // the true one, against every obstacle at its true position.
+//
+// Walkers (sim.walkers, sim/crowd.hpp): people who turn without telling and
+// do not avoid the robot, moved with every fine plant step exactly as the
+// lockstep closed loop moves them (the same code and seed). The tracker
+// (sim.tracker) sights them at every STATUS time (id, noise, velocity from
+// the last two sightings, r = walker r + robot radius) and that sighting goes
+// out with the set before the next STATUS, stamped with its STATUS's time.
+// --walkers-csv: every walker's true position at every tick; the summary
+// counts contacts with a walker's disc (and those begun at > 0.05 m/s).
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
 
@@ -37,6 +47,7 @@
 
 #include "config/config.hpp"
 #include "app/setup.hpp"
+#include "sim/crowd.hpp"
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "protocol/robot_link.hpp"
@@ -49,7 +60,7 @@ using namespace nmpc;
 namespace {
 
 struct Options {
-  std::string config, host, clock, plant, trajectory_csv, summary_json;
+  std::string config, host, clock, plant, trajectory_csv, summary_json, walkers_csv;
   int port = 0;
   double duration_s = 0.0;
 };
@@ -68,8 +79,11 @@ class FakeRobot {
         ticks_total_(static_cast<long>(std::lround(opt.duration_s / cfg.dt_s))),
         realtime_(opt.clock == "realtime"),
         api_(io),
-        rng_(cfg.sim.seed + 7919) {
+        rng_(cfg.sim.seed + 7919),
+        crowd_(sim::walker_specs(cfg.sim.walkers), cfg.sim.seed),
+        tracker_(tracker_settings(cfg)) {
     for (const auto& o : cfg.sim.obstacles) movers_.push_back({o.x, o.y, 0.0, o.vx, o.vy, o.r, o.turn_every_s});
+    walker_inside_.assign(crowd_.size(), false);
     const tcp::endpoint ep(asio::ip::make_address(opt.host), static_cast<unsigned short>(opt.port));
     acceptor_.open(ep.protocol());
     acceptor_.set_option(tcp::acceptor::reuse_address(true));
@@ -79,6 +93,11 @@ class FakeRobot {
       csv_.open(opt.trajectory_csv);
       if (!csv_) throw std::runtime_error(opt.trajectory_csv + ": cannot open for writing");
       csv_ << "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+    }
+    if (!opt.walkers_csv.empty() && crowd_.size() > 0) {
+      walkers_csv_.open(opt.walkers_csv);
+      if (!walkers_csv_) throw std::runtime_error(opt.walkers_csv + ": cannot open for writing");
+      walkers_csv_ << "t,id,x,y,r,heading,speed,visible\n";
     }
     min_clearance_ = clearance(plant_.truth());
     spdlog::info("fake robot: listening on {}:{}, {} clock, plant {}, dt {} s, {} s of robot time",
@@ -113,19 +132,41 @@ class FakeRobot {
     }
   }
 
-  // The true clearance: every obstacle at its true position at s.t.
+  static sim::TrackerSettings tracker_settings(const config::Config& cfg) {
+    sim::TrackerSettings t;
+    t.noise_m = cfg.sim.tracker_noise_m;
+    t.robot_radius_m = cfg.sim.robot_radius_m;
+    t.first_id = static_cast<long>(cfg.obstacles.size() + cfg.sim.obstacles.size());  // after the others' ids
+    t.seed = cfg.sim.seed;
+    return t;
+  }
+
+  // The true clearance: every obstacle at its true position at s.t (a
+  // walker's disc: its radius + the robot's). Walkers move to s.t first.
   double clearance(const sim::PlantState& s) {
     double c = std::numeric_limits<double>::infinity();
     for (const auto& o : cfg_.obstacles) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
     move_obstacles(s.t);
     for (const Mover& m : movers_) c = std::min(c, std::hypot(s.x - m.x_at(s.t), s.y - m.y_at(s.t)) - m.r);
+    crowd_.advance_to(s.t, s.x, s.y);
+    for (std::size_t i = 0; i < crowd_.size(); ++i) {
+      const sim::WalkerState& w = crowd_.state(i);
+      const double d = std::hypot(s.x - w.x, s.y - w.y) - crowd_.spec(i).r - cfg_.sim.robot_radius_m;
+      c = std::min(c, d);
+      if (d < 0.0 && !walker_inside_[i]) {
+        ++walker_contacts_;
+        if (std::fabs(s.v) > 0.05) ++walker_moving_contacts_;
+      }
+      if (d < 0.0) walker_deepest_ = std::max(walker_deepest_, -d);
+      walker_inside_[i] = d < 0.0;
+    }
     return c;
   }
 
   // The sensor: the whole set (it replaces nmpcd's), measured at robot time
   // t (a STATUS nmpcd has already been sent, so the stamp is never ahead of it).
   void feed_obstacles(double t) {
-    if (movers_.empty()) return;
+    if (movers_.empty() && crowd_.size() == 0) return;
     if (!api_.is_open()) {
       boost::system::error_code ec;
       api_.connect(tcp::endpoint(asio::ip::make_address(cfg_.control.host),
@@ -157,6 +198,7 @@ class FakeRobot {
       req += b;
       ++id;
     }
+    if (!sighting_.empty()) req += (id ? ", " : "") + sim::persons_json(sighting_);
     req += "]}\n";
     boost::system::error_code ec;
     asio::write(api_, asio::buffer(req), ec);
@@ -280,6 +322,10 @@ class FakeRobot {
     if (!socket_.is_open()) return;
     const sim::PlantState m = plant_.measured();
     if (have_status_t_) feed_obstacles(last_status_t_);  // measured at the previous STATUS, which nmpcd has
+    // The tracker's sighting at this STATUS's time (the walkers are there
+    // now), sent with the set before the next STATUS.
+    sighting_.clear();
+    tracker_.sense(crowd_, m.t, sighting_);
     last_status_t_ = m.t;
     have_status_t_ = true;
     const std::string line = protocol::format_status({m.t, m.x, m.y, m.theta, m.v, m.omega, ""});
@@ -297,6 +343,13 @@ class FakeRobot {
     std::snprintf(b, sizeof b, "%.4f,%.9f,%.9f,%.9f,%.6f,%.6f,%.6f,%.6f,%s\n", s.t, s.x, s.y, s.theta, s.v,
                   s.omega, cmd_v_, cmd_omega_, answer);
     csv_ << b;
+    if (!walkers_csv_) return;
+    for (std::size_t i = 0; i < crowd_.size(); ++i) {
+      const sim::WalkerState& w = crowd_.state(i);
+      std::snprintf(b, sizeof b, "%.4f,%ld,%.6f,%.6f,%.4f,%.6f,%.4f,%d\n", s.t, tracker_.settings().first_id + static_cast<long>(i),
+                    w.x, w.y, crowd_.spec(i).r, w.heading, w.speed, crowd_.visible(i) ? 1 : 0);
+      walkers_csv_ << b;
+    }
   }
 
   // Real-time clock: a STATUS every dt of wall time, whatever nmpcd does.
@@ -323,15 +376,18 @@ class FakeRobot {
     done_ = true;
     const sim::PlantState& s = plant_.truth();
     if (csv_) csv_.close();
-    char b[512];
+    if (walkers_csv_) walkers_csv_.close();
+    char b[768];
     std::snprintf(b, sizeof b,
                   "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
                   "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"skips\": %d, "
                   "\"statuses\": %ld, \"cmds\": %ld, \"obstacle_sets\": %ld, \"obstacle_sets_refused\": %ld, "
-                  "\"walker_turns\": %ld}\n",
+                  "\"walker_turns\": %ld, \"walkers\": %zu, \"walker_contacts\": %ld, "
+                  "\"walker_moving_contacts\": %ld, \"walker_deepest_m\": %.4f}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
-                  stops_, skips_, statuses_, cmds_, sets_sent_, sets_refused_, turns_);
+                  stops_, skips_, statuses_, cmds_, sets_sent_, sets_refused_, turns_ + crowd_.turns(), crowd_.size(),
+                  walker_contacts_, walker_moving_contacts_, walker_deepest_);
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
@@ -371,13 +427,21 @@ class FakeRobot {
   long sets_sent_ = 0, sets_refused_ = 0, feed_failures_ = 0, turns_ = 0;
   bool have_status_t_ = false;
   double last_status_t_ = 0.0;
+  // Walkers and the tracker that sees them.
+  sim::Crowd crowd_;
+  sim::Tracker tracker_;
+  std::vector<Obstacle> sighting_;
+  std::vector<bool> walker_inside_;
+  long walker_contacts_ = 0, walker_moving_contacts_ = 0;
+  double walker_deepest_ = 0.0;
+  std::ofstream walkers_csv_;
 };
 
 int usage() {
   std::fputs(
       "usage: nmpc-fake-robot --config SCENARIO.json [--host H] [--port P] [--clock lockstep|realtime]\n"
       "                       [--plant perfect|mobilesim|lagged] [--duration S] [--trajectory-csv FILE]\n"
-      "                       [--summary-json FILE]\n",
+      "                       [--summary-json FILE] [--walkers-csv FILE]\n",
       stderr);
   return 2;
 }
@@ -402,6 +466,7 @@ int main(int argc, char** argv) {
     else if (a == "--duration") opt.duration_s = std::atof(v.c_str());
     else if (a == "--trajectory-csv") opt.trajectory_csv = v;
     else if (a == "--summary-json") opt.summary_json = v;
+    else if (a == "--walkers-csv") opt.walkers_csv = v;
     else return usage();
   }
   if (opt.config.empty()) return usage();
