@@ -36,10 +36,9 @@ TEST_CASE("Walkers: turn at a bounded rate, accelerate at a bounded rate, the sa
   run(6, other);
   CHECK(turns >= 7);   // 30 s / at most 4 s
   CHECK(turns <= 15);  // 30 s / at least 2 s
-  double max_rate = 0, max_accel = 0, max_speed = 0, max_turn = 0, differs = 0;
+  double max_rate = 0, max_accel = 0, max_speed = 0, max_turn = 0, differs = 0, same = 0;
   for (std::size_t k = 1; k < a.size(); ++k) {
-    CHECK(a[k].x == b[k].x);
-    CHECK(a[k].y == b[k].y);
+    same = std::max(same, std::hypot(a[k].x - b[k].x, a[k].y - b[k].y));
     differs = std::max(differs, std::hypot(a[k].x - other[k].x, a[k].y - other[k].y));
     const double dh = std::remainder(a[k].heading - a[k - 1].heading, 2 * kPi) / 1e-3;
     max_rate = std::max(max_rate, std::fabs(dh));
@@ -52,10 +51,11 @@ TEST_CASE("Walkers: turn at a bounded rate, accelerate at a bounded rate, the sa
   CHECK(max_accel <= 1.5 + 1e-6);
   CHECK(max_turn <= 1.5 + 1e-6);
   CHECK(max_speed == Approx(0.5));
+  CHECK(same == 0.0);     // the same seed, the same walk, bit for bit
   CHECK(differs > 0.5);  // another seed, another walk
 }
 
-TEST_CASE("Walkers: aimed turns head at the robot; a goal is reached and held; a trigger waits, hidden") {
+TEST_CASE("Walkers: aimed turns head at the robot, a goal is reached and held, a trigger waits (hidden)") {
   SECTION("always aimed") {
     sim::WalkerSpec w;
     w.x = 0;

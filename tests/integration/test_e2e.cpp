@@ -12,6 +12,8 @@
 
 #include "daemon/control_api.hpp"
 #include "protocol/robot_link.hpp"
+#include "config/config.hpp"
+#include "sim/crowd.hpp"
 #include "sim/plant.hpp"
 #include "solver/reference.hpp"
 #include "tests/integration/scripted.hpp"
@@ -541,4 +543,53 @@ TEST_CASE("Fake robot: moving obstacles are fed to nmpcd as a sensor would, and 
   INFO("clearance at the ticks against the crossing obstacle " << at_ticks << ", reported " << reported);
   CHECK(reported <= at_ticks + 1e-9);
   CHECK(reported >= std::min(at_ticks, 0.0) - 1.0 * 0.25);
+}
+
+TEST_CASE("Fake robot: walkers move as the lockstep crowd moves them, and the tracker's sets reach nmpcd") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  // crowd-walker, its walker made independent of the robot (no aimed turns)
+  // so that its walk can be replayed here without the robot's path, and a
+  // second one walking to a goal.
+  const json patch = {{"sim", {{"duration_s", 10}, {"seed", 4},
+                               {"walkers", {{{"start", {3.0, -1.5}}, {"speed", 0.5}, {"heading_deg", 90},
+                                             {"turn", {{"every_s", {1.0, 2.0}}, {"deg", {45, 135}}}}},
+                                            {{"start", {8.0, 1.0}}, {"speed", 0.7}, {"goal", {4.0, 1.0}}}}}}}};
+  const std::string cfg = write_config(dir.path, "crowd.json", "crowd-walker", rp, cp, patch);
+  FakeRobotRun run(dir.path, cfg, {"--trajectory-csv", dir.path + "/truth.csv", "--summary-json",
+                                   dir.path + "/summary.json", "--walkers-csv", dir.path + "/walkers.csv"});
+  REQUIRE(run.robot.wait(120s) == std::optional<int>(0));
+  const json s = json::parse(slurp(dir.path + "/summary.json"));
+  INFO(s.dump());
+  CHECK(s["ticks"] == 40);
+  CHECK(s["walkers"] == 2);
+  CHECK(s["obstacle_sets"].get<int>() >= 38);
+  CHECK(s["obstacle_sets_refused"] == 0);
+  CHECK(s["walker_turns"].get<int>() >= 4);
+  // nmpcd's newest set: both walkers, ids 0 and 1, r = 0.3 + 0.55, stamped, moving.
+  Conn api = Conn::connect(cp, 5s);
+  REQUIRE(api.ok());
+  const json st = api_state(api);
+  INFO(st["obstacles"].dump());
+  REQUIRE(st["obstacles"].size() == 2);
+  CHECK(st["obstacles"][0]["id"] == 0);
+  CHECK(st["obstacles"][1]["id"] == 1);
+  CHECK(st["obstacles"][0]["r"].get<double>() == Approx(0.85));
+  CHECK(std::hypot(st["obstacles"][0]["vx"].get<double>(), st["obstacles"][0]["vy"].get<double>()) ==
+        Approx(0.5).margin(0.15));
+  // The same walk as the lockstep crowd's from the same seed.
+  const config::Config c = config::load_file(cfg);
+  sim::Crowd replay(sim::walker_specs(c.sim.walkers), c.sim.seed);
+  double worst = 0.0;
+  int rows = 0;
+  for (const auto& row : read_csv(dir.path + "/walkers.csv")) {
+    const double t = std::stod(row[0]);
+    replay.advance_to(t, 1e3, 1e3);
+    const sim::WalkerState& w = replay.state(static_cast<std::size_t>(std::stol(row[1])));
+    worst = std::max(worst, std::hypot(w.x - std::stod(row[2]), w.y - std::stod(row[3])));
+    ++rows;
+  }
+  CHECK(rows == 2 * 40);
+  CHECK(worst < 2e-3);  // a turn can fall one 1 ms step apart in rounding
+  CHECK(replay.state(1).at_goal);  // 4 m at 0.7 m/s within 10 s
 }
