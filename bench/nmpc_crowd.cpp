@@ -6,7 +6,11 @@
 // scene/plant on stdout; progress on stderr.
 //
 //   nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]
-//              [--config TEMPLATE.json] [--jobs J]
+//              [--config TEMPLATE.json] [--jobs J] [--unchecked]
+//
+// By default every command goes through the one check of every outgoing
+// command as nmpcd sends it (sim::ClosedLoop::check_commands); --unchecked:
+// the controller's own command (what the controller alone does).
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -29,7 +33,7 @@ namespace {
 int usage(int rc) {
   std::fputs(
       "usage: nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]\n"
-      "                  [--config TEMPLATE.json] [--jobs J]\n"
+      "                  [--config TEMPLATE.json] [--jobs J] [--unchecked]\n"
       "scenes: walker circle corridor overtake stepout (default: all); --seeds default 50; --plant default both\n",
       stderr);
   return rc;
@@ -53,6 +57,7 @@ std::string num(double v, const char* f = "%.3g") {
 
 int main(int argc, char** argv) {
   int seeds = 50, jobs = 1;
+  bool checked = true;
   unsigned first = 1;
   std::vector<std::string> scenes = sim::crowd_scene_names();
   std::vector<std::string> plants{"perfect", "lagged"};
@@ -60,6 +65,10 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") return usage(0);
+    if (a == "--unchecked") {
+      checked = false;
+      continue;
+    }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "nmpc-crowd: unknown or incomplete argument '%s'\n", a.c_str());
       return usage(2);
@@ -102,13 +111,13 @@ int main(int argc, char** argv) {
     for (const std::string& plant : plants) {
       const auto t0 = std::chrono::steady_clock::now();
       // The empty world: the same route and static obstacles, no walkers.
-      const sim::CrowdResult empty = sim::run_crowd(templ, sim::make_crowd_scene(scene, first), plant, first, false);
+      const sim::CrowdResult empty = sim::run_crowd(templ, sim::make_crowd_scene(scene, first), plant, first, false, checked);
       std::vector<sim::CrowdResult> res(seeds);
       std::atomic<int> next{0}, done{0};
       auto work = [&] {
         for (int k; (k = next++) < seeds;) {
           const unsigned seed = first + static_cast<unsigned>(k);
-          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed);
+          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, checked);
           const sim::CrowdResult& r = res[k];
           std::lock_guard<std::mutex> l(io);
           std::fprintf(stderr, "[%s/%s %d/%d] seed %u: contacts %d (moving %d), deepest %.3f m, closing %.2f s, %s %.1f s\n",
@@ -121,6 +130,7 @@ int main(int argc, char** argv) {
       for (auto& t : pool) t.join();
 
       int contact = 0, moving_entry = 0, moving_sample = 0, closing = 0, reached = 0, failed = 0;
+      long yields = 0, evades = 0, refused = 0;
       double deepest = 0, vmax = 0, closing_max = 0, min_static = INFINITY;
       std::vector<double> ttg, still, stepv;
       for (const sim::CrowdResult& r : res) {
@@ -130,6 +140,9 @@ int main(int argc, char** argv) {
         closing += r.closing_s > 0;
         reached += r.reached;
         failed += r.failed_ticks;
+        yields += r.yield_ticks;
+        evades += r.evade_ticks;
+        refused += r.refused_ticks;
         deepest = std::max(deepest, r.deepest_m);
         vmax = std::max(vmax, r.max_contact_speed);
         closing_max = std::max(closing_max, r.closing_s);
@@ -140,7 +153,8 @@ int main(int argc, char** argv) {
       }
       const double ttg_med = median(ttg);
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      std::string line = "{\"scene\": \"" + scene + "\", \"plant\": \"" + plant + "\", \"runs\": " +
+      std::string line = "{\"scene\": \"" + scene + "\", \"plant\": \"" + plant + "\", \"checked\": " +
+                         (checked ? "true" : "false") + ", \"runs\": " +
                          std::to_string(seeds) + ", \"first_seed\": " + std::to_string(first) +
                          ", \"contact_runs\": " + std::to_string(contact) + ", \"deepest_m\": " + num(deepest) +
                          ", \"moving_contact_start_runs\": " + std::to_string(moving_entry) +
@@ -154,7 +168,9 @@ int main(int argc, char** argv) {
                          num(empty.reached ? ttg_med / empty.time_to_goal_s : NAN) +
                          ", \"still_median_s\": " + num(median(still)) + ", \"still_max_s\": " +
                          num(still.empty() ? NAN : *std::max_element(still.begin(), still.end())) +
-                         ", \"failed_ticks\": " + std::to_string(failed) + ", \"min_static_clearance_m\": " +
+                         ", \"failed_ticks\": " + std::to_string(failed) + ", \"yield_ticks\": " +
+                         std::to_string(yields) + ", \"evade_ticks\": " + std::to_string(evades) +
+                         ", \"refused_ticks\": " + std::to_string(refused) + ", \"min_static_clearance_m\": " +
                          num(min_static) +
                          (stepv.empty() ? std::string()
                                         : ", \"stepout_speed_median_mps\": " + num(median(stepv)) +

@@ -14,6 +14,11 @@ ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, Obs
   inside_ = log_.min_clearance_m < 0.0;
 }
 
+void ClosedLoop::check_commands(bool on) {
+  check_ = on ? std::make_unique<CommandCheck>(mpc_.settings()) : nullptr;
+  accepted_.reset();
+}
+
 void ClosedLoop::set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics) {
   crowd_ = crowd;
   tracker_ = tracker;
@@ -75,7 +80,36 @@ const TickRow& ClosedLoop::step() {
   in.pose[kPoseTheta] = row.measured.theta;
   in.v = row.measured.v;
   in.omega = row.measured.omega;
+  Measured m{in.t_s, {in.pose[0], in.pose[1], in.pose[2]}, in.v, in.omega};
+  if (check_) {  // as Service::on_status
+    check_->reconcile(m);
+    in.in_flight = std::make_shared<const InFlight>(check_->in_flight());
+    if (!std::isnan(unsent_t_)) mpc_.command_not_sent(unsent_t_);
+    unsent_t_ = std::numeric_limits<double>::quiet_NaN();
+  }
   row.result = mpc_.tick(in);
+  if (check_) {  // as Service::on_solved and answer_cmd
+    TickResult& r = row.result;
+    Proposal p;
+    p.world_generation = r.world_generation;
+    std::shared_ptr<const Plan> plan;
+    if (r.status == TickStatus::Solved || r.status == TickStatus::Truncated) {
+      plan = std::make_shared<const Plan>(mpc_.plan());
+      p.kind = Proposal::Kind::Plan;
+      p.plan = plan.get();
+    } else if (r.status == TickStatus::Fallback) {
+      p.kind = Proposal::Kind::Replay;
+    }
+    const Outgoing out = check_->decide(p, accepted_ ? *accepted_ : Plan{}, m, *mpc_.world());
+    r.command = out.command;
+    if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
+    if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
+    if (*out.reason) r.brake_reason = out.reason;
+    row.sent = out.sent;
+    if (out.what == Outgoing::What::Plan && plan) accepted_ = plan;
+    if (!(p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan)) unsent_t_ = in.t_s;
+    check_->record_sent(in.t_s, r.command);
+  }
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
   plant_.command(c.v, c.omega);

@@ -2,11 +2,14 @@
 #pragma once
 
 #include <functional>
+#include <limits>
+#include <memory>
 #include <vector>
 
 #include "sim/crowd.hpp"
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
+#include "solver/command_check.hpp"
 #include "solver/mpc.hpp"
 
 namespace nmpc::sim {
@@ -15,6 +18,7 @@ struct TickRow {
   PlantState truth;     // plant state when the status was taken
   PlantState measured;  // what the controller saw
   TickResult result;
+  const char* sent = "";  // with check_commands: what the check sent (kSentCmd, kSentYield, ...)
 };
 
 struct RunLog {
@@ -52,6 +56,14 @@ class ClosedLoop {
   // Called after every fine plant step with the true state (the crowd, if
   // any, already moved to the same time): for scoring.
   std::function<void(const PlantState&)> on_step;
+  // As nmpcd sends commands: every tick's proposal (its fresh plan, the
+  // controller's replay or its brake) goes through the one check of every
+  // outgoing command (CommandCheck::decide, as daemon/service.cpp's
+  // answer_cmd) against the newest world, the check's record of what went
+  // out is the controller's (TickInput::in_flight), and a tick whose own plan
+  // did not go out is told to the controller (command_not_sent). Off: the
+  // controller's command is applied as it is (what the controller alone does).
+  void check_commands(bool on);
   const TickRow& step();
   const RunLog& log() const { return log_; }
   // The log, with final_state set to the plant's state now.
@@ -67,6 +79,9 @@ class ClosedLoop {
   SensorSettings sensor_;
   std::vector<Obstacle> sensed_;
   bool inside_ = false;
+  std::unique_ptr<CommandCheck> check_;
+  std::shared_ptr<const Plan> accepted_;
+  double unsent_t_ = std::numeric_limits<double>::quiet_NaN();
   Crowd* crowd_ = nullptr;
   Tracker* tracker_ = nullptr;
   std::vector<Obstacle> statics_;

@@ -79,11 +79,11 @@ class Crowd {
 };
 
 // --- What the tracker tells the controller -------------------------------
-// The obstacle kind of a tracked person. ONE place: once solver/world.hpp
-// has `kind` (ObstacleKind::Person) and the control API the "kind" key, set
-// them here (mark_person and kPersonKindJson) and nothing else changes.
-inline void mark_person(Obstacle& /*o*/) {}
-inline constexpr const char* kPersonKindJson = "";  // e.g. "\"kind\": \"person\", "
+// The obstacle kind of a tracked person (its motion bounds: solver/world.hpp),
+// set in this one place for both feeds: the lockstep world and the control
+// API's set_obstacles.
+inline void mark_person(Obstacle& o) { o.kind = ObstacleKind::Person; }
+inline constexpr const char* kPersonKindJson = "\"kind\": \"person\", ";
 
 struct TrackerSettings {
   double noise_m = 0.01;         // std dev of each reported centre coordinate

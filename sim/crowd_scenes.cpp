@@ -84,6 +84,7 @@ CrowdScene corridor(std::mt19937& g) {
       o.y = side * (1.2 + 5.0);
       o.r = 5.0;
       o.id = id++;
+      o.kind = ObstacleKind::Static;
       s.statics.push_back(o);
     }
   for (int i = 0; i < 3; ++i) {
@@ -131,6 +132,7 @@ CrowdScene stepout(std::mt19937& g) {
   occ.y = 1.5;
   occ.r = 0.5 + kRobotRadius;
   occ.id = 0;
+  occ.kind = ObstacleKind::Static;
   s.statics.push_back(occ);
   WalkerSpec w;
   w.x = 4.85 + uni(g, -0.05, 0.1);
@@ -197,7 +199,7 @@ config::Config crowd_config(const config::Config& templ, const CrowdScene& scene
 }
 
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant, unsigned seed,
-                      bool with_walkers) {
+                      bool with_walkers, bool checked) {
   const config::Config c = crowd_config(templ, scene, plant);
   auto mpc = make_controller(c);
   PlantSettings ps = crowd_plant(plant);
@@ -212,6 +214,7 @@ CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, cons
   const int max_ticks = static_cast<int>(std::ceil(scene.time_limit_s / c.dt_s));
   ClosedLoop loop(*mpc, pl, max_ticks);
   loop.set_crowd(&crowd, &tracker, scene.statics);
+  loop.check_commands(checked);
 
   CrowdResult r;
   r.min_clearance_m = std::numeric_limits<double>::infinity();
@@ -261,6 +264,10 @@ CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, cons
     const TickRow& row = loop.step();
     ++r.ticks;
     if (row.result.status == TickStatus::Fallback || row.result.status == TickStatus::Braking) ++r.failed_ticks;
+    const std::string sent = row.sent;
+    r.yield_ticks += sent == "yield";
+    r.evade_ticks += sent == "evade";
+    r.refused_ticks += sent == "refused" || sent == "stale_world" || sent == "replay_refused";
     if (r.reached && pl.truth().t >= r.time_to_goal_s + kAfterGoalS) break;
   }
   r.duration_s = pl.truth().t;

@@ -56,11 +56,14 @@ struct CrowdResult {
   double duration_s = 0.0;
   double stepout_speed = -1.0;     // stepout: the robot's speed when the walker set off
   int ticks = 0, failed_ticks = 0;
+  int yield_ticks = 0, evade_ticks = 0, refused_ticks = 0;  // what the check sent (checked runs)
 };
 
 // One run; with_walkers false: the same scene without its walkers (the
-// empty world's time to goal).
+// empty world's time to goal). checked (default): every command goes through
+// the one check of every outgoing command, as nmpcd sends it
+// (ClosedLoop::check_commands); false: the controller's command as it is.
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant,
-                      unsigned seed, bool with_walkers = true);
+                      unsigned seed, bool with_walkers = true, bool checked = true);
 
 }  // namespace nmpc::sim

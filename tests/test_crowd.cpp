@@ -1,8 +1,10 @@
 // The crowd scenes in closed loop (lockstep, the real controller from the
-// shipped template, real Ipopt solves): a few seeds of two scenes of
-// docs/crowd.md on the perfect and the lagged plant. Asserted, per run: no
-// contact with a walker while the robot moves (> 0.05 m/s), and the goal is
-// reached within the scene's time limit. build/bench/nmpc-crowd runs the
+// shipped template, real Ipopt solves, every command through the one check
+// as nmpcd sends it): a few seeds of two scenes of docs/crowd.md on the
+// perfect and the lagged plant. Asserted, per run: no contact with a walker
+// begun while the robot moved (> 0.05 m/s), no driving towards a walker's
+// centre from inside its disc (driving out is allowed: the way out), and the
+// goal reached within the scene's time limit. build/bench/nmpc-crowd runs the
 // same over 50 seeds and every scene.
 //
 // [!mayfail]: today's controller fails it (docs/crowd.md's "before" table;
@@ -16,7 +18,7 @@
 
 using namespace nmpc;
 
-TEST_CASE("Crowd: no contact while the robot moves, and the goal is reached (turning walker, circle crossing)",
+TEST_CASE("Crowd: no contact begun while the robot moves, never deeper, and the goal is reached (turning walker, circle crossing)",
           "[crowd][!mayfail]") {
   const config::Config templ = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json");
   for (const char* scene : {"walker", "circle"})
@@ -26,8 +28,8 @@ TEST_CASE("Crowd: no contact while the robot moves, and the goal is reached (tur
         INFO(scene << ", " << plant << " plant, seed " << seed << ": " << r.contacts << " contacts, deepest "
                    << r.deepest_m << " m, max speed in contact " << r.max_contact_speed << " m/s, goal "
                    << (r.reached ? "at " + std::to_string(r.time_to_goal_s) + " s" : std::string("not reached")));
-        CHECK(r.moving_entries == 0);
-        CHECK(r.moving_contact_s == 0.0);
+        CHECK(r.moving_entries == 0);  // passive safety: a contact begins only with the robot at rest
+        CHECK(r.closing_s == 0.0);     // never deeper: inside a disc the robot does not drive at its centre
         CHECK(r.reached);
       }
 }

@@ -125,6 +125,8 @@ TEST_CASE("Tracker: id, radius + robot radius, 1 cm noise, velocity from the las
   CHECK(b[1].id == 101);
   CHECK(b[0].r == Approx(0.85));
   CHECK(b[0].t == 1.25);
+  CHECK(b[0].kind == ObstacleKind::Person);
+  CHECK(sim::persons_json(b).find("\"kind\": \"person\"") != std::string::npos);
   CHECK(b[0].vx == Approx((b[0].x - a[0].x) / 0.25));
   CHECK(b[0].vx == Approx(0.8).margin(0.2));  // 1 cm noise over 0.25 s
   CHECK(std::fabs(b[0].x - c.state(0).x) < 0.05);

@@ -575,6 +575,7 @@ TEST_CASE("Fake robot: walkers move as the lockstep crowd moves them, and the tr
   CHECK(st["obstacles"][0]["id"] == 0);
   CHECK(st["obstacles"][1]["id"] == 1);
   CHECK(st["obstacles"][0]["r"].get<double>() == Approx(0.85));
+  CHECK(st["obstacles"][0]["kind"] == "person");
   CHECK(std::hypot(st["obstacles"][0]["vx"].get<double>(), st["obstacles"][0]["vy"].get<double>()) ==
         Approx(0.5).margin(0.15));
   // The same walk as the lockstep crowd's from the same seed.
