@@ -32,3 +32,7 @@ target_compile_definitions(nmpc-multi PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_
 add_executable(nmpc-crowd nmpc_crowd.cpp)
 target_link_libraries(nmpc-crowd PRIVATE nmpc_sim Threads::Threads)
 target_compile_definitions(nmpc-crowd PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_test(NAME crowd.help COMMAND nmpc-crowd --help)
+set_tests_properties(crowd.help PROPERTIES PASS_REGULAR_EXPRESSION "usage: nmpc-crowd" TIMEOUT 10)
+add_test(NAME crowd.bad_scene COMMAND nmpc-crowd --scene mall)
+set_tests_properties(crowd.bad_scene PROPERTIES PASS_REGULAR_EXPRESSION "unknown scene 'mall'" TIMEOUT 10)
