@@ -8,13 +8,35 @@ namespace nmpc::sim {
 
 ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, ObstacleField* field,
                        SensorSettings sensor, bool check)
-    : mpc_(mpc), plant_(plant), field_(field), sensor_(sensor), check_on_(check), check_(mpc.settings()) {
+    : mpc_(mpc), plant_(plant), field_(field), sensor_(sensor) {
+  check_commands(check);
   log_.ticks.reserve(std::max(0, expected_ticks));
   log_.min_clearance_m = clearance(plant_.truth());
   inside_ = log_.min_clearance_m < 0.0;
 }
 
+void ClosedLoop::check_commands(bool on) {
+  check_ = on ? std::make_unique<CommandCheck>(mpc_.settings()) : nullptr;
+  accepted_.reset();
+}
+
+void ClosedLoop::set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics) {
+  crowd_ = crowd;
+  tracker_ = tracker;
+  statics_ = std::move(statics);
+  log_.min_clearance_m = clearance(plant_.truth());
+  inside_ = log_.min_clearance_m < 0.0;
+}
+
 double ClosedLoop::clearance(const PlantState& s) const {
+  if (crowd_) {
+    double c = field_ ? field_->clearance(s.x, s.y, s.t) : std::numeric_limits<double>::infinity();
+    for (const Obstacle& o : statics_) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+    const double rr = tracker_ ? tracker_->settings().robot_radius_m : 0.0;
+    for (std::size_t i = 0; i < crowd_->size(); ++i)
+      c = std::min(c, std::hypot(s.x - crowd_->state(i).x, s.y - crowd_->state(i).y) - crowd_->spec(i).r - rr);
+    return c;
+  }
   if (field_) return field_->clearance(s.x, s.y, s.t);
   double c = std::numeric_limits<double>::infinity();
   for (const Obstacle& o : mpc_.obstacles())
@@ -38,8 +60,13 @@ const TickRow& ClosedLoop::step() {
   TickRow row;
   row.truth = plant_.truth();
   row.measured = plant_.measured();
-  if (field_) {  // the sensor's view at the status time, fed as a new set
-    field_->sense(row.measured.t, sensor_, sensed_);
+  if (field_ || crowd_) {  // the sensor's view at the status time, fed as a new set
+    sensed_.clear();
+    if (field_) field_->sense(row.measured.t, sensor_, sensed_);
+    if (crowd_) {
+      sensed_.insert(sensed_.end(), statics_.begin(), statics_.end());
+      if (tracker_) tracker_->sense(*crowd_, row.measured.t, sensed_);
+    }
     auto world = std::make_shared<World>();
     world->generation = mpc_.world_generation() + 1;
     world->obstacles = sensed_;
@@ -54,47 +81,50 @@ const TickRow& ClosedLoop::step() {
   in.pose[kPoseTheta] = row.measured.theta;
   in.v = row.measured.v;
   in.omega = row.measured.omega;
-  const Measured m{in.t_s, {in.pose[0], in.pose[1], in.pose[2]}, in.v, in.omega};
-  if (check_on_) {
-    check_.reconcile(m);
-    in.in_flight = std::make_shared<const InFlight>(check_.in_flight());
+  Measured m{in.t_s, {in.pose[0], in.pose[1], in.pose[2]}, in.v, in.omega};
+  if (check_) {  // as Service::on_status
+    check_->reconcile(m);
+    in.in_flight = std::make_shared<const InFlight>(check_->in_flight());
+    if (!std::isnan(unsent_t_)) mpc_.command_not_sent(unsent_t_);
+    unsent_t_ = std::numeric_limits<double>::quiet_NaN();
   }
   row.result = mpc_.tick(in);
-  if (check_on_) decide(m, row);
+  if (check_) {  // as Service::on_solved and answer_cmd
+    TickResult& r = row.result;
+    Proposal p;
+    p.world_generation = r.world_generation;
+    std::shared_ptr<const Plan> plan;
+    if (r.status == TickStatus::Solved || r.status == TickStatus::Truncated) {
+      plan = std::make_shared<const Plan>(mpc_.plan());
+      p.kind = Proposal::Kind::Plan;
+      p.plan = plan.get();
+    } else if (r.status == TickStatus::Fallback) {
+      p.kind = Proposal::Kind::Replay;
+    }
+    const Outgoing out = check_->decide(p, accepted_ ? *accepted_ : Plan{}, m, *mpc_.world());
+    r.command = out.command;
+    if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
+    if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
+    if (*out.reason) r.brake_reason = out.reason;
+    row.sent = out.sent;
+    if (out.what == Outgoing::What::Plan && plan) {  // replayed, if need be, as far as it was checked
+      auto accepted = std::make_shared<Plan>(*plan);
+      accepted->certified_intervals = out.certified;
+      accepted_ = std::move(accepted);
+    }
+    if (!(p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan)) unsent_t_ = in.t_s;
+    check_->record_sent(in.t_s, r.command);
+  }
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
   plant_.command(c.v, c.omega);
-  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) { track(s); });
+  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) {
+    if (crowd_) crowd_->advance_to(s.t, s.x, s.y);
+    track(s);
+    if (on_step) on_step(s);
+  });
   log_.ticks.push_back(row);
   return log_.ticks.back();
-}
-
-// What the daemon does with a tick's result (Service::on_solved, answer_cmd).
-void ClosedLoop::decide(const Measured& m, TickRow& row) {
-  TickResult& r = row.result;
-  Proposal p;
-  p.world_generation = r.world_generation;
-  const bool fresh = r.status == TickStatus::Solved || r.status == TickStatus::Truncated;
-  if (fresh && mpc_.has_plan()) {
-    p.kind = Proposal::Kind::Plan;
-    p.plan = &mpc_.plan();
-  } else if (r.status == TickStatus::Fallback) {
-    p.kind = Proposal::Kind::Replay;
-  } else {
-    p.kind = Proposal::Kind::Brake;
-  }
-  const Outgoing out = check_.decide(p, accepted_, m, *mpc_.world());
-  if (p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan) {
-    accepted_ = mpc_.plan();
-    accepted_.certified_intervals = out.certified;
-  }
-  if (p.kind == Proposal::Kind::Plan && !(out.what == Outgoing::What::Plan)) mpc_.command_not_sent(m.t_s);
-  r.command = out.command;
-  if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
-  if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
-  if (*out.reason) r.brake_reason = out.reason;
-  row.sent = out.sent;
-  check_.record_sent(m.t_s, r.command);
 }
 
 RunLog ClosedLoop::finish() {

@@ -1,8 +1,12 @@
 // Lockstep closed loop of a controller and a simulated plant (scored by sim/score.hpp).
 #pragma once
 
+#include <functional>
+#include <limits>
+#include <memory>
 #include <vector>
 
+#include "sim/crowd.hpp"
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
 #include "solver/command_check.hpp"
@@ -13,8 +17,8 @@ namespace nmpc::sim {
 struct TickRow {
   PlantState truth;     // plant state when the status was taken
   PlantState measured;  // what the controller saw
-  TickResult result;    // the command is what went out (after the check)
-  const char* sent = "";  // what the check let out (telemetry's `sent`: command_check.hpp)
+  TickResult result;
+  const char* sent = "";  // with the check (the default): what it sent (kSentCmd, kSentYield, ...)
 };
 
 struct RunLog {
@@ -38,16 +42,30 @@ struct RunLog {
 // With an ObstacleField the obstacles are the field's: before every tick the
 // controller is fed what the sensor sees at the status time (a new World,
 // same ids), and the clearance is against the field's true positions.
-//
-// As in the daemon, every command goes out through the one check
-// (CommandCheck::decide, against the newest world), the check keeps the one
-// record of what went out (in_flight.hpp) and the controller gets a copy of
-// it with every tick. check = false: the controller's command goes out as it
-// is (for comparing the two).
 class ClosedLoop {
  public:
+  // check: every command through the one check (check_commands below), as nmpcd sends it.
   ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks = 0, ObstacleField* field = nullptr,
              SensorSettings sensor = {}, bool check = true);
+  // Walkers (sim/crowd.hpp): the crowd moves with every fine plant step (its
+  // aimed turns and triggers see the robot's true position); before every
+  // tick the tracker's sighting at the status time, with `statics` (the
+  // world's static obstacles, which the set replaces too), is fed as a new
+  // World. The clearance then counts each walker's disc as its radius plus
+  // the tracker's robot radius, at its true position.
+  void set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics);
+  // Called after every fine plant step with the true state (the crowd, if
+  // any, already moved to the same time): for scoring.
+  std::function<void(const PlantState&)> on_step;
+  // As nmpcd sends commands: every tick's proposal (its fresh plan, the
+  // controller's replay or its brake) goes through the one check of every
+  // outgoing command (CommandCheck::decide, as daemon/service.cpp's
+  // answer_cmd) against the newest world, the check's record of what went
+  // out is the controller's (TickInput::in_flight), and a tick whose own plan
+  // did not go out is told to the controller (command_not_sent). On by
+  // default; off: the controller's command is applied as it is (what the
+  // controller alone does, for comparison).
+  void check_commands(bool on);
   const TickRow& step();
   const RunLog& log() const { return log_; }
   // The log, with final_state set to the plant's state now.
@@ -56,7 +74,6 @@ class ClosedLoop {
  private:
   double clearance(const PlantState& s) const;
   void track(const PlantState& s);
-  void decide(const Measured& m, TickRow& row);
   MpcController& mpc_;
   Plant& plant_;
   RunLog log_;
@@ -64,9 +81,12 @@ class ClosedLoop {
   SensorSettings sensor_;
   std::vector<Obstacle> sensed_;
   bool inside_ = false;
-  bool check_on_ = true;
-  CommandCheck check_;
-  Plan accepted_;  // the last fresh plan that went out (the check's replay)
+  std::unique_ptr<CommandCheck> check_;
+  std::shared_ptr<const Plan> accepted_;
+  double unsent_t_ = std::numeric_limits<double>::quiet_NaN();
+  Crowd* crowd_ = nullptr;
+  Tracker* tracker_ = nullptr;
+  std::vector<Obstacle> statics_;
 };
 
 // Runs `duration_s` of robot time: every dt_s a status is taken, the controller
