@@ -253,11 +253,11 @@ std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& pat
                                            const std::string& origin) {
   if (!j.is_array())
     throw ConfigError(origin + ": " + path + ": " + show(j) +
-                      " is not allowed; expected an array of {id, x, y, r, vx, vy, t, kind, max_speed, max_accel}");
+                      " is not allowed; expected an array of {id, x, y, r, vx, vy, t, kind, max_speed, max_accel, velocity_error}");
   std::vector<ObstacleConfig> out;
   for (std::size_t i = 0; i < j.size(); ++i) {
     Obj o(j[i], path + "[" + std::to_string(i) + "]", origin);
-    o.only({"id", "x", "y", "r", "vx", "vy", "t", "kind", "max_speed", "max_accel"});
+    o.only({"id", "x", "y", "r", "vx", "vy", "t", "kind", "max_speed", "max_accel", "velocity_error"});
     ObstacleConfig ob;
     read_disc(o, ob);
     ob.has_t = o.has("t");
@@ -269,6 +269,7 @@ std::vector<ObstacleConfig> read_obstacles(const json& j, const std::string& pat
     }
     o.number("max_speed", ob.max_speed, 0.0, kMaxObstacleSpeed);
     o.number("max_accel", ob.max_accel, 0.0, kMaxObstacleAccel);
+    o.number("velocity_error", ob.velocity_error, 0.0, kMaxObstacleSpeed);
     // The one check every reader of an obstacle relies on (world.hpp): the
     // ranges above are its, so this names only what they cannot (none today).
     if (const std::string why = why_invalid(ob); !why.empty())

@@ -50,6 +50,7 @@ json obstacles_to_json(const std::vector<Obstacle>& obs) {
     if (o.kind != ObstacleKind::Unknown) j["kind"] = to_string(o.kind);
     if (!std::isnan(o.max_speed)) j["max_speed"] = o.max_speed;
     if (!std::isnan(o.max_accel)) j["max_accel"] = o.max_accel;
+    if (!std::isnan(o.velocity_error)) j["velocity_error"] = o.velocity_error;
     a.push_back(j);
   }
   return a;
@@ -451,7 +452,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   r.command = out.command;
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
-  if (out.what == Outgoing::What::Yield) ++yields_;
+  if (std::string(out.sent) == kSentYield) ++yields_;
   if (*out.reason) r.brake_reason = out.reason;
   ++ticks_;
   if (p.late) ++late_replies_;

@@ -146,6 +146,7 @@ void ObstacleField::sense(double t, const SensorSettings& s, std::vector<Obstacl
     o.kind = s.kind;
     o.max_speed = s.max_speed;
     o.max_accel = s.max_accel;
+    o.velocity_error = s.velocity_error;
     out.push_back(o);
   }
 }

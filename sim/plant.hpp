@@ -99,6 +99,7 @@ struct SensorSettings {
   ObstacleKind kind = ObstacleKind::Unknown;
   double max_speed = std::numeric_limits<double>::quiet_NaN();
   double max_accel = std::numeric_limits<double>::quiet_NaN();
+  double velocity_error = std::numeric_limits<double>::quiet_NaN();
 };
 
 class ObstacleField {

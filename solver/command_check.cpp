@@ -56,7 +56,10 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
   predict(m, x);
   const int nx = model_->nx();
   Command prev = in_flight_.ramp_from({m.v, m.omega});
-  const double dt = s_.ocp.dt_s, look = s_.ocp.steps * dt;  // the horizon's look-ahead
+  // Twice the horizon: a person walking at the robot must be seen coming while it
+  // is still far enough away for the robot to get off its line (its reach grows
+  // faster than the robot can move).
+  const double dt = s_.ocp.dt_s, look = 2.0 * s_.ocp.steps * dt;
   const double t0 = acts_at(m);
   const long k0 = std::lround((m.t_s - plan.t_s) / dt);  // the plan's interval for this STATUS
   double tau = t0;
@@ -66,17 +69,20 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
     for (const Obstacle& o : world.obstacles)
       worst = std::min(worst, std::hypot(p[0] - o.x_at(at), p[1] - o.y_at(at)) - o.r - s_.ocp.obstacle_margin_m);
   };
-  clearance(x, tau);
+  // Where it stands once the motion is over, against the obstacles as they
+  // come (the motion itself is the check's: checked_fallback).
+  auto at_rest = [&] { return prev.v == 0.0 && prev.omega == 0.0; };
+  if (at_rest()) clearance(x, tau);
   for (int k = 0; tau < t_end - 1e-9 && k < 4000; ++k) {
     const long j = k0 + static_cast<long>(std::floor((tau - t0) / dt + 1e-9));
-    prev = j >= 0 && j - k0 < intervals && j < static_cast<long>(plan.u.size()) ? rate_limit(s_.ocp, plan.u[j], &prev)
-                                                                                : brake_command(s_.ocp, &prev);
+    prev = j >= 0 && j - k0 <= intervals && j < static_cast<long>(plan.u.size()) ? rate_limit(s_.ocp, plan.u[j], &prev)
+                                                                                 : brake_command(s_.ocp, &prev);
     const double u[2] = {prev.v, prev.omega};
     for (int s = 0; s < 4; ++s) {
       model_->advance(x, u, dt / 4, next);
       std::copy(next, next + nx, x);
       tau += dt / 4;
-      clearance(x, tau);
+      if (at_rest()) clearance(x, tau);
     }
   }
   return worst;

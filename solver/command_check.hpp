@@ -142,9 +142,9 @@ class CommandCheck {
   Outgoing decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const;
 
   // The least clearance (m) from the obstacles' predicted centres (their
-  // reported motion, no bounds) of the robot driving `plan` from m's state
-  // for `intervals`, braking, then standing, over the look-ahead (the
-  // horizon). -inf-free: +inf without obstacles.
+  // reported motion, no bounds) of where the robot stands after driving
+  // `plan` from m's state for `intervals` and braking, over twice the
+  // horizon; +inf without obstacles.
   double predicted_clearance(const Plan& plan, int intervals, const Measured& m, const World& world) const;
   // The arcs a yield chooses from (v, omega for some intervals, then the brake).
   static constexpr int kYieldIntervals[3] = {2, 4, 8};

@@ -43,11 +43,17 @@ bool parse_kind(const std::string& s, ObstacleKind& k);
 // 1.5 m/s^2 (a walker reaches walking speed from standing within a second,
 // and turns through 90 degrees within a stride). A robot: a Seekur Jr.'s top
 // speed 1.2 m/s and 1 m/s^2. Static: none.
+//
+// velocity_error: how far the reported velocity may be from the true one
+// (m/s). A tracker that takes a velocity from two sightings a period apart
+// reports the mean over that period: at 1.5 m/s^2 and 0.25 s it is off by up
+// to 0.19 m/s, plus its noise (1 cm over 0.25 s: 0.06 m/s): 0.25 for a person.
+// Another robot that reports its own velocity: 0.05.
 struct MotionBounds {
-  double speed = 0.0, accel = 0.0;
+  double speed = 0.0, accel = 0.0, velocity_error = 0.0;
 };
-inline constexpr MotionBounds kPersonBounds{1.5, 1.5};
-inline constexpr MotionBounds kRobotBounds{1.2, 1.0};
+inline constexpr MotionBounds kPersonBounds{1.5, 1.5, 0.25};
+inline constexpr MotionBounds kRobotBounds{1.2, 1.0, 0.05};
 
 // Faster than this an obstacle is taken for a sensor error (m/s); the bound
 // keys (max_speed, max_accel) are capped at the same numbers.
@@ -65,9 +71,10 @@ struct Obstacle {
   double t = 0;                // controller time (s) at which the centre is at (x, y)
   long id = -1;                // track id (>= 0) kept across sets; -1: none
   ObstacleKind kind = ObstacleKind::Unknown;
-  // Explicit motion bounds (NaN: the kind's, bounds()).
+  // Explicit motion bounds (NaN: the kind's, bounds()); all three 0: it keeps to its line.
   double max_speed = std::numeric_limits<double>::quiet_NaN();
   double max_accel = std::numeric_limits<double>::quiet_NaN();
+  double velocity_error = std::numeric_limits<double>::quiet_NaN();
 
   double x_at(double tau) const { return x + vx * (tau - t); }
   double y_at(double tau) const { return y + vy * (tau - t); }
@@ -83,6 +90,7 @@ struct Obstacle {
     }
     if (!std::isnan(max_speed)) b.speed = max_speed;
     if (!std::isnan(max_accel)) b.accel = max_accel;
+    if (!std::isnan(velocity_error)) b.velocity_error = velocity_error;
     b.speed = std::max(b.speed, speed());  // it already does what it reported
     return b;
   }
@@ -92,17 +100,19 @@ struct Obstacle {
   // speed_reach(tau) of where it was at its stamp: may_cover() uses both).
   double accel_reach(double tau) const {
     const double s = std::max(0.0, tau - t);
-    return 0.5 * bounds().accel * s * s;
+    const MotionBounds b = bounds();
+    return 0.5 * b.accel * s * s + b.velocity_error * s;
   }
   // Whether the obstacle (disc r + extra), moving within its bounds from its
   // stamp on, may cover the point (px, py) at time tau: its reachable set is
-  // within both the disc around its predicted centre grown by accel_reach and
-  // the disc around where it was at t grown by its top speed.
+  // within both the disc around its predicted centre grown by accel_reach
+  // (the acceleration, and the error of the reported velocity) and the disc
+  // around where it was at t grown by its top speed.
   bool may_cover(double px, double py, double tau, double extra = 0.0) const {
     const double s = std::max(0.0, tau - t);
     const MotionBounds b = bounds();
     const double R = r + extra;
-    if (std::hypot(px - x_at(tau), py - y_at(tau)) >= R + 0.5 * b.accel * s * s) return false;
+    if (std::hypot(px - x_at(tau), py - y_at(tau)) >= R + 0.5 * b.accel * s * s + b.velocity_error * s) return false;
     return std::hypot(px - x, py - y) < R + b.speed * s;
   }
 };
@@ -128,6 +138,8 @@ inline std::string why_invalid(const Obstacle& o) {
     return bad("max_speed", o.max_speed, up_to(kMaxObstacleSpeed, "m/s"));
   if (!std::isnan(o.max_accel) && !(o.max_accel >= 0.0 && o.max_accel <= kMaxObstacleAccel))
     return bad("max_accel", o.max_accel, up_to(kMaxObstacleAccel, "m/s^2"));
+  if (!std::isnan(o.velocity_error) && !(o.velocity_error >= 0.0 && o.velocity_error <= kMaxObstacleSpeed))
+    return bad("velocity_error", o.velocity_error, up_to(kMaxObstacleSpeed, "m/s"));
   return "";
 }
 

@@ -139,6 +139,7 @@ TEST_CASE("Command check: obstacles are taken at the time the command acts (t + 
   o.t = 10.0;
   o.max_speed = 0.0;
   o.max_accel = 0.0;
+  o.velocity_error = 0.0;
   const FallbackDecision d = c.check(drive, 2, m, world(0, {o}));
   CHECK_FALSE(d.replay);
   CHECK(std::string(d.reason) == "plan hits an obstacle");
@@ -169,6 +170,7 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   o.t = 10.0;
   o.max_speed = 0.0;  // it keeps to its line (a person's bounds: the property test below)
   o.max_accel = 0.0;
+  o.velocity_error = 0.0;
   const World w = world(1, {o});
   REQUIRE_FALSE(c.check(turn, s.fallback_intervals, m, w).replay);  // stop after two intervals: caught
   REQUIRE_FALSE(c.check_brake(m, w).replay);                         // brake now: caught
@@ -239,10 +241,13 @@ Driven drive_then_brake(const MpcSettings& s, const Measured& m, const Command& 
 // strategy picks an acceleration (at most max_accel) per step; the speed is
 // capped at max_speed. Returns the least distance from the robot's path
 // (while it moves) to the obstacle's centre, less r (< 0: a contact while moving).
+// Its true velocity at the stamp is off the reported one by its velocity
+// error, towards the robot's start (the worst direction for a near robot).
 template <class Strategy>
 double adversary(const Obstacle& o, const Driven& robot, Strategy&& accel) {
   const MotionBounds b = o.bounds();
-  double x = o.x, y = o.y, vx = o.vx, vy = o.vy, t = o.t;
+  const double ex = robot.path.front()[1] - o.x, ey = robot.path.front()[2] - o.y, en = std::max(std::hypot(ex, ey), 1e-9);
+  double x = o.x, y = o.y, vx = o.vx + b.velocity_error * ex / en, vy = o.vy + b.velocity_error * ey / en, t = o.t;
   double worst = std::numeric_limits<double>::infinity();
   constexpr double h = 0.002;
   const double t0 = robot.path.front()[0] - h;  // the robot's sample i is at t0 + (i + 1) h
@@ -271,7 +276,8 @@ TEST_CASE("Passive safety: no command the check accepts ends in a contact while 
   // Random worlds (a robot driving at up to its top speed, 1-4 people around
   // it, 0.9-6 m away, reported up to 0.3 s ago, walking at up to 1 m/s), random plans, and
   // for every plan the check accepts, adversarial people within a person's
-  // bounds (1.5 m/s, 1.5 m/s^2): each aims at the robot's position at one of
+  // bounds (1.5 m/s, 1.5 m/s^2, its reported velocity 0.25 m/s off, towards
+  // the robot): each aims at the robot's position at one of
   // eight moments of its motion (with the acceleration that gets it there),
   // pursues it, or turns at random every 0.2-0.8 s; and the same after going
   // straight on until a random moment (the turn at the worst time).
@@ -311,7 +317,7 @@ TEST_CASE("Passive safety: no command the check accepts ends in a contact while 
     // The same plan against people taken to walk their straight line (bounds zero):
     // passed there, the adversary must be able to reach it (the test has teeth).
     World line = world;
-    for (Obstacle& o : line.obstacles) o.max_speed = 0.0, o.max_accel = 0.0;
+    for (Obstacle& o : line.obstacles) o.max_speed = 0.0, o.max_accel = 0.0, o.velocity_error = 0.0;
     const bool passes = c.check(plan, intervals, m, world).replay;
     const bool passes_line = c.check(plan, intervals, m, line).replay;
     if (!passes && !passes_line) continue;
@@ -466,10 +472,12 @@ TEST_CASE("Commands in flight: after a SKIP the controller predicts from what we
 TEST_CASE("Never deeper: inside a person's disc only commands that take the robot no closer to its centre go out") {
   // A person stepped in: the robot (at the origin, heading +x, 0.3 m/s) is
   // 0.5 m from the centre of a disc of r 0.85, which is ahead of it. The plan
-  // goes on straight (deeper); the brake would still take it 2 cm closer
-  // (no dead time, 0.3 m/s^2: 0.15 s of braking). What goes out must not.
+  // goes on straight (deeper). A drive without acceleration limits and no
+  // dead time can stop or back off at once: what goes out is the way out, a
+  // yield that backs off. (With acceleration limits every command goes
+  // deeper until the robot has stopped: then the brake that stops soonest
+  // goes out, the next case.)
   MpcSettings s = settings(ModelType::Kinematic, 0.0);
-  s.ocp.accel = {0.3, 1.745};
   const CommandCheck c(s);
   const Measured m{10.0, {0.0, 0.0, 0.0}, 0.3, 0.0};
   Obstacle person{0.5, 0.0, 0.85};
@@ -477,14 +485,19 @@ TEST_CASE("Never deeper: inside a person's disc only commands that take the robo
   person.kind = ObstacleKind::Person;
   const World w = world(1, {person});
   const Plan on = straight(10.0, 0.0, 0.3);
+  REQUIRE(std::string(c.check(on, 2, m, w).reason) == "plan goes deeper into an obstacle");
   const Outgoing out = c.decide({Proposal::Kind::Plan, &on, 1, false}, Plan{}, m, w);
-  CHECK(out.refused);
-  CHECK(std::string(out.reason) == "plan goes deeper into an obstacle");
   // Driven for a period (the command, then the check's own brake), the robot ends no closer to the centre.
   double p[3] = {0, 0, 0}, q[3];
   unicycle_arc(p, out.command.v, out.command.omega, 0.25, q);
   INFO("sent " << out.sent << " v " << out.command.v << " omega " << out.command.omega);
   CHECK(std::string(out.sent) == kSentYield);  // the way out: backing off
-  CHECK(std::hypot(q[0] - 0.5, q[1]) >= 0.5 - 1e-9);
-  CHECK(out.command.v < 0.3);
+  CHECK(std::hypot(q[0] - 0.5, q[1]) > 0.5);
+  CHECK(out.command.v < 0.0);
+  // 0.3 m/s^2: nothing can keep from going deeper; the brake that stops soonest.
+  MpcSettings limited = s;
+  limited.ocp.accel = {0.3, 1.745};
+  const Outgoing braked = CommandCheck(limited).decide({Proposal::Kind::Plan, &on, 1, false}, Plan{}, m, w);
+  CHECK(braked.what == Outgoing::What::Brake);
+  CHECK(braked.command.v == Approx(0.3 - 0.3 * 0.25));
 }

@@ -7,8 +7,8 @@
 // goal reached within the scene's time limit. build/bench/nmpc-crowd runs the
 // same over 50 seeds and every scene.
 //
-// [!mayfail]: today's controller fails it (docs/crowd.md's "before" table;
-// issue 30's passive-safety work is to make it pass).
+// The first case is a test; the second is [!mayfail]: today's controller
+// does not reach the goal in every run (docs/crowd.md).
 #include <catch2/catch.hpp>
 
 #include <string>
@@ -18,8 +18,9 @@
 
 using namespace nmpc;
 
-TEST_CASE("Crowd: no contact begun while the robot moves, never deeper, and the goal is reached (turning walker, circle crossing)",
-          "[crowd][!mayfail]") {
+namespace {
+template <class F>
+void for_each_run(F&& f) {
   const config::Config templ = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json");
   for (const char* scene : {"walker", "circle"})
     for (const char* plant : {"perfect", "lagged"})
@@ -28,8 +29,24 @@ TEST_CASE("Crowd: no contact begun while the robot moves, never deeper, and the 
         INFO(scene << ", " << plant << " plant, seed " << seed << ": " << r.contacts << " contacts, deepest "
                    << r.deepest_m << " m, max speed in contact " << r.max_contact_speed << " m/s, goal "
                    << (r.reached ? "at " + std::to_string(r.time_to_goal_s) + " s" : std::string("not reached")));
-        CHECK(r.moving_entries == 0);  // passive safety: a contact begins only with the robot at rest
-        CHECK(r.closing_s == 0.0);     // never deeper: inside a disc the robot does not drive at its centre
-        CHECK(r.reached);
+        f(r);
       }
+}
+}  // namespace
+
+// Fails on the build before the passive-safety check (docs/crowd.md: 16 and 43 of 50 walker runs
+// had a contact begun at speed).
+TEST_CASE("Crowd: passive safety, no contact begun while the robot moves (turning walker, circle crossing)", "[crowd]") {
+  for_each_run([](const sim::CrowdResult& r) {
+    CHECK(r.moving_entries == 0);  // a contact begins only with the robot at rest
+  });
+}
+
+// Not yet (issue 30): the robot on the lagged drive stands or crawls among people, and walkers
+// aimed at it walk into it where it stands.
+TEST_CASE("Crowd: never deeper, and the goal is reached (turning walker, circle crossing)", "[crowd][!mayfail]") {
+  for_each_run([](const sim::CrowdResult& r) {
+    CHECK(r.closing_s == 0.0);  // never deeper: inside a disc the robot does not drive at its centre
+    CHECK(r.reached);
+  });
 }

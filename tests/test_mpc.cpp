@@ -719,6 +719,7 @@ TEST_CASE("Checked fallback: each obstacle is checked where it will be at each s
   crossing.t = 0.25;
   crossing.max_speed = 0.0;  // on its line: no reach beyond it
   crossing.max_accel = 0.0;
+  crossing.velocity_error = 0.0;
   Obstacle still = crossing;
   still.vy = 0.0;
   CHECK(checked_fallback(plan, 0.25, pose, {still}, 2, brake).replay);
