@@ -91,13 +91,18 @@ TEST_CASE("Command check: a fresh plan passes, a stale one refused against the n
   CHECK(out.refused);
   CHECK(out.what == Outgoing::What::Replay);
   CHECK(out.command.omega == 0.7);
-  // The brake is never refused, even heading into an obstacle.
+  // The brake is never refused; with a static obstacle ahead (edge 0.2 m) it goes out.
   Proposal brake;
   brake.kind = Proposal::Kind::Brake;
-  out = c.decide(brake, none, m, world(5, {{0.1, 0.0, 0.3}}));
+  out = c.decide(brake, none, m, world(5, {{0.5, 0.0, 0.3}}));
   CHECK(out.what == Outgoing::What::Brake);
   CHECK_FALSE(out.refused);
   CHECK(std::string(out.sent) == kSentBrake);
+  // Inside one (its centre 0.1 m ahead), the way out is sought instead: an arc backing off.
+  out = c.decide(brake, none, m, world(5, {{0.1, 0.0, 0.3}}));
+  CHECK_FALSE(out.refused);
+  CHECK(std::string(out.sent) == kSentYield);
+  CHECK(out.command.v < 0.0);
 }
 
 TEST_CASE("Command check: the replay is simulated with the lag model from the measured v (a lagging drive coasts)") {
