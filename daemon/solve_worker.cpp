@@ -17,7 +17,7 @@ constexpr double kReplyMargin_s = 0.002;
 }  // namespace
 
 SolveWorker::SolveWorker(boost::asio::io_context& io, std::unique_ptr<MpcController> mpc, Done done)
-    : io_(io), mpc_(std::move(mpc)), settings_(mpc_->settings()), done_(std::move(done)), thread_([this] { run(); }) {}
+    : io_(io), mpc_(std::move(mpc)), done_(std::move(done)), thread_([this] { run(); }) {}
 
 SolveWorker::~SolveWorker() { stop(); }
 
@@ -116,10 +116,7 @@ void SolveWorker::run() {
         plan_ = Plan{};             // the old plan was for the old problem
       }
       lock.unlock();
-      boost::asio::post(io_, [this, error, settings = rc.settings, done = std::move(rc.done)] {
-        if (error.empty()) settings_ = settings;
-        done(error);
-      });
+      boost::asio::post(io_, [error, done = std::move(rc.done)] { done(error); });
       continue;
     }
     std::shared_ptr<const Reference> reference = std::move(new_reference_);

@@ -8,8 +8,8 @@
 //   plan() (copy of the last accepted)  publish plan, post done(seq, result, plan)
 //   stop(): abort the solve, join       ──────────────────────▶ I/O thread
 //
-// At most one job waits: a newer submit replaces it (the replaced STATUS is
-// answered by the I/O thread at its deadline). The MpcController is touched
+// At most one job waits: a newer submit replaces it (the replaced STATUS has
+// already been answered SKIP by the I/O thread, when the newer one arrived). The MpcController is touched
 // only by the worker thread (the I/O thread sees copies), except abort(),
 // which stop() calls holding m_; the worker replaces mpc_ only holding m_.
 #pragma once
@@ -75,15 +75,12 @@ class SolveWorker {
 
   Plan plan() const;   // the last accepted plan (copy)
   bool busy() const;   // a solve is running or waiting
-  // The controller's settings (I/O thread only; replaced when a reconfigure took over).
-  const MpcSettings& settings() const { return settings_; }
 
  private:
   void run();
 
   boost::asio::io_context& io_;
   std::unique_ptr<MpcController> mpc_;
-  MpcSettings settings_;
   Done done_;
   mutable std::mutex m_;
   std::condition_variable cv_;
