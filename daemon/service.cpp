@@ -538,16 +538,31 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
 }
 
 // A point goal inside an obstacle cannot be reached: the robot will stop at
-// the obstacle's edge. Say so once, when the task or the obstacles are set.
-void Service::warn_if_goal_blocked() const {
-  if (task_.type != config::TaskConfig::Type::Point) return;
-  for (const Obstacle& o : world_->obstacles) {
-    const double d = std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y);
-    if (d < o.r)
-      spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}: "
-                   "the robot will stop short of it",
-                   task_.goal[0], task_.goal[1], o.x, o.y, o.r);
-  }
+// the obstacle's edge. Said when the task or the obstacles are set, and only
+// when the verdict changes: the goal became blocked, is blocked by another
+// obstacle (another track id; without ids, one whose centre is not inside the
+// old disc: a sensor's jitter is the same obstacle), or is clear again.
+void Service::warn_if_goal_blocked() {
+  std::vector<Obstacle> blocking;
+  if (task_.type == config::TaskConfig::Type::Point)
+    for (const Obstacle& o : world_->obstacles)
+      if (std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y) < o.r) blocking.push_back(o);
+  const auto same = [](const Obstacle& a, const Obstacle& b) {
+    if (a.id >= 0 || b.id >= 0) return a.id == b.id;
+    return std::hypot(b.x - a.x, b.y - a.y) < a.r;
+  };
+  const bool goal_moved = blocked_goal_[0] != task_.goal[0] || blocked_goal_[1] != task_.goal[1];
+  const bool changed = blocking.size() != blocking_.size() || (!blocking.empty() && goal_moved) ||
+                       !std::equal(blocking.begin(), blocking.end(), blocking_.begin(), same);
+  if (!changed) return;
+  if (blocking.empty())
+    spdlog::info("goal ({:.3f}, {:.3f}) is no longer inside an obstacle", blocked_goal_[0], blocked_goal_[1]);
+  for (const Obstacle& o : blocking)
+    spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}{}: "
+                 "the robot will stop short of it (said again only when this changes)",
+                 task_.goal[0], task_.goal[1], o.x, o.y, o.r, o.id >= 0 ? fmt::format(" (id {})", o.id) : "");
+  blocking_ = std::move(blocking);
+  blocked_goal_ = {task_.goal[0], task_.goal[1]};
 }
 
 json Service::state() const {

@@ -15,11 +15,13 @@
 #include <boost/asio.hpp>
 #include <nlohmann/json.hpp>
 
+#include <array>
 #include <chrono>
 #include <limits>
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "config/config.hpp"
 #include "daemon/control_api.hpp"
@@ -81,7 +83,9 @@ class Service {
   void realtime_priority();  // process.realtime_priority, at start
   nlohmann::json state() const;
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);
-  void warn_if_goal_blocked() const;
+  // A point goal inside an obstacle: one warning when that verdict or the
+  // blocking obstacle changes (not one per set_obstacles of a streaming sensor).
+  void warn_if_goal_blocked();
   void shutdown(int signal);
   void wait_for_hup();
   void reload();
@@ -158,6 +162,10 @@ class Service {
   // Task time of the newest finished tick, to place the reference at a deadline reply.
   double task_t0_ = 0.0;
   bool have_task_t0_ = false;
+
+  // The goal and the obstacles it lay inside when warn_if_goal_blocked last spoke (none: not blocked).
+  std::array<double, 2> blocked_goal_{};
+  std::vector<Obstacle> blocking_;
 
   bool have_tick_ = false;
   TickResult last_tick_;  // the newest finished tick (state)
