@@ -9,6 +9,7 @@
 
 #include "config/config.hpp"
 #include "daemon/persist.hpp"
+#include "daemon/preflight.hpp"
 #include "daemon/service.hpp"
 #include "app/setup.hpp"
 #include "git_rev.hpp"
@@ -17,7 +18,8 @@ namespace {
 
 const char* kUsage =
     "usage: nmpcd --config FILE        run the controller\n"
-    "       nmpcd --check-config FILE  validate FILE (Ipopt options, trajectory file, one test solve) and exit\n"
+    "       nmpcd --check-config FILE  check FILE and the machine as a start would (Ipopt options, trajectory\n"
+    "                                  file, state file, the folders written, the control port; one test solve)\n"
     "       nmpcd --help | --version\n"
     "\n"
     "nmpcd connects to the robot bridge at robot.host:robot.port (protocol v1, see README),\n"
@@ -47,6 +49,16 @@ int main(int argc, char** argv) {
   try {
     nmpc::config::Config cfg = nmpc::config::load_file(argv[2]);
     spdlog::set_level(level_of(cfg.log_level));
+    // What a start needs of the machine: the files written, the port bound.
+    std::vector<std::string> notes;
+    const std::vector<std::string> problems =
+        nmpc::preflight(cfg, check_only ? nmpc::Preflight::Check : nmpc::Preflight::Start, &notes);
+    for (const std::string& n : notes) spdlog::info("{}", n);
+    if (!problems.empty()) {
+      std::string all = problems.front();
+      for (std::size_t i = 1; i < problems.size(); ++i) all += "\nnmpcd: " + problems[i];
+      throw std::runtime_error(all);
+    }
     if (check_only) {
       // Ipopt options and the trajectory file are checked here, and one solve runs.
       if (!cfg.state_file.empty()) {  // a state file nmpcd would refuse at start

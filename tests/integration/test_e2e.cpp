@@ -467,7 +467,8 @@ TEST_CASE("nmpcd --check-config names a bad key, --help and --version work") {
     const std::string log = slurp(dir.path + "/bad.log");
     CHECK(log.find("bad.json: horizon.stepz: unknown key") != std::string::npos);
   }
-  const std::string good = write_config(dir.path, "good.json", "ps-obst", 7272, 7373);
+  // (a free control port: --check-config binds it, as a start would)
+  const std::string good = write_config(dir.path, "good.json", "ps-obst", 7272, free_port());
   Process ok({binary("nmpcd"), "--check-config", good}, dir.path + "/good.log");
   CHECK(ok.wait(10s) == std::optional<int>(0));
   // Timing keys that cannot run together: both named.

@@ -62,3 +62,60 @@ TEST_CASE("Goal inside an obstacle: one warning per change of verdict, not one p
   CHECK(count(s.log(), "(id 7)") == 1);
   CHECK(count(s.log(), "(id 8)") == 1);
 }
+
+TEST_CASE("nmpcd --check-config fails wherever a start would: folders written, the control port") {
+  TempDir dir;
+  auto config = [&](const std::string& name, const json& patch, int control_port) {
+    return write_config(dir.path, name, "ps-mocap", free_port(), control_port, patch);
+  };
+  auto run = [&](const std::string& mode, const std::string& cfg, const std::string& log) {
+    Process p({binary("nmpcd"), mode, cfg}, dir.path + "/" + log);
+    const auto rc = p.wait(30s);
+    REQUIRE(rc);
+    return std::make_pair(*rc, slurp(dir.path + "/" + log));
+  };
+  SECTION("a folder that cannot be created (its parent is missing): both say so, naming key and command") {
+    const std::string csv = dir.path + "/no/such/telemetry.csv";
+    const std::string cfg = config("c.json", {{"telemetry", {{"csv", csv}}}}, free_port());
+    for (const char* mode : {"--check-config", "--config"}) {
+      const auto [rc, log] = run(mode, cfg, std::string(mode + 2) + ".log");
+      INFO(mode << ": " << log);
+      CHECK(rc == 1);
+      CHECK(log.find("telemetry.csv " + csv + ": folder " + dir.path + "/no/such does not exist") != std::string::npos);
+      CHECK(log.find("sudo install -d -o ") != std::string::npos);
+    }
+  }
+  SECTION("a folder whose parent exists: --check-config passes without creating it, a start creates it and runs") {
+    const std::string folder = dir.path + "/state";
+    const int robot_port = free_port(), control_port = free_port();
+    const std::string cfg = write_config(dir.path, "c.json", "ps-mocap", robot_port, control_port,
+                                         {{"telemetry", {{"csv", folder + "/telemetry.csv"}}},
+                                          {"state_file", folder + "/state.json"}});
+    const auto [rc, log] = run("--check-config", cfg, "check.log");
+    INFO(log);
+    CHECK(rc == 0);
+    CHECK(log.find("folder " + folder + " (for telemetry.csv) is created at start") != std::string::npos);
+    CHECK(::access(folder.c_str(), F_OK) != 0);
+    Listener bridge(robot_port);
+    Process nmpcd({binary("nmpcd"), "--config", cfg}, dir.path + "/start.log");
+    Conn link = bridge.accept(10s);
+    INFO(slurp(dir.path + "/start.log"));
+    REQUIRE(link.ok());
+    CHECK(link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+    CHECK(::access((folder + "/telemetry.csv").c_str(), F_OK) == 0);
+    CHECK(nmpcd.running());
+  }
+  SECTION("a written path that is a folder, and a control port in use") {
+    const int busy = free_port();
+    Listener other(busy);  // someone else listens on the control port
+    const std::string cfg = config("c.json", {{"telemetry", {{"csv", dir.path}}}}, busy);
+    for (const char* mode : {"--check-config", "--config"}) {
+      const auto [rc, log] = run(mode, cfg, std::string(mode + 2) + ".log");
+      INFO(mode << ": " << log);
+      CHECK(rc == 1);
+      CHECK(log.find("telemetry.csv " + dir.path + ": is a folder, not a file") != std::string::npos);
+      CHECK(log.find("control.host:control.port 127.0.0.1:" + std::to_string(busy) + ": cannot be bound") !=
+            std::string::npos);
+    }
+  }
+}
