@@ -206,15 +206,19 @@ void Service::reload() {
     spdlog::error("reload: {}; the running config stays", reload_error_);
     return;
   }
-  // A changed set is a new world (generation + 1); stamped like a set_obstacles.
+  // A changed set is a new world (a generation of its own); stamped like a set_obstacles.
   r.base = world_;
   r.world = world_;
+  r.task_sets = task_sets_;
+  r.obstacle_sets = obstacle_sets_;
   if (r.obstacles_changed) {
-    World w{world_->generation + 1, make_obstacles(r.c.obstacles)};
+    World w{new_generation(), make_obstacles(r.c.obstacles)};
     for (std::size_t i = 0; i < w.obstacles.size(); ++i)  // a config's t is controller time
       w.obstacles[i].t = r.c.obstacles[i].has_t ? r.c.obstacles[i].t : link_state_.ctrl_t;
     r.world = std::make_shared<const World>(std::move(w));
   }
+  spdlog::info("reload: {} read{}; the controller takes it over between two solves", cfg_.file,
+               r.obstacles_changed ? fmt::format(" (its obstacles: world {})", r.world->generation) : "");
   worker_.reconfigure(r.settings, r.reference, r.world, !r.task_changed, [this, r](const std::string& error) {
     if (!error.empty()) {
       reload_error_ = error;
@@ -254,28 +258,43 @@ void Service::set_velocity_limits() {
   link_.set_velocity_limits(2.0 * mag(cfg_.v_mps) + 0.5, 2.0 * mag(cfg_.omega_radps) + 1.0);
 }
 
+// A set_task or set_obstacles that came between the SIGHUP and now is newer
+// than the file: it stays (the worker applies it after the new controller
+// took over, so the controller has it too).
 void Service::apply_reload(const Reload& r) {
-  const config::TaskConfig task = r.task_changed ? r.c.task : task_;
+  const bool take_task = r.task_changed && task_sets_ == r.task_sets;
+  const bool api_obstacles = obstacle_sets_ != r.obstacle_sets;
   cfg_ = r.c;
-  task_ = task;
-  if (r.task_changed) api_task_ = false;
+  if (take_task) {
+    task_ = r.c.task;
+    api_task_ = false;
+    reference_ = r.reference;
+  }
   save_state();  // the config's task as it is now
-  reference_ = r.reference;
   check_.configure(r.settings);
   set_velocity_limits();
   accepted_.reset();  // the old plan was for the old problem
-  if (r.obstacles_changed && world_ == r.base) {  // (a set_obstacles since is newer)
-    world_ = r.world;
+  if (r.obstacles_changed && !api_obstacles) {
+    if (world_ == r.base) {
+      world_ = r.world;  // the world the new controller was built with
+    } else {  // the old set was re-stamped meanwhile (stamp_pending, restamp_after_outage): the file's replaces it
+      world_ = std::make_shared<const World>(World{new_generation(), r.world->obstacles});
+      worker_.set_world(world_);
+    }
     unstamped_ = unstamped(r.c.obstacles);
   }
-  if (r.task_changed) {
+  if (take_task) {
     have_task_t0_ = false;
     task_seq_ = link_state_.seq;
   }
   ++reloads_;
   reload_error_.clear();
-  spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
-               r.task_changed ? "from the file: " + reference_->describe() : "kept", world_->obstacles.size());
+  const std::string task_text = take_task       ? "from the file: " + reference_->describe()
+                                : r.task_changed ? "kept: a set_task during the reload is newer than the file's"
+                                                 : "kept";
+  spdlog::info("reload: {} applied (task {}, {} obstacle(s){})", cfg_.file, task_text, world_->obstacles.size(),
+               r.obstacles_changed && api_obstacles ? ": a set_obstacles during the reload is newer than the file's"
+                                                    : "");
   for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   warn_if_goal_blocked();
 }
@@ -335,7 +354,7 @@ double Service::controller_time(const protocol::Status& s) {
 void Service::restamp_after_outage(double skipped_s) {
   const auto& obs = world_->obstacles;
   if (!(skipped_s > 0.0) || std::none_of(obs.begin(), obs.end(), [](const Obstacle& o) { return o.moving(); })) return;
-  World w{world_->generation + 1, obs};
+  World w{new_generation(), obs};
   for (Obstacle& o : w.obstacles) o.t -= skipped_s;
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);
@@ -668,11 +687,11 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
   return "";
 }
 
-// A new World (generation + 1) for an accepted set: stamps in controller time
+// A new World (a new generation) for an accepted set: stamps in controller time
 // (robot time plus the clock offset of the current connection); an obstacle
 // without a stamp gets the newest STATUS's time until the next STATUS stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
-  World w{world_->generation + 1, make_obstacles(obs)};
+  World w{new_generation(), make_obstacles(obs)};
   for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
   unstamped_ = unstamped(obs);
   world_ = std::make_shared<const World>(std::move(w));
@@ -710,6 +729,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         accepted_.reset();  // a plan for the old task is not replayed for the new one
         task_ = r.task;
         api_task_ = true;
+        ++task_sets_;
         save_state();
         have_task_t0_ = false;
         task_seq_ = link_state_.seq;
@@ -725,6 +745,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
           break;
         }
         publish_world(r.obstacles);
+        ++obstacle_sets_;
         spdlog::debug("control: {} obstacle(s) set (world {})", r.obstacles.size(), world_->generation);
         warn_if_goal_blocked();
         reply["obstacles"] = obstacles_to_json(world_->obstacles);

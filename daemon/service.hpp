@@ -96,6 +96,7 @@ class Service {
     MpcSettings settings;
     WorldPtr base, world;  // the world when it was read, and the one the file gives
     bool task_changed = false, obstacles_changed = false;
+    long task_sets = 0, obstacle_sets = 0;  // task_sets_, obstacle_sets_ when it was read
   };
   void keep_restart_values(config::Config& c) const;
   void set_velocity_limits();
@@ -113,6 +114,13 @@ class Service {
   // The world: one immutable set with its generation, shared with the worker
   // (the worker may lag a tick behind; every command is checked against this one).
   WorldPtr world_;
+  // THE place a world's generation comes from (every new set, re-stamped set
+  // and reload): no two sets ever share one. A set's stamps filled in at the
+  // next STATUS (stamp_pending) keep its generation: the same set.
+  long generations_ = 0;
+  long new_generation() { return ++generations_; }
+  // set_task / set_obstacles over the control API so far (a reload read before one does not undo it).
+  long task_sets_ = 0, obstacle_sets_ = 0;
   // Obstacles of the newest set given without t: stamped at the next STATUS.
   std::vector<char> unstamped_;
   CommandCheck check_;

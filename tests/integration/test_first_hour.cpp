@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <thread>
 
@@ -25,10 +26,15 @@ std::size_t count(const std::string& text, const std::string& what) {
   return n;
 }
 
-// Polls until pred holds (at most 10 s).
+// Polls until pred holds (at most 20 s; 120 s under a sanitizer, where a long solve takes ~10 x).
+#ifdef NMPC_SANITIZED
+constexpr int kPolls = 4800;
+#else
+constexpr int kPolls = 800;
+#endif
 template <class Pred>
 bool eventually(Pred pred) {
-  for (int i = 0; i < 400; ++i) {
+  for (int i = 0; i < kPolls; ++i) {
     if (pred()) return true;
     std::this_thread::sleep_for(25ms);
   }
@@ -118,4 +124,111 @@ TEST_CASE("nmpcd --check-config fails wherever a start would: folders written, t
             std::string::npos);
     }
   }
+}
+
+namespace {
+
+// A cold solve of N = 160 with 30 obstacles on MUMPS: about 0.5 s here, run on
+// past the 0.2 s reply deadline (first_budget_s 30): a window in which the
+// I/O thread serves the control API, signals and the link while the worker is busy.
+json long_first_solve() {
+  json obs = json::array();
+  for (int j = 0; j < 30; ++j) obs.push_back({{"x", 5.0 + 0.5 * (j % 6)}, {"y", 2.0 + 0.5 * (j / 6)}, {"r", 0.1}});
+  return {{"robot", {{"clock", "realtime"}, {"reply_deadline_s", 0.2}, {"status_timeout_s", 30.0}}},
+          {"horizon", {{"steps", 160}}},
+          {"solver", {{"max_iter", 3000}, {"first_budget_s", 30.0}, {"linear_solver", "mumps"}}},
+          {"obstacles", obs}};
+}
+
+// SIGHUP, and waits until nmpcd's log says it read the file (reload() ran: the
+// worker takes the new controller over between two solves).
+void sighup_and_wait_read(Scripted& s, std::size_t reads_before) {
+  s.nmpcd->signal(SIGHUP);
+  REQUIRE(eventually([&] { return count(s.log(), "reload: " + s.cfg + " read") > reads_before; }));
+}
+
+}  // namespace
+
+TEST_CASE("SIGHUP reload: a set_task while the reload waits for the worker is not undone by it, nor by the next") {
+  Scripted s(long_first_solve());
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  const json goal_a = api_state(api)["task"]["goal"];  // the file's task: (3.8, -2.1)
+  s.link.send("STATUS 1 0 0 0 0 0\n");                  // a long cold solve starts
+  REQUIRE(s.link.line(5s));                             // answered at the deadline; the solve runs on
+  sighup_and_wait_read(s, 0);                           // the file (unchanged) read; waiting for the worker
+  const json set = ask(api, R"({"cmd": "set_task", "task": {"type": "point", "goal": [-3.0, 2.0, 0.0]}})");
+  REQUIRE(set["ok"] == true);
+  json st = api_state(api);
+  INFO("the set_task came while the reload waited: " << st["reloads"]);
+  REQUIRE(st["reloads"] == 0);
+  REQUIRE(eventually([&] { return api_state(api)["reloads"] == 1; }));
+  sighup_and_wait_read(s, 1);  // a second reload, the task still unchanged in the file
+  REQUIRE(eventually([&] { return api_state(api)["reloads"] == 2; }));
+  // The controller plans for the task state shows: the plan ends at C, not at the file's A.
+  s.link.send("STATUS 1.25 0 0 0 0 0\n");
+  REQUIRE(s.link.line(5s));
+  REQUIRE(eventually([&] {
+    const json j = api_state(api);
+    return j["solving"] == false && !j["plan"].empty() && j["plan_t"] > 1.0;
+  }));
+  st = api_state(api);
+  INFO(st["plan"].back().dump());
+  CHECK(st["task"]["goal"][0] == -3.0);
+  const double ex = st["plan"].back()[0], ey = st["plan"].back()[1];
+  CHECK(std::hypot(ex + 3.0, ey - 2.0) < 0.5);
+  CHECK(std::hypot(ex - goal_a[0].get<double>(), ey - goal_a[1].get<double>()) > 3.0);
+}
+
+TEST_CASE("SIGHUP reload: the file's obstacles are applied though the set was stamped meanwhile, under a generation of their own") {
+  Scripted s(long_first_solve());
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  s.link.send("STATUS 1 0 0 0 0 0\n");  // a long cold solve starts
+  REQUIRE(s.link.line(5s));             // answered at the deadline; the solve runs on
+  // A sensor's moving obstacle without t: stamped by the next STATUS.
+  const json set = ask(api, R"({"cmd": "set_obstacles", "obstacles": [{"x": -5, "y": -5, "r": 0.3, "vx": 0.1, "vy": 0}]})");
+  REQUIRE(set["ok"] == true);
+  // The file gets two other obstacles and is reloaded.
+  json patch = long_first_solve();
+  patch["obstacles"] = {{{"x", 6.0}, {"y", -3.0}, {"r", 0.2}}, {{"x", 7.0}, {"y", -3.0}, {"r", 0.2}}};
+  write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port, patch);
+  sighup_and_wait_read(s, 0);
+  s.link.send("STATUS 1.25 0 0 0 0 0\n");  // stamps the sensor's set (the world re-published)
+  REQUIRE(s.link.line(5s));
+  REQUIRE(api_state(api)["reloads"] == 0);  // all of it while the reload waited for the worker
+  REQUIRE(eventually([&] { return api_state(api)["reloads"] == 1; }));
+  const json st = api_state(api);
+  INFO(st["obstacles"].dump() << "\n" << s.log());
+  REQUIRE(st["obstacles"].size() == 2);
+  CHECK(st["obstacles"][0]["x"] == 6.0);
+  CHECK(st["world_generation"] > set["world_generation"]);
+}
+
+TEST_CASE("SIGHUP reload: a set_obstacles while the reload waits is newer than the file's, and never shares its generation") {
+  Scripted s(long_first_solve());
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  s.link.send("STATUS 1 0 0 0 0 0\n");
+  REQUIRE(s.link.line(5s));
+  json patch = long_first_solve();
+  patch["obstacles"] = {{{"x", 6.0}, {"y", -3.0}, {"r", 0.2}}};
+  write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port, patch);
+  sighup_and_wait_read(s, 0);
+  const json set = ask(api, R"({"cmd": "set_obstacles", "obstacles": [{"x": -5, "y": -5, "r": 0.3}]})");
+  REQUIRE(set["ok"] == true);
+  REQUIRE(api_state(api)["reloads"] == 0);
+  REQUIRE(eventually([&] { return api_state(api)["reloads"] == 1; }));
+  const json st = api_state(api);
+  INFO(s.log());
+  REQUIRE(st["obstacles"].size() == 1);
+  CHECK(st["obstacles"][0]["x"] == -5.0);  // the API's set, the newer
+  CHECK(st["world_generation"] == set["world_generation"]);
+  // The generation the reload's world was built with (its log line) is not the API set's.
+  const std::string log = s.log();
+  const auto at = log.find("(its obstacles: world ");
+  REQUIRE(at != std::string::npos);
+  const long reload_generation = std::stol(log.substr(at + std::strlen("(its obstacles: world ")));
+  CHECK(reload_generation != set["world_generation"].get<long>());
+  CHECK(log.find("a set_obstacles during the reload is newer than the file's") != std::string::npos);
 }
