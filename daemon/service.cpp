@@ -65,6 +65,9 @@ std::string folder_of(const std::string& path) {
   return slash == std::string::npos ? "." : path.substr(0, slash);
 }
 
+// Telemetry's `sent` for a tick whose STATUS's connection was gone when its answer was due.
+constexpr const char* kNotSent = "not_sent";
+
 // What a STOP leaves the robot doing: braking to rest (the next command ramps from zero).
 constexpr Command kBraking{0.0, 0.0};
 
@@ -429,9 +432,12 @@ void Service::on_status(const protocol::Status& s) {
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
 // After a STOP the robot brakes: the next command ramps from zero.
-void Service::answer(const std::string& line, const Command* acting, bool own_plan) {
-  const bool sent =
-      link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
+bool Service::can_answer() const {
+  return link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
+}
+
+bool Service::answer(const std::string& line, const Command* acting, bool own_plan) {
+  const bool sent = can_answer();
   if (sent) {
     link_.reply(line);
     record_sent(line, link_state_.outstanding->t_s, acting);
@@ -441,6 +447,7 @@ void Service::answer(const std::string& line, const Command* acting, bool own_pl
   if (link_state_.outstanding && !(sent && own_plan)) link_state_.unsent_t = link_state_.outstanding->t_s;
   link_state_.outstanding.reset();
   deadline_timer_.cancel();
+  return sent;
 }
 
 void Service::record_sent(const std::string& line, double t_s, const Command* acting) {
@@ -455,12 +462,14 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
   if (*out.reason) r.brake_reason = out.reason;
-  ++ticks_;
-  if (p.late) ++late_replies_;
-  if (r.status == TickStatus::Fallback) ++fallbacks_;
-  if (r.status == TickStatus::Braking) ++brakes_;
+  // The connection it came on is gone: nothing goes out, and nothing is counted as sent.
+  const bool sent = can_answer();
+  ticks_ += sent;
+  if (sent && p.late) ++late_replies_;
+  if (sent && r.status == TickStatus::Fallback) ++fallbacks_;
+  if (sent && r.status == TickStatus::Braking) ++brakes_;
   if (out.refused) {
-    ++refused_;
+    refused_ += sent;
     spdlog::debug("t={}: {} (world {} vs {}): {}; sent {} v={:.3f} omega={:.3f}", o.status.t_text, out.sent,
                   p.world_generation, world_->generation, out.reason,
                   out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
@@ -470,7 +479,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
          p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
-  if (telemetry_) telemetry_->row(measured, r, out.sent);
+  if (telemetry_) telemetry_->row(measured, r, sent ? out.sent : kNotSent);
 }
 
 void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {

@@ -59,7 +59,9 @@ class Service {
   // acts on after it (null: a SKIP, the last one goes on).
   // own_plan: the line is the first control of the controller's own plan for
   // it (otherwise the controller is told that its command was not sent).
-  void answer(const std::string& line, const Command* acting, bool own_plan = false);
+  // Returns whether it went out (false: the STATUS's connection is gone).
+  bool answer(const std::string& line, const Command* acting, bool own_plan = false);
+  bool can_answer() const;  // the outstanding STATUS's connection is the live one
   // THE place a CMD is written: the proposal goes through the one check
   // (CommandCheck::decide) against the newest world; what went out is logged
   // and written to telemetry. r: the tick's figures (command and status are

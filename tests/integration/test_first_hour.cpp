@@ -232,3 +232,25 @@ TEST_CASE("SIGHUP reload: a set_obstacles while the reload waits is newer than t
   CHECK(reload_generation != set["world_generation"].get<long>());
   CHECK(log.find("a set_obstacles during the reload is newer than the file's") != std::string::npos);
 }
+
+TEST_CASE("Telemetry and state count only what went out: a reply due after its connection closed is not_sent") {
+  TempDir csv_dir;
+  json patch = long_first_solve();
+  patch["telemetry"] = {{"csv", csv_dir.path + "/t.csv"}};
+  Scripted s(patch);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  s.link.send("STATUS 1 0 0 0 0 0\n");  // its answer is due at the 0.2 s deadline
+  s.link.close();                       // the bridge goes away before it
+  REQUIRE(eventually([&] { return read_csv(csv_dir.path + "/t.csv").size() >= 1; }));
+  const auto rows = read_csv(csv_dir.path + "/t.csv");
+  REQUIRE(rows[0].size() > 16);
+  CHECK(rows[0][16] == "not_sent");  // the `sent` column
+  const json st = api_state(api);
+  INFO(st.dump());
+  CHECK(st["last_sent"] == "none");
+  CHECK(st["ticks"] == 0);
+  CHECK(st["late_replies"] == 0);
+  CHECK(st["brakes"] == 0);
+  CHECK(st["fallbacks"] == 0);
+}
