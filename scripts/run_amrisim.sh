@@ -4,18 +4,25 @@
 # protocol-v1 server) and nmpcd; then scores each run on the simulator's true pose and on the
 # odometry the controller saw, as docs/scenarios.md defines, and plots both.
 #
-#   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M]
-#                          [--template FILE] [--dead-time S]
+#   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW]
+#                          [--dead-time S] [--margin M] [--template FILE]
 #
+# nmpcd is told the drive config/seekur-jr.json describes (AMRISim's Seekur Jr., identified with
+# nmpc-identify, see the template's description): robot.dead_time_s, limits.accel_v_mps2,
+# limits.accel_omega_radps2 and model, read from the template (its one copy), over the
+# scenario file's values. The flags below change that, in this order:
+# --no-drive: none of it: the scenario file's controller as it is (no dead time, no
+#   acceleration limits; how the AMRISim table of docs/results.md was made).
+# --accel AV AW: limits.accel_v_mps2 = AV, limits.accel_omega_radps2 = AW (e.g. 0.5 2.0, the
+#   values AMRISim's model file names and the simulator does not reach).
+# --dead-time S: robot.dead_time_s = S (0: none).
+# --margin M: clearance.margin_m = M (room for what the controller's model does not know).
 # --pose-source simulator: nmpcd is given the simulator's true pose (a perfect localization,
 #   1 mm / 1 degree) instead of the drifting odometry.
-# --lag-model: nmpcd is told AMRISim's Seekur Jr. acceleration limits (0.5 m/s², 2 rad/s²).
-# --dead-time S: nmpcd is told the drive's dead time, robot.dead_time_s = S (AMRISim's Seekur
-#   Jr.: about 0.25 s from command to first effect).
-# --margin M: clearance.margin_m = M (room for what the controller's model does not know).
-# --template FILE: nmpcd runs FILE (e.g. config/seekur-jr.json) as shipped, only its ports, its
-#   telemetry and state file (into the run's folder) replaced, and the scenario's task (a point
-#   goal keeps FILE's tolerance), obstacles and start added, as an operator would set them.
+# --template FILE: nmpcd runs FILE (e.g. config/seekur-jr.json) as shipped, its own drive
+#   included, only its ports, its telemetry and state file (into the run's folder) replaced, and
+#   the scenario's task (a point goal keeps FILE's tolerance), obstacles and start added, as an
+#   operator would set them.
 # Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
 #   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
@@ -24,13 +31,17 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--lag-model] [--margin M] [--template FILE] [--dead-time S]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW] [--dead-time S] [--margin M] [--template FILE]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; lagmodel=0; margin=""; template=""; deadtime=""
+ids=(); pose=odometry; drive=config/seekur-jr.json; accel=""; margin=""; template=""; deadtime=""
+number() { [[ $2 =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "$1: '$2' is not a number >= 0" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --pose-source) [ $# -ge 2 ] || usage; pose=$2; shift ;;
-    --lag-model) lagmodel=1 ;;
+    --no-drive) drive="" ;;
+    --accel) [ $# -ge 3 ] || usage; number --accel "$2"; number --accel "$3"; accel="$2 $3"; shift 2 ;;
+    --lag-model) echo "--lag-model is gone: the template's drive (dead time, limits, model) is told by default;" \
+                      "--no-drive for none, --accel 0.5 2.0 for what it told (AMRISim's model-file limits)" >&2; exit 2 ;;
     --margin) [ $# -ge 2 ] || usage; margin=$2; shift ;;
     --dead-time) [ $# -ge 2 ] || usage; deadtime=$2; shift
       [[ $deadtime =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "--dead-time: '$deadtime' is not a number of seconds >= 0" >&2; exit 2; } ;;
@@ -52,48 +63,8 @@ for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py - "$src" "$out/config.json" "$rport" "$cport" "$lagmodel" "$margin" "$template" "$deadtime" <<'PY'
-import csv, json, math, os, sys
-src, dst, rport, cport, lagmodel, margin, template, deadtime = sys.argv[1:9]
-c = json.load(open(src))
-if template:  # the template as shipped; the scenario gives only what an operator sets
-    s, c = c, json.load(open(template))
-    tolerance = c.get("task", {}).get("tolerance")
-    c["task"] = s["task"]
-    if tolerance and c["task"]["type"] == "point":
-        c["task"]["tolerance"] = tolerance
-    c["obstacles"] = s.get("obstacles", [])
-    c["sim"] = s["sim"]
-    c["state_file"] = "state.json"
-c["robot"].update(port=int(rport), clock="realtime")  # a real simulator: the wall clock
-c["control"]["port"] = int(cport)
-c["telemetry"] = {"csv": "telemetry.csv"}
-if lagmodel == "1":  # AMRISim's Seekur Jr. model file: 0.5 m/s², 2.0 rad/s²
-    c.setdefault("limits", {}).update({"accel_v_mps2": 0.5, "accel_omega_radps2": 2.0})
-if deadtime:
-    c["robot"]["dead_time_s"] = float(deadtime)
-if margin:
-    c.setdefault("clearance", {})["margin_m"] = float(margin)
-t = c["task"]  # docs/scenarios.md: point 120 s, a circle two laps; a trajectory file its length and 10 s; an open path its length and 10 s
-if "file" in t:  # the run's config lives in the run's folder: the task's file stays the scenario's
-    t["file"] = os.path.join(os.path.dirname(os.path.abspath(src)), t["file"])
-json.dump(c, open(dst, "w"), indent=2)
-rows = list(csv.DictReader(open(t["file"]))) if "file" in t else []
-if t["type"] == "point":
-    print(120.0)
-elif t["type"] == "trajectory":  # as nmpc-score: the file's last time and 10 s to stop
-    print(float(rows[-1]["t"]) + 10.0)
-elif t["type"] == "path":
-    pts = [(float(r["x"]), float(r["y"])) for r in rows] if rows else t["points"]
-    if t.get("closed"):
-        pts = pts + pts[:1]
-    length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
-    print(2 * length / t["speed"] if t.get("closed") else length / t["speed"] + 10.0)
-else:
-    print(2 * 2 * math.pi / abs(t.get("w0", 0.15)))
-PY
-)
-  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose)"
+  duration=$($py scripts/amrisim_config.py "$src" "$out/config.json" "$rport" "$cport" "$drive" "$accel" "$margin" "$template" "$deadtime")
+  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose, drive ${template:-${drive:-none}}${accel:+, accel $accel}${deadtime:+, dead time $deadtime s})"
   launch_amrisim "$out" "$sim_dir" "$sport"
   run_bridge_and_nmpcd "$out" "$rport" --sim-start --sim-truth --pose-source "$pose" \
       --duration "$duration" --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" \

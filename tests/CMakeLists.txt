@@ -96,6 +96,8 @@ add_test(NAME structure.nmpcd_links_no_sim
 # outside it (CI's tarball folder in .ci/run apart; the patterns are written so as not to match
 # themselves).
 add_test(NAME structure.docs_links COMMAND python3 scripts/check_links.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+# The configs scripts/run_amrisim.sh gives nmpcd on AMRISim tell it the template's drive.
+add_test(NAME structure.amrisim_drive COMMAND python3 tests/test_amrisim_config.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 add_test(NAME structure.no_outside_paths
          COMMAND sh -c "! grep -rnI -e '/wor[k]/' -e '[.][.]/share[d]' --exclude-dir='build*' --exclude-dir=runs --exclude-dir=.git --exclude=.git . | grep -v '^./.ci/run:.*NMPC_THIRD_PARTY='"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
