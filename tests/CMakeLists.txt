@@ -96,6 +96,9 @@ add_test(NAME structure.nmpcd_links_no_sim
 # outside it (CI's tarball folder in .ci/run apart; the patterns are written so as not to match
 # themselves).
 add_test(NAME structure.docs_links COMMAND python3 scripts/check_links.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+# docs/architecture.md names every source file and script (the newcomer's map of the tree).
+add_test(NAME structure.architecture_names_every_file COMMAND python3 scripts/check_architecture.py
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 # The configs scripts/run_amrisim.sh gives nmpcd on AMRISim tell it the template's drive.
 add_test(NAME structure.amrisim_drive COMMAND python3 tests/test_amrisim_config.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 add_test(NAME structure.no_outside_paths
