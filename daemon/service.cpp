@@ -60,13 +60,13 @@ std::vector<char> unstamped(const std::vector<config::ObstacleConfig>& obs) {
 
 json error(const std::string& what) { return {{"ok", false}, {"error", what}}; }
 
+// Telemetry's `sent` for a tick whose STATUS's connection was gone when its answer was due.
+constexpr const char* kNotSent = "not_sent";
+
 std::string folder_of(const std::string& path) {
   const auto slash = path.find_last_of('/');
   return slash == std::string::npos ? "." : path.substr(0, slash);
 }
-
-// Telemetry's `sent` for a tick whose STATUS's connection was gone when its answer was due.
-constexpr const char* kNotSent = "not_sent";
 
 // What a STOP leaves the robot doing: braking to rest (the next command ramps from zero).
 constexpr Command kBraking{0.0, 0.0};
