@@ -114,7 +114,8 @@ TEST_CASE("nmpcd --check-config fails wherever a start would: folders written, t
   SECTION("a written path that is a folder, and a control port in use") {
     const int busy = free_port();
     Listener other(busy);  // someone else listens on the control port
-    const std::string cfg = config("c.json", {{"telemetry", {{"csv", dir.path}}}}, busy);
+    const std::string cfg =
+        config("c.json", {{"telemetry", {{"csv", dir.path}}}, {"state_file", dir.path + "/state.json"}}, busy);
     for (const char* mode : {"--check-config", "--config"}) {
       const auto [rc, log] = run(mode, cfg, std::string(mode + 2) + ".log");
       INFO(mode << ": " << log);
