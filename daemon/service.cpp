@@ -696,7 +696,7 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
   return "";
 }
 
-// A new World (a new generation) for an accepted set: stamps in controller time
+// A new World (generation + 1) for an accepted set: stamps in controller time
 // (robot time plus the clock offset of the current connection); an obstacle
 // without a stamp gets the newest STATUS's time until the next STATUS stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {

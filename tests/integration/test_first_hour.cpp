@@ -255,3 +255,35 @@ TEST_CASE("Telemetry and state count only what went out: a reply due after its c
   CHECK(st["brakes"] == 0);
   CHECK(st["fallbacks"] == 0);
 }
+
+TEST_CASE("SIGHUP reload: the file's obstacles are applied though a link outage re-stamped the moving set meanwhile") {
+  // A longer cold solve (N = 320): the window holds the reply deadline, a reconnect (0.2 s backoff)
+  // and the new connection's first STATUS.
+  json cfg = long_first_solve();
+  cfg["horizon"]["steps"] = 320;
+  Scripted s(cfg);
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  s.link.send("STATUS 1 0 0 0 0 0\n");  // a long cold solve starts
+  REQUIRE(s.link.line(5s));             // answered at the deadline; the solve runs on
+  const json set = ask(api, R"({"cmd": "set_obstacles", "obstacles": [{"x": -5, "y": -5, "r": 0.3, "vx": 0.1, "vy": 0}]})");
+  REQUIRE(set["ok"] == true);
+  json patch = cfg;
+  patch["obstacles"] = {{{"x", 6.0}, {"y", -3.0}, {"r", 0.2}}, {{"x", 7.0}, {"y", -3.0}, {"r", 0.2}}};
+  write_config(s.dir.path, "nmpcd.json", "ps-mocap", s.robot_port, s.control_port, patch);
+  sighup_and_wait_read(s, 0);
+  // The link drops and comes back: the moving set is re-stamped by the outage (a new world).
+  s.link.close();
+  s.link = s.bridge.accept(10s);
+  REQUIRE(s.link.ok());
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  s.link.send("STATUS 1.25 0 0 0 0 0\n");
+  REQUIRE(eventually([&] { return count(s.log(), "moving obstacles advanced by") == 1; }));
+  REQUIRE(api_state(api)["reloads"] == 0);  // all of it while the reload waited for the worker
+  REQUIRE(eventually([&] { return api_state(api)["reloads"] == 1; }));
+  const json st = api_state(api);
+  INFO(st["obstacles"].dump() << "\n" << s.log());
+  REQUIRE(st["obstacles"].size() == 2);
+  CHECK(st["obstacles"][0]["x"] == 6.0);
+  CHECK(st["world_generation"] > set["world_generation"].get<long>() + 1);  // newer than the re-stamped set
+}
