@@ -64,6 +64,9 @@ std::vector<char> unstamped(const std::vector<config::ObstacleConfig>& obs) {
 
 json error(const std::string& what) { return {{"ok", false}, {"error", what}}; }
 
+// Telemetry's `sent` for a tick whose STATUS's connection was gone when its answer was due.
+constexpr const char* kNotSent = "not_sent";
+
 std::string folder_of(const std::string& path) {
   const auto slash = path.find_last_of('/');
   return slash == std::string::npos ? "." : path.substr(0, slash);
@@ -211,15 +214,19 @@ void Service::reload() {
     spdlog::error("reload: {}; the running config stays", reload_error_);
     return;
   }
-  // A changed set is a new world (generation + 1); stamped like a set_obstacles.
+  // A changed set is a new world (a generation of its own); stamped like a set_obstacles.
   r.base = world_;
   r.world = world_;
+  r.task_sets = task_sets_;
+  r.obstacle_sets = obstacle_sets_;
   if (r.obstacles_changed) {
-    World w{world_->generation + 1, make_obstacles(r.c.obstacles)};
+    World w{new_generation(), make_obstacles(r.c.obstacles)};
     for (std::size_t i = 0; i < w.obstacles.size(); ++i)  // a config's t is controller time
       w.obstacles[i].t = r.c.obstacles[i].has_t ? r.c.obstacles[i].t : link_state_.ctrl_t;
     r.world = std::make_shared<const World>(std::move(w));
   }
+  spdlog::info("reload: {} read{}; the controller takes it over between two solves", cfg_.file,
+               r.obstacles_changed ? fmt::format(" (its obstacles: world {})", r.world->generation) : "");
   worker_.reconfigure(r.settings, r.reference, r.world, !r.task_changed, [this, r](const std::string& error) {
     if (!error.empty()) {
       reload_error_ = error;
@@ -259,28 +266,43 @@ void Service::set_velocity_limits() {
   link_.set_velocity_limits(2.0 * mag(cfg_.v_mps) + 0.5, 2.0 * mag(cfg_.omega_radps) + 1.0);
 }
 
+// A set_task or set_obstacles that came between the SIGHUP and now is newer
+// than the file: it stays (the worker applies it after the new controller
+// took over, so the controller has it too).
 void Service::apply_reload(const Reload& r) {
-  const config::TaskConfig task = r.task_changed ? r.c.task : task_;
+  const bool take_task = r.task_changed && task_sets_ == r.task_sets;
+  const bool api_obstacles = obstacle_sets_ != r.obstacle_sets;
   cfg_ = r.c;
-  task_ = task;
-  if (r.task_changed) api_task_ = false;
+  if (take_task) {
+    task_ = r.c.task;
+    api_task_ = false;
+    reference_ = r.reference;
+  }
   save_state();  // the config's task as it is now
-  reference_ = r.reference;
   check_.configure(r.settings);
   set_velocity_limits();
   accepted_.reset();  // the old plan was for the old problem
-  if (r.obstacles_changed && world_ == r.base) {  // (a set_obstacles since is newer)
-    world_ = r.world;
+  if (r.obstacles_changed && !api_obstacles) {
+    if (world_ == r.base) {
+      world_ = r.world;  // the world the new controller was built with
+    } else {  // the old set was re-stamped meanwhile (stamp_pending, restamp_after_outage): the file's replaces it
+      world_ = std::make_shared<const World>(World{new_generation(), r.world->obstacles});
+      worker_.set_world(world_);
+    }
     unstamped_ = unstamped(r.c.obstacles);
   }
-  if (r.task_changed) {
+  if (take_task) {
     have_task_t0_ = false;
     task_seq_ = link_state_.seq;
   }
   ++reloads_;
   reload_error_.clear();
-  spdlog::info("reload: {} applied (task {}, {} obstacle(s))", cfg_.file,
-               r.task_changed ? "from the file: " + reference_->describe() : "kept", world_->obstacles.size());
+  const std::string task_text = take_task       ? "from the file: " + reference_->describe()
+                                : r.task_changed ? "kept: a set_task during the reload is newer than the file's"
+                                                 : "kept";
+  spdlog::info("reload: {} applied (task {}, {} obstacle(s){})", cfg_.file, task_text, world_->obstacles.size(),
+               r.obstacles_changed && api_obstacles ? ": a set_obstacles during the reload is newer than the file's"
+                                                    : "");
   for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   warn_if_goal_blocked();
 }
@@ -340,7 +362,7 @@ double Service::controller_time(const protocol::Status& s) {
 void Service::restamp_after_outage(double skipped_s) {
   const auto& obs = world_->obstacles;
   if (!(skipped_s > 0.0) || std::none_of(obs.begin(), obs.end(), [](const Obstacle& o) { return o.moving(); })) return;
-  World w{world_->generation + 1, obs};
+  World w{new_generation(), obs};
   for (Obstacle& o : w.obstacles) o.t -= skipped_s;
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);
@@ -418,9 +440,12 @@ void Service::on_status(const protocol::Status& s) {
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
 // After a STOP the robot brakes: the next command ramps from zero.
-void Service::answer(const std::string& line, const Command* acting, bool own_plan) {
-  const bool sent =
-      link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
+bool Service::can_answer() const {
+  return link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
+}
+
+bool Service::answer(const std::string& line, const Command* acting, bool own_plan) {
+  const bool sent = can_answer();
   if (sent) {
     link_.reply(line);
     record_sent(line, link_state_.outstanding->t_s, acting);
@@ -430,6 +455,7 @@ void Service::answer(const std::string& line, const Command* acting, bool own_pl
   if (link_state_.outstanding && !(sent && own_plan)) link_state_.unsent_t = link_state_.outstanding->t_s;
   link_state_.outstanding.reset();
   deadline_timer_.cancel();
+  return sent;
 }
 
 void Service::record_sent(const std::string& line, double t_s, const Command* acting) {
@@ -454,12 +480,14 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
   if (std::string(out.sent) == kSentYield) ++yields_;
   if (*out.reason) r.brake_reason = out.reason;
-  ++ticks_;
-  if (p.late) ++late_replies_;
-  if (r.status == TickStatus::Fallback) ++fallbacks_;
-  if (r.status == TickStatus::Braking) ++brakes_;
+  // The connection it came on is gone: nothing goes out, and nothing is counted as sent.
+  const bool sent = can_answer();
+  ticks_ += sent;
+  if (sent && p.late) ++late_replies_;
+  if (sent && r.status == TickStatus::Fallback) ++fallbacks_;
+  if (sent && r.status == TickStatus::Braking) ++brakes_;
   if (out.refused) {
-    ++refused_;
+    refused_ += sent;
     spdlog::debug("t={}: {} (world {} vs {}): {}; sent {} v={:.3f} omega={:.3f}", o.status.t_text, out.sent,
                   p.world_generation, world_->generation, out.reason,
                   out.what == Outgoing::What::Replay ? "the replay" : "the brake", r.command.v, r.command.omega);
@@ -473,7 +501,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
          p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
-  if (telemetry_) telemetry_->row(measured, r, out.sent);
+  if (telemetry_) telemetry_->row(measured, r, sent ? out.sent : kNotSent);
 }
 
 void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
@@ -560,16 +588,31 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
 }
 
 // A point goal inside an obstacle cannot be reached: the robot will stop at
-// the obstacle's edge. Say so once, when the task or the obstacles are set.
-void Service::warn_if_goal_blocked() const {
-  if (task_.type != config::TaskConfig::Type::Point) return;
-  for (const Obstacle& o : world_->obstacles) {
-    const double d = std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y);
-    if (d < o.r)
-      spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}: "
-                   "the robot will stop short of it",
-                   task_.goal[0], task_.goal[1], o.x, o.y, o.r);
-  }
+// the obstacle's edge. Said when the task or the obstacles are set, and only
+// when the verdict changes: the goal became blocked, is blocked by another
+// obstacle (another track id; without ids, one whose centre is not inside the
+// old disc: a sensor's jitter is the same obstacle), or is clear again.
+void Service::warn_if_goal_blocked() {
+  std::vector<Obstacle> blocking;
+  if (task_.type == config::TaskConfig::Type::Point)
+    for (const Obstacle& o : world_->obstacles)
+      if (std::hypot(task_.goal[0] - o.x, task_.goal[1] - o.y) < o.r) blocking.push_back(o);
+  const auto same = [](const Obstacle& a, const Obstacle& b) {
+    if (a.id >= 0 || b.id >= 0) return a.id == b.id;
+    return std::hypot(b.x - a.x, b.y - a.y) < a.r;
+  };
+  const bool goal_moved = blocked_goal_[0] != task_.goal[0] || blocked_goal_[1] != task_.goal[1];
+  const bool changed = blocking.size() != blocking_.size() || (!blocking.empty() && goal_moved) ||
+                       !std::equal(blocking.begin(), blocking.end(), blocking_.begin(), same);
+  if (!changed) return;
+  if (blocking.empty())
+    spdlog::info("goal ({:.3f}, {:.3f}) is no longer inside an obstacle", blocked_goal_[0], blocked_goal_[1]);
+  for (const Obstacle& o : blocking)
+    spdlog::warn("goal ({:.3f}, {:.3f}) lies inside the obstacle at ({:.3f}, {:.3f}) r {:.3f}{}: "
+                 "the robot will stop short of it (said again only when this changes)",
+                 task_.goal[0], task_.goal[1], o.x, o.y, o.r, o.id >= 0 ? fmt::format(" (id {})", o.id) : "");
+  blocking_ = std::move(blocking);
+  blocked_goal_ = {task_.goal[0], task_.goal[1]};
 }
 
 json Service::state() const {
@@ -683,7 +726,7 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
 // on from there; stamped at the next STATUS instead it was predicted up to a
 // period behind). Before any STATUS the first one stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
-  World w{world_->generation + 1, make_obstacles(obs)};
+  World w{new_generation(), make_obstacles(obs)};
   for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
   unstamped_ = link_state_.have_ctrl_t ? std::vector<char>{} : unstamped(obs);
   world_ = std::make_shared<const World>(std::move(w));
@@ -721,6 +764,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         accepted_.reset();  // a plan for the old task is not replayed for the new one
         task_ = r.task;
         api_task_ = true;
+        ++task_sets_;
         save_state();
         have_task_t0_ = false;
         task_seq_ = link_state_.seq;
@@ -736,6 +780,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
           break;
         }
         publish_world(r.obstacles);
+        ++obstacle_sets_;
         spdlog::debug("control: {} obstacle(s) set (world {})", r.obstacles.size(), world_->generation);
         warn_if_goal_blocked();
         reply["obstacles"] = obstacles_to_json(world_->obstacles);

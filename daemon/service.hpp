@@ -15,11 +15,13 @@
 #include <boost/asio.hpp>
 #include <nlohmann/json.hpp>
 
+#include <array>
 #include <chrono>
 #include <limits>
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "config/config.hpp"
 #include "daemon/control_api.hpp"
@@ -57,7 +59,9 @@ class Service {
   // acts on after it (null: a SKIP, the last one goes on).
   // own_plan: the line is the first control of the controller's own plan for
   // it (otherwise the controller is told that its command was not sent).
-  void answer(const std::string& line, const Command* acting, bool own_plan = false);
+  // Returns whether it went out (false: the STATUS's connection is gone).
+  bool answer(const std::string& line, const Command* acting, bool own_plan = false);
+  bool can_answer() const;  // the outstanding STATUS's connection is the live one
   // THE place a CMD is written: the proposal goes through the one check
   // (CommandCheck::decide) against the newest world; what went out is logged
   // and written to telemetry. r: the tick's figures (command and status are
@@ -82,7 +86,9 @@ class Service {
   void realtime_priority();  // process.realtime_priority, at start
   nlohmann::json state() const;
   void log_transitions(const std::string& t_text, const TickResult& r, bool late);
-  void warn_if_goal_blocked() const;
+  // A point goal inside an obstacle: one warning when that verdict or the
+  // blocking obstacle changes (not one per set_obstacles of a streaming sensor).
+  void warn_if_goal_blocked();
   void shutdown(int signal);
   void wait_for_hup();
   void reload();
@@ -93,6 +99,7 @@ class Service {
     MpcSettings settings;
     WorldPtr base, world;  // the world when it was read, and the one the file gives
     bool task_changed = false, obstacles_changed = false;
+    long task_sets = 0, obstacle_sets = 0;  // task_sets_, obstacle_sets_ when it was read
   };
   void keep_restart_values(config::Config& c) const;
   void set_velocity_limits();
@@ -110,6 +117,13 @@ class Service {
   // The world: one immutable set with its generation, shared with the worker
   // (the worker may lag a tick behind; every command is checked against this one).
   WorldPtr world_;
+  // THE place a world's generation comes from (every new set, re-stamped set
+  // and reload): no two sets ever share one. A set's stamps filled in at the
+  // next STATUS (stamp_pending) keep its generation: the same set.
+  long generations_ = 0;
+  long new_generation() { return ++generations_; }
+  // set_task / set_obstacles over the control API so far (a reload read before one does not undo it).
+  long task_sets_ = 0, obstacle_sets_ = 0;
   // Obstacles of the newest set given without t: stamped at the next STATUS.
   std::vector<char> unstamped_;
   CommandCheck check_;
@@ -160,6 +174,10 @@ class Service {
   // Task time of the newest finished tick, to place the reference at a deadline reply.
   double task_t0_ = 0.0;
   bool have_task_t0_ = false;
+
+  // The goal and the obstacles it lay inside when warn_if_goal_blocked last spoke (none: not blocked).
+  std::array<double, 2> blocked_goal_{};
+  std::vector<Obstacle> blocking_;
 
   bool have_tick_ = false;
   TickResult last_tick_;  // the newest finished tick (state)

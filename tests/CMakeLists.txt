@@ -63,7 +63,7 @@ catch_discover_tests(nmpc_identify_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp
   integration/test_realtime.cpp integration/test_ops.cpp integration/test_persist.cpp integration/test_priority.cpp integration/harness.cpp
-  integration/test_path_api.cpp integration/test_stall.cpp)
+  integration/test_path_api.cpp integration/test_stall.cpp integration/test_first_hour.cpp)
 target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
 target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 # The Ipopt version pkg-config reports for the library nmpcd links (ipopt.pc),
@@ -106,6 +106,11 @@ add_test(NAME structure.nmpcd_links_no_sim
 # outside it (CI's tarball folder in .ci/run apart; the patterns are written so as not to match
 # themselves).
 add_test(NAME structure.docs_links COMMAND python3 scripts/check_links.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+# docs/architecture.md names every source file and script (the newcomer's map of the tree).
+add_test(NAME structure.architecture_names_every_file COMMAND python3 scripts/check_architecture.py
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+# The configs scripts/run_amrisim.sh gives nmpcd on AMRISim tell it the template's drive.
+add_test(NAME structure.amrisim_drive COMMAND python3 tests/test_amrisim_config.py WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 add_test(NAME structure.no_outside_paths
          COMMAND sh -c "! grep -rnI -e '/wor[k]/' -e '[.][.]/share[d]' --exclude-dir='build*' --exclude-dir=runs --exclude-dir=.git --exclude=.git . | grep -v '^./.ci/run:.*NMPC_THIRD_PARTY='"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
