@@ -478,11 +478,11 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   r.command = out.command;
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
-  if (std::string(out.sent) == kSentYield) ++yields_;
   if (*out.reason) r.brake_reason = out.reason;
   // The connection it came on is gone: nothing goes out, and nothing is counted as sent.
   const bool sent = can_answer();
   ticks_ += sent;
+  if (sent && std::string(out.sent) == kSentYield) ++yields_;
   if (sent && p.late) ++late_replies_;
   if (sent && r.status == TickStatus::Fallback) ++fallbacks_;
   if (sent && r.status == TickStatus::Braking) ++brakes_;

@@ -91,7 +91,11 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
         for (const Obstacle& o : obstacles) {
           const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
           const double d0 = std::hypot(start[0] - o.x_at(t_start), start[1] - o.y_at(t_start));
-          if (d0 < r) {
+          // Inside: a static obstacle's margin band counts (the robot may move
+          // out along it); a person's does not: within it, the person may be
+          // at the robot at once, so the robot stays at rest until it is
+          // really inside (a contact at rest), and only then seeks the way out.
+          if (d0 < (o.bounded() ? o.r : r)) {
             // Inside (a late detection, a person stepped in): never deeper.
             if (std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < d0 - 1e-9) {
               d.reason = "plan goes deeper into an obstacle";

@@ -47,12 +47,13 @@ bool parse_kind(const std::string& s, ObstacleKind& k);
 // velocity_error: how far the reported velocity may be from the true one
 // (m/s). A tracker that takes a velocity from two sightings a period apart
 // reports the mean over that period: at 1.5 m/s^2 and 0.25 s it is off by up
-// to 0.19 m/s, plus its noise (1 cm over 0.25 s: 0.06 m/s): 0.25 for a person.
+// to 0.19 m/s, plus its noise (1 cm at each sighting, 0.25 s apart: up to
+// 0.17 m/s at three sigma): 0.35 for a person.
 // Another robot that reports its own velocity: 0.05.
 struct MotionBounds {
   double speed = 0.0, accel = 0.0, velocity_error = 0.0;
 };
-inline constexpr MotionBounds kPersonBounds{1.5, 1.5, 0.25};
+inline constexpr MotionBounds kPersonBounds{1.5, 1.5, 0.35};
 inline constexpr MotionBounds kRobotBounds{1.2, 1.0, 0.05};
 
 // Faster than this an obstacle is taken for a sensor error (m/s); the bound

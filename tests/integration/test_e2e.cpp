@@ -542,7 +542,7 @@ TEST_CASE("Fake robot: moving obstacles are fed to nmpcd as a sensor would, and 
   }
   const double reported = s["min_clearance_m"];
   INFO("clearance at the ticks against the crossing obstacle " << at_ticks << ", reported " << reported);
-  CHECK(reported <= at_ticks + 1e-9);
+  CHECK(reported <= at_ticks + 1e-6);  // robot.json prints 6 decimals
   CHECK(reported >= std::min(at_ticks, 0.0) - 1.0 * 0.25);
 }
 

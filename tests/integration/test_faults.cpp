@@ -376,7 +376,7 @@ TEST_CASE("Fault: a bad line while a STATUS is solved: the link's STOP goes out 
   CHECK(c2.v > 0.6 - 2 * 0.125);  // on from it (goal ahead), not from the STOP's zero
 }
 
-TEST_CASE("Fault: a repeated STATUS at 0.6 m/s gets STOP bad_status; the next replies continue from the measured speed") {
+TEST_CASE("Fault: a repeated STATUS at 0.6 m/s gets STOP bad_status, and the next replies continue from the measured speed") {
   // The template's drive (0.3 m/s^2: 0.075 m/s a tick), lockstep. The robot
   // drives at 0.6 m/s towards a goal far ahead; a STATUS line sent twice is
   // refused (t not increasing) with STOP bad_status. The drive brakes by
@@ -527,10 +527,12 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
   api.send(R"({"cmd": "set_obstacles", "obstacles": [{"x": 5.0, "y": 1.55, "r": 0.2, "vx": 1.0, "vy": 0.0}]})" "\n");
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
   const auto stamped = Clock::now();
-  send_status(s.link, 10.25);  // the obstacle is stamped at this STATUS's controller time
+  // Given without t, the obstacle is taken to be seen at the newest STATUS's
+  // time (10.0: the conservative side), so at 10.25 it is predicted 0.25 m on.
+  send_status(s.link, 10.25);
   drain(s.link, 250ms, cmds, refused, seen);
   INFO(seen);
-  CHECK(clearance() == Approx(5.0 - 1.15 - 0.2).margin(1e-3));
+  CHECK(clearance() == Approx(5.0 + 0.25 - 1.15 - 0.2).margin(1e-3));
   for (const auto& ts : {std::vector<double>{3.0, 3.25, 3.5}, std::vector<double>{103.75, 104.0, 104.25}}) {
     auto last = Clock::now();
     for (double t : ts) {
@@ -539,7 +541,7 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
       drain(s.link, 250ms, cmds, refused, seen);
     }
     const double wall = std::chrono::duration<double>(last - stamped).count();
-    CHECK(clearance() == Approx(5.0 + wall - 1.35).margin(0.15));
+    CHECK(clearance() == Approx(5.0 + 0.25 + wall - 1.35).margin(0.15));
   }
   CHECK(refused == 4);  // two of each three, then the clock is taken
 }
