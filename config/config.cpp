@@ -408,10 +408,11 @@ void read_cost(const Obj& top, Config& c, const std::string& origin, [[maybe_unu
   }
   if (top.has("clearance")) {
     const Obj o(top.at("clearance"), "clearance", origin);
-    o.only({"between_nodes", "soft_weight", "margin_m"});
+    o.only({"between_nodes", "soft_weight", "margin_m", "reach_cap_m"});
     o.boolean("between_nodes", c.continuous_clearance);
     o.number("soft_weight", c.soft_obstacle_weight, 0.0, 1e12);
     o.number("margin_m", c.obstacle_margin_m, 0.0, 10.0);
+    o.number("reach_cap_m", c.reach_cap_m, 0.0, 10.0);
   }
 }
 

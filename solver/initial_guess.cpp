@@ -56,13 +56,13 @@ void travel_direction(const Ocp& ocp, int k, double px, double py, double gx, do
   const int n = ocp.capacity();
   for (int j = 0; j < n; ++j) {
     if (!ocp.active(j)) continue;
-    const double ox = ocp.centre_x(j, k), oy = ocp.centre_y(j, k), R = ocp.node_radius(j);
+    const double ox = ocp.centre_x(j, k), oy = ocp.centre_y(j, k), R = ocp.node_radius(j, k);
     // An obstacle beyond the goal does not bend the way there.
     if (std::hypot(gx - ox, gy - oy) + 1e-9 < R) continue;
     bool paired = false;
     for (int i = 0; i < n; ++i) {
       if (i == j || !ocp.active(i)) continue;
-      const double qx = ocp.centre_x(i, k), qy = ocp.centre_y(i, k), Ri = ocp.node_radius(i);
+      const double qx = ocp.centre_x(i, k), qy = ocp.centre_y(i, k), Ri = ocp.node_radius(i, k);
       const double sx = qx - ox, sy = qy - oy, len2 = sx * sx + sy * sy;
       if (len2 >= (R + Ri) * (R + Ri)) continue;
       // A partner whose node radius holds the goal pushes nothing (the goal is
@@ -118,7 +118,7 @@ double node_clearance(const Ocp& ocp, int k, const double* x) {
   double c = std::numeric_limits<double>::infinity();
   for (int j = 0; j < ocp.capacity(); ++j)
     if (ocp.active(j))
-      c = std::min(c, std::hypot(x[kPoseX] - ocp.centre_x(j, k), x[kPoseY] - ocp.centre_y(j, k)) - ocp.node_radius(j));
+      c = std::min(c, std::hypot(x[kPoseX] - ocp.centre_x(j, k), x[kPoseY] - ocp.centre_y(j, k)) - ocp.node_radius(j, k));
   return c;
 }
 

@@ -105,7 +105,8 @@ void MpcController::forget_slot(int j) {
 // Pruning: only the obstacles a node of the horizon can reach from x0 (at
 // controller time t0) take a slot. Robot and obstacle close in on each other
 // at most at max|v| + |v_o|, so an obstacle whose centre at t0 is further than
-// its node radius plus (max|v| + |v_o|) (N + 1) dt from x0 cannot meet a node
+// its node radius (with the reach of the horizon's end, the largest any node
+// keeps) plus (max|v| + |v_o|) (N + 1) dt from x0 cannot meet a node
 // of this horizon. An obstacle keeps its slot while it stays reachable, so its
 // multipliers shift with it. More reachable obstacles than slots rebuild the
 // problem with twice the slots (or as many as needed). x0 null: every
@@ -120,7 +121,7 @@ void MpcController::assign_slots(const double* x0, double t0) {
     const Obstacle& o = obstacles[i];
     reachable_[i] = !x0 || !s_.prune_obstacles ||
                     std::hypot(x0[kPoseX] - o.x_at(t0), x0[kPoseY] - o.y_at(t0)) -
-                            obstacle_node_radius(o.r, s_.ocp, o.speed()) <=
+                            (obstacle_node_radius(o.r, s_.ocp, o.speed()) + obstacle_reach(o, t0 + horizon, s_.ocp)) <=
                         (vmax + o.speed()) * horizon;
     needed += reachable_[i];
   }
@@ -246,7 +247,7 @@ void MpcController::cold_start(const double* x0, const Command& last) {
   bool inside = false;
   for (int j = 0; j < ocp_->capacity(); ++j)
     inside = inside || (ocp_->active(j) && std::hypot(x0[kPoseX] - ocp_->centre_x(j, 0),
-                                                      x0[kPoseY] - ocp_->centre_y(j, 0)) < ocp_->node_radius(j));
+                                                      x0[kPoseY] - ocp_->centre_y(j, 0)) < ocp_->node_radius(j, 0));
   if (s_.cold_guess == ColdGuess::Rollout && !inside) {
     rollout_guess(*ocp_, x0, last, z.data());
     return;
@@ -464,7 +465,9 @@ bool MpcController::threatened(const double* p, double t0) const {
     const double dx = o.x_at(t0) - p[kPoseX], dy = o.y_at(t0) - p[kPoseY];
     const double v2 = o.vx * o.vx + o.vy * o.vy;
     const double tc = v2 > 0.0 ? std::clamp(-(dx * o.vx + dy * o.vy) / v2, 0.0, T) : 0.0;
-    if (std::hypot(dx + o.vx * tc, dy + o.vy * tc) < obstacle_node_radius(o.r, s_.ocp, o.speed())) return true;
+    // The radius of the horizon's last node (the reach only grows): at least the rows' at tc.
+    const double R = obstacle_node_radius(o.r, s_.ocp, o.speed()) + obstacle_reach(o, t0 + T, s_.ocp);
+    if (std::hypot(dx + o.vx * tc, dy + o.vy * tc) < R) return true;
   }
   return false;
 }
@@ -567,7 +570,7 @@ bool MpcController::moving_obstacle_near(const double* p, double t) const {
   const double horizon = (ocp_->layout().N + 1) * s_.ocp.dt_s;
   for (const Obstacle& o : world_->obstacles)
     if (o.speed() > 0.0 && std::hypot(p[kPoseX] - o.x_at(t), p[kPoseY] - o.y_at(t)) -
-                                   obstacle_node_radius(o.r, s_.ocp, o.speed()) <=
+                                   (obstacle_node_radius(o.r, s_.ocp, o.speed()) + obstacle_reach(o, t + horizon, s_.ocp)) <=
                                (vmax + o.speed()) * horizon)
       return true;
   return false;

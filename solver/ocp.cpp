@@ -143,6 +143,11 @@ double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_spee
   return std::sqrt(rho * rho + 0.25 * chord * chord);
 }
 
+double obstacle_reach(const Obstacle& o, double tau, const OcpSettings& s) {
+  if (!(s.reach_cap_m > 0.0) || !o.bounded()) return 0.0;
+  return std::min(s.reach_cap_m, o.accel_reach(s.continuous_clearance ? tau + s.dt_s : tau));
+}
+
 Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
          std::vector<Obstacle> obstacles, int capacity, const PathTask* path)
     : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
@@ -201,8 +206,11 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   Pn_ = P_;
 
   x0_.assign(L_.nx, 0.0);
-  for (int j = 0; j < L_.n_obstacles; ++j)
+  node_r_.assign(static_cast<std::size_t>(L_.n_obstacles) * (L_.N + 1), 0.0);
+  for (int j = 0; j < L_.n_obstacles; ++j) {
     if (!active_[j]) park(j);
+    update_radii(j);
+  }
   refs_.assign(L_.N + 1, RefPoint{});
   if (L_.progress) {
     path_jet_.resize(L_.N);
@@ -263,7 +271,7 @@ void Ocp::set_curvatures(const double* z) {
     const double sn = path.closed() ? nominal : std::min(nominal, path.length());
     const Path::Pose q = path.pose(sn);
     for (int j = 0; j < L_.n_obstacles; ++j)
-      if (active_[j] && std::hypot(q.x - centre_x(j, k), q.y - centre_y(j, k)) < node_radius_[j]) {
+      if (active_[j] && std::hypot(q.x - centre_x(j, k), q.y - centre_y(j, k)) < node_radius(j, k)) {
         blocked = true;
         blocked_end = blocked_end || k == L_.N;
       }
@@ -303,6 +311,18 @@ void Ocp::set_slot(int j, const Obstacle& o) {
   obstacles_.at(j) = o;
   active_[j] = 1;
   node_radius_[j] = obstacle_node_radius(o.r, s_, o.speed());
+  update_radii(j);
+}
+
+void Ocp::set_time(double t0) {
+  t0_ = t0;
+  for (int j = 0; j < L_.n_obstacles; ++j) update_radii(j);
+}
+
+void Ocp::update_radii(int j) {
+  double* r = &node_r_[static_cast<std::size_t>(j) * (L_.N + 1)];
+  const Obstacle& o = obstacles_[j];
+  for (int k = 0; k <= L_.N; ++k) r[k] = node_radius_[j] + (active_[j] ? obstacle_reach(o, t0_ + k * s_.dt_s, s_) : 0.0);
 }
 
 // An inactive slot's row keeps its bounds (Ipopt, warm_start_same_structure,
@@ -314,6 +334,7 @@ void Ocp::set_slot(int j, const Obstacle& o) {
 void Ocp::park(int j) {
   obstacles_[j] = Obstacle{x0_[kPoseX], x0_[kPoseY], 0.0};  // static: the same at every node
   node_radius_[j] = 0.0;
+  if (!node_r_.empty()) update_radii(j);
 }
 
 void Ocp::clear_slot(int j) {
@@ -451,7 +472,8 @@ void Ocp::init_slacks(double* z) const {
         continue;
       }
       const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
-      const double need = node_radius_[j] * node_radius_[j] - dx * dx - dy * dy;
+      const double R = node_radius(j, k);
+      const double need = R * R - dx * dx - dy * dy;
       z[L_.s(k, j)] = need > 0.0 ? need / slack_unit_ : 0.0;
     }
 }
@@ -500,7 +522,7 @@ void Ocp::constraints(const double* z, double* g) const {
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
       g[L_.g_obs(k, j)] = !active_[j] ? kParkedRow
-                          : dx * dx + dy * dy - node_radius_[j] * node_radius_[j] +
+                          : dx * dx + dy * dy - node_radius(j, k) * node_radius(j, k) +
                                 (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)

@@ -66,6 +66,11 @@ struct OcpSettings {
   // Added to every r_o in the plan: room for what the model does not know
   // (the plant's path between ticks may differ from the predicted one).
   double obstacle_margin_m = 0.0;
+  // Room for what a bounded obstacle (a person, a robot: Obstacle::bounds())
+  // may do without telling: node k keeps min(reach_cap_m, accel_reach) more
+  // from its predicted centre (obstacle_reach(); m; 0: none, the plan hugs
+  // the straight-line prediction).
+  double reach_cap_m = 0.25;
   // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
   double progress_weight = 100.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
@@ -89,6 +94,16 @@ struct OcpSettings {
 // chord is longer: |q(dt) - q(0)| <= (max|v| + |v_o|) dt. So the same bound
 // holds with the chord length (max|v| + |v_o|) dt.
 double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_speed = 0.0);
+
+// What a node at controller time tau keeps from o's predicted centre beyond
+// obstacle_node_radius(): where o may be by then within its bounds without
+// telling, 1/2 a s^2 from its stamp (Obstacle::accel_reach), capped at
+// s.reach_cap_m (a plan cannot keep a person's 3 s reach: it would freeze in
+// any crowd). Taken at tau + dt with between-nodes clearance: the path from
+// the node before to this one then keeps the reach of every time on it (both
+// ends keep at least the reach at this node's time, and the reach only
+// grows). 0 for a static obstacle (no bounds): its rows are unchanged.
+double obstacle_reach(const Obstacle& o, double tau, const OcpSettings& s);
 
 // Path following: the constants of one node's stage cost for one solve (Ocp::set_curvatures()).
 struct PathNode {
@@ -159,11 +174,15 @@ class Ocp {
   std::vector<Obstacle> obstacles() const;
   // Puts obstacles in the first slots and clears the others (no more than capacity()).
   void set_obstacles(const std::vector<Obstacle>& obstacles);
-  double node_radius(int j) const { return node_radius_[j]; }
+  // Slot j's radius at node k (k = 0..N): obstacle_node_radius() plus
+  // obstacle_reach() at the node's time (set_time()); what its rows use.
+  double node_radius(int j, int k) const { return node_r_[j * (L_.N + 1) + k]; }
+  // Without the reach: the same at every node.
+  double base_node_radius(int j) const { return node_radius_[j]; }
 
   // Controller time of node 0 (the time of x_0); node k is at t0 + k dt, and
   // its obstacle rows use each obstacle's centre predicted at that time.
-  void set_time(double t0) { t0_ = t0; }
+  void set_time(double t0);
   double time() const { return t0_; }
   // Obstacle j's centre at node k (the parked position for an inactive slot).
   double centre_x(int j, int k) const { return obstacles_[j].x_at(t0_ + k * s_.dt_s); }
@@ -274,12 +293,14 @@ class Ocp {
   Interval first_control_range(int i) const;
   void ensure_derivatives(const double* z);
   void park(int j);  // an inactive slot's obstacle, out of reach of x0
+  void update_radii(int j);  // node_r_ of slot j from its obstacle and t0_
 
   std::shared_ptr<const DiscreteModel> model_;
   OcpSettings s_;
   std::vector<Obstacle> obstacles_;  // one per slot (an inactive one parked out of reach)
   std::vector<char> active_;
-  std::vector<double> node_radius_;
+  std::vector<double> node_radius_;  // per slot, without the reach
+  std::vector<double> node_r_;       // per slot and node (N + 1 each): node_radius()
   double t0_ = 0.0;          // controller time of node 0 (set_time())
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;

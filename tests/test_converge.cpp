@@ -217,7 +217,7 @@ double least_node_clearance(const Ocp& ocp, const std::vector<double>& z, int j)
   double least = std::numeric_limits<double>::infinity();
   for (int k = 0; k <= L.N; ++k)
     least = std::min(least, std::hypot(z[L.x(k)] - ocp.centre_x(j, k), z[L.x(k) + 1] - ocp.centre_y(j, k)) -
-                                ocp.node_radius(j));
+                                ocp.node_radius(j, k));
   return least;
 }
 
@@ -268,7 +268,7 @@ TEST_CASE("The rollout guess goes round two obstacles whose node radii close the
   up.r = down.r = 0.33;
   Ocp ocp(model, s, {up, down});
   for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
-  REQUIRE(ocp.node_radius(0) + ocp.node_radius(1) > 0.67);  // the gap is closed
+  REQUIRE(ocp.base_node_radius(0) + ocp.base_node_radius(1) > 0.67);  // the gap is closed
   const std::vector<double> z = rollout_from_origin(ocp);
   const double least = std::min(least_node_clearance(ocp, z, 0), least_node_clearance(ocp, z, 1));
   const double* end = &z[ocp.layout().x(ocp.layout().N)];
@@ -291,8 +291,8 @@ TEST_CASE("The rollout guess goes round a disc paired with one whose node radius
   b.x = 3.5, b.y = 0.0, b.r = 0.3;
   Ocp ocp(model, s, {a, b});
   for (auto& r : ocp.refs()) r = {4.0, 0.0, 0.0, 0.0, 0.0};
-  REQUIRE(std::hypot(4.0 - a.x, 0.0 - a.y) < ocp.node_radius(0));               // A's node radius holds the goal
-  REQUIRE(std::hypot(a.x - b.x, a.y - b.y) < ocp.node_radius(0) + ocp.node_radius(1));  // a capsule pair
+  REQUIRE(std::hypot(4.0 - a.x, 0.0 - a.y) < ocp.base_node_radius(0));               // A's node radius holds the goal
+  REQUIRE(std::hypot(a.x - b.x, a.y - b.y) < ocp.base_node_radius(0) + ocp.base_node_radius(1));  // a capsule pair
   const double least = least_node_clearance(ocp, rollout_from_origin(ocp), 1);  // from B
   // The cold solve of the same start, through the controller.
   config::Config c = standstill(40, 0, 100);

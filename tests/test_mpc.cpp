@@ -231,7 +231,7 @@ TEST_CASE("Soft obstacle rows: from inside an obstacle the solve succeeds with a
     CHECK(d >= last);
     last = d;
   }
-  CHECK(last > mpc.ocp().node_radius(0));
+  CHECK(last > mpc.ocp().base_node_radius(0));
   CHECK(r.command.v > 0.0);
 
   // With hard rows the same problem has no solution (and falls back).

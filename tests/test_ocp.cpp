@@ -331,12 +331,12 @@ TEST_CASE("Moving obstacles: node k's row is against the centre predicted at t0 
   double moved = 0.0;
   for (int j = 0; j < 2; ++j) {
     const Obstacle& o = ocp.slot(j);
-    CHECK(ocp.node_radius(j) == Approx(obstacle_node_radius(o.r, s, o.speed())));
-    CHECK(ocp.node_radius(j) > obstacle_node_radius(o.r, s));  // the obstacle's motion lengthens the chord
+    CHECK(ocp.base_node_radius(j) == Approx(obstacle_node_radius(o.r, s, o.speed())));
+    CHECK(ocp.base_node_radius(j) > obstacle_node_radius(o.r, s));  // the obstacle's motion lengthens the chord
     for (int k = 1; k <= L.N; ++k) {
       const double t = 1.7 + k * s.dt_s;
       const double cx = o.x + o.vx * (t - o.t), cy = o.y + o.vy * (t - o.t);
-      const double R = ocp.node_radius(j);
+      const double R = ocp.node_radius(j, k);
       CHECK(g[L.g_obs(k, j)] ==
             Approx(std::pow(z[L.x(k)] - cx, 2) + std::pow(z[L.x(k) + 1] - cy, 2) - R * R).margin(1e-12));
       moved = std::max(moved, std::fabs(g[L.g_obs(k, j)] - (std::pow(z[L.x(k)] - o.x, 2) +
@@ -344,6 +344,55 @@ TEST_CASE("Moving obstacles: node k's row is against the centre predicted at t0 
     }
   }
   CHECK(moved > 0.1);  // the check is not vacuous: the static centre gives other rows
+}
+
+TEST_CASE("A bounded obstacle's rows keep its reach from its stamp, capped; a static obstacle's rows are unchanged") {
+  OcpSettings s = small_settings();
+  s.reach_cap_m = 1.0;
+  Ocp ocp = make_ocp(s, false, true);  // t0 = 1.7; stamps 1.0 and 1.5; moving, kind unknown: a person's bounds
+  const OcpLayout& L = ocp.layout();
+  std::vector<double> z = test_point(ocp, 3);
+  std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
+  std::vector<double> g(L.n_cons());
+  ocp.constraints(z.data(), g.data());
+  int grown = 0, capped = 0;
+  for (int j = 0; j < 2; ++j) {
+    const Obstacle& o = ocp.slot(j);
+    REQUIRE(o.bounds().accel == 1.5);
+    for (int k = 1; k <= L.N; ++k) {
+      // Between nodes: the reach at the end of the interval after the node.
+      const double since = 1.7 + k * s.dt_s + s.dt_s - o.t;
+      const double reach = std::min(1.0, 0.5 * 1.5 * since * since);
+      CHECK(ocp.node_radius(j, k) == Approx(ocp.base_node_radius(j) + reach).margin(1e-15));
+      // The row uses it: |p_k - c_j(t_k)|^2 - R_k^2.
+      const double R = ocp.node_radius(j, k);
+      CHECK(g[L.g_obs(k, j)] == Approx(std::pow(z[L.x(k)] - ocp.centre_x(j, k), 2) +
+                                       std::pow(z[L.x(k) + 1] - ocp.centre_y(j, k), 2) - R * R)
+                                    .margin(1e-12));
+      grown += reach > 0.01 && reach < 1.0;
+      capped += reach == 1.0;
+    }
+  }
+  CHECK(grown > 0);   // the check is not vacuous: some rows grow,
+  CHECK(capped > 0);  // and some are capped
+  // A new time moves every radius with it.
+  ocp.set_time(1.0);
+  CHECK(ocp.node_radius(0, 1) == Approx(ocp.base_node_radius(0) + 0.5 * 1.5 * 0.6 * 0.6));
+  // Without between-nodes clearance: at the node's own time.
+  s.continuous_clearance = false;
+  Ocp at_nodes = make_ocp(s, false, true);
+  const double since = 1.7 + s.dt_s - at_nodes.slot(0).t;
+  CHECK(at_nodes.node_radius(0, 1) == Approx(at_nodes.base_node_radius(0) + std::min(1.0, 0.75 * since * since)));
+  // Static (no bounds): every node exactly the base radius, at any time.
+  s.continuous_clearance = true;
+  Ocp still = make_ocp(s, false, false);
+  still.set_time(100.0);
+  for (int j = 0; j < 2; ++j)
+    for (int k = 0; k <= L.N; ++k) CHECK(still.node_radius(j, k) == still.base_node_radius(j));
+  // Off: the same for moving obstacles.
+  s.reach_cap_m = 0.0;
+  Ocp off = make_ocp(s, false, true);
+  for (int k = 0; k <= L.N; ++k) CHECK(off.node_radius(0, k) == off.base_node_radius(0));
 }
 
 TEST_CASE("Obstacle node radius with the relative motion keeps every arc clear of a moving obstacle") {
