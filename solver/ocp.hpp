@@ -70,7 +70,7 @@ struct OcpSettings {
   // may do without telling: node k keeps min(reach_cap_m, accel_reach) more
   // from its predicted centre (obstacle_reach(); m; 0: none, the plan hugs
   // the straight-line prediction).
-  double reach_cap_m = 0.25;
+  double reach_cap_m = 0.8;
   // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
   double progress_weight = 100.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
