@@ -131,7 +131,7 @@ struct Config {
   bool continuous_clearance = true;
   double soft_obstacle_weight = 1e8;  // clearance.soft_weight: L1 penalty of obstacle-row slack (0: hard rows)
   double obstacle_margin_m = 0.0;     // clearance.margin_m: added to every obstacle's r in the plan
-  double reach_cap_m = 0.8;           // clearance.reach_cap_m: the most a node keeps for a bounded obstacle's reach
+  double reach_cap_m = 0.0;           // clearance.reach_cap_m: the most a node keeps for a bounded obstacle's reach
   TaskConfig task;
   std::vector<ObstacleConfig> obstacles;
   double tol = 1e-8;

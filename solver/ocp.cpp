@@ -482,8 +482,13 @@ double Ocp::max_slack(const double* z) const {
   double m = 0.0;
   for (int k = 1; k <= L_.N && L_.slacks; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j)
-      if (active_[j]) m = std::max(m, z[L_.s(k, j)]);
-  return m * slack_unit_;
+      if (active_[j]) {
+        // Entering the reach (node_radius() beyond base_node_radius()) is
+        // room not kept, not an obstacle entered: only the slack beyond it counts.
+        const double R = node_radius(j, k), R0 = node_radius_[j];
+        m = std::max(m, z[L_.s(k, j)] * slack_unit_ - (R * R - R0 * R0));
+      }
+  return m;
 }
 
 void Ocp::gradient(const double* z, double* grad) const {

@@ -68,9 +68,10 @@ struct OcpSettings {
   double obstacle_margin_m = 0.0;
   // Room for what a bounded obstacle (a person, a robot: Obstacle::bounds())
   // may do without telling: node k keeps min(reach_cap_m, accel_reach) more
-  // from its predicted centre (obstacle_reach(); m; 0: none, the plan hugs
-  // the straight-line prediction).
-  double reach_cap_m = 0.8;
+  // from its predicted centre (obstacle_reach(); m; 0: none, the default: the
+  // plan hugs the straight-line prediction; docs/controller.md, "Room for a
+  // turn", for why it is off and what 0.8 does in a crowd).
+  double reach_cap_m = 0.0;
   // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
   double progress_weight = 100.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
@@ -207,7 +208,8 @@ class Ocp {
   // when the control has no lag state or no acceleration limit.
   double lag_bound(int i) const;
   double objective(const double* z) const;
-  // Largest obstacle-row slack of z (m^2; 0 with hard rows): > 0, the plan enters an obstacle's node radius.
+  // Largest obstacle-row slack of z (m^2; 0 with hard rows): > 0, the plan enters an obstacle's node radius
+  // (base_node_radius(): slack within a bounded obstacle's reach, R_k^2 - R_0^2, does not count).
   double max_slack(const double* z) const;
   // Sets z's slacks to the least that makes its obstacle rows hold (a start
   // that is feasible for them; 0 where a node is clear).

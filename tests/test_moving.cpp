@@ -19,6 +19,7 @@
 #include "sim/closed_loop.hpp"
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
+#include "solver/command_check.hpp"
 
 using namespace nmpc;
 
@@ -285,3 +286,92 @@ TEST_CASE("Walker: a disc that turns every 4 s without telling, crossing the rob
       CHECK(o.log.commands_in_bounds);
     }
 }
+
+
+namespace {
+
+// Five walkers crossing the robot's way (0.3-0.6 m/s, turning by 45-135
+// degrees every 4-8 s), the perfect plant, no noise. Every fresh plan is put
+// through the daemon's check of outgoing commands (CommandCheck::check, the
+// passive-safety rule: no obstacle may be able to cover the robot before it
+// is at rest); the loop applies the controller's command either way.
+struct CrowdRun {
+  int plans = 0, refused = 0;
+  int inside_reach = 0;  // ticks with a walker within its grown radius (base + cap) of the robot but outside the base
+  double t_goal = -1.0;
+};
+
+CrowdRun crowd_run(unsigned seed, double cap) {
+  config::Config c = make_config(Setup{"perfect", false, seed}, kStart, {8.0, 0.0, 0.0});
+  c.task.tolerance = {0.05, 0.1};
+  c.reach_cap_m = cap;
+  auto mpc = make_controller(c);
+  CommandCheck check(mpc->settings());
+  sim::Plant plant(sim::plant_settings(c.sim), 0.0, 0.0, 0.0);
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> ux(1.5, 6.5), uy(1.5, 3.0), us(0.3, 0.6), ua(-0.5, 0.5), ut(4.0, 8.0);
+  std::vector<sim::TrueObstacle> walkers;
+  for (long i = 0; i < 5; ++i) {
+    const double side = i % 2 ? 1.0 : -1.0, x = ux(rng), y = side * uy(rng), sp = us(rng);
+    const double a = std::atan2(-side, ua(rng));
+    walkers.push_back({x, y, 0.8, sp * std::cos(a), sp * std::sin(a), ut(rng), i + 1});
+  }
+  sim::ObstacleField field(walkers, seed);
+  sim::ClosedLoop loop(*mpc, plant, 200, &field);
+  CrowdRun out;
+  for (int i = 0; i < 200 && out.t_goal < 0.0; ++i) {
+    const sim::TickRow& row = loop.step();
+    const Measured m{row.measured.t, {row.measured.x, row.measured.y, row.measured.theta}, row.measured.v,
+                     row.measured.omega};
+    check.reconcile(m);
+    const bool fresh = (row.result.status == TickStatus::Solved || row.result.status == TickStatus::Truncated) &&
+                       mpc->has_plan() && mpc->plan_time() == m.t_s;
+    if (fresh) {
+      ++out.plans;
+      out.refused += !check.check(mpc->plan(), mpc->settings().fallback_intervals, m, *mpc->world()).replay;
+    }
+    check.record_sent(m.t_s, row.result.command);
+    for (const Obstacle& o : mpc->obstacles()) {
+      const double d = std::hypot(m.pose[0] - o.x_at(m.t_s), m.pose[1] - o.y_at(m.t_s));
+      const double base = obstacle_node_radius(o.r, mpc->settings().ocp, o.speed());
+      if (d > base && d < base + cap) {
+        ++out.inside_reach;
+        break;
+      }
+    }
+    if (std::hypot(row.truth.x - 8.0, row.truth.y) < 0.05) out.t_goal = row.truth.t;
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("Walkers crossing: with the reach in the plan, fewer plans are refused by the check, and the goal is reached",
+          "[moving][reach]") {
+  // Growth off (clearance.reach_cap_m 0, the default): the plan hugs each
+  // walker's straight-line prediction and the passive-safety check refuses
+  // it more often; with a 0.3 m cap the plan keeps room for what a person may
+  // do. Measured over these 12 seeds: 348 refusals off, 279 on (11 of 12
+  // seeds fewer; seed 3 more: 63 against 9, its goal 8.5 s later). With 0.8 m
+  // (docs/controller.md's choice for crowds on a drive that stops at once)
+  // 44 refusals, but seed 3 does not reach the goal in 50 s, and seed 11 takes
+  // 42 s against 27 s.
+  const double cap = 0.3;
+  int refused_off = 0, refused_on = 0, near = 0;
+  for (unsigned seed = 1; seed <= 12; ++seed) {
+    const CrowdRun off = crowd_run(seed, 0.0);
+    const CrowdRun on = crowd_run(seed, cap);
+    std::printf("  crowd seed %u: growth off %d of %d plans refused, goal at %.2f s; on %d of %d, goal at %.2f s "
+                "(%d ticks with a walker within base + cap)\n",
+                seed, off.refused, off.plans, off.t_goal, on.refused, on.plans, on.t_goal, on.inside_reach);
+    INFO("seed " << seed);
+    REQUIRE(off.t_goal > 0.0);
+    CHECK(on.t_goal > 0.0);                  // not frozen: it crosses,
+    CHECK(on.t_goal <= 1.5 * off.t_goal);    // at most half as long again
+    refused_off += off.refused, refused_on += on.refused, near += on.inside_reach;
+  }
+  CHECK(near > 20);  // among walkers that come inside the grown radius
+  CHECK(refused_off > 100);
+  CHECK(refused_on < 0.9 * refused_off);
+}
+

@@ -808,3 +808,27 @@ TEST_CASE("Invalid obstacles are refused with the key and the value, and the pre
   CHECK(mpc.world_generation() == gen);
   CHECK(why_invalid(Obstacle{1.0, 2.0, 0.3}).empty());
 }
+
+TEST_CASE("Pruning counts a bounded obstacle's reach: a person standing just beyond the horizon's reach takes a slot, a box there does not") {
+  MpcSettings s = mocap_settings();
+  s.ocp.reach_cap_m = 0.3;
+  const double vmax = std::max(std::fabs(s.ocp.u_min[0]), std::fabs(s.ocp.u_max[0]));
+  const double horizon = (s.ocp.steps + 1) * s.ocp.dt_s;
+  // Beyond the pruning distance without the reach, within it with the reach (capped: the horizon is long).
+  const double d = obstacle_node_radius(0.3, s.ocp) + vmax * horizon + 0.5 * s.ocp.reach_cap_m;
+  Obstacle person{0.0, d, 0.3};
+  person.kind = ObstacleKind::Person;  // standing, but it may walk at 1.5 m/s
+  person.id = 1;
+  Obstacle box{0.0, -d, 0.3};
+  box.kind = ObstacleKind::Static;
+  box.id = 2;
+  REQUIRE(obstacle_reach(person, horizon, s.ocp) == s.ocp.reach_cap_m);
+  REQUIRE(obstacle_reach(box, horizon, s.ocp) == 0.0);
+  MpcController mpc(s, std::make_shared<GoalReference>(5.0, 0.0, 0.0), {person, box});
+  const double pose[3] = {0.0, 0.0, 0.0};
+  const TickResult r = mpc.tick(0.0, pose);
+  CHECK(r.status == TickStatus::Solved);
+  const std::vector<Obstacle> in = mpc.ocp().obstacles();
+  REQUIRE(in.size() == 1);
+  CHECK(in[0].id == 1);
+}
