@@ -107,6 +107,11 @@ TEST_CASE("Goal tolerance and obstacle margin keys reach the controller, bad val
                     Catch::Contains("tolerance"));
   CHECK_THROWS_WITH(text(R"({"clearance": {"margin_m": -0.1}})"), Catch::Contains("clearance.margin_m"));
   CHECK_THROWS_WITH(text(R"({"clearance": {"soft_weight": "big"}})"), Catch::Contains("clearance.soft_weight"));
+  // The reach: off by default, the key reaches the plan's radii, bad values named.
+  CHECK(mpc_settings(d).ocp.reach_cap_m == 0.0);
+  CHECK(mpc_settings(text(R"({"clearance": {"reach_cap_m": 0.8}})")).ocp.reach_cap_m == 0.8);
+  CHECK_THROWS_WITH(text(R"({"clearance": {"reach_cap_m": -0.1}})"), Catch::Contains("clearance.reach_cap_m"));
+  CHECK_THROWS_WITH(text(R"({"clearance": {"reach_cap_m": 11}})"), Catch::Contains("clearance.reach_cap_m"));
 }
 
 TEST_CASE("Relative paths resolve against the config file's folder") {
