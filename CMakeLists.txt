@@ -68,7 +68,7 @@ add_library(nmpc_app app/setup.cpp app/periodic_pool.cpp)
 target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver Threads::Threads)
 
 # sim: plant model, lockstep closed loop (no sockets) and the one scorer.
-add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp)
+add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp sim/crowd.cpp sim/crowd_scenes.cpp)
 target_link_libraries(nmpc_sim PUBLIC nmpc_app)
 
 # protocol: robot-link line codec (depends on nothing else of ours).
@@ -76,7 +76,7 @@ add_library(nmpc_protocol protocol/robot_link.cpp)
 target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 # nmpcd: the daemon.
-add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp)
+add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp daemon/preflight.cpp)
 target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
 target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
 # The git revision, refreshed at every build (nmpcd --version).

@@ -56,7 +56,10 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
   predict(m, x);
   const int nx = model_->nx();
   Command prev = in_flight_.ramp_from({m.v, m.omega});
-  const double dt = s_.ocp.dt_s, look = s_.ocp.steps * dt;  // the horizon's look-ahead
+  // Twice the horizon: a person walking at the robot must be seen coming while it
+  // is still far enough away for the robot to get off its line (its reach grows
+  // faster than the robot can move).
+  const double dt = s_.ocp.dt_s, look = 2.0 * s_.ocp.steps * dt;
   const double t0 = acts_at(m);
   const long k0 = std::lround((m.t_s - plan.t_s) / dt);  // the plan's interval for this STATUS
   double tau = t0;
@@ -66,17 +69,20 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
     for (const Obstacle& o : world.obstacles)
       worst = std::min(worst, std::hypot(p[0] - o.x_at(at), p[1] - o.y_at(at)) - o.r - s_.ocp.obstacle_margin_m);
   };
-  clearance(x, tau);
+  // Where it stands once the motion is over, against the obstacles as they
+  // come (the motion itself is the check's: checked_fallback).
+  auto at_rest = [&] { return prev.v == 0.0 && prev.omega == 0.0; };
+  if (at_rest()) clearance(x, tau);
   for (int k = 0; tau < t_end - 1e-9 && k < 4000; ++k) {
     const long j = k0 + static_cast<long>(std::floor((tau - t0) / dt + 1e-9));
-    prev = j >= 0 && j - k0 < intervals && j < static_cast<long>(plan.u.size()) ? rate_limit(s_.ocp, plan.u[j], &prev)
-                                                                                : brake_command(s_.ocp, &prev);
+    prev = j >= 0 && j - k0 <= intervals && j < static_cast<long>(plan.u.size()) ? rate_limit(s_.ocp, plan.u[j], &prev)
+                                                                                 : brake_command(s_.ocp, &prev);
     const double u[2] = {prev.v, prev.omega};
     for (int s = 0; s < 4; ++s) {
       model_->advance(x, u, dt / 4, next);
       std::copy(next, next + nx, x);
       tau += dt / 4;
-      clearance(x, tau);
+      if (at_rest()) clearance(x, tau);
     }
   }
   return worst;
@@ -87,7 +93,7 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
 // predicted; only if that is more room than the brake leaves, or the brake did
 // not pass.
 void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const {
-  if (world.obstacles.empty()) return;
+  if (!s_.yield || world.obstacles.empty()) return;
   const FallbackDecision brake = check_brake(m, world);
   Plan stop;
   stop.t_s = m.t_s;
@@ -108,8 +114,6 @@ void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const Worl
       out.what = what;
     }
   };
-  if (p.kind == Proposal::Kind::Plan && p.plan && !p.plan->empty())
-    consider(*p.plan, static_cast<int>(p.plan->u.size()), kSentEvade, Outgoing::What::Plan);
   Plan arc;
   arc.t_s = m.t_s;
   arc.dt_s = s_.ocp.dt_s;
@@ -131,7 +135,7 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
   Outgoing out;
   const Command last = in_flight_.ramp_from({m.v, m.omega});
   auto replay_or_brake = [&](const char* sent_replay, const char* sent_brake) {
-    const FallbackDecision d = check(accepted, s_.fallback_intervals, m, world);
+    const FallbackDecision d = check(accepted, std::max(s_.fallback_intervals, accepted.certified_intervals), m, world);
     out.command = d.replay ? d.command : brake_command(s_.ocp, &last);  // the replayed control, or the brake
     out.what = d.replay ? Outgoing::What::Replay : Outgoing::What::Brake;
     if (!d.replay && !*out.reason) out.reason = d.reason;
@@ -145,12 +149,17 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       // safe), and with a sensor updating every tick every plan is solved
       // against the set before; what makes a command safe is that the robot
       // can still stop, passively safe, if no later solve succeeds.
+      // Failing that, over its whole horizon and the stop after it (a plan
+      // that weaves between moving obstacles cannot always stop where it is).
       const FallbackDecision d =
           p.plan ? check(*p.plan, s_.fallback_intervals, m, world) : FallbackDecision{false, {}, "no plan"};
-      if (d.replay) {
-        out.command = d.command;
+      const int whole = p.plan ? static_cast<int>(p.plan->u.size()) : 0;
+      const FallbackDecision w = d.replay || !p.plan ? d : check(*p.plan, whole, m, world);
+      if (d.replay || w.replay) {
+        out.command = d.replay ? d.command : w.command;
         out.what = Outgoing::What::Plan;
-        out.sent = p.late ? kSentLateReplay : kSentCmd;
+        out.certified = d.replay ? s_.fallback_intervals : whole;
+        out.sent = p.late ? kSentLateReplay : d.replay || check_brake(m, world).replay ? kSentCmd : kSentEvade;
         return out;
       }
       out.refused = true;

@@ -362,7 +362,7 @@ TEST_CASE("A bounded obstacle's rows keep its reach from its stamp, capped; a st
     for (int k = 1; k <= L.N; ++k) {
       // Between nodes: the reach at the end of the interval after the node.
       const double since = 1.7 + k * s.dt_s + s.dt_s - o.t;
-      const double reach = std::min(1.0, 0.5 * 1.5 * since * since);
+      const double reach = std::min(1.0, 0.5 * 1.5 * since * since + o.bounds().velocity_error * since);
       CHECK(ocp.node_radius(j, k) == Approx(ocp.base_node_radius(j) + reach).margin(1e-15));
       // The row uses it: |p_k - c_j(t_k)|^2 - R_k^2.
       const double R = ocp.node_radius(j, k);
@@ -377,12 +377,13 @@ TEST_CASE("A bounded obstacle's rows keep its reach from its stamp, capped; a st
   CHECK(capped > 0);  // and some are capped
   // A new time moves every radius with it.
   ocp.set_time(1.0);
-  CHECK(ocp.node_radius(0, 1) == Approx(ocp.base_node_radius(0) + 0.5 * 1.5 * 0.6 * 0.6));
+  const double ve = ocp.slot(0).bounds().velocity_error;  // a person's reported velocity may be off by this
+  CHECK(ocp.node_radius(0, 1) == Approx(ocp.base_node_radius(0) + 0.5 * 1.5 * 0.6 * 0.6 + ve * 0.6));
   // Without between-nodes clearance: at the node's own time.
   s.continuous_clearance = false;
   Ocp at_nodes = make_ocp(s, false, true);
   const double since = 1.7 + s.dt_s - at_nodes.slot(0).t;
-  CHECK(at_nodes.node_radius(0, 1) == Approx(at_nodes.base_node_radius(0) + std::min(1.0, 0.75 * since * since)));
+  CHECK(at_nodes.node_radius(0, 1) == Approx(at_nodes.base_node_radius(0) + std::min(1.0, 0.75 * since * since + ve * since)));
   // Static (no bounds): every node exactly the base radius, at any time.
   s.continuous_clearance = true;
   Ocp still = make_ocp(s, false, false);
