@@ -12,11 +12,6 @@ namespace nmpc {
 
 namespace {
 
-std::string folder_of(const std::string& path) {
-  const auto slash = path.find_last_of('/');
-  if (slash == std::string::npos) return ".";
-  return slash == 0 ? "/" : path.substr(0, slash);
-}
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
   throw StateFileError("state file " + path + ": " + what);
@@ -94,6 +89,12 @@ void save_state(const std::string& path, bool operator_stop, const nlohmann::jso
     ::fsync(dir);
     ::close(dir);
   }
+}
+
+std::string folder_of(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  if (slash == std::string::npos) return ".";
+  return slash == 0 ? "/" : path.substr(0, slash);
 }
 
 }  // namespace nmpc

@@ -38,4 +38,7 @@ SavedState load_state(const std::string& path, const std::string& base_dir);
 void save_state(const std::string& path, bool operator_stop, const nlohmann::json& task,
                 const nlohmann::json& config_task);
 
+// The folder a file path is in ("." for a bare name, "/" for a file at the root).
+std::string folder_of(const std::string& path);
+
 }  // namespace nmpc

@@ -1,5 +1,7 @@
 #include "daemon/preflight.hpp"
 
+#include "daemon/persist.hpp"
+
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <pwd.h>
@@ -16,12 +18,6 @@
 namespace nmpc {
 
 namespace {
-
-std::string folder_of(const std::string& path) {
-  const auto slash = path.find_last_of('/');
-  if (slash == std::string::npos) return ".";
-  return slash == 0 ? "/" : path.substr(0, slash);
-}
 
 std::string user_name() {
   const passwd* pw = ::getpwuid(::geteuid());

@@ -67,11 +67,6 @@ json error(const std::string& what) { return {{"ok", false}, {"error", what}}; }
 // Telemetry's `sent` for a tick whose STATUS's connection was gone when its answer was due.
 constexpr const char* kNotSent = "not_sent";
 
-std::string folder_of(const std::string& path) {
-  const auto slash = path.find_last_of('/');
-  return slash == std::string::npos ? "." : path.substr(0, slash);
-}
-
 // What a STOP leaves the robot doing: braking to rest by itself, from what it
 // was doing (in_flight.hpp: the next command ramps from the measured velocities).
 constexpr Command kBraking{0.0, 0.0};

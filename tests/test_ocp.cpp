@@ -346,7 +346,7 @@ TEST_CASE("Moving obstacles: node k's row is against the centre predicted at t0 
   CHECK(moved > 0.1);  // the check is not vacuous: the static centre gives other rows
 }
 
-TEST_CASE("A bounded obstacle's rows keep its reach from its stamp, capped; a static obstacle's rows are unchanged") {
+TEST_CASE("A bounded obstacle's rows keep its reach from its stamp, capped, and a static obstacle's rows are unchanged") {
   OcpSettings s = small_settings();
   s.reach_cap_m = 1.0;
   Ocp ocp = make_ocp(s, false, true);  // t0 = 1.7; stamps 1.0 and 1.5; moving, kind unknown: a person's bounds

@@ -589,6 +589,33 @@ TEST_CASE("Fault: a bridge on Unix-epoch seconds is served") {
   CHECK(refused == 0);
 }
 
+TEST_CASE("Fault: a bridge on Unix-epoch seconds gets its stamped obstacles accepted, predicted from their stamps") {
+  // The link takes a robot clock in Unix-epoch seconds; so does set_obstacles
+  // (one range, +-4e9 s, for every time key: it refused any t beyond 1e9).
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  int cmds = 0, refused = 0;
+  std::string seen;
+  const double t0 = 1797570000.0;
+  send_status(s.link, t0);
+  drain(s.link, 1500ms, cmds, refused, seen);
+  REQUIRE(cmds == 1);
+  // Seen 0.25 s before the STATUS, 4 m ahead, moving away at 1 m/s.
+  char request[192];
+  std::snprintf(request, sizeof request,
+                R"({"cmd": "set_obstacles", "obstacles": [{"x": 5.15, "y": 1.55, "r": 0.2, "vx": 1.0, "t": %.3f}]})",
+                t0 - 0.25);
+  const json reply = ask(api, request);
+  INFO(reply.dump());
+  REQUIRE(reply["ok"] == true);
+  send_status(s.link, t0 + 0.25);
+  drain(s.link, 250ms, cmds, refused, seen);
+  // At t0 + 0.25 its centre is 0.5 m on from where it was seen: 4.5 m from the robot, less r.
+  CHECK(api_state(api).value("min_clearance_m", -1.0) == Approx(4.0 + 0.5 - 0.2).margin(1e-3));
+  CHECK(refused == 0);
+}
+
 TEST_CASE("Fault: a STATUS with a velocity far beyond the robot's bounds is refused and the brake stays a brake") {
   // Bounds 0.6 m/s, 0.7 rad/s, acceleration-limited 0.5 m/s^2 (0.125 m/s a
   // tick). A first STATUS reporting v = 1e6 (or 2.0) would start the rate
