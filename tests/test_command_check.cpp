@@ -281,7 +281,7 @@ TEST_CASE("Passive safety: no command the check accepts ends in a contact while 
   // Random worlds (a robot driving at up to its top speed, 1-4 people around
   // it, 0.9-6 m away, reported up to 0.3 s ago, walking at up to 1 m/s), random plans, and
   // for every plan the check accepts, adversarial people within a person's
-  // bounds (1.5 m/s, 1.5 m/s^2, its reported velocity 0.25 m/s off, towards
+  // bounds (1.5 m/s, 1.5 m/s^2, its reported velocity 0.35 m/s off, towards
   // the robot): each aims at the robot's position at one of
   // eight moments of its motion (with the acceleration that gets it there),
   // pursues it, or turns at random every 0.2-0.8 s; and the same after going
