@@ -135,7 +135,13 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
   Outgoing out;
   const Command last = in_flight_.ramp_from({m.v, m.omega});
   auto replay_or_brake = [&](const char* sent_replay, const char* sent_brake) {
-    const FallbackDecision d = check(accepted, std::max(s_.fallback_intervals, accepted.certified_intervals), m, world);
+    // For fallback_intervals, or else as far as it was passed for (a plan that
+    // went out over its whole horizon), as a fresh plan is checked.
+    FallbackDecision d = check(accepted, s_.fallback_intervals, m, world);
+    if (!d.replay && accepted.certified_intervals > s_.fallback_intervals) {
+      const FallbackDecision whole = check(accepted, accepted.certified_intervals, m, world);
+      if (whole.replay) d = whole;
+    }
     out.command = d.replay ? d.command : brake_command(s_.ocp, &last);  // the replayed control, or the brake
     out.what = d.replay ? Outgoing::What::Replay : Outgoing::What::Brake;
     if (!d.replay && !*out.reason) out.reason = d.reason;

@@ -16,15 +16,16 @@ void InFlight::configure(const InFlightSettings& s) {
 
 void InFlight::record(double t_s, const Command& u, double late_s, bool stop) {
   const Sent e{t_s, t_s + s_.dead_time_s + std::max(0.0, late_s), stop ? Command{0.0, 0.0} : u, stop};
-  if (!sent_.empty() && std::fabs(sent_.back().t_s - t_s) < 1e-9) {
-    // A second line for the same STATUS (a STOP after a CMD): it is the one the
-    // robot runs, acting no earlier than the first.
-    const double acts = std::max(sent_.back().acts_s, e.acts_s);
+  if (!sent_.empty() && t_s < sent_.back().t_s - 1e-9) return;  // older than what is known
+  // A second line for the same STATUS (a STOP after a CMD, a CMD after the
+  // link's STOP): the robot runs the first until the second acts, so both are
+  // kept, each from its own act time; one acting no later than the first
+  // replaces it (lockstep: both at once).
+  if (!sent_.empty() && std::fabs(sent_.back().t_s - t_s) < 1e-9 && e.acts_s <= sent_.back().acts_s + 1e-12) {
     sent_.back() = e;
-    sent_.back().acts_s = acts;
+    sent_.back().acts_s = std::max(sent_.back().acts_s, e.acts_s);
     return;
   }
-  if (!sent_.empty() && t_s < sent_.back().t_s) return;  // older than what is known
   if (sent_.size() >= cap_) sent_.erase(sent_.begin());
   sent_.push_back(e);
 }

@@ -54,8 +54,9 @@ class InFlight {
   // Nothing sent before is known to be in flight (a new connection).
   void reset() { sent_.clear(); }
   // A line that went out for the STATUS at t_s, `late_s` after a prompt reply
-  // would have (0: at once). A second line for the same STATUS replaces the
-  // first (a STOP after a CMD: the STOP acts). One older than the newest is ignored.
+  // would have (0: at once). A second line for the same STATUS that acts
+  // later is kept beside the first (the robot runs the first until then); one
+  // acting at the same time replaces it. One older than the newest is ignored.
   void record(double t_s, const Command& u, double late_s = 0.0, bool stop = false);
   // The same as a copy of another record (the daemon's), without allocating
   // once the capacity is there.

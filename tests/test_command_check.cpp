@@ -506,3 +506,28 @@ TEST_CASE("Never deeper: inside a person's disc only commands that take the robo
   CHECK(braked.what == Outgoing::What::Brake);
   CHECK(braked.command.v == Approx(0.3 - 0.3 * 0.25));
 }
+
+TEST_CASE("Commands in flight: a STOP sent after a CMD for the same STATUS keeps the CMD acting until the STOP acts") {
+  // The CMD for the STATUS at 10 goes out at once (acting from 10.2), the
+  // link's own STOP 0.2 s later (acting from 10.4): from 10.2 to 10.4 the
+  // robot runs the CMD, then brakes from it. Measured at 10.25 (0.3 m/s).
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.accel = {0.3, 1.745};
+  CommandCheck c(s);
+  c.record_sent(9.75, {0.3, 0.0});
+  c.record_sent(10.0, {0.375, 0.0});
+  c.record_sent(10.0, {0.0, 0.0}, 0.2, true);
+  REQUIRE(c.in_flight().sent().size() == 3);
+  const Measured m{10.25, {0.0, 0.0, 0.0}, 0.3, 0.0};
+  double x0[kMaxStates];
+  c.predict(m, x0);
+  // 10.25-10.4 at 0.375 (the CMD), then 10.4-10.45 braking from 0.375 (pieces of dt / 4).
+  CHECK(x0[0] == Approx(0.375 * 0.15 + 0.05 * (0.375 - 0.3 * 0.025)).margin(2e-3));
+  CHECK(x0[0] > 0.3 * 0.2 + 0.01);  // not the previous command's 0.3 m/s, braked at once
+  // In lockstep (both at once) the STOP replaces the CMD: the robot runs the STOP.
+  CommandCheck l(s);
+  l.record_sent(10.0, {0.375, 0.0});
+  l.record_sent(10.0, {0.0, 0.0}, 0.0, true);
+  CHECK(l.in_flight().sent().size() == 1);
+  CHECK(l.in_flight().last()->stop);
+}
