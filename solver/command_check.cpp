@@ -127,8 +127,7 @@ void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const Worl
         consider(arc, n, kSentYield, Outgoing::What::Yield);
       }
   if (!chosen) return;
-  out.sent = chosen;
-  out.refused = false;
+  out.sent = chosen;  // `refused` stays as the proposal's: a refused plan that became a yield was refused
 }
 
 Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const {
