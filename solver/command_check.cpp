@@ -39,12 +39,17 @@ FallbackDecision CommandCheck::check(const Plan& plan, int intervals, const Meas
                           acts_at(m));
 }
 
-FallbackDecision CommandCheck::check_brake(const Measured& m, const World& world) const {
-  Plan stop;  // zero from now on: the first control ramps to it from the last command sent
+// Zero from m on: checked, its first control ramps to it from the last command sent.
+Plan CommandCheck::stop_plan(const Measured& m) const {
+  Plan stop;
   stop.t_s = m.t_s;
   stop.dt_s = s_.ocp.dt_s;
   stop.u.assign(2, Command{0.0, 0.0});
-  FallbackDecision d = check(stop, 1, m, world);
+  return stop;
+}
+
+FallbackDecision CommandCheck::check_brake(const Measured& m, const World& world) const {
+  FallbackDecision d = check(stop_plan(m), 1, m, world);
   const Command last = in_flight_.ramp_from({m.v, m.omega});
   d.command = brake_command(s_.ocp, &last);  // as fast as the drive brakes, not as it accelerates
   return d;
@@ -95,11 +100,7 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
 void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const {
   if (!s_.yield || world.obstacles.empty()) return;
   const FallbackDecision brake = check_brake(m, world);
-  Plan stop;
-  stop.t_s = m.t_s;
-  stop.dt_s = s_.ocp.dt_s;
-  stop.u.assign(2, Command{0.0, 0.0});
-  const double stay = predicted_clearance(stop, 0, m, world);
+  const double stay = predicted_clearance(stop_plan(m), 0, m, world);
   if (brake.replay && stay > 0.0) return;  // it stops, and nothing is predicted to come where it stands
   double best = brake.replay ? stay : -std::numeric_limits<double>::infinity();
   const char* chosen = nullptr;

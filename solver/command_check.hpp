@@ -152,6 +152,7 @@ class CommandCheck {
   const MpcSettings& settings() const { return s_; }
 
  private:
+  Plan stop_plan(const Measured& m) const;
   // A motion away instead of the brake in `out`, if one passes and keeps more room.
   void seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const;
 

@@ -110,11 +110,9 @@ struct Obstacle {
   // (the acceleration, and the error of the reported velocity) and the disc
   // around where it was at t grown by its top speed.
   bool may_cover(double px, double py, double tau, double extra = 0.0) const {
-    const double s = std::max(0.0, tau - t);
-    const MotionBounds b = bounds();
     const double R = r + extra;
-    if (std::hypot(px - x_at(tau), py - y_at(tau)) >= R + 0.5 * b.accel * s * s + b.velocity_error * s) return false;
-    return std::hypot(px - x, py - y) < R + b.speed * s;
+    if (std::hypot(px - x_at(tau), py - y_at(tau)) >= R + accel_reach(tau)) return false;
+    return std::hypot(px - x, py - y) < R + bounds().speed * std::max(0.0, tau - t);
   }
 };
 
