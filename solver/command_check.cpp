@@ -21,22 +21,23 @@ void CommandCheck::configure(const MpcSettings& s) {
   in_flight_.configure(in_flight_settings(s_));
 }
 
-void CommandCheck::predict(const Measured& m, double* x0) const {
+void CommandCheck::predict(const Measured& m, double* x0, Command* achieved) const {
   double x[kMaxStates] = {m.pose[kPoseX], m.pose[kPoseY], m.pose[kPoseTheta]};
   if (model_->nx() > kPoseSize) {  // the actuated model: the achieved velocities are states
     x[kPoseSize] = m.v;
     x[kPoseSize + 1] = m.omega;
   }
-  in_flight_.predict(*model_, m.t_s, acts_at(m), x, Command{m.v, m.omega}, x0);
+  in_flight_.predict(*model_, m.t_s, acts_at(m), x, Command{m.v, m.omega}, x0, achieved);
 }
 
 FallbackDecision CommandCheck::check(const Plan& plan, int intervals, const Measured& m, const World& world) const {
   double x0[kMaxStates];
-  predict(m, x0);
+  Command achieved;
+  predict(m, x0, &achieved);
   const Command last = in_flight_.ramp_from({m.v, m.omega});
   // x0 is the state when the command acts: the obstacles are taken from there on.
-  return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0, {model_.get(), x0},
-                          acts_at(m));
+  return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0,
+                          {model_.get(), x0, &achieved}, acts_at(m));
 }
 
 // Zero from m on: checked, its first control ramps to it from the last command sent.

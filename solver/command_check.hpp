@@ -129,8 +129,8 @@ class CommandCheck {
 
   // When a command for m acts: m.t_s + dead time + m.late_s.
   double acts_at(const Measured& m) const { return m.t_s + s_.dead_time_s + std::max(0.0, m.late_s); }
-  // The state (model size) then.
-  void predict(const Measured& m, double* x0) const;
+  // The state (model size) then, and the velocities the drive has reached then.
+  void predict(const Measured& m, double* x0, Command* achieved = nullptr) const;
   // checked_fallback of `plan` from that state for `intervals` intervals.
   FallbackDecision check(const Plan& plan, int intervals, const Measured& m, const World& world) const;
   // The same for braking now (zero, as fast as the drive brakes).

@@ -70,32 +70,53 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   const double start[2] = {p[0], p[1]};
   // A model with lag states: the robot moves while they do, whatever is commanded.
   const bool lag = m.model && nx >= kPoseSize + 2;
-  auto at_rest = [&](const double* x, const Command& u) {
-    const bool still = !lag || (std::fabs(x[kPoseSize]) < kRestSpeed && std::fabs(x[kPoseSize + 1]) < kRestTurnRate);
+  // A drive that rate-limits: its velocities va slew toward each command.
+  DriveSlew slew;
+  for (int i = 0; i < 2; ++i) {
+    slew.accel[i] = std::isfinite(limits.accel[i]) ? limits.accel[i] : 1e300;
+    slew.brake[i] = std::isfinite(limits.brake_limit(i)) ? limits.brake_limit(i) : 1e300;
+  }
+  const bool slewing = !lag && slew.active();
+  const Command va0 = m.achieved ? *m.achieved : last ? *last : plan.u[std::clamp<long>(k, 0, N - 1)];
+  double va[2] = {va0.v, va0.omega}, va_next[2];
+  auto at_rest = [&](const double* x, const double* a, const Command& u) {
+    const bool still = lag ? std::fabs(x[kPoseSize]) < kRestSpeed && std::fabs(x[kPoseSize + 1]) < kRestTurnRate
+                           : !slewing || (a[0] == 0.0 && a[1] == 0.0);
     return still && u.v == 0.0 && u.omega == 0.0;
   };
+  // Inside or outside each obstacle, decided once at the start (against its
+  // centre at t_start): its distance then, negative when outside.
+  // Inside: a static obstacle's margin band counts (the robot may move out
+  // along it); a person's does not: within it, the person may be at the robot
+  // at once, so the robot stays at rest until it is really inside (a contact
+  // at rest), and only then seeks the way out.
+  thread_local std::vector<double> inside_by;  // no allocation on the tick path once it has grown
+  inside_by.resize(obstacles.size());
+  for (std::size_t i = 0; i < obstacles.size(); ++i) {
+    const Obstacle& o = obstacles[i];
+    const double d0 = std::hypot(start[0] - o.x_at(t_start), start[1] - o.y_at(t_start));
+    inside_by[i] = d0 < (o.bounded() ? o.r : o.r + limits.obstacle_margin_m) ? d0 : -1.0;
+  }
   // Drives u for h seconds from p; false if that may end in a contact while the robot moves.
   auto drive = [&](const Command& u, double h) {
     for (int s = 0; s < kSamples; ++s) {
       const double tq = tau + h / kSamples;
       double q[kMaxStates];
+      double uu[2] = {u.v, u.omega};
+      va_next[0] = va[0], va_next[1] = va[1];
+      if (slewing) slew.step(va_next, uu, h / kSamples, uu);  // driven at the sample's mean velocities
       if (m.model) {
-        const double uu[2] = {u.v, u.omega};
         m.model->advance(p, uu, h / kSamples, q);
       } else {
-        unicycle_arc(p, u.v, u.omega, h / kSamples, q);
+        unicycle_arc(p, uu[0], uu[1], h / kSamples, q);
       }
       // At rest at the end of the sample (and through it: the model's
       // velocities are monotone while braking), a contact is the obstacle's.
-      if (!at_rest(q, u) || !at_rest(p, u)) {
-        for (const Obstacle& o : obstacles) {
+      if (!at_rest(q, va_next, u) || !at_rest(p, va, u)) {
+        for (std::size_t i = 0; i < obstacles.size(); ++i) {
+          const Obstacle& o = obstacles[i];
           const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
-          const double d0 = std::hypot(start[0] - o.x_at(t_start), start[1] - o.y_at(t_start));
-          // Inside: a static obstacle's margin band counts (the robot may move
-          // out along it); a person's does not: within it, the person may be
-          // at the robot at once, so the robot stays at rest until it is
-          // really inside (a contact at rest), and only then seeks the way out.
-          if (d0 < (o.bounded() ? o.r : r)) {
+          if (const double d0 = inside_by[i]; d0 >= 0.0) {
             // Inside (a late detection, a person stepped in): never deeper.
             if (std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < d0 - 1e-9) {
               d.reason = "plan goes deeper into an obstacle";
@@ -113,6 +134,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
         }
       }
       std::copy(q, q + nx, p);
+      va[0] = va_next[0], va[1] = va_next[1];
       tau = tq;
     }
     return true;
@@ -127,7 +149,7 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
   }
   // Then to rest as fast as the drive brakes, checked until the robot is at
   // rest (not a fixed number of intervals).
-  for (int j = 0; j < 4000 && !at_rest(p, prev); ++j) {
+  for (int j = 0; j < 4000 && !at_rest(p, va, prev); ++j) {
     const Command next = brake_command(limits, &prev);
     if (next.v == prev.v && next.omega == prev.omega && (next.v != 0.0 || next.omega != 0.0))
       break;  // zero is outside the bounds

@@ -56,9 +56,14 @@ inline constexpr double kRestSpeed = 0.02, kRestTurnRate = 0.05;
 // is checked against every obstacle's centre predicted at that time
 // (Obstacle::x_at, y_at); "inside" is decided at the start, against the
 // centres at start_t_s.
+// `achieved`, when given: the velocities the drive has reached at the start.
+// A model without lag states (or none) with finite acceleration or braking
+// limits: the velocities slew toward each command at those limits
+// (DriveSlew), from `achieved`, else from `last`, else the first control.
 struct FallbackModel {
   const DiscreteModel* model = nullptr;
   const double* state = nullptr;
+  const Command* achieved = nullptr;
 };
 FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pose[3],
                                   const std::vector<Obstacle>& obstacles, int max_intervals,

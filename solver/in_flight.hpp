@@ -32,6 +32,9 @@ struct InFlightSettings {
   double dt_s = 0.25;        // the control period
   // The drive's braking limits (m/s^2, rad/s^2; +inf: none): a STOP's ramp.
   double brake[2] = {1e300, 1e300};
+  // Its acceleration limits (1e300: none). With a finite limit and a model
+  // without lag states, the velocities slew toward each command (DriveSlew).
+  double accel[2] = {1e300, 1e300};
   // Beyond these differences (m/s, rad/s) between the measured velocities and
   // the command acting on them, the drive is not following what was sent.
   double follow_tolerance[2] = {0.15, 0.5};
@@ -78,8 +81,14 @@ class InFlight {
   template <class F>
   void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
   // The state at t_to from x (model size) at t_from, through the commands acting.
+  // A model without lag states and a drive with limits: the velocities slew
+  // from `before` (the measured) toward each command at its limits
+  // (DriveSlew); `achieved`, when given, gets them at t_to (else the last
+  // command acting, which such a model reaches at once).
   void predict(const DiscreteModel& model, double t_from, double t_to, const double* x, const Command& before,
-               double* out) const;
+               double* out, Command* achieved = nullptr) const;
+  // The drive's slew (DriveSlew) for a model without lag states.
+  DriveSlew slew() const;
 
   const std::vector<Sent>& sent() const { return sent_; }
   std::size_t capacity() const { return cap_; }

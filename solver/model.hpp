@@ -214,6 +214,41 @@ class Rk4Model final : public DiscreteModel {
   Dynamics dyn_;
 };
 
+// A drive that rate-limits its velocities (a trapezoid, no first-order lag:
+// AMRISim's Seekur Jr., ARIA's own velocity ramps): each velocity slews toward
+// its command at the acceleration limit, or at the braking limit while its
+// magnitude falls. A command rate-limited to accel * dt is reached at the end
+// of its interval, not at its start: braking from 0.6 m/s at 0.3 m/s^2 runs
+// 0.600 m, where commands taken as reached at once run 0.525 m.
+// The kinematic model's commands are driven through this wherever a limit is
+// finite (the commands in flight, the check of every outgoing command).
+struct DriveSlew {
+  double accel[2] = {1e300, 1e300};  // m/s^2, rad/s^2 (1e300: none)
+  double brake[2] = {1e300, 1e300};
+  bool active() const { return accel[0] < 1e299 || accel[1] < 1e299 || brake[0] < 1e299 || brake[1] < 1e299; }
+  // From the achieved velocities va toward the command u for h seconds: va
+  // becomes the achieved velocities then, mean the mean velocities over h.
+  void step(double va[2], const double u[2], double h, double mean[2]) const {
+    for (int k = 0; k < 2; ++k) {
+      double v = va[k], t = 0.0, area = 0.0;
+      for (int phase = 0; phase < 3 && t < h && v != u[k]; ++phase) {
+        // Through zero: braking to it first, then accelerating away.
+        const double target = v * u[k] < 0.0 ? 0.0 : u[k];
+        const double rate = v * (target - v) < 0.0 ? brake[k] : accel[k];
+        const double need = std::fabs(target - v) / rate;
+        const double tt = std::min(h - t, need);
+        const double vn = tt < need ? v + std::copysign(rate * tt, target - v) : target;
+        area += 0.5 * (v + vn) * tt;
+        t += tt;
+        v = vn;
+      }
+      area += v * (h - t);
+      mean[k] = h > 0.0 ? area / h : v;
+      va[k] = v;
+    }
+  }
+};
+
 using UnicycleModel = Rk4Model<UnicycleDynamics>;
 using ActuatedUnicycleModel = Rk4Model<ActuatedUnicycleDynamics>;
 

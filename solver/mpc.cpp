@@ -803,6 +803,7 @@ InFlightSettings in_flight_settings(const MpcSettings& s) {
   for (int i = 0; i < 2; ++i) {
     const double lim = s.ocp.brake_limit(i);
     f.brake[i] = std::isfinite(lim) ? lim : 1e300;
+    f.accel[i] = std::isfinite(s.ocp.accel[i]) ? s.ocp.accel[i] : 1e300;
     // A drive that follows its commands is within two acceleration steps of
     // the one acting (a dead time told a little wrong), plus a tenth of its
     // range for noise; a lagging drive's lag is its model's (the measured

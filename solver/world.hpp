@@ -99,11 +99,9 @@ struct Obstacle {
   // How far beyond r the obstacle may be from its predicted centre at tau,
   // by its acceleration alone (the reachable set is also within
   // speed_reach(tau) of where it was at its stamp: may_cover() uses both).
-  double accel_reach(double tau) const {
-    const double s = std::max(0.0, tau - t);
-    const MotionBounds b = bounds();
-    return 0.5 * b.accel * s * s + b.velocity_error * s;
-  }
+  double accel_reach(double tau) const { return accel_reach(bounds(), std::max(0.0, tau - t)); }
+  // The same with bounds b, s seconds after the stamp.
+  static double accel_reach(const MotionBounds& b, double s) { return 0.5 * b.accel * s * s + b.velocity_error * s; }
   // Whether the obstacle (disc r + extra), moving within its bounds from its
   // stamp on, may cover the point (px, py) at time tau: its reachable set is
   // within both the disc around its predicted centre grown by accel_reach
@@ -111,8 +109,13 @@ struct Obstacle {
   // around where it was at t grown by its top speed.
   bool may_cover(double px, double py, double tau, double extra = 0.0) const {
     const double R = r + extra;
-    if (std::hypot(px - x_at(tau), py - y_at(tau)) >= R + accel_reach(tau)) return false;
-    return std::hypot(px - x, py - y) < R + bounds().speed * std::max(0.0, tau - t);
+    // Squared distances, the bounds once: this runs for every obstacle at every sample of every check.
+    const MotionBounds b = bounds();
+    const double s = std::max(0.0, tau - t);
+    const double dx = px - x_at(tau), dy = py - y_at(tau), reach = R + accel_reach(b, s);
+    if (dx * dx + dy * dy >= reach * reach) return false;
+    const double sx = px - x, sy = py - y, far = R + b.speed * s;
+    return sx * sx + sy * sy < far * far;
   }
 };
 

@@ -9,6 +9,7 @@
 #include <random>
 #include <vector>
 
+#include "sim/plant.hpp"
 #include "solver/command_check.hpp"
 
 using namespace nmpc;
@@ -207,10 +208,11 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
 
 namespace {
 
-// The property test's robot: what the check simulates, simulated again
-// independently and finely (2 ms exact arcs): the command in flight over the
-// dead time, the plan's first `intervals` controls each rate-limited after
-// the one before, then the brake at the braking limit to rest.
+// The property test's robot: what the check sends, driven by the project's
+// rate-limited plant (sim/plant: its velocities slew at the acceleration
+// limits, 2 ms steps), not by the check's own model: the command in flight
+// over the dead time, the plan's first `intervals` controls each rate-limited
+// after the one before, then the brake at the braking limit to rest.
 struct Driven {
   std::vector<std::array<double, 4>> path;  // t, x, y, moving (1) or at rest (0)
 };
@@ -218,16 +220,23 @@ struct Driven {
 Driven drive_then_brake(const MpcSettings& s, const Measured& m, const Command& in_flight, const Plan& plan,
                         int intervals) {
   Driven d;
-  double p[3] = {m.pose[0], m.pose[1], m.pose[2]}, t = m.t_s;
-  constexpr double h = 0.002;
+  sim::PlantSettings ps;
+  ps.step_s = 0.002;
+  ps.accel_v_mps2 = s.ocp.accel[0];
+  ps.accel_omega_radps2 = s.ocp.accel[1];
+  sim::Plant drive(ps, 0.0, 0.0, 0.0);
+  // Up to the measured velocities (the command in flight), then placed at the measured pose.
+  drive.command(in_flight.v, in_flight.omega);
+  drive.advance(5.0);
+  const sim::PlantState o = drive.truth();
+  const double turn = m.pose[2] - o.theta, c = std::cos(turn), sn = std::sin(turn);
   auto run = [&](const Command& u, double T) {
-    for (long a = 0, n = std::lround(T / h); a < n; ++a) {  // the dead time and dt are whole steps
-      double q[3];
-      unicycle_arc(p, u.v, u.omega, h, q);
-      std::copy(q, q + 3, p);
-      t += h;
-      d.path.push_back({t, p[0], p[1], (u.v != 0.0 || u.omega != 0.0) ? 1.0 : 0.0});
-    }
+    drive.command(u.v, u.omega);
+    drive.advance(T, [&](const sim::PlantState& st) {
+      const double dx = st.x - o.x, dy = st.y - o.y;
+      d.path.push_back({m.t_s + (st.t - o.t), m.pose[0] + c * dx - sn * dy, m.pose[1] + sn * dx + c * dy,
+                        (st.v != 0.0 || st.omega != 0.0) ? 1.0 : 0.0});
+    });
   };
   run(in_flight, s.dead_time_s);
   Command prev = in_flight;
@@ -239,6 +248,7 @@ Driven drive_then_brake(const MpcSettings& s, const Measured& m, const Command& 
     prev = brake_command(s.ocp, &prev);
     run(prev, s.ocp.dt_s);
   }
+  run(prev, s.ocp.dt_s);  // the last brake command is reached at the end of its interval
   return d;
 }
 
@@ -521,13 +531,55 @@ TEST_CASE("Commands in flight: a STOP sent after a CMD for the same STATUS keeps
   const Measured m{10.25, {0.0, 0.0, 0.0}, 0.3, 0.0};
   double x0[kMaxStates];
   c.predict(m, x0);
-  // 10.25-10.4 at 0.375 (the CMD), then 10.4-10.45 braking from 0.375 (pieces of dt / 4).
-  CHECK(x0[0] == Approx(0.375 * 0.15 + 0.05 * (0.375 - 0.3 * 0.025)).margin(2e-3));
-  CHECK(x0[0] > 0.3 * 0.2 + 0.01);  // not the previous command's 0.3 m/s, braked at once
+  // 10.25-10.4 the drive climbs from the measured 0.3 toward the CMD's 0.375
+  // at 0.3 m/s^2 (to 0.345), then 10.4-10.45 the STOP acts: about 0.35 m/s.
+  CHECK(x0[0] == Approx(0.15 * (0.3 + 0.345) / 2 + 0.05 * 0.35).margin(2e-3));
+  CHECK(x0[0] > 0.3 * 0.2 + 0.005);  // faster than the previous command's 0.3 m/s: not braked at once
   // In lockstep (both at once) the STOP replaces the CMD: the robot runs the STOP.
   CommandCheck l(s);
   l.record_sent(10.0, {0.375, 0.0});
   l.record_sent(10.0, {0.0, 0.0}, 0.0, true);
   CHECK(l.in_flight().sent().size() == 1);
   CHECK(l.in_flight().last()->stop);
+}
+
+TEST_CASE("Command check: a rate-limited drive reaches each command at the end of its interval, and the check counts the stop it really makes") {
+  // The template's drive: 0.3 m/s^2, 100 deg/s^2, 0.3 s dead time; the kinematic model is its lag model.
+  MpcSettings s = settings(ModelType::Kinematic, 0.3);
+  s.ocp.accel[0] = 0.3;
+  s.ocp.accel[1] = 1.745;
+  CommandCheck c(s);
+  // Cruising at 0.6 m/s along +x: the command sent for the STATUS before acts until this one's does.
+  c.record_sent(-0.25, {0.6, 0.0});
+  const Measured m{0.0, {0.0, 0.0, 0.0}, 0.6, 0.0};
+  // The brake from here, as the check sends it (one command per interval), run on
+  // the project's rate-limited plant (no dead time: the timeline below is the one
+  // the commands act on): where the robot really comes to rest.
+  sim::PlantSettings ps;
+  ps.accel_v_mps2 = 0.3;
+  ps.accel_omega_radps2 = 1.745;
+  sim::Plant drive(ps, 0.0, 0.0, 0.0);
+  drive.command(0.6, 0.0);
+  drive.advance(5.0);  // up to speed
+  const double x_cruise = drive.truth().x;
+  drive.advance(0.3);  // the dead time: the command in flight (0.6) acts until the first brake does
+  Command last{0.6, 0.0};
+  for (int j = 0; j < 12; ++j) {
+    last = brake_command(s.ocp, &last);
+    drive.command(last.v, last.omega);
+    drive.advance(0.25);
+  }
+  drive.advance(1.0);
+  REQUIRE(drive.truth().v == Approx(0.0).margin(1e-9));
+  const double stop_x = drive.truth().x - x_cruise;  // from the STATUS's pose
+  // 0.3 s at 0.6, then 0.6^2 / (2 * 0.3) = 0.6 m of ramp, reached a command per interval late.
+  CHECK(stop_x == Approx(0.18 + 0.6).margin(0.01));
+  // A static box whose edge (with the margin) is 1 cm short of that: the brake must not pass
+  // (a check that takes each command as reached at once counts 0.075 m less and passed it).
+  const double r = 0.3, margin = s.ocp.obstacle_margin_m;
+  auto world_at = [&](double edge) { return world(1, {{edge + r + margin, 0.0, r}}); };
+  const FallbackDecision short_of = c.check_brake(m, world_at(stop_x - 0.01));
+  CHECK_FALSE(short_of.replay);
+  // 1 cm beyond it: the brake passes.
+  CHECK(c.check_brake(m, world_at(stop_x + 0.01)).replay);
 }

@@ -338,15 +338,16 @@ TEST_CASE("Checked fallback: replays only a young plan that keeps clear of the o
 
   // With acceleration limits (0.4 m/s^2: 0.1 m/s per interval) what is checked
   // is what would be sent and the ramp down after it: the two replayed
-  // intervals end at x = 0.3, and from 0.4 m/s the ramp (0.3, 0.2, 0.1 m/s)
-  // takes it 0.15 m further, to x = 0.45.
+  // intervals end at x = 0.3, and from 0.4 m/s the ramp (0.3, 0.2, 0.1, 0 m/s,
+  // each reached at the end of its interval by a drive that slews at 0.4 m/s^2)
+  // takes it 0.4^2 / (2 * 0.4) = 0.2 m further, to x = 0.5.
   OcpSettings limited = brake;
   limited.accel = {0.4, 1.0};
   const Command last{0.4, 0.0};
-  const std::vector<Obstacle> far{{0.6, 0.0, 0.1}};  // edge at 0.5: past the stop point
+  const std::vector<Obstacle> far{{0.63, 0.0, 0.1}};  // edge at 0.53: past the stop point
   d = checked_fallback(plan, 0.25, pose, far, 2, limited, &last);
   CHECK(d.replay);
-  const std::vector<Obstacle> near{{0.43, 0.0, 0.05}};  // edge at 0.38: inside the ramp-down
+  const std::vector<Obstacle> near{{0.53, 0.0, 0.05}};  // edge at 0.48: inside the ramp-down (past 0.45)
   d = checked_fallback(plan, 0.25, pose, near, 2, limited, &last);
   CHECK(!d.replay);
   CHECK(d.command.v == Approx(0.3));  // braking as fast as allowed
