@@ -714,15 +714,18 @@ std::string Service::refuse_stamps(const std::vector<config::ObstacleConfig>& ob
   return "";
 }
 
-// A new World (generation + 1) for an accepted set: stamps in controller time
+// A new World (new_generation) for an accepted set: stamps in controller time
 // (robot time plus the clock offset of the current connection). An obstacle
-// without a stamp is taken to have been seen at the newest STATUS's time: the
-// conservative side (its reach grows from then, and a moving one is predicted
-// on from there; stamped at the next STATUS instead it was predicted up to a
-// period behind). Before any STATUS the first one stamps it.
+// without a stamp is taken to have been seen when the set arrived: the newest
+// STATUS's controller time plus the wall time since it arrived (0 in
+// lockstep). Stamped at the newest STATUS instead, a set that arrives well
+// after it (a gap, an outage) was predicted ahead of where it is; stamped at
+// the next STATUS, up to a period behind. Before any STATUS the first one
+// stamps it.
 void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
   World w{new_generation(), make_obstacles(obs)};
-  for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
+  const double now = link_state_.ctrl_t + since_arrival();
+  for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : now;
   unstamped_ = link_state_.have_ctrl_t ? std::vector<char>{} : unstamped(obs);
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);

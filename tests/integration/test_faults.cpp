@@ -521,18 +521,21 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
   };
   int cmds = 0, refused = 0;
   std::string seen;
+  const auto sent_10 = Clock::now();
   send_status(s.link, 10.0);
   drain(s.link, 1500ms, cmds, refused, seen);
   REQUIRE(cmds == 1);
   api.send(R"({"cmd": "set_obstacles", "obstacles": [{"x": 5.0, "y": 1.55, "r": 0.2, "vx": 1.0, "vy": 0.0}]})" "\n");
   REQUIRE(json::parse(api.line(5s).value_or("{}"))["ok"] == true);
   const auto stamped = Clock::now();
-  // Given without t, the obstacle is taken to be seen at the newest STATUS's
-  // time (10.0: the conservative side), so at 10.25 it is predicted 0.25 m on.
+  // Given without t, the obstacle is taken to be seen when the set arrived:
+  // 10.0 plus the wall time since that STATUS arrived (1.5 s and more). This
+  // robot's clock then says 10.25: the obstacle is predicted that much back.
+  const double set_after = std::chrono::duration<double>(stamped - sent_10).count();
   send_status(s.link, 10.25);
   drain(s.link, 250ms, cmds, refused, seen);
   INFO(seen);
-  CHECK(clearance() == Approx(5.0 + 0.25 - 1.15 - 0.2).margin(1e-3));
+  CHECK(clearance() == Approx(5.0 + 0.25 - set_after - 1.15 - 0.2).margin(0.02));
   for (const auto& ts : {std::vector<double>{3.0, 3.25, 3.5}, std::vector<double>{103.75, 104.0, 104.25}}) {
     auto last = Clock::now();
     for (double t : ts) {
@@ -541,7 +544,7 @@ TEST_CASE("Fault: after the robot's clock steps back or ahead a moving obstacle 
       drain(s.link, 250ms, cmds, refused, seen);
     }
     const double wall = std::chrono::duration<double>(last - stamped).count();
-    CHECK(clearance() == Approx(5.0 + 0.25 + wall - 1.35).margin(0.15));
+    CHECK(clearance() == Approx(5.0 + 0.25 - set_after + wall - 1.35).margin(0.15));
   }
   CHECK(refused == 4);  // two of each three, then the clock is taken
 }

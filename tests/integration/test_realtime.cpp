@@ -317,10 +317,12 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
     t += 0.25;
     std::this_thread::sleep_for(100ms);
   };
+  const auto status_10 = std::chrono::steady_clock::now();
   tick();
   // A good set: a static obstacle on the way (stamped, with a track id), a moving one off it.
   const json ok = ask(api, obstacles_request(R"({"id": 4, "x": 2.0, "y": 0.3, "r": 0.4, "t": 10.0}, {"x": 5, "y": 6, "r": 0.5, "vx": -0.1})"));
   REQUIRE(ok["ok"] == true);
+  const double set_after = std::chrono::duration<double>(std::chrono::steady_clock::now() - status_10).count();
   const long generation = ok["world_generation"];
   CHECK(generation == 1);
   const json before = api_state(api)["obstacles"];
@@ -329,10 +331,11 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   CHECK(before[1]["vx"] == -0.1);
   CHECK(before[1].count("id") == 0);
   // Stamps in controller time (the first connection: robot time). The one
-  // given without t is taken to be seen at the newest STATUS's time (the
-  // conservative side), and keeps it.
+  // given without t is taken to be seen when the set arrived: 10.0 plus the
+  // wall time since that STATUS arrived (the tick's 100 ms pause and more), and keeps it.
   CHECK(before[0]["t"] == 10.0);
-  CHECK(before[1]["t"] == 10.0);
+  CHECK(before[1]["t"].get<double>() > 10.0 + 0.09);
+  CHECK(before[1]["t"].get<double>() < 10.0 + set_after + 0.01);
   const std::vector<std::pair<std::string, std::vector<std::string>>> bad = {
       {R"({"x": 2, "y": 0, "r": 0.4}, {"x": 1, "y": 1, "r": 0.2, "vx": 11})", {"obstacles[1].vx", "11"}},
       {R"({"x": 2, "y": 0, "r": 0}, {"x": 1, "y": 1, "r": 0.2})", {"obstacles[0].r", "0"}},
@@ -352,7 +355,7 @@ TEST_CASE("World: a bad obstacle set is refused whole naming key and value, and 
   CHECK(st["obstacles"] == before);
   tick();  // the STATUS at 10.25 does not re-stamp it: it would then be predicted a period behind
   const json stamped = api_state(api);
-  CHECK(stamped["obstacles"][1]["t"] == 10.0);
+  CHECK(stamped["obstacles"][1]["t"] == before[1]["t"]);
   CHECK(stamped["obstacles"][0]["t"] == 10.0);
   CHECK(stamped["world_generation"] == generation);
   // And the robot is still driven against the old set: it goes past the
