@@ -45,6 +45,7 @@
 // Compare ratios within one run: the machine is shared and noisy.
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -60,6 +61,7 @@
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
+#include "solver/command_check.hpp"
 #include "solver/ipopt_solver.hpp"
 #include "solver/kkt_ldl.hpp"
 #include "solver/path.hpp"
@@ -569,6 +571,62 @@ void run_floor(const config::Config& base) {
     }
 }
 
+// The one check of every outgoing command, on the I/O thread: what
+// CommandCheck::decide costs per reply, with the template's drive (limits,
+// 0.3 s dead time), 1 to 201 people around the robot. "plan_passes": a fresh
+// plan that passes (an ordinary tick); "hold_person_coming": the robot holds
+// and a person walks at it, so the brake does not pass and the arcs away are
+// searched (the yield).
+void run_check(const config::Config& base) {
+  if (!selected("check")) return;
+  config::Config c = base;
+  c.robot.dead_time_s = 0.3;
+  c.accel_v_mps2 = 0.3;
+  c.accel_omega_radps2 = 1.745;
+  const MpcSettings s = mpc_settings(c);
+  for (const int n : {1, 51, 201})
+    for (const bool yield : {false, true}) {
+      std::mt19937 rng(7);
+      std::uniform_real_distribution<double> pos(-12.0, 12.0), vel(-0.6, 0.6);
+      std::vector<Obstacle> people;
+      // The one that matters: 2.5 m ahead walking at the robot (yield), or far off (pass).
+      const Obstacle lead{yield ? 2.5 : 6.0, yield ? 0.0 : 6.0, 0.55, yield ? -1.0 : 0.0, 0.0};
+      people.push_back(lead);
+      while (static_cast<int>(people.size()) < n) {
+        const Obstacle o{pos(rng), pos(rng), 0.55, vel(rng), vel(rng)};
+        if (std::hypot(o.x, o.y) > 6.0) people.push_back(o);
+      }
+      for (Obstacle& o : people) o.t = 10.0, o.kind = ObstacleKind::Person;
+      const World world{1, people};
+      CommandCheck check(s);
+      const Command v{yield ? 0.0 : 0.3, 0.0};
+      check.record_sent(9.75, v);
+      const Measured m{10.0, {0.0, 0.0, 0.0}, v.v, 0.0};
+      Plan plan;
+      plan.t_s = 10.0;
+      plan.dt_s = s.ocp.dt_s;
+      plan.u.assign(s.ocp.steps, v);
+      Proposal p;
+      p.kind = yield ? Proposal::Kind::Brake : Proposal::Kind::Plan;
+      p.plan = &plan;
+      p.world_generation = 1;
+      std::vector<double> ms;
+      const char* sent = "";
+      for (int rep = 0; rep < 60; ++rep) {
+        const auto t0 = std::chrono::steady_clock::now();
+        const Outgoing out = check.decide(p, Plan{}, m, world);
+        ms.push_back(1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        sent = out.sent;
+      }
+      std::sort(ms.begin(), ms.end());
+      std::printf("{\"case\": \"check\", \"proposal\": \"%s\", \"obstacles\": %d, \"sent\": \"%s\", \"decides\": %zu, "
+                  "\"median_ms\": %.4f, \"p90_ms\": %.4f, \"max_ms\": %.4f}\n",
+                  yield ? "hold_person_coming" : "plan_passes", n, sent, ms.size(), ms[ms.size() / 2],
+                  ms[ms.size() * 9 / 10], ms.back());
+      std::fflush(stdout);
+    }
+}
+
 // Returns false (after printing the usage) for an unknown argument.
 bool parse_args(int argc, char** argv, std::string& dir, bool& quick) {
   for (int i = 1; i < argc; ++i) {
@@ -665,6 +723,7 @@ int main(int argc, char** argv) {
     run_midrun(dir);
     run_lag_model(base, quick);
     run_standstill(base);
+    run_check(base);
     run_path_cases(dir, quick);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
