@@ -480,7 +480,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   if (sent && std::string(out.sent) == kSentYield) ++yields_;
   if (sent && p.late) ++late_replies_;
   if (sent && r.status == TickStatus::Fallback) ++fallbacks_;
-  if (sent && r.status == TickStatus::Braking) ++brakes_;
+  if (sent && r.status == TickStatus::Braking && out.what != Outgoing::What::Yield) ++brakes_;  // a yield is not a brake
   if (out.refused) {
     refused_ += sent;
     spdlog::debug("t={}: {} (world {} vs {}): {}; sent {} v={:.3f} omega={:.3f}", o.status.t_text, out.sent,

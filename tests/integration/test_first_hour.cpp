@@ -287,3 +287,54 @@ TEST_CASE("SIGHUP reload: the file's obstacles are applied though a link outage 
   CHECK(st["obstacles"][0]["x"] == 6.0);
   CHECK(st["world_generation"] > set["world_generation"].get<long>() + 1);  // newer than the re-stamped set
 }
+
+TEST_CASE("Yield on the wire: a person walking at a robot that holds its goal gets an arc away through the check, counted as a yield and not as a brake") {
+  // ps-mocap's perfect drive (lockstep), the robot at its goal (3, 0) and
+  // holding; a person (r 0.85: 0.3 m + the robot's 0.55) walks at it along -x
+  // at 0.5 m/s, reported every tick with its stamp, and on through.
+  TempDir csv_dir;
+  Scripted s(json{{"task", {{"type", "point"}, {"goal", {3.0, 0.0, 0.0}}, {"tolerance", {0.005, 0.01}}}},
+                  {"telemetry", {{"csv", csv_dir.path + "/t.csv"}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  sim::Plant plant({}, 3.0, 0.0, 0.0);
+  double t = 10.0, least_moving = 1e9;
+  int contacts_begun_moving = 0;
+  bool inside = false;
+  for (int k = 0; k < 100; ++k, t += 0.25) {
+    // Where it was at the newest STATUS (a stamp may not be later than that).
+    const double px = 9.0 - 0.5 * (t - 0.25 - 10.0), py = 0.05;
+    if (k > 0) {
+      char set[256];
+      std::snprintf(set, sizeof set,
+                    R"({"cmd": "set_obstacles", "obstacles": [{"id": 1, "x": %.4f, "y": %.4f, "r": 0.85, "vx": -0.5, "vy": 0, "t": %.3f, "kind": "person"}]})",
+                    px, py, t - 0.25);
+      REQUIRE(ask(api, set)["ok"] == true);
+    }
+    drive_tick(s.link, plant, t, 10s);
+    const sim::PlantState& p = plant.truth();
+    const double gap = std::hypot(p.x - (9.0 - 0.5 * p.t), p.y - py) - 0.85;  // plant time 0 is t = 10
+    const bool now = gap < 0.0;
+    if (std::fabs(p.v) > 0.05) least_moving = std::min(least_moving, gap);
+    contacts_begun_moving += now && !inside && std::fabs(p.v) > 0.05;
+    inside = now;
+  }
+  REQUIRE(eventually([&] { return read_csv(csv_dir.path + "/t.csv").size() >= 100; }));
+  const auto rows = read_csv(csv_dir.path + "/t.csv");
+  int yield_rows = 0, moving_yields = 0, brake_rows = 0;
+  for (const auto& r : rows) {
+    REQUIRE(r.size() > 17);
+    if (r[16] == "yield") {
+      ++yield_rows;
+      moving_yields += std::stod(r[14]) != 0.0 || std::stod(r[15]) != 0.0;
+    }
+    brake_rows += r[17] == "braking" && r[16] != "yield";
+  }
+  const json st = api_state(api);
+  INFO(st.dump() << "\n" << s.log());
+  CHECK(yield_rows > 0);                  // it got out of the way
+  CHECK(moving_yields == yield_rows);     // each a motion, not a stop
+  CHECK(st["yields"] == yield_rows);      // counted as yields ...
+  CHECK(st["brakes"] == brake_rows);      // ... and not as brakes
+  CHECK(contacts_begun_moving == 0);      // passive safety on the wire
+}
