@@ -255,6 +255,7 @@ Log parse_log(const std::string& text, const std::string& origin) {
   const std::size_t need = std::max({col["t"], col["v"], col["omega"], col["cmd_v"], col["cmd_omega"]}) + 1;
   struct Row {
     double t, v, w, cv, cw;
+    bool sent;  // telemetry: false for a reply that never went out (`sent` not_sent: its connection was gone)
   };
   std::vector<Row> rows;
   while (std::getline(in, line)) {
@@ -274,7 +275,8 @@ Log parse_log(const std::string& text, const std::string& origin) {
         throw IdentifyError(where + "column " + k + ": '" + s + "' is not a finite number");
       return v;
     };
-    rows.push_back({get("t"), get("v"), get("omega"), get("cmd_v"), get("cmd_omega")});
+    const bool sent = log.format != "telemetry" || cells[col.at("sent")] != "not_sent";
+    rows.push_back({get("t"), get("v"), get("omega"), get("cmd_v"), get("cmd_omega"), sent});
   }
   log.rows = static_cast<int>(rows.size());
   if (rows.size() < 20)
@@ -296,8 +298,9 @@ Log parse_log(const std::string& text, const std::string& origin) {
     const Row& r = rows[i];
     if (!run.t.empty() && (r.t <= run.t.back() || r.t - run.t.back() > 3.0 * log.period_s)) flush();
     if (log.format == "telemetry") {
-      // The row's command answered the STATUS of its t.
-      run.commands.push_back({r.t, r.cv, r.cw});
+      // The row's command answered the STATUS of its t (unless it never went out:
+      // the drive went on with what it had).
+      if (r.sent) run.commands.push_back({r.t, r.cv, r.cw});
     } else if (run.t.empty() || r.cv != rows[i - 1].cv || r.cw != rows[i - 1].cw) {
       // The bridge logs the command in force at each SIP: it came between the
       // last SIP and this one, taken as halfway.

@@ -12,6 +12,7 @@
 //   build/tests/nmpc_identify_tests "[table]"
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -183,6 +184,37 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
     const identify::Result r = identify_and_check(d, "mobilesim", "mobilesim + noise", no_lag);
     CHECK(identify::config_section(r).find("\"kinematic\"") != std::string::npos);
   }
+}
+
+TEST_CASE("nmpc-identify skips the commands of telemetry rows that never went out (sent not_sent)", "[identify]") {
+  // The lagged drive's log, where every 6th reply is marked not_sent (its
+  // connection was gone) with a command the drive never got: full reverse.
+  Drive d{"lagged-notsent", sim::lagged_profile()};
+  const std::string path = record(excitation(), d, "lagged_notsent");
+  std::ifstream in(path);
+  std::string header, line, out;
+  std::getline(in, header);
+  std::vector<std::string> names;
+  {
+    std::stringstream h(header);
+    for (std::string n; std::getline(h, n, ',');) names.push_back(n);
+  }
+  const auto index = [&](const std::string& n) { return std::find(names.begin(), names.end(), n) - names.begin(); };
+  const long sent = index("sent"), cmd_v = index("cmd_v");
+  out = header + "\n";
+  int k = 0, marked = 0;
+  while (std::getline(in, line)) {
+    std::vector<std::string> c;
+    std::stringstream ls(line);
+    for (std::string cell; std::getline(ls, cell, ',');) c.push_back(cell);
+    if (++k % 6 == 0) c[sent] = "not_sent", c[cmd_v] = "-0.3", ++marked;
+    for (std::size_t i = 0; i < c.size(); ++i) out += (i ? "," : "") + c[i];
+    out += "\n";
+  }
+  REQUIRE(marked > 50);
+  const identify::Result r = identify::identify(identify::parse_log(out, "lagged_notsent"));
+  std::remove(path.c_str());
+  check(truth_of(d.plant), r);
 }
 
 TEST_CASE("nmpc-identify on the bridge's log: the drive's own dead time, from the commands in force at each SIP",
