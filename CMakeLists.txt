@@ -51,6 +51,7 @@ add_library(nmpc_solver
   solver/fallback.cpp
   solver/in_flight.cpp
   solver/command_check.cpp
+  solver/drive_fault.cpp
   solver/estimator.cpp
   solver/initial_guess.cpp
   solver/mpc.cpp)

@@ -56,6 +56,10 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.prune_obstacles = c.prune_obstacles;
   s.cold_guess = c.cold_guess == "hold" ? ColdGuess::Hold : ColdGuess::Rollout;
   s.stall_window_s = c.stall_window_s;
+  s.drive_fault.enabled = c.drive_fault;
+  s.drive_fault.window_s = c.drive_fault_window_s;
+  s.drive_fault.shortfall[0] = c.drive_fault_shortfall[0];
+  s.drive_fault.shortfall[1] = c.drive_fault_shortfall[1];
   return s;
 }
 

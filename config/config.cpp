@@ -7,6 +7,7 @@
 
 #include <arpa/inet.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <initializer_list>
@@ -448,6 +449,26 @@ void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_u
   }
 }
 
+// drive_fault (solver/drive_fault.hpp). The window must be at least dt and the
+// dead time together (a command must act and be measured); by default 1 s, or
+// two periods and the dead time when that is longer.
+void read_drive_fault(const Obj& top, Config& c, const std::string& origin) {
+  c.drive_fault_window_s = std::max(1.0, 2.0 * c.dt_s + c.robot.dead_time_s);
+  if (!top.has("drive_fault")) return;
+  const Obj o(top.at("drive_fault"), "drive_fault", origin);
+  o.only({"enabled", "window_s", "shortfall_v_mps", "shortfall_omega_radps"});
+  o.boolean("enabled", c.drive_fault);
+  o.number("window_s", c.drive_fault_window_s, 0.0, 60.0, true);
+  o.number("shortfall_v_mps", c.drive_fault_shortfall[0], 0.0, 10.0, true);
+  o.number("shortfall_omega_radps", c.drive_fault_shortfall[1], 0.0, 100.0, true);
+  if (!(c.drive_fault_window_s >= c.dt_s + c.robot.dead_time_s)) {
+    char what[128];
+    std::snprintf(what, sizeof what, "at least horizon.dt_s + robot.dead_time_s (%g s): a command must act and be measured",
+                  c.dt_s + c.robot.dead_time_s);
+    o.fail(o.key("window_s"), o.at("window_s"), what);
+  }
+}
+
 // Telemetry, state_file, process, log, description.
 void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("telemetry")) {
@@ -532,7 +553,7 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
             "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv",
-            "obstacles", "feed", "walkers", "tracker"});
+            "obstacles", "feed", "walkers", "tracker", "blocks"});
     SimConfig& s = c.sim;
     o.numbers("start", s.start, -kBig, kBig);
     o.string("plant", s.plant, {"perfect", "mobilesim", "lagged"});
@@ -564,6 +585,17 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
           w.number("turn_every_s", ob.turn_every_s, 0.0, 1e6, true);
         }
         s.obstacles.push_back(ob);
+      }
+    }
+    if (o.has("blocks")) {
+      const json& a = o.at("blocks");
+      if (!a.is_array()) o.fail("sim.blocks", a, "an array of {x, y, r}");
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        const Obj so(a[i], "sim.blocks[" + std::to_string(i) + "]", origin);
+        so.only({"x", "y", "r"});
+        SimObstacle ob;
+        read_disc(so, ob);
+        s.blocks.push_back(ob);
       }
     }
     if (o.has("feed")) {
@@ -606,7 +638,8 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
+            "obstacles", "solver", "drive_fault", "telemetry", "state_file", "process", "log", "sim", "bridge",
+            "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   read_connection(top, c, origin, base_dir);
   read_drive(top, c, origin, base_dir);
@@ -614,6 +647,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   if (top.has("task")) c.task = read_task(Obj(top.at("task"), "task", origin), base_dir);
   if (top.has("obstacles")) c.obstacles = read_obstacles(top.at("obstacles"), "obstacles", origin);
   read_solver(top, c, origin, base_dir);
+  read_drive_fault(top, c, origin);
   read_output(top, c, origin, base_dir);
   read_sim(top, c, origin, base_dir);
   check_timing(c, origin);

@@ -123,6 +123,10 @@ struct SimConfig {
   unsigned seed = 1;
   std::string trajectory_csv;     // where the fake robot writes the true path
   std::vector<SimObstacle> obstacles;  // moving obstacles, fed to nmpcd every tick
+  // sim.blocks: discs the robot's centre cannot enter (r: the thing's radius +
+  // the robot's), told to nobody: driving into one, the robot stops dead (a
+  // box, a wall; sim/plant.hpp). Only x, y, r.
+  std::vector<SimObstacle> blocks;
   double feed_noise_m = 0.0;           // sim.feed.noise_m: position noise of the fed obstacles
   std::vector<SimWalker> walkers;      // sim.walkers: people, reported by the tracker every tick
   double tracker_noise_m = 0.01;       // sim.tracker.noise_m: std dev of a reported walker centre
@@ -170,6 +174,12 @@ struct Config {
   bool prune_obstacles = true;  // only obstacles the horizon can reach become rows
   std::string cold_guess = "rollout";  // solver.cold_guess: rollout (a feedback law's path) | hold (every node at x_0)
   double stall_window_s = 8.0;  // solver.stall_window_s: at rest without progress this long: `stalled`
+  // drive_fault: the measured v or omega short of what the commands in flight
+  // should give by more than shortfall_v_mps / shortfall_omega_radps at every
+  // STATUS for window_s: nmpcd brakes and reports it (solver/drive_fault.hpp).
+  bool drive_fault = true;
+  double drive_fault_window_s = 1.0;
+  std::array<double, 2> drive_fault_shortfall{0.15, 0.5};
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)

@@ -85,6 +85,7 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       world_(std::make_shared<const World>(World{0, make_obstacles(cfg_.obstacles)})),
       unstamped_(unstamped(cfg_.obstacles)),
       check_(mpc_settings(cfg_)),
+      drive_fault_(mpc_settings(cfg_).drive_fault),
       telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes)),
       worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, world_->obstacles),
               [this](long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
@@ -275,6 +276,7 @@ void Service::apply_reload(const Reload& r) {
   }
   save_state();  // the config's task as it is now
   check_.configure(r.settings);
+  drive_fault_.configure(r.settings.drive_fault);
   set_velocity_limits();
   accepted_.reset();  // the old plan was for the old problem
   if (r.obstacles_changed && !api_obstacles) {
@@ -387,9 +389,17 @@ void Service::on_status(const protocol::Status& s) {
     // (the controller clock goes on one dt, so it would look one interval old).
     check_.reset();
     accepted_.reset();
+    drive_fault_.restart();
     link_state_.connection_t0 = t;
   }
   stamp_pending(t);
+  // Before reconcile: the record still holds every command that acted since the previous STATUS.
+  if (drive_fault_.observe(check_, t, {s.v, s.omega})) {
+    ++drive_faults_;
+    spdlog::warn("t={}: drive fault: the robot does not move as commanded ({}): braking, until a new task, the "
+                 "control API's resume or a checked motion away",
+                 s.t_text, drive_fault_.fault().reason);
+  }
   // What the robot does beats what was sent (a STOP that acted, a stop nmpcd never heard of).
   const bool off = check_.reconcile({t, {0, 0, 0}, s.v, s.omega});
   if (off && !link_state_.drive_off)
@@ -469,7 +479,11 @@ double Service::since_arrival() const {
 void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) {
   Measured m{o.t_s, {o.pose[0], o.pose[1], o.pose[2]}, o.status.v, o.status.omega};
   m.late_s = since_arrival();  // a deadline reply acts that much later than a prompt one
-  const Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
+  Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
+  if (drive_fault_.react(check_, m, out))
+    spdlog::info("t={}: drive fault cleared: a checked motion away from it (v={:.3f} omega={:.3f})", o.status.t_text,
+                 out.command.v, out.command.omega);
+  r.drive_fault = drive_fault_.active();
   r.command = out.command;
   if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
   if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
@@ -555,7 +569,8 @@ void Service::log_transitions(const std::string& t_text, const TickResult& r, bo
   else if (!late && late_)
     spdlog::info("t={}: replies on time again", t_text);
   late_ = late;
-  const bool degraded = !late && (r.status == TickStatus::Fallback || r.status == TickStatus::Braking);
+  // (A drive fault's brake is said by its own line, on_status.)
+  const bool degraded = !late && !r.drive_fault && (r.status == TickStatus::Fallback || r.status == TickStatus::Braking);
   if (degraded && !degraded_)
     spdlog::warn("t={}: solve {} ({}): {} command v={:.3f} omega={:.3f}{}{}, until a solve succeeds", t_text,
                  to_string(r.solve.status), r.solve.iterations,
@@ -632,6 +647,10 @@ json Service::state() const {
             {"brakes", brakes_},
             {"yields", yields_},
             {"late_replies", late_replies_},
+            {"drive_faults", drive_faults_},
+            // How close the drive came to a fault: the largest shortfalls (m/s, rad/s), the longest over the threshold (s).
+            {"drive_shortfall_peak", {drive_fault_.peak_shortfall(0), drive_fault_.peak_shortfall(1)}},
+            {"drive_short_longest_s", drive_fault_.longest_short_s()},
             {"solving", worker_.busy()},
             {"controller_t", link_state_.ctrl_t},
             {"status_period_s", link_state_.period_s > 0.0 ? json(link_state_.period_s) : json(nullptr)},
@@ -673,7 +692,21 @@ json Service::state() const {
   }
   j["plan"] = plan;
   j["plan_t"] = p.t_s;
+  j["drive_fault"] = nullptr;
+  if (drive_fault_.active()) {
+    const DriveFault::Fault& f = drive_fault_.fault();
+    j["drive_fault"] = {{"reason", f.reason},
+                        {"since", f.since_s},  // controller time (as controller_t) of the STATUS it was raised at
+                        {"commanded", {{"v", f.expected[0]}, {"omega", f.expected[1]}}},
+                        {"measured", {{"v", f.measured[0]}, {"omega", f.measured[1]}}},
+                        {"blocked", {f.blocked[0], f.blocked[1]}}};
+  }
   return j;
+}
+
+void Service::clear_drive_fault(const char* why) {
+  if (drive_fault_.active()) spdlog::info("drive fault cleared by {}", why);
+  drive_fault_.clear();
 }
 
 // At once, whatever the solver is doing: the outstanding STATUS (if any) is
@@ -764,6 +797,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         have_task_t0_ = false;
         task_seq_ = link_state_.seq;
         spdlog::info("control: new task: {}", reference_->describe());
+        clear_drive_fault("a new task");
         warn_if_goal_blocked();
         reply["task"] = task_to_json(task_);
         break;
@@ -789,6 +823,7 @@ ControlServer::Reply Service::on_control(const std::string& request) {
         operator_stop_ = false;
         save_state();
         spdlog::info("control: resume");
+        clear_drive_fault("the operator's resume");
         break;
     }
   } catch (const config::TokenError& e) {

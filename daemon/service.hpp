@@ -30,6 +30,7 @@
 #include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
 #include "solver/command_check.hpp"
+#include "solver/drive_fault.hpp"
 #include "solver/mpc.hpp"
 #include "solver/world.hpp"
 
@@ -127,6 +128,11 @@ class Service {
   // Obstacles of the newest set given without t: stamped at the next STATUS.
   std::vector<char> unstamped_;
   CommandCheck check_;
+  // A drive that does not move as commanded: detected at every STATUS, braked
+  // for in answer_cmd until a new task, a resume or a checked motion away.
+  DriveFault drive_fault_;
+  long drive_faults_ = 0;  // raised so far (state)
+  void clear_drive_fault(const char* why);
   // The last plan that went out (or finished after its STATUS was answered):
   // what a refused command or a deadline replays. Reset on a new connection.
   std::shared_ptr<const Plan> accepted_;

@@ -56,13 +56,13 @@ void Telemetry::open_file() {
 void Telemetry::row(const double m[6], const TickResult& r, const char* sent) {
   char b[768];
   std::snprintf(b, sizeof b,
-                "%.6f,%.9g,%.9g,%.9g,%.6g,%.6g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%s,%s,%s,%d,%.3f,%.6g,%.3g,%.9g,%.6g,%.6g,%.6g,%d,%d,%d,%.3f\n",
+                "%.6f,%.9g,%.9g,%.9g,%.6g,%.6g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%s,%s,%s,%d,%.3f,%.6g,%.3g,%.9g,%.6g,%.6g,%.6g,%d,%d,%d,%.3f,%d\n",
                 m[0], m[1], m[2], m[3], m[4], m[5], r.reference.x, r.reference.y, r.reference.theta, r.reference.v,
                 r.reference.omega, r.error[0], r.error[1], r.error[2], r.command.v, r.command.omega, sent,
                 to_string(r.status), to_string(r.solve.status), r.solve.iterations, 1e3 * r.solve.time_s,
                 std::isfinite(r.min_clearance_m) ? r.min_clearance_m : -1.0, r.plan_slack, r.progress_s,
                 r.progress_fraction, r.contouring_m, r.lag_m, r.continued_ticks, r.cold ? 1 : 0,
-                r.stalled ? 1 : 0, r.stalled_s);
+                r.stalled ? 1 : 0, r.stalled_s, r.drive_fault ? 1 : 0);
   {
     std::lock_guard<std::mutex> lock(m_);
     if (queue_.size() >= kMaxQueued) {

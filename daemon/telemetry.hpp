@@ -28,7 +28,8 @@ class Telemetry {
       "cmd_v,cmd_omega,sent,status,solver_status,iterations,solve_ms,min_clearance_m,plan_slack,"
       "progress_s,progress_fraction,contouring_m,lag_m,"  // path following (nan otherwise)
       "continued_ticks,cold_start,"  // ticks a cut-short solve has been carried; 1: the solve started cold
-      "stalled,stalled_s\n";         // 1: at rest without progress for solver.stall_window_s; seconds so
+      "stalled,stalled_s,"           // 1: at rest without progress for solver.stall_window_s; seconds so
+      "drive_fault\n";               // 1: a drive fault stands (the robot does not move as commanded: braking)
   static constexpr std::size_t kMaxQueued = 10000;
 
   // max_bytes 0: never rotate. Throws std::runtime_error if the file cannot be opened.

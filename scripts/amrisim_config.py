@@ -1,13 +1,16 @@
 #!/usr/bin/python3
-"""amrisim_config.py SRC DST ROBOT_PORT CONTROL_PORT DRIVE ACCEL MARGIN TEMPLATE DEAD_TIME
+"""amrisim_config.py SRC DST ROBOT_PORT CONTROL_PORT DRIVE ACCEL MARGIN TEMPLATE DEAD_TIME [UNKNOWN [DURATION]]
 
 The config nmpcd runs on AMRISim (scripts/run_amrisim.sh, whose flags these arguments are; an
 empty string: not given): the scenario file SRC, told the drive that DRIVE (config/seekur-jr.json
 unless --no-drive) describes, or TEMPLATE as shipped with SRC's task, obstacles and start; then
 ACCEL ("AV AW"), DEAD_TIME and MARGIN over it; the real-time clock, the ports, the telemetry in
-the run's folder. Written to DST; prints the run's duration in seconds (docs/scenarios.md)."""
+the run's folder. UNKNOWN non-empty: no obstacles for nmpcd (the simulator's map has them, nobody
+tells nmpcd). Written to DST; prints the run's duration in seconds (docs/scenarios.md), or
+DURATION when given."""
 import csv, json, math, os, sys
 src, dst, rport, cport, drive, accel, margin, template, deadtime = sys.argv[1:10]
+unknown, duration = (sys.argv[10:] + ["", ""])[:2]
 c = json.load(open(src))
 if drive and not template:  # the drive the template describes, from its one copy
     d = json.load(open(drive))
@@ -34,10 +37,15 @@ if deadtime:
     c["robot"]["dead_time_s"] = float(deadtime)
 if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
+if unknown:
+    c["obstacles"] = []
 t = c["task"]  # docs/scenarios.md: point 120 s, a circle two laps; a trajectory file its length and 10 s; an open path its length and 10 s
 if "file" in t:  # the run's config lives in the run's folder: the task's file stays the scenario's
     t["file"] = os.path.join(os.path.dirname(os.path.abspath(src)), t["file"])
 json.dump(c, open(dst, "w"), indent=2)
+if duration:
+    print(float(duration))
+    sys.exit(0)
 rows = list(csv.DictReader(open(t["file"]))) if "file" in t else []
 if t["type"] == "point":
     print(120.0)

@@ -28,17 +28,18 @@ wait_listen() {  # port seconds what
   echo "$3 did not listen on port $1 within $2 s" >&2; return 1
 }
 
-# launch_amrisim OUT SIM_DIR PORT: a fresh Xvfb and AMRISim (a Seekur Jr., no map) serving
-# the robot on PORT, logs in OUT. A fresh simulator per run: after a client leaves, AMRISim
-# offers the robot on the next port.
+# launch_amrisim OUT SIM_DIR PORT [MAP]: a fresh Xvfb and AMRISim (a Seekur Jr., no map, or
+# the map file MAP: an absolute path) serving the robot on PORT, logs in OUT. A fresh simulator
+# per run: after a client leaves, AMRISim offers the robot on the next port.
 launch_amrisim() {
-  local out=$1 sim_dir=$2 port=$3 display
+  local out=$1 sim_dir=$2 port=$3 map=(--nomap) display
+  [ -n "${4:-}" ] && map=(--map "$4")
   Xvfb -displayfd 3 -screen 0 640x480x16 -nolisten tcp 3>"$out/display" > "$out/xvfb.log" 2>&1 &
   xvfb=$!
   for _ in $(seq 1 300); do [ -s "$out/display" ] && break; sleep 0.1; done
   [ -s "$out/display" ] || { echo "Xvfb did not start (see $out/xvfb.log)" >&2; exit 1; }
   display=":$(head -1 "$out/display")"
-  (cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui --nomap \
+  (cd "$sim_dir" && AMRISIM="$sim_dir" DISPLAY="$display" exec ./AMRISim --no-gui "${map[@]}" \
       -r seekurjr:robot1 -p "$port") > "$out/amrisim.log" 2>&1 &
   pids+=($!)
   wait_listen "$port" 30 AMRISim

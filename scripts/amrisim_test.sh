@@ -6,6 +6,10 @@
 # state file replaced; the scenario's task, obstacles and start added), asserting on the simulator's TRUE pose:
 #   tt-map second-lap RMS x / y / θ ≤ 0.010 / 0.012 / 0.020; ps-obst clearance ≥ 0;
 #   every command in bounds; no STOP, no missed reply and no expired command before the end.
+# Then issue 33's run: ps-obst with its three obstacles as 0.5 m boxes in AMRISim's map
+# (config/amrisim/ps-obst-boxes.map) and not in nmpcd's config, 15 s: the robot drives into a
+# box; nmpcd must raise a drive fault within 2 s of the touch (true pose) and command no v above
+# 0.05 m/s from 2 s after it (scripts/amrisim_drive_fault.py).
 #   scripts/amrisim_test.sh [extra run_amrisim.sh flags]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,6 +19,8 @@ bash scripts/setup.sh --amrisim --no-build
 # extra flags. (The scenario files' controller without them: ps-obst's true-pose clearance was
 # 0.011-0.053 m over four runs, too thin a gap for a CI check.)
 bash scripts/run_amrisim.sh tt-map ps-obst --template config/seekur-jr.json "$@"
+bash scripts/run_amrisim.sh ps-obst --template config/seekur-jr.json --map config/amrisim/ps-obst-boxes.map \
+    --unknown-obstacles --duration 15 "$@"
 cmake --build build -j2 --target nmpc_bridge_tests > /dev/null
 build/tests/nmpc_bridge_tests
 /usr/bin/python3 - runs/amrisim <<'PY'
@@ -45,4 +51,5 @@ if fails:
     sys.exit(1)
 print("amrisim_test: all checks passed")
 PY
+/usr/bin/python3 scripts/amrisim_drive_fault.py runs/amrisim/ps-obst+ps-obst-boxes config/amrisim/ps-obst-boxes.map
 echo "amrisim_test: $(( $(date +%s) - start )) s"

@@ -6,6 +6,7 @@
 #
 #   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW]
 #                          [--dead-time S] [--margin M] [--template FILE]
+#                          [--map FILE] [--unknown-obstacles] [--duration S]
 #
 # nmpcd is told the drive config/seekur-jr.json describes (AMRISim's Seekur Jr., identified with
 # nmpc-identify, see the template's description): robot.dead_time_s, limits.accel_v_mps2,
@@ -23,6 +24,11 @@
 #   included, only its ports, its telemetry and state file (into the run's folder) replaced, and
 #   the scenario's task (a point goal keeps FILE's tolerance), obstacles and start added, as an
 #   operator would set them.
+# --map FILE: AMRISim loads the map FILE (e.g. config/amrisim/ps-obst-boxes.map: ps-obst's three
+#   obstacles as 0.5 m boxes) instead of an empty one; the run's folder is ID+NAME (NAME: FILE's
+#   name without .map).
+# --unknown-obstacles: nmpcd is given no obstacles (only the simulator's map has them).
+# --duration S: the run lasts S s instead of the scenario's duration.
 # Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
 #   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
@@ -31,9 +37,9 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW] [--dead-time S] [--margin M] [--template FILE]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW] [--dead-time S] [--margin M] [--template FILE] [--map FILE] [--unknown-obstacles] [--duration S]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; drive=config/seekur-jr.json; accel=""; margin=""; template=""; deadtime=""
+ids=(); pose=odometry; drive=config/seekur-jr.json; accel=""; margin=""; template=""; deadtime=""; map=""; unknown=""; dur=""
 number() { [[ $2 =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "$1: '$2' is not a number >= 0" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -46,6 +52,9 @@ while [ $# -gt 0 ]; do
     --dead-time) [ $# -ge 2 ] || usage; deadtime=$2; shift
       [[ $deadtime =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "--dead-time: '$deadtime' is not a number of seconds >= 0" >&2; exit 2; } ;;
     --template) [ $# -ge 2 ] || usage; template=$2; shift; [ -f "$template" ] || { echo "no template $template" >&2; exit 2; } ;;
+    --map) [ $# -ge 2 ] || usage; map=$(realpath "$2"); shift; [ -f "$map" ] || { echo "no map $map" >&2; exit 2; } ;;
+    --unknown-obstacles) unknown=1 ;;
+    --duration) [ $# -ge 2 ] || usage; number --duration "$2"; dur=$2; shift ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
     *) ids+=("$1") ;;
@@ -59,13 +68,14 @@ rport=${NMPC_ROBOT_PORT:-27272}; cport=${NMPC_CONTROL_PORT:-27373}; sport=${NMPC
 source scripts/amrisim_launch.sh
 build_with_aria nmpcd nmpc-aria-bridge nmpc-score
 
+outs=()
 for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
-  out=runs/amrisim/$s; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py scripts/amrisim_config.py "$src" "$out/config.json" "$rport" "$cport" "$drive" "$accel" "$margin" "$template" "$deadtime")
-  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose, drive ${template:-${drive:-none}}${accel:+, accel $accel}${deadtime:+, dead time $deadtime s})"
-  launch_amrisim "$out" "$sim_dir" "$sport"
+  out=runs/amrisim/$s${map:++$(basename "$map" .map)}; rm -rf "$out"; mkdir -p "$out"
+  duration=$($py scripts/amrisim_config.py "$src" "$out/config.json" "$rport" "$cport" "$drive" "$accel" "$margin" "$template" "$deadtime" "$unknown" "$dur")
+  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose, drive ${template:-${drive:-none}}${accel:+, accel $accel}${deadtime:+, dead time $deadtime s}${map:+, map $map}${unknown:+, obstacles not told})"
+  launch_amrisim "$out" "$sim_dir" "$sport" "$map"
   run_bridge_and_nmpcd "$out" "$rport" --sim-start --sim-truth --pose-source "$pose" \
       --duration "$duration" --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" \
       --summary-json "$out/robot.json" -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport"
@@ -83,9 +93,10 @@ for s in "${ids[@]}"; do
   build/nmpc-score "$out/odom" > /dev/null   # ... and on the odometry
   NMPC_PLANT_LABEL="AMRISim, true pose" $py scripts/plot_run.py "$out" "$s" > /dev/null
   NMPC_PLANT_LABEL="AMRISim, odometry" $py scripts/plot_run.py "$out/odom" "$s" > /dev/null
-  $py scripts/amrisim_summary.py runs/amrisim "$s"
+  $py scripts/amrisim_summary.py runs/amrisim "$(basename "$out")"
+  outs+=("$(basename "$out")")
 done
-[ ${#ids[@]} -gt 1 ] && $py scripts/amrisim_summary.py runs/amrisim "${ids[@]}" > runs/amrisim/summary.md
+[ ${#ids[@]} -gt 1 ] && $py scripts/amrisim_summary.py runs/amrisim "${outs[@]}" > runs/amrisim/summary.md
 [ ${#ids[@]} -gt 1 ] && cat runs/amrisim/summary.md
 exit 0
 }

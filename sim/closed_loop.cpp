@@ -18,6 +18,7 @@ ClosedLoop::ClosedLoop(MpcController& mpc, Plant& plant, int expected_ticks, Obs
 void ClosedLoop::check_commands(bool on) {
   check_ = on ? std::make_unique<CommandCheck>(mpc_.settings()) : nullptr;
   accepted_.reset();
+  drive_fault_ = DriveFault(mpc_.settings().drive_fault);
 }
 
 void ClosedLoop::set_crowd(Crowd* crowd, Tracker* tracker, std::vector<Obstacle> statics) {
@@ -83,6 +84,8 @@ const TickRow& ClosedLoop::step() {
   in.omega = row.measured.omega;
   Measured m{in.t_s, {in.pose[0], in.pose[1], in.pose[2]}, in.v, in.omega};
   if (check_) {  // as Service::on_status
+    if (drive_fault_.observe(*check_, in.t_s, {in.v, in.omega}) && log_.drive_faults++ == 0)
+      log_.first_drive_fault_t = in.t_s;
     check_->reconcile(m);
     in.in_flight = std::make_shared<const InFlight>(check_->in_flight());
     if (!std::isnan(unsent_t_)) mpc_.command_not_sent(unsent_t_);
@@ -101,7 +104,9 @@ const TickRow& ClosedLoop::step() {
     } else if (r.status == TickStatus::Fallback) {
       p.kind = Proposal::Kind::Replay;
     }
-    const Outgoing out = check_->decide(p, accepted_ ? *accepted_ : Plan{}, m, *mpc_.world());
+    Outgoing out = check_->decide(p, accepted_ ? *accepted_ : Plan{}, m, *mpc_.world());
+    drive_fault_.react(*check_, m, out);
+    r.drive_fault = drive_fault_.active();
     r.command = out.command;
     if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;
     if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
@@ -130,6 +135,8 @@ const TickRow& ClosedLoop::step() {
 RunLog ClosedLoop::finish() {
   log_.final_state = plant_.truth();
   log_.accel_limited_s = plant_.accel_limited_s();
+  log_.drive_short_longest_s = drive_fault_.longest_short_s();
+  for (int k = 0; k < 2; ++k) log_.drive_shortfall_peak[k] = drive_fault_.peak_shortfall(k);
   return log_;
 }
 

@@ -10,6 +10,7 @@
 #include "sim/plant.hpp"
 #include "sim/score.hpp"
 #include "solver/command_check.hpp"
+#include "solver/drive_fault.hpp"
 #include "solver/mpc.hpp"
 
 namespace nmpc::sim {
@@ -32,6 +33,11 @@ struct RunLog {
   int violations = 0;            // times it entered one
   bool commands_in_bounds = true;
   double accel_limited_s = 0.0;  // Plant::accel_limited_s() at the end
+  // With the check: drive faults raised (solver/drive_fault.hpp), and the time of the first (NaN: none).
+  int drive_faults = 0;
+  double first_drive_fault_t = std::numeric_limits<double>::quiet_NaN();
+  double drive_short_longest_s = 0.0;  // DriveFault::longest_short_s() at the end
+  double drive_shortfall_peak[2] = {0, 0};  // DriveFault::peak_shortfall() at the end
 };
 
 // One controller and its plant, one tick at a time (lockstep): step() takes a
@@ -68,6 +74,8 @@ class ClosedLoop {
   void check_commands(bool on);
   const TickRow& step();
   const RunLog& log() const { return log_; }
+  // The drive fault as nmpcd keeps it (a new task set on the controller clears it: clear()).
+  DriveFault& drive_fault() { return drive_fault_; }
   // The log, with final_state set to the plant's state now.
   RunLog finish();
 
@@ -83,6 +91,7 @@ class ClosedLoop {
   bool inside_ = false;
   std::unique_ptr<CommandCheck> check_;
   std::shared_ptr<const Plan> accepted_;
+  DriveFault drive_fault_;
   double unsent_t_ = std::numeric_limits<double>::quiet_NaN();
   Crowd* crowd_ = nullptr;
   Tracker* tracker_ = nullptr;

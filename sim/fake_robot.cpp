@@ -32,6 +32,10 @@
 // out with the set before the next STATUS, stamped with its STATUS's time.
 // --walkers-csv: every walker's true position at every tick; the summary
 // counts contacts with a walker's disc (and those begun at > 0.05 m/s).
+//
+// Blocks (sim.blocks, sim/plant.hpp): discs nobody is told about that stop
+// the robot dead when it drives into one (a box, a wall); the summary gives
+// the first time one did (first_blocked_t) and the time spent against one.
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
 
@@ -377,17 +381,20 @@ class FakeRobot {
     const sim::PlantState& s = plant_.truth();
     if (csv_) csv_.close();
     if (walkers_csv_) walkers_csv_.close();
-    char b[768];
+    char b[1024];
+    const double blocked_t = plant_.first_blocked_t();
     std::snprintf(b, sizeof b,
                   "{\"ticks\": %ld, \"t\": %.4f, \"x\": %.9f, \"y\": %.9f, \"theta\": %.9f, "
                   "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"skips\": %d, "
                   "\"statuses\": %ld, \"cmds\": %ld, \"obstacle_sets\": %ld, \"obstacle_sets_refused\": %ld, "
                   "\"walker_turns\": %ld, \"walkers\": %zu, \"walker_contacts\": %ld, "
-                  "\"walker_moving_contacts\": %ld, \"walker_deepest_m\": %.4f}\n",
+                  "\"walker_moving_contacts\": %ld, \"walker_deepest_m\": %.4f, "
+                  "\"first_blocked_t\": %s, \"blocked_s\": %.3f}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
                   stops_, skips_, statuses_, cmds_, sets_sent_, sets_refused_, turns_ + crowd_.turns(), crowd_.size(),
-                  walker_contacts_, walker_moving_contacts_, walker_deepest_);
+                  walker_contacts_, walker_moving_contacts_, walker_deepest_,
+                  std::isnan(blocked_t) ? "null" : std::to_string(blocked_t).c_str(), plant_.blocked_s());
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;

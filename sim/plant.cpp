@@ -61,8 +61,20 @@ void Plant::step(double h) {
   const double dth = w * h;
   const double mid = st_.theta + 0.5 * dth;
   const double chord = v * h * sinc(0.5 * dth);
-  st_.x += chord * std::cos(mid);
-  st_.y += chord * std::sin(mid);
+  const double x = st_.x + chord * std::cos(mid), y = st_.y + chord * std::sin(mid);
+  bool blocked = false;
+  for (const PlantSettings::Block& b : s_.blocks) {
+    const double d = std::hypot(x - b.x, y - b.y);
+    blocked = blocked || (d < b.r && d < std::hypot(st_.x - b.x, st_.y - b.y));
+  }
+  if (blocked) {  // pushing into it: it does not give, the wheels stop
+    st_.v = 0.0;
+    if (std::isnan(first_blocked_t_)) first_blocked_t_ = st_.t;
+    blocked_s_ += h;
+  } else {
+    st_.x = x;
+    st_.y = y;
+  }
   st_.theta += dth;
   st_.t += h;
 }

@@ -25,6 +25,14 @@ struct PlantSettings {
   double noise_xy_m = 0.0;          // std dev of reported position noise
   double noise_theta_rad = 0.0;     // std dev of reported heading noise
   unsigned seed = 1;
+  // Discs the robot's centre cannot enter (a box or a wall, r including the
+  // robot's half-size): a step that would take the centre deeper into one
+  // leaves the position where it was and the velocity v at zero (the wheels
+  // do not turn against it; turning on the spot still does). Nobody is told.
+  struct Block {
+    double x = 0, y = 0, r = 0;
+  };
+  std::vector<Block> blocks;
 };
 
 // Settings that reproduce what MobileSim's (AMRISim's) Seekur Jr. model shows:
@@ -64,6 +72,9 @@ class Plant {
   // Time (s) during which the acceleration limit cut the first-order lag
   // short: the drive did not do what a lag model of it predicts.
   double accel_limited_s() const { return accel_limited_s_; }
+  // The first time a block stopped the robot (NaN: never), and the time it has spent stopped by one.
+  double first_blocked_t() const { return first_blocked_t_; }
+  double blocked_s() const { return blocked_s_; }
 
  private:
   void step(double h);
@@ -75,6 +86,7 @@ class Plant {
   std::deque<Pending> pending_;
   double target_v_ = 0.0, target_omega_ = 0.0;
   double accel_limited_s_ = 0.0;
+  double first_blocked_t_ = std::numeric_limits<double>::quiet_NaN(), blocked_s_ = 0.0;
   std::mt19937 rng_;
 };
 

@@ -22,6 +22,7 @@ PlantSettings plant_settings(const config::SimConfig& s) {
   if (s.accel_v_mps2 > 0) p.accel_v_mps2 = s.accel_v_mps2;
   if (s.accel_omega_radps2 > 0) p.accel_omega_radps2 = s.accel_omega_radps2;
   p.seed = s.seed;
+  for (const config::SimObstacle& b : s.blocks) p.blocks.push_back({b.x, b.y, b.r});
   return p;
 }
 

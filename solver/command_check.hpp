@@ -150,6 +150,7 @@ class CommandCheck {
   static constexpr int kYieldIntervals[3] = {2, 4, 8};
 
   const MpcSettings& settings() const { return s_; }
+  const DiscreteModel& model() const { return *model_; }  // the controller's model (its lag)
 
  private:
   Plan stop_plan(const Measured& m) const;

@@ -60,6 +60,15 @@ enum class ColdGuess {
   Hold,     // every node at x_0, every control the last command (for comparison)
 };
 
+// A drive that does not move as commanded (drive_fault.hpp): the measured v or
+// omega short of what the commands in flight should give, by more than
+// shortfall, at every STATUS for window_s.
+struct DriveFaultSettings {
+  bool enabled = true;
+  double window_s = 1.0;
+  double shortfall[2] = {0.15, 0.5};  // m/s, rad/s
+};
+
 struct MpcSettings {
   OcpSettings ocp;
   ModelType model = ModelType::Kinematic;
@@ -84,6 +93,7 @@ struct MpcSettings {
   // reports `stalled` (see MpcController::update_stall). Longer than a turn on
   // the spot by pi at the default 0.7 rad/s (4.5 s) and its acceleration.
   double stall_window_s = 8.0;
+  DriveFaultSettings drive_fault;  // used by nmpcd and the lockstep loop, not by the controller
 };
 
 // The commands-in-flight settings of a controller's (dead time, period,
@@ -159,6 +169,8 @@ struct TickResult {
   // only: the command is unchanged.
   bool stalled = false;
   double stalled_s = 0.0;
+  // A drive fault stands (drive_fault.hpp; set by whoever sends the command: nmpcd, the lockstep loop).
+  bool drive_fault = false;
 };
 
 // The figures reported beside a tick (telemetry, state): reference at task

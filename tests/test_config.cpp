@@ -218,3 +218,30 @@ TEST_CASE("sim.obstacles: moving obstacles and walkers of the fake robot's world
                     Catch::Contains("sim.obstacles[0].vx") && Catch::Contains("-20"));
   CHECK_THROWS_WITH(text(R"({"sim": {"feed": {"noise": 1}}})"), Catch::Contains("sim.feed.noise") && Catch::Contains("unknown key"));
 }
+
+TEST_CASE("drive_fault: on by default with its window and thresholds, the keys reach nmpcd, bad values are named") {
+  const MpcSettings d = mpc_settings(text(R"({})"));
+  CHECK(d.drive_fault.enabled);
+  CHECK(d.drive_fault.window_s == 1.0);
+  CHECK(d.drive_fault.shortfall[0] == 0.15);
+  CHECK(d.drive_fault.shortfall[1] == 0.5);
+  // The template's copy: the same safe defaults.
+  const config::Config t = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json");
+  CHECK(mpc_settings(t).drive_fault.enabled);
+  CHECK(mpc_settings(t).drive_fault.window_s == 1.0);
+  // A long dead time lengthens the default window: two periods and the dead time.
+  CHECK(mpc_settings(text(R"({"robot": {"dead_time_s": 0.8}})")).drive_fault.window_s == Approx(1.3));
+  const MpcSettings s = mpc_settings(
+      text(R"({"drive_fault": {"enabled": false, "window_s": 2, "shortfall_v_mps": 0.2, "shortfall_omega_radps": 0.4}})"));
+  CHECK(!s.drive_fault.enabled);
+  CHECK(s.drive_fault.window_s == 2.0);
+  CHECK(s.drive_fault.shortfall[0] == 0.2);
+  CHECK(s.drive_fault.shortfall[1] == 0.4);
+  CHECK_THROWS_WITH(text(R"({"robot": {"dead_time_s": 0.3}, "drive_fault": {"window_s": 0.5}})"),
+                    Catch::Contains("drive_fault.window_s") && Catch::Contains("dt_s + robot.dead_time_s"));
+  CHECK_THROWS_WITH(text(R"({"drive_fault": {"shortfall_v_mps": 0}})"), Catch::Contains("drive_fault.shortfall_v_mps"));
+  CHECK_THROWS_WITH(text(R"({"drive_fault": {"window": 1}})"), Catch::Contains("drive_fault"));
+  // sim.blocks: x, y, r only.
+  CHECK(text(R"({"sim": {"blocks": [{"x": 1, "y": 2, "r": 0.5}]}})").sim.blocks.size() == 1);
+  CHECK_THROWS_WITH(text(R"({"sim": {"blocks": [{"x": 1, "y": 2, "r": 0.5, "vx": 1}]}})"), Catch::Contains("sim.blocks[0]"));
+}

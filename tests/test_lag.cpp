@@ -117,6 +117,8 @@ void check(const std::string& id, const std::string& plant, unsigned seed = 1) {
   CHECK(o.accel_ok);
   CHECK(o.log.min_clearance_m >= 0.0);
   CHECK(stalled_ticks(o.log) == 0);  // reaching the goal (and holding there) is no stall
+  CHECK(o.log.drive_faults == 0);    // the drive does what it is told: never a drive fault
+  CHECK(o.log.drive_short_longest_s <= 0.5 * c.drive_fault_window_s);  // nor half way to one
   if (c.task.type == config::TaskConfig::Type::Point) {
     // 10 mm / 0.02 rad, on the true pose, stopped at the goal.
     CHECK(o.held_share >= 0.5);
@@ -181,6 +183,7 @@ TEST_CASE("Lagging plant, wrong model (lag, dead time, limits off by 50 %): clea
               << " rad; clearance " << o.log.min_clearance_m << "; fallbacks " << sim::score_timing(o.log).fallbacks);
       CHECK(o.log.commands_in_bounds);
       CHECK(o.log.min_clearance_m >= 0.0);
+      CHECK(o.log.drive_faults == 0);  // a drive told 50 % wrong is still no drive fault
       if (c.task.type == config::TaskConfig::Type::Point) {
         CHECK(o.err_pos <= 0.02);
         CHECK(o.err_theta <= 0.04);
@@ -229,6 +232,7 @@ void check_fields(bool noise) {
     CHECK(o.log.min_clearance_m >= 0.0);
     CHECK(o.log.commands_in_bounds);
     CHECK(o.accel_ok);
+    CHECK(o.log.drive_faults == 0);  // trapped in a field or not, the drive does what it is told
     worst = std::min(worst, o.log.min_clearance_m);
     const int stalled = stalled_ticks(o.log);
     if (o.err_pos <= 0.01) ++reached;
@@ -279,6 +283,87 @@ TEST_CASE("Lagging plant: the lag model is what keeps tt-obst clear and the comm
   CHECK(!unmodelled.accel_ok);                   // and asks for jumps no drive can follow
   CHECK(modelled.log.min_clearance_m >= 0.0);
   CHECK(modelled.accel_ok);
+  // A drive slower than the controller was told gains on its commands: slow, not blocked.
+  CHECK(unmodelled.log.drive_faults == 0);
+  CHECK(modelled.log.drive_faults == 0);
+}
+
+// No drive fault where the drive does what it is told, even when the
+// controller is told nothing of it (no dead time, no limits, no lag: it asks
+// for jumps, and the drive ramps behind them): the thesis scenarios on both
+// lagging plants (with the drive told: the two cases above). Asserted: no
+// fault, and no shortfall over the threshold lasting 0.6 of the window
+// (printed: the largest shortfall and the longest such run, 0.5 s at most).
+TEST_CASE("Drive fault: never raised on the lagging plants with the drive not told", "[drive_fault]") {
+  for (const char* plant : {"mobilesim", "lagged"})
+    for (const char* id : SCENARIOS) {
+      config::Config c = load(id);
+      c.sim.plant = plant;
+      const Outcome o = run(c);
+      std::printf("drive shortfall %s on %s, drive not told: peak %.3f m/s %.3f rad/s, longest over the threshold "
+                  "%.2f s\n",
+                  id, plant, o.log.drive_shortfall_peak[0], o.log.drive_shortfall_peak[1], o.log.drive_short_longest_s);
+      INFO(id << " on " << plant);
+      CHECK(o.log.drive_faults == 0);
+      CHECK(o.log.drive_short_longest_s <= 0.6 * c.drive_fault_window_s);
+    }
+}
+
+// A drive that does not move as commanded (solver/drive_fault.hpp), in the
+// lockstep loop as nmpcd runs it: ps-obst on the lagged plant, its three
+// obstacles gone from the config and put in the plant as blocks (sim.blocks:
+// the robot stops dead against one). The robot drives into the third; the
+// fault is raised within 2 s of the touch and from 2 s after it no command of
+// more than 0.05 m/s goes out. Then a goal 1 m behind the robot: the plan's
+// first command reverses, away from the block, and clears the fault; the robot
+// gets there. With the detection off the same run pushes at the block.
+TEST_CASE("Drive fault (lockstep): braked within 2 s of touching a block nobody told, cleared by a motion away",
+          "[drive_fault]") {
+  const bool enabled = GENERATE(true, false);
+  config::Config c = matched(load("ps-obst"), "lagged");
+  for (const auto& o : c.obstacles) c.sim.blocks.push_back({o.x, o.y, o.r, 0.0, 0.0, 0.0});
+  c.obstacles.clear();
+  c.drive_fault = enabled;
+  auto mpc = make_controller(c);
+  sim::Plant plant(sim::plant_settings(c.sim), c.sim.start[0], c.sim.start[1], c.sim.start[2]);
+  sim::ClosedLoop loop(*mpc, plant);
+  const int ticks = static_cast<int>(std::lround(15.0 / c.dt_s));
+  for (int i = 0; i < ticks; ++i) loop.step();
+  const double touched = plant.first_blocked_t();
+  REQUIRE(std::isfinite(touched));
+  double pushed = 0.0;
+  for (const sim::TickRow& r : loop.log().ticks)
+    if (r.measured.t >= touched + 2.0) pushed = std::max(pushed, r.result.command.v);
+  const double raised = loop.log().first_drive_fault_t;
+  INFO("detection " << (enabled ? "on" : "off") << ": touched at " << touched << " s, fault at " << raised
+                    << " s, largest command from 2 s after the touch " << pushed << " m/s");
+  if (!enabled) {
+    CHECK(pushed > 0.3);  // what the property below excludes
+    return;
+  }
+  std::printf("drive fault (ClosedLoop, lagged plant): touched at %.3f s, raised at %.3f s (%.2f s later)\n", touched,
+              raised, raised - touched);
+  CHECK(raised >= touched);
+  CHECK(raised - touched <= 2.0);
+  CHECK(loop.log().drive_faults == 1);
+  CHECK(pushed <= 0.05);
+  CHECK(loop.drive_fault().active());
+  CHECK(loop.drive_fault().fault().blocked[0] == 1);
+  // Away: a goal 1 m straight behind.
+  const sim::PlantState p = plant.truth();
+  config::TaskConfig back = c.task;
+  back.goal = {p.x - std::cos(p.theta), p.y - std::sin(p.theta), p.theta};
+  mpc->set_reference(make_reference(back));
+  double cleared = std::numeric_limits<double>::quiet_NaN();
+  for (int i = 0; i < ticks; ++i) {
+    const sim::TickRow& r = loop.step();
+    if (std::isnan(cleared) && !r.result.drive_fault) cleared = r.measured.t;
+  }
+  INFO("cleared at " << cleared << " s; final " << plant.truth().x << ", " << plant.truth().y);
+  CHECK(std::isfinite(cleared));
+  CHECK(!loop.drive_fault().active());
+  CHECK(loop.log().drive_faults == 1);
+  CHECK(std::hypot(plant.truth().x - back.goal[0], plant.truth().y - back.goal[1]) < 0.05);
 }
 
 // The stall signal: random field 25 traps the robot in a notch of its wall

@@ -54,6 +54,8 @@ TEST_CASE("Stall on the wire: a robot trapped by a wall of discs shows stalled i
     CHECK(st["stalled"] == true);
     CHECK(st["stalled_s"].get<double>() > kWindow);
     CHECK(st["status"] != "holding");
+    // Stalled, but driving as it is commanded: no drive fault.
+    CHECK(st["drive_faults"] == 0);
     // One warning when it set (and it never cleared: no info line).
     const std::string log = slurp(dir.path + "/nmpcd.log");
     INFO(log.substr(log.size() > 4000 ? log.size() - 4000 : 0));
