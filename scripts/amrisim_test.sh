@@ -5,7 +5,8 @@
 # runs tt-map and ps-obst with the SHIPPED config/seekur-jr.json (only its ports, telemetry and
 # state file replaced; the scenario's task, obstacles and start added), asserting on the simulator's TRUE pose:
 #   tt-map second-lap RMS x / y / θ ≤ 0.010 / 0.012 / 0.020; ps-obst clearance ≥ 0;
-#   every command in bounds; no STOP, no missed reply and no expired command before the end.
+#   every command in bounds; no STOP, no missed reply and no expired command before the end; no
+#   drive fault.
 # Then issue 33's run: ps-obst with its three obstacles as 0.5 m boxes in AMRISim's map
 # (config/amrisim/ps-obst-boxes.map) and not in nmpcd's config, 15 s: the robot drives into a
 # box; nmpcd must raise a drive fault within 2 s of the touch (true pose) and command no v above
@@ -37,6 +38,10 @@ for i in ("tt-map", "ps-obst"):
             fails.append(f"{i}: {k} = {r[k]} (last STOP reason '{r['last_stop_reason']}')")
     if r["end"] != "duration":
         fails.append(f"{i}: the bridge ended by '{r['end']}', not at the end of the run")
+    import csv
+    faulted = sum(row["drive_fault"] == "1" for row in csv.DictReader(open(os.path.join(runs, i, "telemetry.csv"))))
+    if faulted:
+        fails.append(f"{i}: a drive fault on {faulted} ticks (the drive does what it is told: none expected)")
 t = load("tt-map", "summary.json")
 for k, lim in (("rms_x", 0.010), ("rms_y", 0.012), ("rms_theta", 0.020)):
     print(f"tt-map true-pose {k} = {t[k]:.4f} (limit {lim})")

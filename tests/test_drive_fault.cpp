@@ -103,7 +103,7 @@ TEST_CASE("Drive fault: a drive slower than told, one pushed or moving while tol
   CHECK(std::isnan(faster.raised));
 }
 
-TEST_CASE("Drive fault: an e-stop at 0.6 m/s is raised within the window and a period; only a motion away clears it",
+TEST_CASE("Drive fault: an e-stop at 0.6 m/s is raised within the window and a period, only a motion away clears it",
           "[drive_fault]") {
   Run r;
   // At 5 s the drive reports 0 (an e-stop, a wall) while 0.6 m/s is commanded on.
