@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <sstream>
 #include <string>
@@ -56,18 +57,60 @@ struct Telemetry {
   std::map<std::string, int> col;
 };
 
+// ps-obst with its three obstacles gone from the config and put in the plant as blocks.
+std::string blocked_config(const std::string& dir, int rp, int cp) {
+  json patch = lagged_patch(dir);
+  patch["obstacles"] = json::array();
+  patch["sim"]["blocks"] = {{{"x", 2.763}, {"y", 0.863}, {"r", 0.5}},
+                            {{"x", 4.27}, {"y", -0.862}, {"r", 0.5}},
+                            {{"x", 2.744}, {"y", -0.964}, {"r", 0.5}}};
+  return write_config(dir, "config.json", "ps-obst", rp, cp, patch);
+}
+
+// Polls `state` until pred(state) or the robot's run ended; the last state.
+json wait_state(Conn& api, FakeRobotRun& run, const std::function<bool(const json&)>& pred) {
+  json st;
+  for (auto t0 = Clock::now(); ms_since(t0) < 60e3 && run.robot.running(); std::this_thread::sleep_for(10ms)) {
+    st = api_state(api);
+    if (pred(st)) break;
+  }
+  return st;
+}
+
 }  // namespace
+
+TEST_CASE("Drive fault: an operator's resume clears it; pushing into the block again raises it again", "[drive_fault]") {
+  TempDir dir;
+  const int rp = free_port(), cp = free_port();
+  const std::string cfg = blocked_config(dir.path, rp, cp);
+  FakeRobotRun run(dir.path, cfg, {"--duration", "30"});
+  Conn api = Conn::connect(cp, 10s);
+  REQUIRE(api.ok());
+  const json first = wait_state(api, run, [](const json& st) { return !st["drive_fault"].is_null(); });
+  INFO(first.dump());
+  REQUIRE(!first["drive_fault"].is_null());
+  REQUIRE(ask(api, R"({"cmd": "resume"})")["ok"] == true);
+  CHECK(api_state(api)["drive_fault"].is_null());
+  // The task is the same and the block is still there: it drives into it again, and is braked again.
+  const json again = wait_state(api, run, [](const json& st) { return st["drive_faults"] == 2; });
+  INFO(again.dump());
+  CHECK(again["drive_faults"] == 2);
+  CHECK(!again["drive_fault"].is_null());
+  CHECK(again["drive_fault"]["since"].get<double>() >= first["drive_fault"]["since"].get<double>() + 1.0);
+  REQUIRE(run.robot.wait(180s) == std::optional<int>(0));
+  const std::string log = slurp(dir.path + "/nmpcd.log");
+  INFO(log.substr(0, 6000));
+  CHECK(count(log, "drive fault cleared by the operator's resume") == 1);
+  CHECK(count(log, "drive fault: the robot does not move as commanded") == 2);
+  run.nmpcd.signal(SIGTERM);
+  CHECK(run.nmpcd.wait(5s) == std::optional<int>(0));
+}
 
 TEST_CASE("Drive fault: against a block nobody told nmpcd of, the robot brakes within 2 s, says so, and a new task "
           "resumes it", "[drive_fault]") {
   TempDir dir;
   const int rp = free_port(), cp = free_port();
-  json patch = lagged_patch(dir.path);
-  patch["obstacles"] = json::array();
-  patch["sim"]["blocks"] = {{{"x", 2.763}, {"y", 0.863}, {"r", 0.5}},
-                            {{"x", 4.27}, {"y", -0.862}, {"r", 0.5}},
-                            {{"x", 2.744}, {"y", -0.964}, {"r", 0.5}}};
-  const std::string cfg = write_config(dir.path, "config.json", "ps-obst", rp, cp, patch);
+  const std::string cfg = blocked_config(dir.path, rp, cp);
   FakeRobotRun run(dir.path, cfg,
                    {"--duration", "45", "--summary-json", dir.path + "/summary.json", "--trajectory-csv",
                     dir.path + "/truth.csv"});
