@@ -79,7 +79,7 @@ json wait_state(Conn& api, FakeRobotRun& run, const std::function<bool(const jso
 
 }  // namespace
 
-TEST_CASE("Drive fault: an operator's resume clears it; pushing into the block again raises it again", "[drive_fault]") {
+TEST_CASE("Drive fault: an operator's resume clears it, and pushing into the block again raises it again", "[drive_fault]") {
   TempDir dir;
   const int rp = free_port(), cp = free_port();
   const std::string cfg = blocked_config(dir.path, rp, cp);
