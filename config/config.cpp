@@ -452,10 +452,14 @@ void read_solver(const Obj& top, Config& c, const std::string& origin, [[maybe_u
 void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("telemetry")) {
     const Obj o(top.at("telemetry"), "telemetry", origin);
-    o.only({"csv", "max_bytes"});
+    o.only({"csv", "max_bytes", "mcap"});
     o.string("csv", c.telemetry_csv);
     o.number("max_bytes", c.telemetry_max_bytes, 0.0, 1e12);
+    o.string("mcap", c.telemetry_mcap);
     c.telemetry_csv = resolve(base_dir, c.telemetry_csv);
+    c.telemetry_mcap = resolve(base_dir, c.telemetry_mcap);
+    if (!c.telemetry_mcap.empty() && c.telemetry_mcap == c.telemetry_csv)
+      o.fail(o.key("mcap"), o.at("mcap"), "a file other than telemetry.csv");
   }
   // Where an operator stop and a task set over the control API survive a
   // restart. Absent: beside the telemetry file (none without telemetry); "": off.

@@ -173,6 +173,7 @@ struct Config {
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)
+  std::string telemetry_mcap;  // telemetry.mcap: an MCAP recording of every tick (empty: none)
   std::string state_file;  // operator stop + API task across restarts; default beside telemetry.csv; empty: off
   std::string log_level = "info";
   int realtime_priority = 0;  // process.realtime_priority: SCHED_FIFO 1-99 for the I/O and solver threads, mlockall (0: off)

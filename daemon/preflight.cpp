@@ -106,6 +106,12 @@ std::vector<std::string> preflight(const config::Config& c, Preflight mode, std:
     const std::string dir = folder_of(c.telemetry_csv);
     if (p.find("folder " + dir) != std::string::npos) created.insert(dir);
   }
+  if (!c.telemetry_mcap.empty()) {
+    const std::string p = check_file("telemetry.mcap", c.telemetry_mcap, mode, created, notes);
+    add(p);
+    const std::string dir = folder_of(c.telemetry_mcap);
+    if (p.find("folder " + dir) != std::string::npos) created.insert(dir);
+  }
   if (!c.state_file.empty()) add(check_file("state_file", c.state_file, mode, created, notes));
   add(check_bind("control.host:control.port", c.control.host, c.control.port));
   return problems;

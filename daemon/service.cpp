@@ -85,7 +85,9 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
       world_(std::make_shared<const World>(World{0, make_obstacles(cfg_.obstacles)})),
       unstamped_(unstamped(cfg_.obstacles)),
       check_(mpc_settings(cfg_)),
-      telemetry_(cfg_.telemetry_csv.empty() ? nullptr : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes)),
+      telemetry_(cfg_.telemetry_csv.empty() && cfg_.telemetry_mcap.empty()
+                     ? nullptr
+                     : std::make_unique<Telemetry>(cfg_.telemetry_csv, cfg_.telemetry_max_bytes, cfg_.telemetry_mcap)),
       worker_(io, std::make_unique<MpcController>(mpc_settings(cfg_), reference_, world_->obstacles),
               [this](long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {
                 on_solved(seq, r, std::move(plan));
@@ -248,6 +250,7 @@ void Service::keep_restart_values(config::Config& c) const {
   keep(c.control.port, cfg_.control.port, "control.port");
   keep(c.telemetry_csv, cfg_.telemetry_csv, "telemetry.csv");
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
+  keep(c.telemetry_mcap, cfg_.telemetry_mcap, "telemetry.mcap");
   keep(c.state_file, cfg_.state_file, "state_file");
   keep(c.realtime_priority, cfg_.realtime_priority, "process.realtime_priority");
 }
@@ -496,7 +499,55 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
          p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
-  if (telemetry_) telemetry_->row(measured, r, sent ? out.sent : kNotSent);
+  const char* what = sent ? out.sent : kNotSent;
+  if (!telemetry_) return;
+  std::string line = Telemetry::format_row(measured, r, what);
+  FramePtr frame = telemetry_->recording() ? make_frame(o, r, what, line) : nullptr;
+  telemetry_->write(std::move(line), std::move(frame));
+}
+
+// The task as drawn: its goal, its path's points, or the reference sampled
+// over two minutes of task time (a circle, a trajectory). Made again only
+// when the reference changes.
+std::shared_ptr<const std::vector<std::array<double, 2>>> Service::task_line() {
+  if (task_line_ && task_line_for_ == reference_) return task_line_;
+  auto pts = std::make_shared<std::vector<std::array<double, 2>>>();
+  using T = config::TaskConfig::Type;
+  if (task_.type == T::Point) {
+    pts->push_back({task_.goal[0], task_.goal[1]});
+  } else if (task_.type == T::Path) {
+    for (const auto& p : task_.points) pts->push_back(p);
+    if (task_.closed && !pts->empty()) pts->push_back(pts->front());
+  } else {
+    for (int k = 0; k <= 240; ++k) {
+      const RefPoint p = reference_->at(0.5 * k);
+      pts->push_back({p.x, p.y});
+    }
+  }
+  task_line_ = std::move(pts);
+  task_line_for_ = reference_;
+  return task_line_;
+}
+
+FramePtr Service::make_frame(const Outstanding& o, const TickResult& r, const char* sent, const std::string& line) {
+  auto f = std::make_shared<TickFrame>();
+  f->tick = ticks_;
+  f->t_s = o.t_s;
+  const double m[6] = {o.status.t, o.pose[0], o.pose[1], o.pose[2], o.status.v, o.status.omega};
+  std::copy(m, m + 6, f->measured);
+  f->r = r;
+  f->sent = sent;
+  f->csv_line = line;
+  if (accepted_) {
+    f->plan = accepted_->x;
+    f->plan_t_s = accepted_->t_s;
+  }
+  f->world = world_;
+  f->task_line = task_line();
+  f->task_type = task_to_json(task_).value("type", "");
+  f->horizon_s = cfg_.steps * cfg_.dt_s;
+  f->operator_stop = operator_stop_;
+  return f;
 }
 
 void Service::on_solved(long seq, const TickResult& r, std::shared_ptr<const Plan> plan) {

@@ -67,6 +67,9 @@ class Service {
   // and written to telemetry. r: the tick's figures (command and status are
   // replaced by what went out).
   void answer_cmd(const Outstanding& o, const Proposal& p, TickResult r);
+  // The tick for the pictures (recording, live view): what went out, the accepted plan, the world.
+  FramePtr make_frame(const Outstanding& o, const TickResult& r, const char* sent, const std::string& line);
+  std::shared_ptr<const std::vector<std::array<double, 2>>> task_line();
   // THE record of what reached the robot, in the order the lines went out:
   // `line` as state's last_sent, and `acting`, which the robot acts on from
   // the STATUS at t_s, into the check's record of commands in flight (the one
@@ -132,7 +135,9 @@ class Service {
   std::shared_ptr<const Plan> accepted_;
   std::shared_ptr<const Plan> held_plan_;  // the fresh plan being checked (answer_cmd)
   long refused_ = 0;  // commands the check refused (reported by "state")
-  std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off
+  std::unique_ptr<Telemetry> telemetry_;  // null: telemetry off (no CSV, no MCAP)
+  std::shared_ptr<const std::vector<std::array<double, 2>>> task_line_;  // task_line()'s, for task_line_for_
+  std::shared_ptr<const Reference> task_line_for_;
   SolveWorker worker_;
   RobotLink link_;
   ControlServer control_;

@@ -1,5 +1,7 @@
 #include "daemon/telemetry.hpp"
 
+#include "daemon/foxglove.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <cerrno>
@@ -10,8 +12,10 @@
 
 namespace nmpc {
 
-Telemetry::Telemetry(const std::string& path, double max_bytes) : path_(path), max_bytes_(max_bytes) {
-  open_file();  // here, so that a bad path fails at start-up
+Telemetry::Telemetry(const std::string& path, double max_bytes, const std::string& mcap_path)
+    : path_(path), max_bytes_(max_bytes), mcap_path_(mcap_path) {
+  if (!path_.empty()) open_file();  // here, so that a bad path fails at start-up
+  if (!mcap_path_.empty()) open_mcap();
   thread_ = std::thread([this] { run(); });
 }
 
@@ -23,6 +27,56 @@ Telemetry::~Telemetry() {
   cv_.notify_one();
   thread_.join();
   if (f_) std::fclose(f_);
+  close_mcap();
+}
+
+void Telemetry::open_mcap() {
+  if (std::FILE* old = std::fopen(mcap_path_.c_str(), "r")) {  // a recording of an earlier run: kept once
+    std::fclose(old);
+    std::rename(mcap_path_.c_str(), (mcap_path_ + ".1").c_str());
+  }
+  mcap_file_ = std::fopen(mcap_path_.c_str(), "wb");
+  if (!mcap_file_)
+    throw std::runtime_error(mcap_path_ + ": cannot open the MCAP recording for writing: " + std::strerror(errno));
+  mcap_ = std::make_unique<McapWriter>(mcap_file_);
+  const std::uint16_t scene = mcap_->add_schema("foxglove.SceneUpdate", "jsonschema", foxglove::scene_update_schema());
+  const std::uint16_t pose = mcap_->add_schema("foxglove.PoseInFrame", "jsonschema", foxglove::pose_in_frame_schema());
+  const std::uint16_t tick = mcap_->add_schema("nmpcd.Tick", "jsonschema", foxglove::tick_record_schema());
+  scene_ch_ = mcap_->add_channel(scene, "/nmpcd/scene", "json");
+  pose_ch_ = mcap_->add_channel(pose, "/nmpcd/pose", "json");
+  tick_ch_ = mcap_->add_channel(tick, "/nmpcd/tick", "json");
+}
+
+void Telemetry::close_mcap() {
+  if (!mcap_) return;
+  mcap_->finish();
+  mcap_.reset();
+  std::fclose(mcap_file_);
+  mcap_file_ = nullptr;
+}
+
+// Writer side: the tick's three messages, at its controller time.
+void Telemetry::record(const TickFrame& f) {
+  if (!mcap_) return;
+  if (max_bytes_ > 0 && static_cast<double>(mcap_->bytes()) > max_bytes_) {
+    close_mcap();
+    try {
+      open_mcap();
+    } catch (const std::exception& e) {
+      spdlog::error("telemetry: {}: no more recording", e.what());
+      return;
+    }
+  }
+  const std::uint64_t t = foxglove::log_time_ns(f);
+  mcap_->message(scene_ch_, t, foxglove::scene_update(f));
+  mcap_->message(pose_ch_, t, foxglove::pose_in_frame(f));
+  mcap_->message(tick_ch_, t, foxglove::tick_record(f));
+  if (mcap_->failed()) {
+    spdlog::error("telemetry: {}: a write failed (disk full?): no more recording", mcap_path_);
+    mcap_.reset();
+    std::fclose(mcap_file_);
+    mcap_file_ = nullptr;
+  }
 }
 
 void Telemetry::open_file() {
@@ -53,7 +107,7 @@ void Telemetry::open_file() {
   }
 }
 
-void Telemetry::row(const double m[6], const TickResult& r, const char* sent) {
+std::string Telemetry::format_row(const double m[6], const TickResult& r, const char* sent) {
   char b[768];
   std::snprintf(b, sizeof b,
                 "%.6f,%.9g,%.9g,%.9g,%.6g,%.6g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%s,%s,%s,%d,%.3f,%.6g,%.3g,%.9g,%.6g,%.6g,%.6g,%d,%d,%d,%.3f\n",
@@ -63,13 +117,19 @@ void Telemetry::row(const double m[6], const TickResult& r, const char* sent) {
                 std::isfinite(r.min_clearance_m) ? r.min_clearance_m : -1.0, r.plan_slack, r.progress_s,
                 r.progress_fraction, r.contouring_m, r.lag_m, r.continued_ticks, r.cold ? 1 : 0,
                 r.stalled ? 1 : 0, r.stalled_s);
+  return b;
+}
+
+void Telemetry::row(const double m[6], const TickResult& r, const char* sent) { write(format_row(m, r, sent), nullptr); }
+
+void Telemetry::write(std::string line, FramePtr frame) {
   {
     std::lock_guard<std::mutex> lock(m_);
     if (queue_.size() >= kMaxQueued) {
       if (dropped_++ == 0) spdlog::warn("telemetry: the disk does not keep up: dropping rows (counted)");
       return;
     }
-    queue_.emplace_back(b);
+    queue_.push_back({std::move(line), std::move(frame)});
   }
   cv_.notify_one();
 }
@@ -84,11 +144,13 @@ void Telemetry::run() {
   for (;;) {
     cv_.wait(lock, [&] { return stop_ || !queue_.empty(); });
     if (queue_.empty() && stop_) return;
-    std::deque<std::string> rows;
+    std::deque<Item> rows;
     rows.swap(queue_);
     lock.unlock();
-    for (const std::string& line : rows) {
-      if (!f_) break;
+    for (const Item& item : rows) {
+      if (item.frame) record(*item.frame);
+      const std::string& line = item.line;
+      if (!f_) continue;
       if (max_bytes_ > 0 && size_ + static_cast<long>(line.size()) > max_bytes_) {
         std::fclose(f_);
         f_ = nullptr;
@@ -97,7 +159,7 @@ void Telemetry::run() {
           open_file();
         } catch (const std::exception& e) {
           spdlog::error("telemetry: {}: no more rows", e.what());
-          break;
+          continue;
         }
       }
       std::fputs(line.c_str(), f_);

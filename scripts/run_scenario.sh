@@ -13,7 +13,7 @@
 # ID: a file config/scenarios/ID.json (the eight thesis scenarios, tt-figure8 a trajectory task;
 #     crowd-walker and crowd-circle: walkers who turn without telling, docs/crowd.md; their
 #     tracks are drawn from runs/ID/walkers.csv).
-# Output: runs/ID/{config.json,truth.csv,telemetry.csv,robot.json,summary.json,reference.csv,*.log,run.png,result.md}
+# Output: runs/ID/{config.json,truth.csv,telemetry.csv,telemetry.mcap,robot.json,summary.json,reference.csv,*.log,run.png,result.md}
 # (and walkers.csv for a scene with sim.walkers);
 # for `all` also runs/summary.md and runs/thumbnails.png. Ports: NMPC_ROBOT_PORT
 # (default 17272) and NMPC_CONTROL_PORT (default 17373).
@@ -55,7 +55,7 @@ src, dst, rport, cport, plant, clock, lagmodel, ekf, hold, kinematic = sys.argv[
 c = json.load(open(src))
 c["robot"]["port"], c["control"]["port"] = int(rport), int(cport)
 c["robot"]["clock"] = clock  # nmpcd and the fake robot read the same clock
-c["telemetry"] = {"csv": "telemetry.csv"}
+c["telemetry"] = {"csv": "telemetry.csv", "mcap": "telemetry.mcap"}  # the MCAP file opens in Foxglove
 if c["task"]["type"] in ("trajectory", "path") and "file" in c["task"]:  # the copy lives in runs/ID: keep the file where it is
     c["task"]["file"] = os.path.abspath(os.path.join(os.path.dirname(src), c["task"]["file"]))
 if plant: c.setdefault("sim", {})["plant"] = plant

@@ -1,3 +1,7 @@
+# Test names are sentences (spaces, colons, commas): add_test takes them as they are.
+if(POLICY CMP0110)
+  cmake_policy(SET CMP0110 NEW)
+endif()
 find_package(Catch2 2 REQUIRED)
 include(Catch)
 
@@ -22,8 +26,9 @@ add_executable(nmpc_unit_tests
   test_periodic_pool.cpp
   test_template.cpp
   test_path.cpp
-  test_walkers.cpp)
-target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol Eigen3::Eigen)
+  test_walkers.cpp
+  test_mcap.cpp)
+target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nmpc_daemon Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
 
@@ -122,3 +127,20 @@ target_include_directories(nmpc_bridge_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(nmpc_bridge_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                            NMPC_BINARY_DIR="${PROJECT_BINARY_DIR}")
 catch_discover_tests(nmpc_bridge_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "bridge: ")
+
+# JS tests (tests/js): the real nmpcd and fake robot read by an independent MCAP reader (npm's
+# @mcap/core) and driven in headless Chromium (puppeteer-core). The npm packages go into the
+# build tree (js/node_modules) from the committed lock file; without node the tests say SKIPPED.
+set(NMPC_JS_DIR ${PROJECT_BINARY_DIR}/js)
+add_test(NAME js.npm_ci COMMAND sh ${PROJECT_SOURCE_DIR}/tests/js/npm_ci.sh ${NMPC_JS_DIR})
+set_tests_properties(js.npm_ci PROPERTIES FIXTURES_SETUP js SKIP_RETURN_CODE 77 TIMEOUT 300)
+set(NMPC_JS_ENV NMPC_BINARY_DIR=${PROJECT_BINARY_DIR} NMPC_SOURCE_DIR=${PROJECT_SOURCE_DIR})
+if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
+  list(APPEND NMPC_JS_ENV NMPC_SANITIZED=1)
+endif()
+function(nmpc_js_test name script)
+  add_test(NAME ${name} COMMAND sh ${PROJECT_SOURCE_DIR}/tests/js/node_test.sh ${NMPC_JS_DIR} ${script})
+  set_tests_properties(${name} PROPERTIES FIXTURES_REQUIRED js SKIP_RETURN_CODE 77 RUN_SERIAL TRUE TIMEOUT 600
+                       ENVIRONMENT "${NMPC_JS_ENV}")
+endfunction()
+nmpc_js_test("integration: MCAP recording of ps-obst read by @mcap/core, whole and cut by SIGKILL" test_mcap.mjs)

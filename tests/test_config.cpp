@@ -218,3 +218,15 @@ TEST_CASE("sim.obstacles: moving obstacles and walkers of the fake robot's world
                     Catch::Contains("sim.obstacles[0].vx") && Catch::Contains("-20"));
   CHECK_THROWS_WITH(text(R"({"sim": {"feed": {"noise": 1}}})"), Catch::Contains("sim.feed.noise") && Catch::Contains("unknown key"));
 }
+
+TEST_CASE("telemetry.mcap: a path beside the CSV, resolved, and a bad value names the key") {
+  const config::Config c = text(R"({"telemetry": {"csv": "run.csv", "mcap": "run.mcap"}})");
+  CHECK(c.telemetry_mcap == "/base/run.mcap");
+  CHECK(text("{}").telemetry_mcap.empty());  // off by default
+  CHECK_THROWS_WITH(text(R"({"telemetry": {"mcap": 5}})"),
+                    Catch::Contains("telemetry.mcap") && Catch::Contains("5"));
+  CHECK_THROWS_WITH(text(R"({"telemetry": {"csv": "run.csv", "mcap": "run.csv"}})"),
+                    Catch::Contains("telemetry.mcap") && Catch::Contains("a file other than telemetry.csv"));
+  CHECK_THROWS_WITH(text(R"({"telemetry": {"mcaps": "x"}})"),
+                    Catch::Contains("telemetry.mcaps") && Catch::Contains("unknown key"));
+}
