@@ -23,7 +23,9 @@ json pose(double x, double y, double z, double theta) {
           {"orientation", {{"x", 0.0}, {"y", 0.0}, {"z", std::sin(theta / 2)}, {"w", std::cos(theta / 2)}}}};
 }
 json color(double r, double g, double b, double a) { return {{"r", r}, {"g", g}, {"b", b}, {"a", a}}; }
-json point(double x, double y, double z = 0.02) { return {{"x", x}, {"y", y}, {"z", z}}; }
+// To 0.1 mm: the files stay small (JSON prints the shortest form that reads back).
+double mm(double v) { return std::round(v * 1e4) / 1e4; }
+json point(double x, double y, double z = 0.02) { return {{"x", mm(x)}, {"y", mm(y)}, {"z", z}}; }
 json line(int type, json points, json c, double thickness) {
   return {{"type", type}, {"pose", pose(0, 0, 0, 0)}, {"thickness", thickness}, {"scale_invariant", false},
           {"points", std::move(points)}, {"color", std::move(c)}, {"colors", json::array()},
@@ -65,8 +67,10 @@ std::string scene_update(const TickFrame& f) {
   plan["lines"].push_back(line(0, std::move(pts), color(0.1, 0.8, 0.2, 1), 0.04));
   json task = entity(f, "task");
   if (f.task_line && !f.task_line->empty()) {
-    json tp = json::array();
-    for (const auto& p : *f.task_line) tp.push_back(point(p[0], p[1], 0.01));
+    json tp = json::array();  // at most ~100 points of it
+    const std::size_t n = f.task_line->size(), step = std::max<std::size_t>(1, n / 100);
+    for (std::size_t k = 0; k < n; k += step) tp.push_back(point((*f.task_line)[k][0], (*f.task_line)[k][1], 0.01));
+    if (n > 1 && (n - 1) % step) tp.push_back(point(f.task_line->back()[0], f.task_line->back()[1], 0.01));
     if (f.task_line->size() == 1)
       task["cylinders"].push_back({{"pose", pose((*f.task_line)[0][0], (*f.task_line)[0][1], 0.01, 0)},
                                    {"size", {{"x", 0.1}, {"y", 0.1}, {"z", 0.02}}}, {"bottom_scale", 1.0},

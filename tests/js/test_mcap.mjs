@@ -86,7 +86,7 @@ async function wholeRun() {
     const pts = e.plan.lines[0].points;
     if (row.sent === "cmd") {  // a fresh plan went out: it starts at this tick's measured pose
       assert.equal(pts.length, N + 1, `scene ${i}: plan points`);
-      assert.ok(Math.hypot(pts[0].x - Number(row.x), pts[0].y - Number(row.y)) < 1e-6, `scene ${i}: plan starts at the pose`);
+      assert.ok(Math.hypot(pts[0].x - Number(row.x), pts[0].y - Number(row.y)) < 1e-4, `scene ${i}: plan starts at the pose (points to 0.1 mm)`);
       ++fresh;
     }
   });
