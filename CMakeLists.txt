@@ -76,8 +76,17 @@ add_library(nmpc_protocol protocol/robot_link.cpp)
 target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 # nmpcd: the daemon.
-add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp daemon/mcap.cpp daemon/foxglove.cpp daemon/preflight.cpp)
+add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp daemon/mcap.cpp daemon/foxglove.cpp daemon/viewer.cpp daemon/preflight.cpp)
 target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
+# The live view's page, built into nmpcd as a string (daemon/viewer.cpp includes viewer_page.hpp);
+# written again only when the page changed, and CMake reruns when it does.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/daemon/viewer_page.html)
+file(READ ${PROJECT_SOURCE_DIR}/daemon/viewer_page.html NMPC_VIEWER_PAGE)
+file(WRITE ${PROJECT_BINARY_DIR}/generated/viewer_page.hpp.tmp
+     "// Generated from daemon/viewer_page.html by CMakeLists.txt: do not edit.\n#pragma once\n"
+     "static const char kViewerPage[] = R\"nmpcd_page(${NMPC_VIEWER_PAGE})nmpcd_page\";\n")
+configure_file(${PROJECT_BINARY_DIR}/generated/viewer_page.hpp.tmp ${PROJECT_BINARY_DIR}/generated/viewer_page.hpp COPYONLY)
+target_include_directories(nmpc_daemon PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
 # The git revision, refreshed at every build (nmpcd --version).
 add_custom_target(nmpc_git_rev

@@ -346,6 +346,18 @@ void read_connection(const Obj& top, Config& c, const std::string& origin, [[may
       o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
     o.string("token", c.control.token);
   }
+  // The live view (daemon/viewer.hpp): off unless a port is given.
+  if (top.has("viewer")) {
+    const Obj o(top.at("viewer"), "viewer", origin);
+    o.only({"host", "port"});
+    o.string("host", c.viewer.host);
+    o.integer("port", c.viewer.port, 0, 65535);
+    unsigned char addr[16];
+    if (inet_pton(AF_INET, c.viewer.host.c_str(), addr) != 1 && inet_pton(AF_INET6, c.viewer.host.c_str(), addr) != 1)
+      o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
+    if (c.viewer.port != 0 && c.viewer.port == c.control.port && c.viewer.host == c.control.host)
+      o.fail(o.key("port"), o.at("port"), "a port other than control.port");
+  }
 }
 
 // Limits, estimator, model.
@@ -610,7 +622,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
+            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "viewer", "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   read_connection(top, c, origin, base_dir);
   read_drive(top, c, origin, base_dir);

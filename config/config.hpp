@@ -135,6 +135,9 @@ struct Config {
   std::string file;  // where it was read from
   RobotConfig robot{{"127.0.0.1", 7272}, 0.0};
   ControlConfig control{{"127.0.0.1", 7373}, ""};
+  // viewer: the live view in a browser (HTTP + WebSocket, daemon/viewer.hpp); port 0: off.
+  // Loopback by default; the control API's token is required when one is set.
+  Endpoint viewer{"127.0.0.1", 0};
   double dt_s = 0.25;
   int steps = 20;
   int substeps = 2;

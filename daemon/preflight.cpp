@@ -114,6 +114,7 @@ std::vector<std::string> preflight(const config::Config& c, Preflight mode, std:
   }
   if (!c.state_file.empty()) add(check_file("state_file", c.state_file, mode, created, notes));
   add(check_bind("control.host:control.port", c.control.host, c.control.port));
+  if (c.viewer.port != 0) add(check_bind("viewer.host:viewer.port", c.viewer.host, c.viewer.port));
   return problems;
 }
 

@@ -107,6 +107,9 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   // of the lines: a CMD for the same STATUS sent after it is what the robot runs.
   link_.on_own_stop([this](const std::string& line) { record_sent(line, link_state_.ctrl_t, &kBraking); });
   set_velocity_limits();
+  if (cfg_.viewer.port != 0)
+    viewer_ = std::make_unique<Viewer>(cfg_.viewer.host, cfg_.viewer.port, cfg_.control.token, io_,
+                                       [this](const std::string& r) { return on_control(r); });
   for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
   operator_stop_ = saved_.operator_stop;
@@ -167,6 +170,9 @@ void Service::start() {
                lockstep_ ? std::string("LOCKSTEP clock: no reply deadline, no solve budget (simulation only)")
                          : fmt::format("reply deadline {} s, solve budget {} s", cfg_.robot.reply_deadline_s,
                                        cfg_.budget_s));
+  if (viewer_)
+    spdlog::info("viewer: the live view at http://{}:{}/{}", cfg_.viewer.host, viewer_->port(),
+                 cfg_.control.token.empty() ? "" : "?token=<control.token>");
   if (cfg_.realtime_priority > 0) realtime_priority();
   signals_.async_wait([this](boost::system::error_code ec, int sig) {
     if (!ec) shutdown(sig);
@@ -248,6 +254,8 @@ void Service::keep_restart_values(config::Config& c) const {
   keep(c.robot.status_timeout_s, cfg_.robot.status_timeout_s, "robot.status_timeout_s");
   keep(c.control.host, cfg_.control.host, "control.host");
   keep(c.control.port, cfg_.control.port, "control.port");
+  keep(c.viewer.host, cfg_.viewer.host, "viewer.host");
+  keep(c.viewer.port, cfg_.viewer.port, "viewer.port");
   keep(c.telemetry_csv, cfg_.telemetry_csv, "telemetry.csv");
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
   keep(c.telemetry_mcap, cfg_.telemetry_mcap, "telemetry.mcap");
@@ -309,6 +317,7 @@ void Service::shutdown(int sig) {
   spdlog::info("nmpcd: signal {} received: stopping the robot and exiting", sig);
   link_.shutdown("shutdown");  // on the wire first, whatever the solver is doing
   control_.stop();
+  if (viewer_) viewer_->stop();
   deadline_timer_.cancel();
   worker_.stop();  // the running solve ends at its next iteration
   io_.stop();
@@ -413,6 +422,7 @@ void Service::on_status(const protocol::Status& s) {
   link_.awaiting_reply();
   if (operator_stop_) {
     answer(protocol::format_stop("operator", s.t_text), &kBraking);
+    if (viewer_) viewer_->publish(make_frame(o, TickResult{}, "operator_stop", ""));  // no tick: the view goes on
     return;
   }
   SolveWorker::Job job;
@@ -500,15 +510,16 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   const char* what = sent ? out.sent : kNotSent;
-  if (!telemetry_) return;
+  if (!telemetry_ && !viewer_) return;
   std::string line = Telemetry::format_row(measured, r, what);
-  FramePtr frame = telemetry_->recording() ? make_frame(o, r, what, line) : nullptr;
-  telemetry_->write(std::move(line), std::move(frame));
+  FramePtr frame = (telemetry_ && telemetry_->recording()) || viewer_ ? make_frame(o, r, what, line) : nullptr;
+  if (viewer_) viewer_->publish(frame);
+  if (telemetry_) telemetry_->write(std::move(line), std::move(frame));
 }
 
-// The task as drawn: its goal, its path's points, or the reference sampled
-// over two minutes of task time (a circle, a trajectory). Made again only
-// when the reference changes.
+// The task as drawn: its goal, its path's points, its circle, or a
+// trajectory sampled over two minutes of task time. Made again only when the
+// reference changes.
 std::shared_ptr<const std::vector<std::array<double, 2>>> Service::task_line() {
   if (task_line_ && task_line_for_ == reference_) return task_line_;
   auto pts = std::make_shared<std::vector<std::array<double, 2>>>();
@@ -518,6 +529,9 @@ std::shared_ptr<const std::vector<std::array<double, 2>>> Service::task_line() {
   } else if (task_.type == T::Path) {
     for (const auto& p : task_.points) pts->push_back(p);
     if (task_.closed && !pts->empty()) pts->push_back(pts->front());
+  } else if (task_.type == T::Circle) {
+    for (int k = 0; k <= 72; ++k)
+      pts->push_back({task_.center[0] + task_.radius_m * std::cos(k * kPi / 36), task_.center[1] + task_.radius_m * std::sin(k * kPi / 36)});
   } else {
     for (int k = 0; k <= 240; ++k) {
       const RefPoint p = reference_->at(0.5 * k);
@@ -689,6 +703,11 @@ json Service::state() const {
             {"status_period_ok", !link_state_.period_off},
             {"reloads", reloads_},
             {"reload_error", reload_error_.empty() ? json(nullptr) : json(reload_error_)}};
+  // The live view: its clients, and the frames they were sent or dropped (a client that reads too slowly).
+  j["viewer"] = viewer_ ? json{{"port", viewer_->port()}, {"clients", viewer_->clients()},
+                               {"frames", viewer_->frames()}, {"dropped_frames", viewer_->dropped()}}
+                        : json(nullptr);
+  j["telemetry_dropped"] = telemetry_ ? json(telemetry_->dropped()) : json(nullptr);
   const protocol::Status& s = link_state_.status;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {

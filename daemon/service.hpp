@@ -29,6 +29,7 @@
 #include "daemon/robot_link.hpp"
 #include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
+#include "daemon/viewer.hpp"
 #include "solver/command_check.hpp"
 #include "solver/mpc.hpp"
 #include "solver/world.hpp"
@@ -141,6 +142,7 @@ class Service {
   SolveWorker worker_;
   RobotLink link_;
   ControlServer control_;
+  std::unique_ptr<Viewer> viewer_;  // null: the live view is off (viewer.port 0)
   boost::asio::signal_set signals_;
   boost::asio::signal_set hup_;  // SIGHUP: reload the config
   boost::asio::steady_timer deadline_timer_;

@@ -16,7 +16,8 @@ for a in "$@"; do
 done
 
 packages=(build-essential cmake pkg-config coinor-libipopt-dev libeigen3-dev libboost-dev
-          libboost-system-dev libspdlog-dev nlohmann-json3-dev libsuitesparse-dev catch2 python3 python3-matplotlib)
+          libboost-system-dev libspdlog-dev nlohmann-json3-dev libsuitesparse-dev catch2 python3 python3-matplotlib
+          chromium)  # chromium: the live view's browser test (tests/js/test_viewer.mjs; ~80 MB)
 ((amrisim)) && packages+=(autoconf automake libtool libgtk2.0-dev xvfb xauth iproute2)
 missing=()
 for p in "${packages[@]}"; do

@@ -230,3 +230,18 @@ TEST_CASE("telemetry.mcap: a path beside the CSV, resolved, and a bad value name
   CHECK_THROWS_WITH(text(R"({"telemetry": {"mcaps": "x"}})"),
                     Catch::Contains("telemetry.mcaps") && Catch::Contains("unknown key"));
 }
+
+TEST_CASE("viewer: off by default, loopback, and a bad key or value names it") {
+  CHECK(text("{}").viewer.port == 0);
+  const config::Config c = text(R"({"viewer": {"port": 8080}})");
+  CHECK(c.viewer.port == 8080);
+  CHECK(c.viewer.host == "127.0.0.1");
+  CHECK_THROWS_WITH(text(R"({"viewer": {"port": 70000}})"),
+                    Catch::Contains("viewer.port") && Catch::Contains("70000"));
+  CHECK_THROWS_WITH(text(R"({"viewer": {"host": "localhost", "port": 8080}})"),
+                    Catch::Contains("viewer.host") && Catch::Contains("numeric"));
+  CHECK_THROWS_WITH(text(R"({"viewer": {"prot": 8080}})"),
+                    Catch::Contains("viewer.prot") && Catch::Contains("unknown key"));
+  CHECK_THROWS_WITH(text(R"({"control": {"port": 7373}, "viewer": {"port": 7373}})"),
+                    Catch::Contains("viewer.port") && Catch::Contains("other than control.port"));
+}
