@@ -558,7 +558,8 @@ FramePtr Service::make_frame(const Outstanding& o, const TickResult& r, const ch
   }
   f->world = world_;
   f->task_line = task_line();
-  f->task_type = task_to_json(task_).value("type", "");
+  using T = config::TaskConfig::Type;
+  f->task_type = task_.type == T::Point ? "point" : task_.type == T::Circle ? "circle" : task_.type == T::Path ? "path" : "trajectory";
   f->horizon_s = cfg_.steps * cfg_.dt_s;
   f->operator_stop = operator_stop_;
   return f;
