@@ -134,9 +134,12 @@ async function psObst(browser) {
     assert.ok(end.viewer.frames > 0);
     assert.deepEqual(errors, [], "no errors in the page");
     assert.ok(run.nmpcd.child.exitCode === null, "nmpcd still running");
-    sleeper.socket.destroy();
     console.log(`ps-obst: page drew ${seen.plan} plan points, ${seen.obstacles} obstacles at tick ${seen.tick}; ` +
                 `stop/resume through the page; viewer frames ${end.viewer.frames}, dropped ${end.viewer.dropped_frames}`);
+    // A clean exit with the page open and the client that never reads still connected.
+    run.nmpcd.kill("SIGTERM");
+    assert.equal(await run.nmpcd.wait(10000 * slow), 0, "nmpcd exits 0 on SIGTERM with viewers connected");
+    sleeper.socket.destroy();
     await page.close();
   } catch (e) {
     dumpLogs(dir);
