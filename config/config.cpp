@@ -347,6 +347,18 @@ void read_connection(const Obj& top, Config& c, const std::string& origin, [[may
       o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
     o.string("token", c.control.token);
   }
+  // The live view (daemon/viewer.hpp): off unless a port is given.
+  if (top.has("viewer")) {
+    const Obj o(top.at("viewer"), "viewer", origin);
+    o.only({"host", "port"});
+    o.string("host", c.viewer.host);
+    o.integer("port", c.viewer.port, 0, 65535);
+    unsigned char addr[16];
+    if (inet_pton(AF_INET, c.viewer.host.c_str(), addr) != 1 && inet_pton(AF_INET6, c.viewer.host.c_str(), addr) != 1)
+      o.fail(o.key("host"), o.at("host"), "a numeric IPv4 or IPv6 address to listen on, e.g. 127.0.0.1");
+    if (c.viewer.port != 0 && c.viewer.port == c.control.port && c.viewer.host == c.control.host)
+      o.fail(o.key("port"), o.at("port"), "a port other than control.port");
+  }
 }
 
 // Limits, estimator, model.
@@ -473,10 +485,14 @@ void read_drive_fault(const Obj& top, Config& c, const std::string& origin) {
 void read_output(const Obj& top, Config& c, const std::string& origin, [[maybe_unused]] const std::string& base_dir) {
   if (top.has("telemetry")) {
     const Obj o(top.at("telemetry"), "telemetry", origin);
-    o.only({"csv", "max_bytes"});
+    o.only({"csv", "max_bytes", "mcap"});
     o.string("csv", c.telemetry_csv);
     o.number("max_bytes", c.telemetry_max_bytes, 0.0, 1e12);
+    o.string("mcap", c.telemetry_mcap);
     c.telemetry_csv = resolve(base_dir, c.telemetry_csv);
+    c.telemetry_mcap = resolve(base_dir, c.telemetry_mcap);
+    if (!c.telemetry_mcap.empty() && c.telemetry_mcap == c.telemetry_csv)
+      o.fail(o.key("mcap"), o.at("mcap"), "a file other than telemetry.csv");
   }
   // Where an operator stop and a task set over the control API survive a
   // restart. Absent: beside the telemetry file (none without telemetry); "": off.
@@ -639,7 +655,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
             "obstacles", "solver", "drive_fault", "telemetry", "state_file", "process", "log", "sim", "bridge",
-            "description"});
+            "viewer", "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   read_connection(top, c, origin, base_dir);
   read_drive(top, c, origin, base_dir);

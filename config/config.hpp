@@ -139,6 +139,9 @@ struct Config {
   std::string file;  // where it was read from
   RobotConfig robot{{"127.0.0.1", 7272}, 0.0};
   ControlConfig control{{"127.0.0.1", 7373}, ""};
+  // viewer: the live view in a browser (HTTP + WebSocket, daemon/viewer.hpp); port 0: off.
+  // Loopback by default; the control API's token is required when one is set.
+  Endpoint viewer{"127.0.0.1", 0};
   double dt_s = 0.25;
   int steps = 20;
   int substeps = 2;
@@ -183,6 +186,7 @@ struct Config {
   std::vector<std::pair<std::string, OptionValue>> ipopt;  // extra Ipopt options, in file order
   std::string telemetry_csv;  // empty: no telemetry
   double telemetry_max_bytes = 100e6;  // rotate to <csv>.1 beyond this size (0: never)
+  std::string telemetry_mcap;  // telemetry.mcap: an MCAP recording of every tick (empty: none)
   std::string state_file;  // operator stop + API task across restarts; default beside telemetry.csv; empty: off
   std::string log_level = "info";
   int realtime_priority = 0;  // process.realtime_priority: SCHED_FIFO 1-99 for the I/O and solver threads, mlockall (0: off)
