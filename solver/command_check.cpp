@@ -98,7 +98,7 @@ double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const 
 // whichever passes the check and keeps the most room from the obstacles as
 // predicted; only if that is more room than the brake leaves, or the brake did
 // not pass.
-void CommandCheck::seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const {
+void CommandCheck::seek_way_out(const Measured& m, const World& world, Outgoing& out) const {
   if (!s_.yield || world.obstacles.empty()) return;
   const FallbackDecision brake = check_brake(m, world);
   const double stay = predicted_clearance(stop_plan(m), 0, m, world);
@@ -193,7 +193,7 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       out.sent = p.late ? kSentLateBrake : kSentBrake;
       break;
   }
-  if (out.what == Outgoing::What::Brake) seek_way_out(p, m, world, out);
+  if (out.what == Outgoing::What::Brake) seek_way_out(m, world, out);
   return out;
 }
 

@@ -155,7 +155,7 @@ class CommandCheck {
  private:
   Plan stop_plan(const Measured& m) const;
   // A motion away instead of the brake in `out`, if one passes and keeps more room.
-  void seek_way_out(const Proposal& p, const Measured& m, const World& world, Outgoing& out) const;
+  void seek_way_out(const Measured& m, const World& world, Outgoing& out) const;
 
   MpcSettings s_;
   std::unique_ptr<DiscreteModel> model_;
