@@ -67,9 +67,15 @@ target_link_libraries(nmpc_config PUBLIC nlohmann_json::nlohmann_json)
 add_library(nmpc_app app/setup.cpp app/periodic_pool.cpp)
 target_link_libraries(nmpc_app PUBLIC nmpc_config nmpc_solver Threads::Threads)
 
-# sim: plant model, lockstep closed loop (no sockets) and the one scorer.
-add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp sim/crowd.cpp sim/crowd_scenes.cpp)
-target_link_libraries(nmpc_sim PUBLIC nmpc_app)
+# perception: laser scan -> clusters -> discs -> tracks -> world obstacles (no sockets, no threads).
+add_library(nmpc_perception perception/perception.cpp perception/tracker.cpp)
+target_include_directories(nmpc_perception PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(nmpc_perception PUBLIC Eigen3::Eigen)
+
+# sim: plant model, lockstep closed loop (no sockets), the one scorer, the simulated laser.
+add_library(nmpc_sim sim/plant.cpp sim/sim_setup.cpp sim/closed_loop.cpp sim/score.cpp sim/crowd.cpp sim/crowd_scenes.cpp
+  sim/laser.cpp)
+target_link_libraries(nmpc_sim PUBLIC nmpc_app nmpc_perception)
 
 # protocol: robot-link line codec (depends on nothing else of ours).
 add_library(nmpc_protocol protocol/robot_link.cpp)
@@ -77,7 +83,7 @@ target_include_directories(nmpc_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 # nmpcd: the daemon.
 add_library(nmpc_daemon daemon/service.cpp daemon/solve_worker.cpp daemon/persist.cpp daemon/robot_link.cpp daemon/control_api.cpp daemon/telemetry.cpp daemon/preflight.cpp)
-target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol Boost::boost Threads::Threads)
+target_link_libraries(nmpc_daemon PUBLIC nmpc_app nmpc_protocol nmpc_perception Boost::boost Threads::Threads)
 target_compile_definitions(nmpc_daemon PUBLIC NMPCD_VERSION="${PROJECT_VERSION}")
 # The git revision, refreshed at every build (nmpcd --version).
 add_custom_target(nmpc_git_rev

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """check_architecture.py -> exit 1 if docs/architecture.md does not name a source file or a script.
 
-Every C++ source (.cpp, .hpp, .h) and Python or shell file under solver/ protocol/ config/ app/
+Every C++ source (.cpp, .hpp, .h) and Python or shell file under solver/ protocol/ perception/ config/ app/
 daemon/ sim/ bridge/ bench/, and every file in scripts/, that exists in the tree must be named
 on the page by its path: `folder/name.ext`, or `folder/stem.*` for a .cpp / .hpp pair (or any
 files sharing the stem). Only files that exist are asked for, so the page may already name a
@@ -10,7 +10,7 @@ import os
 import re
 import sys
 
-FOLDERS = ["solver", "protocol", "config", "app", "daemon", "sim", "bridge", "bench"]
+FOLDERS = ["solver", "protocol", "perception", "config", "app", "daemon", "sim", "bridge", "bench"]
 SOURCE = (".cpp", ".hpp", ".h", ".py", ".sh")
 
 

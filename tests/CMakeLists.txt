@@ -22,7 +22,8 @@ add_executable(nmpc_unit_tests
   test_periodic_pool.cpp
   test_template.cpp
   test_path.cpp
-  test_walkers.cpp)
+  test_walkers.cpp
+  test_perception.cpp)
 target_link_libraries(nmpc_unit_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol Eigen3::Eigen)
 target_compile_definitions(nmpc_unit_tests PRIVATE NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(nmpc_unit_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "unit: ")
