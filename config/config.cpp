@@ -532,7 +532,7 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
     const Obj o(top.at("sim"), "sim", origin);
     o.only({"start", "plant", "duration_s", "noise_xy_m", "noise_theta_rad", "dead_time_s",
             "accel_v_mps2", "accel_omega_radps2", "tau_v_s", "tau_omega_s", "seed", "trajectory_csv",
-            "obstacles", "feed", "walkers", "tracker"});
+            "obstacles", "feed", "walkers", "tracker", "laser", "hidden_obstacles"});
     SimConfig& s = c.sim;
     o.numbers("start", s.start, -kBig, kBig);
     o.string("plant", s.plant, {"perfect", "mobilesim", "lagged"});
@@ -568,8 +568,9 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
     }
     if (o.has("feed")) {
       const Obj f(o.at("feed"), "sim.feed", origin);
-      f.only({"noise_m"});
+      f.only({"noise_m", "enabled"});
       f.number("noise_m", s.feed_noise_m, 0.0, 10.0);
+      f.boolean("enabled", s.feed_enabled);
     }
     if (o.has("walkers")) {
       const json& a = o.at("walkers");
@@ -582,6 +583,69 @@ void read_sim(const Obj& top, Config& c, const std::string& origin, [[maybe_unus
       f.number("noise_m", s.tracker_noise_m, 0.0, 1.0);
       f.number("robot_radius_m", s.robot_radius_m, 0.0, 10.0);
     }
+    if (o.has("laser")) {
+      const Obj f(o.at("laser"), "sim.laser", origin);
+      f.only({"enabled", "rays", "fov_deg", "range_max_m", "noise_m", "pose"});
+      s.laser = true;
+      f.boolean("enabled", s.laser);
+      f.integer("rays", s.laser_rays, 1, static_cast<int>(1081));
+      f.number("fov_deg", s.laser_fov_deg, 0.0, 360.0, true);
+      f.number("range_max_m", s.laser_range_max_m, 0.0, 100.0, true);
+      f.number("noise_m", s.laser_noise_m, 0.0, 1.0);
+      f.numbers("pose", s.laser_pose, -10.0, 10.0);
+    }
+    if (o.has("hidden_obstacles")) {
+      const json& a = o.at("hidden_obstacles");
+      if (!a.is_array()) o.fail("sim.hidden_obstacles", a, "an array of {x, y, r}");
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        const Obj so(a[i], "sim.hidden_obstacles[" + std::to_string(i) + "]", origin);
+        so.only({"x", "y", "r"});
+        SimObstacle ob;
+        read_disc(so, ob);
+        s.hidden_obstacles.push_back(ob);
+      }
+    }
+  }
+}
+
+// perception: the laser's obstacles (perception/settings.hpp).
+void read_perception(const Obj& top, Config& c, const std::string& origin) {
+  if (!top.has("perception")) return;
+  const Obj o(top.at("perception"), "perception", origin);
+  o.only({"enabled", "range_min_m", "range_max_m", "noise_m", "lambda_deg", "min_gap_m", "min_points",
+          "blob_width_m", "max_disc_radius_m", "inflate_m", "scan_timeout_s", "tracker"});
+  perception::Settings& p = c.perception;
+  p.enabled = true;
+  o.boolean("enabled", p.enabled);
+  o.number("range_min_m", p.range_min_m, 0.0, 100.0);
+  o.number("range_max_m", p.range_max_m, 0.0, 100.0, true);
+  if (!(p.range_min_m < p.range_max_m))
+    o.fail(o.key("range_min_m"), o.has("range_min_m") ? o.at("range_min_m") : json(p.range_min_m),
+           "a number below perception.range_max_m (" + show(json(p.range_max_m)) + ")");
+  o.number("noise_m", p.noise_m, 0.0, 1.0);
+  o.number("lambda_deg", p.lambda_deg, 1.0, 89.0);
+  o.number("min_gap_m", p.min_gap_m, 0.0, 10.0);
+  o.integer("min_points", p.min_points, 1, 1000);
+  o.number("blob_width_m", p.blob_width_m, 0.0, 20.0);
+  o.number("max_disc_radius_m", p.max_disc_radius_m, 0.01, 10.0);
+  o.number("inflate_m", p.inflate_m, 0.0, 10.0);
+  o.number("scan_timeout_s", p.scan_timeout_s, 0.0, 3600.0);
+  if (o.has("tracker")) {
+    const Obj t(o.at("tracker"), "perception.tracker", origin);
+    t.only({"gate_m", "accel_noise_mps2", "measurement_noise_m", "initial_speed_mps", "confirm_sightings",
+            "drop_after_s", "moving_speed_mps", "velocity_sigmas", "shrink_mps",
+            "keep_out_of_view_s"});
+    perception::TrackerSettings& k = p.tracker;
+    t.number("gate_m", k.gate_m, 0.0, 10.0, true);
+    t.number("accel_noise_mps2", k.accel_noise_mps2, 0.0, kMaxObstacleAccel, true);
+    t.number("measurement_noise_m", k.measurement_noise_m, 0.0, 1.0, true);
+    t.number("initial_speed_mps", k.initial_speed_mps, 0.0, kMaxObstacleSpeed, true);
+    t.integer("confirm_sightings", k.confirm_sightings, 1, 100);
+    t.number("drop_after_s", k.drop_after_s, 0.0, 60.0);
+    t.number("moving_speed_mps", k.moving_speed_mps, 0.0, kMaxObstacleSpeed);
+    t.number("velocity_sigmas", k.velocity_sigmas, 0.0, 10.0);
+    t.number("shrink_mps", k.shrink_mps, 0.0, 100.0);
+    t.number("keep_out_of_view_s", k.keep_out_of_view_s, 0.0, 3600.0);
   }
 }
 
@@ -606,7 +670,8 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   c.file = origin;
   const Obj top(j, "", origin);
   top.only({"robot", "control", "horizon", "limits", "model", "estimator", "weights", "stabilizer", "clearance", "task",
-            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "description"});
+            "obstacles", "solver", "telemetry", "state_file", "process", "log", "sim", "bridge", "perception",
+            "description"});
   // `bridge` is read by the robot bridge (nmpc-aria-bridge) only; nmpcd ignores it.
   read_connection(top, c, origin, base_dir);
   read_drive(top, c, origin, base_dir);
@@ -616,6 +681,7 @@ Config load_text(const std::string& text, const std::string& origin, const std::
   read_solver(top, c, origin, base_dir);
   read_output(top, c, origin, base_dir);
   read_sim(top, c, origin, base_dir);
+  read_perception(top, c, origin);
   check_timing(c, origin);
   if (const std::string e = task_limits_error(c.task, c); !e.empty()) throw ConfigError(origin + ": " + e);
   return c;

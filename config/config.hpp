@@ -13,6 +13,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "perception/settings.hpp"
 #include "solver/world.hpp"
 
 namespace nmpc::config {
@@ -124,9 +125,19 @@ struct SimConfig {
   std::string trajectory_csv;     // where the fake robot writes the true path
   std::vector<SimObstacle> obstacles;  // moving obstacles, fed to nmpcd every tick
   double feed_noise_m = 0.0;           // sim.feed.noise_m: position noise of the fed obstacles
+  bool feed_enabled = true;            // sim.feed.enabled: false: nothing is fed (the laser alone sees)
   std::vector<SimWalker> walkers;      // sim.walkers: people, reported by the tracker every tick
   double tracker_noise_m = 0.01;       // sim.tracker.noise_m: std dev of a reported walker centre
   double robot_radius_m = 0.55;        // sim.tracker.robot_radius_m: added to a walker's r
+  // sim.laser: the fake robot's simulated laser (sim/laser.hpp); scans go out
+  // on the link to an nmpcd that subscribed. enabled: the section is there.
+  bool laser = false;
+  int laser_rays = 181;
+  double laser_fov_deg = 180.0, laser_range_max_m = 10.0, laser_noise_m = 0.01;
+  std::array<double, 3> laser_pose{0, 0, 0};  // sim.laser.pose: [x, y, theta] on the robot
+  // sim.hidden_obstacles: static discs of the fake robot's world that nmpcd is
+  // not told (only its laser can see them); scored like the others.
+  std::vector<SimObstacle> hidden_obstacles;
 };
 
 using OptionValue = std::variant<std::string, int, double>;
@@ -176,6 +187,7 @@ struct Config {
   std::string state_file;  // operator stop + API task across restarts; default beside telemetry.csv; empty: off
   std::string log_level = "info";
   int realtime_priority = 0;  // process.realtime_priority: SCHED_FIFO 1-99 for the I/O and solver threads, mlockall (0: off)
+  perception::Settings perception;  // perception: the laser's obstacles (enabled: the section is there)
   SimConfig sim;
 };
 

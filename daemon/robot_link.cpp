@@ -104,6 +104,7 @@ void RobotLink::on_connected() {
   socket_.set_option(tcp::no_delay(true), ec);
   spdlog::info("robot link: connected to {}:{}", host_, port_);
   send(protocol::kHello);
+  if (on_scan_) send(protocol::kSubscribeScan);
   arm_watchdog();
   read();
 }
@@ -134,13 +135,29 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
     send_own_stop("bad_status");
   };
   if (line.too_long) {
-    reject("too_long", "line longer than 256 bytes");
+    reject("too_long", "line longer than 8192 bytes (a SCAN; any other line: 256)");
     return;
   }
   const protocol::BridgeMessage m = protocol::parse_bridge_line(line.text);
   if (std::holds_alternative<protocol::Empty>(m)) return;
   if (const auto* bad = std::get_if<protocol::Invalid>(&m)) {
-    reject(bad->reason, bad->text);
+    if (bad->reason.rfind("scan_", 0) == 0) refuse_scan(bad->reason, bad->text);
+    else reject(bad->reason, bad->text);
+    return;
+  }
+  if (const auto* scan = std::get_if<protocol::Scan>(&m)) {
+    if (!on_scan_) {
+      refuse_scan("scan_unasked", "SCAN without SUBSCRIBE scan (this nmpcd has no perception section)");
+    } else if (!(std::fabs(scan->t) <= kMaxRobotTime_s)) {
+      refuse_scan("scan_t", fmt::format("SCAN t {} is beyond {:g} s: not a robot clock", scan->t, kMaxRobotTime_s));
+    } else if (!(std::fabs(scan->x) <= kMaxCoordinate_m && std::fabs(scan->y) <= kMaxCoordinate_m &&
+                 std::fabs(scan->lx) <= 100.0 && std::fabs(scan->ly) <= 100.0 && std::fabs(scan->theta) <= 1e3 &&
+                 std::fabs(scan->ltheta) <= 1e3 && std::fabs(scan->a0) <= 1e3)) {
+      refuse_scan("scan_pose", fmt::format("SCAN pose ({}, {}, {}) / laser ({}, {}, {}) / a0 {} out of range", scan->x,
+                                           scan->y, scan->theta, scan->lx, scan->ly, scan->ltheta, scan->a0));
+    } else {
+      on_scan_(*scan);
+    }
     return;
   }
   const protocol::Status& s = std::get<protocol::Status>(m);
@@ -209,6 +226,15 @@ void RobotLink::on_line(const protocol::LineBuffer::Line& line) {
   if (pending_) send(protocol::format_skip(pending_status_.t_text));
   pending_status_ = s;
   pending_ = true;
+}
+
+void RobotLink::refuse_scan(const std::string& reason, const std::string& text) {
+  ++scans_refused_;
+  last_scan_error_ = reason + ": " + text;
+  // The first, then every 100th: a broken laser does not flood the log.
+  if (scans_refused_ == 1 || scans_refused_ % 100 == 0)
+    spdlog::warn("robot link: refused scan ({} so far): {} ({})", scans_refused_, reason, text);
+  send(protocol::format_err(reason, text));
 }
 
 void RobotLink::arm_watchdog() {

@@ -47,6 +47,13 @@ class RobotLink {
   // bad_status) as it is queued, so that the owner records it in the order
   // the lines go out (a CMD queued after it is what the robot runs).
   void on_own_stop(std::function<void(const std::string& line)> f) { on_own_stop_ = std::move(f); }
+  // Scans (protocol.md, "Scans"): with a handler, every connection asks the
+  // bridge for them (SUBSCRIBE scan after HELLO) and each SCAN line of sane
+  // numbers goes to it as it is read. A malformed SCAN is answered ERR (no STOP:
+  // the STATUS stream is not at fault) and counted.
+  void on_scan(std::function<void(const protocol::Scan&)> f) { on_scan_ = std::move(f); }
+  long scans_refused() const { return scans_refused_; }
+  const std::string& last_scan_error() const { return last_scan_error_; }
 
   // STATUS lines whose |v| or |omega| is beyond these are refused as corrupt
   // (ERR v_range); the owner sets them from the robot's command bounds.
@@ -88,6 +95,10 @@ class RobotLink {
   StatusHandler on_status_;
   std::function<void()> on_arrival_;
   std::function<void(const std::string&)> on_own_stop_;
+  std::function<void(const protocol::Scan&)> on_scan_;
+  long scans_refused_ = 0;
+  std::string last_scan_error_;
+  void refuse_scan(const std::string& reason, const std::string& text);
 
   boost::asio::ip::tcp::socket socket_;
   boost::asio::ip::tcp::resolver resolver_;
@@ -106,7 +117,7 @@ class RobotLink {
   std::chrono::steady_clock::time_point jump_arrival_;
   double run_t_ = 0.0;  // the first of them, and when it arrived (the pace is measured from it)
   std::chrono::steady_clock::time_point run_arrival_;
-  protocol::LineBuffer lines_;
+  protocol::LineBuffer lines_{protocol::kMaxScanLine};  // a SCAN's bound; any other line: kMaxLine
   bool pending_ = false;  // a valid STATUS of the current read awaits its solve
   protocol::Status pending_status_;
   char read_buf_[4096];

@@ -104,6 +104,14 @@ Service::Service(boost::asio::io_context& io, config::Config cfg)
   // then on, until the next line to it. Recorded as it goes out, in the order
   // of the lines: a CMD for the same STATUS sent after it is what the robot runs.
   link_.on_own_stop([this](const std::string& line) { record_sent(line, link_state_.ctrl_t, &kBraking); });
+  told_n_ = world_->obstacles.size();
+  if (cfg_.perception.enabled) {
+    perception_ = std::make_unique<perception::Perception>(cfg_.perception);
+    link_.on_scan([this](const protocol::Scan& s) { on_scan(s); });
+    spdlog::info("perception: on: scans asked of the bridge (SUBSCRIBE scan); ranges {}-{} m, discs <= {} m + {} m, "
+                 "STOP laser after {} s without a scan", cfg_.perception.range_min_m, cfg_.perception.range_max_m,
+                 cfg_.perception.max_disc_radius_m, cfg_.perception.inflate_m, cfg_.perception.scan_timeout_s);
+  }
   set_velocity_limits();
   for (const std::string& w : config::config_warnings(cfg_)) spdlog::warn("{}", w);
   // Restored from the state file: a crash and restart do not undo an operator stop.
@@ -285,6 +293,8 @@ void Service::apply_reload(const Reload& r) {
       worker_.set_world(world_);
     }
     unstamped_ = unstamped(r.c.obstacles);
+    told_n_ = world_->obstacles.size();
+    if (!seen_.empty()) publish_seen();  // the laser's obstacles stay
   }
   if (take_task) {
     have_task_t0_ = false;
@@ -410,6 +420,10 @@ void Service::on_status(const protocol::Status& s) {
   link_.awaiting_reply();
   if (operator_stop_) {
     answer(protocol::format_stop("operator", s.t_text), &kBraking);
+    return;
+  }
+  if (scan_stale(t)) {
+    answer(protocol::format_stop("laser", s.t_text), &kBraking);
     return;
   }
   SolveWorker::Job job;
@@ -638,6 +652,17 @@ json Service::state() const {
             {"status_period_ok", !link_state_.period_off},
             {"reloads", reloads_},
             {"reload_error", reload_error_.empty() ? json(nullptr) : json(reload_error_)}};
+  if (perception_)
+    j["perception"] = {{"scans", scans_},
+                       {"scans_dropped", scans_dropped_},
+                       {"scans_refused", link_.scans_refused()},
+                       {"last_scan_error", link_.last_scan_error().empty() ? json(nullptr) : json(link_.last_scan_error())},
+                       {"scan_stale", scan_stale_},
+                       {"seen", seen_.size()},
+                       {"told", told_n_},
+                       {"tracks", perception_->tracker().tracks().size()},
+                       {"ms_last", perception_ms_last_},
+                       {"ms_max", perception_ms_max_}};
   const protocol::Status& s = link_state_.status;
   j["pose"] = {{"t", s.t}, {"x", s.x}, {"y", s.y}, {"theta", s.theta}, {"v", s.v}, {"omega", s.omega}};
   if (have_tick_) {
@@ -724,8 +749,69 @@ void Service::publish_world(const std::vector<config::ObstacleConfig>& obs) {
   World w{new_generation(), make_obstacles(obs)};
   for (std::size_t i = 0; i < obs.size(); ++i) w.obstacles[i].t = obs[i].has_t ? obs[i].t + link_state_.clock_offset : link_state_.ctrl_t;
   unstamped_ = link_state_.have_ctrl_t ? std::vector<char>{} : unstamped(obs);
+  told_n_ = w.obstacles.size();
+  w.obstacles.insert(w.obstacles.end(), seen_.begin(), seen_.end());  // the laser's obstacles stay
   world_ = std::make_shared<const World>(std::move(w));
   worker_.set_world(world_);
+}
+
+// A scan: perception on it, then the world is its told part and the scan's
+// obstacles. Its t is robot time, related to the controller clock by the
+// current connection's offset, so a scan before the connection's first STATUS
+// is dropped; so is one older than a horizon before the newest STATUS (its
+// obstacles would mean nothing by now) and one out of order.
+void Service::on_scan(const protocol::Scan& s) {
+  if (!link_state_.have_ctrl_t || link_.connections() != link_state_.clock_connection ||
+      s.t < link_state_.status.t - cfg_.steps * cfg_.dt_s || s.t > link_state_.status.t + RobotLink::kMaxClockLead_s) {
+    if (scans_dropped_++ == 0)
+      spdlog::warn("perception: scan t {} dropped: {} (said once)", s.t,
+                   !link_state_.have_ctrl_t || link_.connections() != link_state_.clock_connection
+                       ? "no STATUS on this connection yet"
+                       : "more than a horizon before or 1 s after the newest STATUS");
+    return;
+  }
+  if (scan_connection_ != link_.connections()) {  // tracks of another connection (its clock) are not continued
+    perception_->reset();
+    scan_connection_ = link_.connections();
+  }
+  perception::Scan p{s.t, s.x, s.y, s.theta, s.lx, s.ly, s.ltheta, s.a0, s.da, s.ranges};
+  const auto start = Clock::now();
+  if (!perception_->update(p)) {
+    ++scans_dropped_;
+    return;
+  }
+  std::vector<Obstacle> seen = perception_->obstacles(link_state_.clock_offset, kSeenIdBase);
+  perception_ms_last_ = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+  perception_ms_max_ = std::max(perception_ms_max_, perception_ms_last_);
+  seen_.clear();
+  for (const Obstacle& o : seen)
+    if (why_invalid(o).empty()) seen_.push_back(o);
+  ++scans_;
+  scan_ctrl_t_ = s.t + link_state_.clock_offset;
+  publish_seen();
+}
+
+void Service::publish_seen() {
+  World w{new_generation(), std::vector<Obstacle>(world_->obstacles.begin(), world_->obstacles.begin() + told_n_)};
+  w.obstacles.insert(w.obstacles.end(), seen_.begin(), seen_.end());
+  world_ = std::make_shared<const World>(std::move(w));
+  worker_.set_world(world_);
+}
+
+// With perception on, a robot whose laser went quiet is driving blind among
+// the obstacles only the laser sees: no valid scan for scan_timeout_s (since
+// the newest one, or since the connection's first STATUS) and it is stopped.
+bool Service::scan_stale(double t_s) {
+  if (!perception_ || !(cfg_.perception.scan_timeout_s > 0.0)) return false;
+  const double since = t_s - std::max(scan_ctrl_t_, link_state_.connection_t0);
+  const bool stale = since > cfg_.perception.scan_timeout_s;
+  if (stale && !scan_stale_)
+    spdlog::warn("perception: no valid scan for {:.2f} s (perception.scan_timeout_s {}): STOP laser until one comes",
+                 since, cfg_.perception.scan_timeout_s);
+  else if (!stale && scan_stale_)
+    spdlog::info("perception: scans again: driving on");
+  scan_stale_ = stale;
+  return stale;
 }
 
 // The first STATUS after a set stamps its obstacles given without t. Only a

@@ -29,6 +29,7 @@
 #include "daemon/robot_link.hpp"
 #include "daemon/solve_worker.hpp"
 #include "daemon/telemetry.hpp"
+#include "perception/perception.hpp"
 #include "solver/command_check.hpp"
 #include "solver/mpc.hpp"
 #include "solver/world.hpp"
@@ -77,6 +78,10 @@ class Service {
   std::string refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const;
   void publish_world(const std::vector<config::ObstacleConfig>& obs);
   void stamp_pending(double t_s);
+  // Scans (perception/): the tracked set beside the told one (docs/perception.md).
+  void on_scan(const protocol::Scan& s);
+  void publish_seen();  // world_ = its told part + seen_, a new generation
+  bool scan_stale(double t_s);  // no valid scan for perception.scan_timeout_s (logged once per episode)
   double controller_time(const protocol::Status& s);
   void restamp_after_outage(double skipped_s);
   void watch_period(double period_s);
@@ -127,6 +132,18 @@ class Service {
   // Obstacles of the newest set given without t: stamped at the next STATUS.
   std::vector<char> unstamped_;
   CommandCheck check_;
+  // Perception (null: no perception section). world_ holds the told set
+  // (config, control API) first, told_n_ of them, then seen_ (the newest
+  // scan's obstacles, stamped in controller time, ids from kSeenIdBase).
+  static constexpr long kSeenIdBase = 1000000;
+  std::unique_ptr<perception::Perception> perception_;
+  std::size_t told_n_ = 0;
+  std::vector<Obstacle> seen_;
+  int scan_connection_ = 0;         // the connection perception_'s tracks are from
+  double scan_ctrl_t_ = -1e300;     // controller time of the newest scan taken
+  bool scan_stale_ = false;         // for the log: STOP laser sent until a scan comes again
+  long scans_ = 0, scans_dropped_ = 0;  // taken; dropped (before a STATUS, out of order, stale)
+  double perception_ms_last_ = 0, perception_ms_max_ = 0;
   // The last plan that went out (or finished after its STATUS was answered):
   // what a refused command or a deadline replays. Reset on a new connection.
   std::shared_ptr<const Plan> accepted_;

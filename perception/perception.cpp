@@ -65,20 +65,20 @@ std::vector<Point> scan_points(const Scan& s, const Settings& p, std::vector<int
   return out;
 }
 
-std::vector<Disc> cover(const std::vector<Point>& pts, double max_radius, Point origin) {
+std::vector<Disc> cover(const std::vector<Point>& pts, double blob_width, double max_radius, Point origin, bool row) {
   std::vector<Disc> out;
   if (pts.empty()) return out;
   const std::size_t n = pts.size();
   const Point m = centroid(pts, 0, n - 1);
   const double width = std::max(farthest(pts, 0, n - 1, pts.front()), farthest(pts, 0, n - 1, pts.back()));
-  if (width <= 2.0 * max_radius) {
+  if (!row && width <= blob_width) {
     // A blob. Its points are the side the laser sees, so its centre lies
     // behind them: the fitted circle's centre when the circle fits (a round
     // thing: a post, a leg, a disc), else half the blob's width behind its
     // nearest point along the bearing of its middle (a box face or corner).
     Point c, fc;
     double fr, rms;
-    if (n >= 5 && fit_circle(pts, fc, fr, rms) && fr <= 1.5 * max_radius && rms <= 0.1 * fr &&
+    if (n >= 5 && fit_circle(pts, fc, fr, rms) && fr <= blob_width && rms <= 0.1 * fr &&
         std::hypot(fc.x - m.x, fc.y - m.y) <= fr &&
         std::hypot(fc.x - origin.x, fc.y - origin.y) > std::hypot(m.x - origin.x, m.y - origin.y)) {
       c = fc;
@@ -94,12 +94,21 @@ std::vector<Disc> cover(const std::vector<Point>& pts, double max_radius, Point 
     out.push_back({c.x, c.y, farthest(pts, 0, n - 1, c)});
     return out;
   }
-  // A wall: pieces of chord <= 2 max_radius, each sharing its end point with the next.
+  // A wall: pieces of chord <= 2 h, each sharing its end point with the next,
+  // each covered by a disc centred h behind its chord's middle (away from the
+  // laser), of radius <= max_radius = h sqrt 2: it stands out in front of the
+  // chord by 0.41 h, where one centred on the chord would by h.
+  const double h = max_radius / std::sqrt(2.0);
   std::size_t a = 0;
   while (a + 1 < n) {
     std::size_t b = a + 1;
-    while (b + 1 < n && std::hypot(pts[b + 1].x - pts[a].x, pts[b + 1].y - pts[a].y) <= 2.0 * max_radius) ++b;
-    const Point c{0.5 * (pts[a].x + pts[b].x), 0.5 * (pts[a].y + pts[b].y)};
+    while (b + 1 < n && std::hypot(pts[b + 1].x - pts[a].x, pts[b + 1].y - pts[a].y) <= 2.0 * h) ++b;
+    const Point mid{0.5 * (pts[a].x + pts[b].x), 0.5 * (pts[a].y + pts[b].y)};
+    const double cx = pts[b].x - pts[a].x, cy = pts[b].y - pts[a].y, cl = std::max(1e-9, std::hypot(cx, cy));
+    double nx = -cy / cl, ny = cx / cl;  // the chord's normal, turned away from the laser
+    if (nx * (mid.x - origin.x) + ny * (mid.y - origin.y) < 0.0) nx = -nx, ny = -ny;
+    const double e = std::min(h, 0.5 * cl);
+    const Point c{mid.x + e * nx, mid.y + e * ny};
     out.push_back({c.x, c.y, farthest(pts, a, b, c)});
     a = b;
   }
@@ -119,17 +128,22 @@ std::vector<Cluster> clusters(const Scan& s, const Settings& p) {
     return std::hypot(pts[i].x - pts[i - 1].x, pts[i].y - pts[i - 1].y) <= gap;
   };
   std::vector<Point> cur;
+  int first_ray = 0, last_ray = 0;
+  const int n_rays = static_cast<int>(s.ranges.size());
   auto flush = [&] {
     if (static_cast<int>(cur.size()) >= p.min_points) {
       Cluster c;
       c.points = cur;
-      c.discs = cover(cur, p.max_disc_radius_m, laser_origin(s));
+      c.truncated = first_ray == 0 || last_ray == n_rays - 1;
+      c.discs = cover(cur, p.blob_width_m, p.max_disc_radius_m, laser_origin(s), c.truncated);
       out.push_back(std::move(c));
     }
     cur.clear();
   };
   for (std::size_t i = 0; i < pts.size(); ++i) {
     if (i > 0 && !close(i)) flush();
+    if (cur.empty()) first_ray = ray[i];
+    last_ray = ray[i];
     cur.push_back(pts[i]);
   }
   flush();
@@ -142,7 +156,24 @@ bool Perception::update(const Scan& scan) {
   std::vector<Blob> blobs;
   for (const Cluster& c : clusters_)
     if (c.blob()) blobs.push_back({c.discs[0].x, c.discs[0].y, c.discs[0].r});
-  tracker_.update(scan.t, blobs);
+  // Whether this scan should have seen a track: inside its field of view and
+  // range, and its ray there not stopped short of it by something nearer.
+  const Point o = laser_origin(scan);
+  const double heading = scan.theta + scan.ltheta;
+  auto in_view = [&](const Track& k) {
+    if (scan.ranges.empty() || scan.da == 0.0) return false;
+    const double d = std::hypot(k.s(0) - o.x, k.s(1) - o.y);
+    if (d - k.r >= s_.range_max_m || d <= k.r) return false;
+    const double a = std::remainder(std::atan2(k.s(1) - o.y, k.s(0) - o.x) - heading - scan.a0, 2 * kPi);
+    const double i = (a < 0 && scan.da > 0 ? a + 2 * kPi : a) / scan.da;
+    const long ray = std::lround(i);
+    // All of it inside the field of view (off its edge a cluster is truncated, not a sighting).
+    const double half = std::asin(std::min(1.0, k.r / d)) / std::fabs(scan.da) + 1.0;
+    if (i - half < 0.0 || i + half > static_cast<double>(scan.ranges.size() - 1)) return false;
+    const double r = scan.ranges[ray];
+    return !(std::isfinite(r) && r >= s_.range_min_m && r < d - k.r - 3 * s_.noise_m);  // nothing nearer on its ray
+  };
+  tracker_.update(scan.t, blobs, in_view);
   last_t_ = scan.t;
   have_ = true;
   return true;
@@ -156,7 +187,7 @@ std::vector<Obstacle> Perception::obstacles(double t_offset, long id_base) const
     Obstacle o;
     o.x = k.s(0);
     o.y = k.s(1);
-    o.r = k.r + s_.inflate_m;
+    o.r = std::max(k.r, 0.02) + s_.inflate_m;  // two returns at one point still have a size
     o.t = k.t + t_offset;
     o.id = id_base + k.id;
     o.kind = ObstacleKind::Unknown;  // moving: a person's bounds; standing: static (world.hpp)
@@ -173,7 +204,7 @@ std::vector<Obstacle> Perception::obstacles(double t_offset, long id_base) const
       Obstacle o;
       o.x = d.x;
       o.y = d.y;
-      o.r = d.r + s_.inflate_m;
+      o.r = std::max(d.r, 0.02) + s_.inflate_m;
       o.t = last_t_ + t_offset;
       o.kind = ObstacleKind::Static;
       out.push_back(o);

@@ -4,8 +4,8 @@
 //     -> points in the world frame (no return, NaN, inf, out of [range_min, range_max]: dropped)
 //     -> clusters (adaptive breakpoint: consecutive points further apart than the gap a
 //        surface at lambda to the ray would leave, plus 3 sigma of range noise, split)
-//     -> discs covering each cluster (a cluster wider than 2 max_disc_radius, a wall, is a
-//        row of discs sharing their end points, so the line between them stays covered)
+//     -> discs covering each cluster (a cluster wider than blob_width, a wall, is a row of
+//        discs of at most max_disc_radius sharing end points: the line between them stays covered)
 //     -> tracks (tracker.hpp: a cluster covered by one disc, a blob, is tracked with a
 //        constant-velocity Kalman filter; a row of discs is static structure)
 //     -> world obstacles stamped with the scan's time (obstacles())
@@ -20,20 +20,6 @@
 
 namespace nmpc::perception {
 
-// The perception section of the config (docs/configuration.md, "perception").
-struct Settings {
-  bool enabled = false;
-  double range_min_m = 0.05;        // returns nearer than this are the robot itself or dust
-  double range_max_m = 8.0;         // returns beyond are ignored: the planning horizon's reach
-  double noise_m = 0.01;            // the laser's range noise (1 sigma): the breakpoint's 3 sigma
-  double lambda_deg = 10.0;         // the breakpoint's incidence angle (adaptive breakpoint detector)
-  double min_gap_m = 0.05;          // the breakpoint is never below this
-  int min_points = 2;               // a cluster of fewer points is not an obstacle (a mixed pixel)
-  double max_disc_radius_m = 0.4;   // a cluster is covered by discs of at most this radius
-  double inflate_m = 0.55;          // added to every disc: the robot's radius plus a margin
-  double scan_timeout_s = 1.0;      // no valid scan for this long (robot time): STOP laser (0: never)
-  TrackerSettings tracker;
-};
 
 struct Scan {
   double t = 0;                       // robot time the scan was taken at (s)
@@ -52,7 +38,10 @@ struct Disc {
 struct Cluster {
   std::vector<Point> points;  // in ray order
   std::vector<Disc> discs;    // one for a blob, a row for a wall
-  bool blob() const { return discs.size() == 1; }
+  // It runs into the scan's first or last ray: part of it may be out of view,
+  // so its centre cannot be told. Covered by a row, never a track's sighting.
+  bool truncated = false;
+  bool blob() const { return discs.size() == 1 && !truncated; }
 };
 
 // The returns in the world frame, in ray order; `ray` (if given) gets each point's ray index.
@@ -61,9 +50,10 @@ std::vector<Point> scan_points(const Scan& s, const Settings& p, std::vector<int
 std::vector<Cluster> clusters(const Scan& s, const Settings& p);
 // Where the laser is in the world at the scan.
 Point laser_origin(const Scan& s);
-// The discs covering points (in ray order, seen from origin): one if they fit
-// in 2 max_radius of each other (a blob), else a row (a wall).
-std::vector<Disc> cover(const std::vector<Point>& pts, double max_radius, Point origin);
+// The discs covering points (in ray order, seen from origin): one if no two
+// are further apart than blob_width (a blob), else (or with row) a row of
+// discs of radius <= max_radius (a wall).
+std::vector<Disc> cover(const std::vector<Point>& pts, double blob_width, double max_radius, Point origin, bool row = false);
 
 class Perception {
  public:

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <tuple>
 
 namespace nmpc::perception {
@@ -11,7 +12,19 @@ double Track::velocity_sigma() const {
   return std::sqrt(std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(Pv).eigenvalues().maxCoeff()));
 }
 
-void Tracker::update(double t, const std::vector<Blob>& blobs) {
+// Unseen for drop_after_s where the laser should have seen it: gone. Out of
+// its view (behind the robot, beyond its range, hidden behind something
+// nearer), a standing confirmed track is kept for keep_out_of_view_s: the box
+// the robot turned away from is still there. A moving one is not (its reach
+// would grow over the whole room).
+bool Tracker::keep(const Track& k, double t, const std::function<bool(const Track&)>& in_view) const {
+  const double unseen = t - k.seen_t;
+  if (unseen <= s_.drop_after_s) return true;
+  const bool standing = k.confirmed(s_) && k.speed() < s_.moving_speed_mps;
+  return standing && unseen <= s_.keep_out_of_view_s && in_view && !in_view(k);
+}
+
+void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view) {
   // Predict every track to t.
   const double q = s_.accel_noise_mps2 * s_.accel_noise_mps2;
   for (Track& k : tracks_) {
@@ -57,7 +70,11 @@ void Tracker::update(double t, const std::vector<Blob>& blobs) {
     H(0, 0) = H(1, 1) = 1.0;
     k.P = (Eigen::Matrix4d::Identity() - K * H) * k.P;
     k.P = 0.5 * (k.P + k.P.transpose());
-    k.r = blobs[j].r;
+    // The disc at the filtered centre covers the blob's returns; it shrinks
+    // back by at most shrink_mps x dt, so a standing blob's disc holds still
+    // while the side of it the laser sees changes.
+    const double need = blobs[j].r + std::hypot(blobs[j].x - k.s(0), blobs[j].y - k.s(1));
+    k.r = std::max(need, k.r - s_.shrink_mps * (t - k.seen_t));
     k.seen_t = t;
     k.seen = true;
     ++k.sightings;
@@ -66,7 +83,7 @@ void Tracker::update(double t, const std::vector<Blob>& blobs) {
   std::vector<int> index(tracks_.size(), -1);
   std::vector<Track> kept;
   for (std::size_t i = 0; i < tracks_.size(); ++i)
-    if (t - tracks_[i].seen_t <= s_.drop_after_s) {
+    if (keep(tracks_[i], t, in_view)) {
       index[i] = static_cast<int>(kept.size());
       kept.push_back(tracks_[i]);
     }

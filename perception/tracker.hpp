@@ -6,27 +6,22 @@
 //   gate_m + 3 sigma of the track's predicted position, taken nearest first
 //   (each track and blob once) -> update the paired tracks with the blob's
 //   centre -> a blob left over starts a tentative track -> a track unseen for
-//   drop_after_s is dropped; one seen confirm_sightings times is confirmed.
+//   drop_after_s where the scan should have seen it is dropped (a standing
+//   one out of the scan's view: after keep_out_of_view_s); one seen
+//   confirm_sightings times is confirmed.
 //
 // Ids count up from 0 and are never reused.
 #pragma once
 
 #include <Eigen/Dense>
 
+#include <functional>
 #include <vector>
+
+#include "perception/settings.hpp"
 
 namespace nmpc::perception {
 
-struct TrackerSettings {
-  double gate_m = 0.5;              // a blob further than this (+ 3 sigma) from a track is not it
-  double accel_noise_mps2 = 0.5;    // process noise (1 sigma of the acceleration): smooth velocities; a walker's harder turns are in velocity_error
-  double measurement_noise_m = 0.05;  // a blob centre's noise (1 sigma): a small blob's centre jitters by cm
-  double initial_speed_mps = 1.5;   // a new track's velocity sigma: any walking speed
-  int confirm_sightings = 3;        // sightings before a track has a velocity
-  double drop_after_s = 0.6;        // unseen this long: dropped
-  double moving_speed_mps = 0.15;   // slower (confirmed) tracks are reported standing
-  double velocity_sigmas = 3.0;     // velocity_error = this x the velocity's sigma
-};
 
 struct Blob {
   double x, y, r;
@@ -51,7 +46,8 @@ class Tracker {
  public:
   explicit Tracker(const TrackerSettings& s) : s_(s) {}
   // The blobs of one scan at robot time t (after every earlier scan).
-  void update(double t, const std::vector<Blob>& blobs);
+  // in_view: whether the scan should have seen a track (empty: always).
+  void update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view = {});
   const std::vector<Track>& tracks() const { return tracks_; }
   // The track each blob of the last update went to (index into tracks()).
   const std::vector<int>& assignment() const { return assignment_; }
@@ -62,6 +58,7 @@ class Tracker {
   }
 
  private:
+  bool keep(const Track& k, double t, const std::function<bool(const Track&)>& in_view) const;
   TrackerSettings s_;
   std::vector<Track> tracks_;
   std::vector<int> assignment_;

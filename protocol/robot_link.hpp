@@ -1,13 +1,17 @@
 // Robot-link protocol v1: the line codec, without sockets (README, "Protocol v1").
 //
 //   bridge -> nmpcd   STATUS <t> <x> <y> <theta> <v> <omega>
+//                     SCAN <t> <x> <y> <theta> <lx> <ly> <ltheta> <a0> <da> <n> <r1> ... <rn>
+//                       (only after SUBSCRIBE scan on the connection)
 //   nmpcd  -> bridge  HELLO nmpcd 1 | CMD <t> <v> <omega> | SKIP <t> | STOP <reason> [<t>] | ERR <reason> <text>
+//                     SUBSCRIBE scan (after HELLO, by an nmpcd with a perception section)
 //
 // A STOP that answers a STATUS carries that STATUS's t; one nmpcd sends of its
 // own accord (operator stop while idle, stale, bad status, shutdown) carries none.
 //
 // ASCII lines ending in LF (a CR before it is dropped), at most 256 bytes with
-// the LF, fields separated by spaces, C-locale numbers (no NaN, Inf, hex, junk).
+// the LF (a SCAN line: 8192), fields separated by spaces, C-locale numbers (no
+// NaN, Inf, hex, junk); a SCAN range may be "-": no return.
 #pragma once
 
 #include <cstddef>
@@ -15,11 +19,16 @@
 #include <string>
 #include <string_view>
 #include <variant>
+#include <vector>
 
 namespace nmpc::protocol {
 
 constexpr std::size_t kMaxLine = 256;  // bytes, including the LF
 constexpr const char* kHello = "HELLO nmpcd 1\n";
+// A SCAN line's bound (181 rays in mm-resolution metres need ~1.3 KB) and its rays'.
+constexpr std::size_t kMaxScanLine = 8192;
+constexpr std::size_t kMaxScanRays = 1081;
+constexpr const char* kSubscribeScan = "SUBSCRIBE scan\n";
 
 struct Status {
   double t, x, y, theta, v, omega;
@@ -47,9 +56,20 @@ struct Invalid {
   std::string reason, text;
 };
 struct Empty {};
+// One laser scan: robot time t, the robot's pose at t (as STATUS), the laser's
+// pose on the robot, the first ray's angle and the angle between rays (rad, in
+// the laser's frame, counter-clockwise), ranges in m (NaN: no return, "-").
+struct Scan {
+  double t, x, y, theta, lx, ly, ltheta, a0, da;
+  std::vector<double> ranges;
+};
+// nmpcd asks for a stream ("scan"): a bridge sends nothing of it unasked.
+struct Subscribe {
+  std::string what;
+};
 
-using BridgeMessage = std::variant<Empty, Status, Invalid>;
-using NmpcdMessage = std::variant<Empty, Hello, Cmd, Skip, Stop, Invalid>;
+using BridgeMessage = std::variant<Empty, Status, Scan, Invalid>;
+using NmpcdMessage = std::variant<Empty, Hello, Cmd, Skip, Stop, Subscribe, Invalid>;
 
 // A line as read (without LF, CR dropped), bridge -> nmpcd.
 BridgeMessage parse_bridge_line(std::string_view line);
@@ -67,6 +87,8 @@ std::string format_skip(std::string_view t_text);
 // STOP answering the STATUS whose t was sent as t_text; empty t_text: unsolicited.
 std::string format_stop(std::string_view reason, std::string_view t_text = {});
 std::string format_err(std::string_view reason, std::string_view text);
+// Ranges to the mm ("-" for NaN / inf / negative: no return).
+std::string format_scan(const Scan& s);
 
 // Splits a byte stream into lines, never holding more than max_line bytes
 // (the LF included). A line longer than that is reported once as too long and

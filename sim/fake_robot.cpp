@@ -4,7 +4,7 @@
 //   nmpc-fake-robot --config SCENARIO.json [--host H] [--port P]
 //                   [--clock lockstep|realtime] [--plant perfect|mobilesim|lagged]
 //                   [--duration S] [--trajectory-csv FILE] [--summary-json FILE]
-//                   [--walkers-csv FILE]
+//                   [--walkers-csv FILE] [--laser on|off]
 //
 // The clock defaults to the config's robot.clock, which nmpcd reads too.
 // lockstep: after HELLO it sends STATUS; every CMD (or STOP) is applied and the
@@ -32,6 +32,13 @@
 // out with the set before the next STATUS, stamped with its STATUS's time.
 // --walkers-csv: every walker's true position at every tick; the summary
 // counts contacts with a walker's disc (and those begun at > 0.05 m/s).
+//
+// The laser (sim.laser, --laser on|off; sim/laser.hpp): when nmpcd asked for
+// scans (SUBSCRIBE scan), a SCAN line goes out just before every STATUS, taken
+// at that STATUS's time from the true pose, against every disc of the world
+// (config obstacles, moving ones, sim.hidden_obstacles, walkers), and reported
+// with the measured pose (as a bridge reports its odometry). Hidden obstacles
+// are never fed; sim.feed.enabled false feeds nothing (the laser alone sees).
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
 
@@ -48,6 +55,7 @@
 #include "config/config.hpp"
 #include "app/setup.hpp"
 #include "sim/crowd.hpp"
+#include "sim/laser.hpp"
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "protocol/robot_link.hpp"
@@ -60,7 +68,7 @@ using namespace nmpc;
 namespace {
 
 struct Options {
-  std::string config, host, clock, plant, trajectory_csv, summary_json, walkers_csv;
+  std::string config, host, clock, plant, trajectory_csv, summary_json, walkers_csv, laser;
   int port = 0;
   double duration_s = 0.0;
 };
@@ -81,7 +89,9 @@ class FakeRobot {
         api_(io),
         rng_(cfg.sim.seed + 7919),
         crowd_(sim::walker_specs(cfg.sim.walkers), cfg.sim.seed),
-        tracker_(tracker_settings(cfg)) {
+        tracker_(tracker_settings(cfg)),
+        laser_(laser_settings(cfg)),
+        laser_on_(opt.laser.empty() ? cfg.sim.laser : opt.laser == "on") {
     for (const auto& o : cfg.sim.obstacles) movers_.push_back({o.x, o.y, 0.0, o.vx, o.vy, o.r, o.turn_every_s});
     walker_inside_.assign(crowd_.size(), false);
     const tcp::endpoint ep(asio::ip::make_address(opt.host), static_cast<unsigned short>(opt.port));
@@ -132,6 +142,39 @@ class FakeRobot {
     }
   }
 
+  static sim::LaserSettings laser_settings(const config::Config& cfg) {
+    sim::LaserSettings l;
+    l.rays = cfg.sim.laser_rays;
+    l.fov_deg = cfg.sim.laser_fov_deg;
+    l.range_max_m = cfg.sim.laser_range_max_m;
+    l.noise_m = cfg.sim.laser_noise_m;
+    l.x = cfg.sim.laser_pose[0];
+    l.y = cfg.sim.laser_pose[1];
+    l.theta = cfg.sim.laser_pose[2];
+    l.seed = cfg.sim.seed + 104729;
+    return l;
+  }
+
+  // The laser's scan at the plant's time (the walkers and movers are there).
+  void send_scan() {
+    if (!laser_on_ || !scans_wanted_) return;
+    const sim::PlantState& truth = plant_.truth();
+    const sim::PlantState m = plant_.measured();
+    std::vector<sim::LaserDisc> discs;
+    for (const auto& o : cfg_.obstacles) discs.push_back({o.x, o.y, o.r});
+    for (const auto& o : cfg_.sim.hidden_obstacles) discs.push_back({o.x, o.y, o.r});
+    move_obstacles(truth.t);
+    for (const Mover& k : movers_) discs.push_back({k.x_at(truth.t), k.y_at(truth.t), k.r});
+    crowd_.advance_to(truth.t, truth.x, truth.y);
+    for (std::size_t i = 0; i < crowd_.size(); ++i) discs.push_back({crowd_.state(i).x, crowd_.state(i).y, crowd_.spec(i).r});
+    const perception::Scan sc = laser_.scan(truth.t, truth.x, truth.y, truth.theta, discs);
+    const std::string line = protocol::format_scan(
+        {m.t, m.x, m.y, m.theta, sc.lx, sc.ly, sc.ltheta, sc.a0, sc.da, sc.ranges});
+    boost::system::error_code ec;
+    asio::write(socket_, asio::buffer(line), ec);
+    if (!ec) ++scans_sent_;
+  }
+
   static sim::TrackerSettings tracker_settings(const config::Config& cfg) {
     sim::TrackerSettings t;
     t.noise_m = cfg.sim.tracker_noise_m;
@@ -146,6 +189,7 @@ class FakeRobot {
   double clearance(const sim::PlantState& s) {
     double c = std::numeric_limits<double>::infinity();
     for (const auto& o : cfg_.obstacles) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
+    for (const auto& o : cfg_.sim.hidden_obstacles) c = std::min(c, std::hypot(s.x - o.x, s.y - o.y) - o.r);
     move_obstacles(s.t);
     for (const Mover& m : movers_) c = std::min(c, std::hypot(s.x - m.x_at(s.t), s.y - m.y_at(s.t)) - m.r);
     crowd_.advance_to(s.t, s.x, s.y);
@@ -166,7 +210,7 @@ class FakeRobot {
   // The sensor: the whole set (it replaces nmpcd's), measured at robot time
   // t (a STATUS nmpcd has already been sent, so the stamp is never ahead of it).
   void feed_obstacles(double t) {
-    if (movers_.empty() && crowd_.size() == 0) return;
+    if (!cfg_.sim.feed_enabled || (movers_.empty() && crowd_.size() == 0)) return;
     if (!api_.is_open()) {
       boost::system::error_code ec;
       api_.connect(tcp::endpoint(asio::ip::make_address(cfg_.control.host),
@@ -237,6 +281,7 @@ class FakeRobot {
         socket_.set_option(tcp::no_delay(true), ec);
         lines_.clear();
         awaiting_answer_ = false;
+        scans_wanted_ = false;  // each connection asks anew
         ++session_;
         spdlog::info("fake robot: nmpcd connected");
         read(session_);
@@ -261,7 +306,14 @@ class FakeRobot {
 
   void on_line(const protocol::LineBuffer::Line& l) {
     const protocol::NmpcdMessage m = protocol::parse_nmpcd_line(l.text);
-    if (std::holds_alternative<protocol::Hello>(m)) {
+    if (const auto* sub = std::get_if<protocol::Subscribe>(&m)) {
+      if (sub->what == "scan" && laser_on_) {
+        scans_wanted_ = true;
+        spdlog::info("fake robot: nmpcd asked for scans: a SCAN before every STATUS");
+      } else {
+        spdlog::warn("fake robot: SUBSCRIBE {} ignored ({})", sub->what, laser_on_ ? "unknown stream" : "the laser is off");
+      }
+    } else if (std::holds_alternative<protocol::Hello>(m)) {
       if (!realtime_) send_status();  // lockstep: the first STATUS answers HELLO
     } else if (const auto* c = std::get_if<protocol::Cmd>(&m)) {
       if (!std::isfinite(c->v) || !std::isfinite(c->omega) || c->v < cfg_.v_mps[0] || c->v > cfg_.v_mps[1] ||
@@ -329,6 +381,7 @@ class FakeRobot {
     last_status_t_ = m.t;
     have_status_t_ = true;
     const std::string line = protocol::format_status({m.t, m.x, m.y, m.theta, m.v, m.omega, ""});
+    send_scan();
     awaiting_answer_ = true;
     ++statuses_;
     boost::system::error_code ec;
@@ -383,11 +436,11 @@ class FakeRobot {
                   "\"min_clearance_m\": %s, \"out_of_bounds\": %d, \"stops\": %d, \"skips\": %d, "
                   "\"statuses\": %ld, \"cmds\": %ld, \"obstacle_sets\": %ld, \"obstacle_sets_refused\": %ld, "
                   "\"walker_turns\": %ld, \"walkers\": %zu, \"walker_contacts\": %ld, "
-                  "\"walker_moving_contacts\": %ld, \"walker_deepest_m\": %.4f}\n",
+                  "\"walker_moving_contacts\": %ld, \"walker_deepest_m\": %.4f, \"scans\": %ld}\n",
                   ticks_, s.t, s.x, s.y, s.theta,
                   std::isfinite(min_clearance_) ? std::to_string(min_clearance_).c_str() : "null", out_of_bounds_,
                   stops_, skips_, statuses_, cmds_, sets_sent_, sets_refused_, turns_ + crowd_.turns(), crowd_.size(),
-                  walker_contacts_, walker_moving_contacts_, walker_deepest_);
+                  walker_contacts_, walker_moving_contacts_, walker_deepest_, scans_sent_);
     std::fputs(b, stdout);
     std::fflush(stdout);
     if (!opt_.summary_json.empty()) std::ofstream(opt_.summary_json) << b;
@@ -435,13 +488,17 @@ class FakeRobot {
   long walker_contacts_ = 0, walker_moving_contacts_ = 0;
   double walker_deepest_ = 0.0;
   std::ofstream walkers_csv_;
+  // The laser.
+  sim::Laser laser_;
+  bool laser_on_ = false, scans_wanted_ = false;
+  long scans_sent_ = 0;
 };
 
 int usage() {
   std::fputs(
       "usage: nmpc-fake-robot --config SCENARIO.json [--host H] [--port P] [--clock lockstep|realtime]\n"
       "                       [--plant perfect|mobilesim|lagged] [--duration S] [--trajectory-csv FILE]\n"
-      "                       [--summary-json FILE] [--walkers-csv FILE]\n",
+      "                       [--summary-json FILE] [--walkers-csv FILE] [--laser on|off]\n",
       stderr);
   return 2;
 }
@@ -467,6 +524,7 @@ int main(int argc, char** argv) {
     else if (a == "--trajectory-csv") opt.trajectory_csv = v;
     else if (a == "--summary-json") opt.summary_json = v;
     else if (a == "--walkers-csv") opt.walkers_csv = v;
+    else if (a == "--laser" && (v == "on" || v == "off")) opt.laser = v;
     else return usage();
   }
   if (opt.config.empty()) return usage();

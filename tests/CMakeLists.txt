@@ -64,7 +64,7 @@ catch_discover_tests(nmpc_identify_tests EXTRA_ARGS --warn NoTests TEST_PREFIX "
 # Integration: the real nmpcd and fake-robot binaries over TCP on loopback.
 add_executable(nmpc_integration_tests integration/test_e2e.cpp integration/test_faults.cpp
   integration/test_realtime.cpp integration/test_ops.cpp integration/test_persist.cpp integration/test_priority.cpp integration/harness.cpp
-  integration/test_path_api.cpp integration/test_stall.cpp integration/test_first_hour.cpp)
+  integration/test_path_api.cpp integration/test_stall.cpp integration/test_first_hour.cpp integration/test_laser.cpp)
 target_link_libraries(nmpc_integration_tests PRIVATE nmpc_test_main nmpc_sim nmpc_protocol nlohmann_json::nlohmann_json)
 target_include_directories(nmpc_integration_tests PRIVATE ${PROJECT_SOURCE_DIR})
 # The Ipopt version pkg-config reports for the library nmpcd links (ipopt.pc),

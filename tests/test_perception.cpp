@@ -53,10 +53,11 @@ TEST_CASE("Perception: a wall is a row of discs no larger than max_disc_radius t
   const auto c = clusters(s, p);
   REQUIRE(c.size() == 1);
   const auto& d = c[0].discs;
-  CHECK(d.size() >= 7);  // 6 m of wall (rays up to 8 m), chords of at most 0.8 m
+  CHECK(d.size() >= 10);  // 6 m of wall (rays up to 8 m), chords of at most 0.57 m
   for (const Disc& k : d) {
     CHECK(k.r <= p.max_disc_radius_m + 0.02);
-    CHECK(std::fabs(k.x - 2.0) <= 0.03);
+    CHECK(k.x > 2.0);  // centred behind the wall
+    CHECK(k.x - k.r >= 2.0 - 0.45 * p.max_disc_radius_m);  // standing out in front of it by <= 0.41 h (+ noise)
   }
   // Every point of the wall between the outermost returns is inside a disc.
   const double y_lo = c[0].points.front().y, y_hi = c[0].points.back().y;
@@ -162,8 +163,12 @@ TEST_CASE("Perception: a cluster that splits keeps its id on one part; the other
     CHECK(left.id == b_id);
     // Small discs (0.18 m, 5-6 returns each at 3-3.7 m) jitter more than the
     // 0.25 m one above: measured up to 4.5 cm and 0.1 m/s off.
-    CHECK(dist(right.s(0), right.s(1), 3.0, -off) <= 0.05);
-    CHECK(dist(left.s(0), left.s(1), 3.0, off) <= 0.05);
+    // The part that kept the id was tracked at the pair's middle: its filter
+    // takes a few scans to follow the jump to its own centre.
+    if (k >= split_at + 3) {
+      CHECK(dist(right.s(0), right.s(1), 3.0, -off) <= 0.05);
+      CHECK(dist(left.s(0), left.s(1), 3.0, off) <= 0.05);
+    }
     if (k >= split_at + 8) {
       CHECK(dist(right.s(2), right.s(3), 0.0, -0.4) <= 0.12);
       CHECK(dist(left.s(2), left.s(3), 0.0, 0.4) <= 0.12);

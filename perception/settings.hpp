@@ -1,0 +1,36 @@
+// The perception section of the config, as plain data (config/ reads it,
+// perception/ runs on it): docs/configuration.md, "perception".
+#pragma once
+
+namespace nmpc::perception {
+
+struct TrackerSettings {
+  double gate_m = 0.5;              // a blob further than this (+ 3 sigma) from a track is not it
+  double accel_noise_mps2 = 0.5;    // process noise (1 sigma of the acceleration): smooth velocities; a walker's harder turns are in velocity_error
+  double measurement_noise_m = 0.05;  // a blob centre's noise (1 sigma): a small blob's centre jitters by cm
+  double initial_speed_mps = 1.5;   // a new track's velocity sigma: any walking speed
+  int confirm_sightings = 3;        // sightings before a track has a velocity
+  double drop_after_s = 0.6;        // unseen this long where the laser looks: dropped
+  double keep_out_of_view_s = 10.0; // a standing track out of the laser's view: kept this long
+  double moving_speed_mps = 0.15;   // slower (confirmed) tracks are reported standing
+  double velocity_sigmas = 3.0;     // velocity_error = this x the velocity's sigma
+  double shrink_mps = 0.1;          // a track's disc shrinks to its blob's at most this fast (m/s)
+};
+
+// The perception section of the config (docs/configuration.md, "perception").
+struct Settings {
+  bool enabled = false;
+  double range_min_m = 0.05;        // returns nearer than this are the robot itself or dust
+  double range_max_m = 8.0;         // returns beyond are ignored: the planning horizon's reach
+  double noise_m = 0.01;            // the laser's range noise (1 sigma): the breakpoint's 3 sigma
+  double lambda_deg = 10.0;         // the breakpoint's incidence angle (adaptive breakpoint detector)
+  double min_gap_m = 0.05;          // the breakpoint is never below this
+  int min_points = 2;               // a cluster of fewer points is not an obstacle (a mixed pixel)
+  double blob_width_m = 1.2;        // a cluster no wider is one thing (a box, a cart, a person, a robot): one disc, tracked
+  double max_disc_radius_m = 0.4;   // a wider one (a wall) is a row of discs of at most this radius
+  double inflate_m = 0.55;          // added to every disc: the robot's radius plus a margin
+  double scan_timeout_s = 1.0;      // no valid scan for this long (robot time): STOP laser (0: never)
+  TrackerSettings tracker;
+};
+
+}  // namespace nmpc::perception
