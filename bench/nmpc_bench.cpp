@@ -50,6 +50,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <chrono>
 #include <random>
 #include <string>
 #include <thread>
@@ -60,6 +61,8 @@
 #include "sim/score.hpp"
 #include "sim/sim_setup.hpp"
 #include "sim/closed_loop.hpp"
+#include "sim/laser.hpp"
+#include "perception/perception.hpp"
 #include "solver/ipopt_solver.hpp"
 #include "solver/kkt_ldl.hpp"
 #include "solver/path.hpp"
@@ -648,6 +651,98 @@ void run_path_cases(const std::string& dir, bool quick) {
   }
 }
 
+// A cluttered room seen by a 181-ray laser over 180 degrees (sim/laser.hpp):
+// a 10 m x 6 m room's walls, eight boxes and two people standing, the robot
+// driving through it to a goal at its far end. perception-room: every tick's
+// scan through perception (the timing of Perception::update + obstacles(), the
+// ray casting left out) and the controller given what it sees, walls as rows
+// of discs; told-room: the same boxes and people told, the walls not. Reports
+// perception ms per scan (median, p99), the solve's and the tick's total
+// (perception + the whole lockstep step: estimate, solve, check), and the obstacles the controller was given.
+void run_perception_room(const config::Config& base, bool quick) {
+  if (!selected("perception-room") && !selected("told-room")) return;
+  const std::vector<sim::LaserDisc> things = {{2.0, 1.2, 0.3},  {2.5, -1.0, 0.25}, {3.5, 0.2, 0.3},  {4.5, 1.8, 0.4},
+                                              {5.0, -1.6, 0.3}, {6.0, 0.9, 0.25},  {6.5, -0.6, 0.35}, {7.5, 2.0, 0.3},
+                                              {4.0, -2.3, 0.25}, {8.0, -1.8, 0.25}};
+  const std::vector<sim::LaserSegment> walls = {{-1, -3, 9, -3}, {9, -3, 9, 3}, {9, 3, -1, 3}, {-1, 3, -1, -3}};
+  config::Config c = base;
+  c.task.type = config::TaskConfig::Type::Point;
+  c.task.goal = {8.0, 0.3, 0.0};
+  c.sim.start = {0.0, 0.0, 0.0};
+  c.sim.noise_xy_m = 0.002;
+  c.sim.noise_theta_rad = 0.002;
+  c.obstacle_margin_m = 0.03;
+  const double robot_r = 0.3;  // the discs are the things + the robot's radius, told or seen
+  const double duration = quick ? 20.0 : 40.0;
+  for (const bool seen : {true, false}) {
+    const std::string name = seen ? "perception-room" : "told-room";
+    if (!selected(name)) continue;
+    for (const std::string& ls : g_solvers) {
+      config::Config run = c;
+      run.linear_solver = ls;
+      run.obstacles.clear();
+      if (!seen)
+        for (const auto& d : things) run.obstacles.push_back({d.x, d.y, d.r + robot_r});
+      apply_overrides(run);
+      auto mpc = make_bench_controller(run);
+      sim::Plant plant(sim::plant_settings(run.sim), run.sim.start[0], run.sim.start[1], run.sim.start[2]);
+      sim::ClosedLoop loop(*mpc, plant, static_cast<int>(duration / run.dt_s));
+      perception::Settings ps;
+      ps.enabled = true;
+      ps.inflate_m = robot_r;
+      perception::Perception per(ps);
+      sim::Laser laser(sim::LaserSettings{});
+      std::vector<double> per_ms, tick_ms, solve_ms;
+      std::size_t seen_max = 0, seen_sum = 0;
+      double true_clear = INFINITY;
+      loop.on_step = [&](const sim::PlantState& st) {
+        for (const auto& d : things) true_clear = std::min(true_clear, std::hypot(st.x - d.x, st.y - d.y) - d.r - robot_r);
+      };
+      const int ticks = static_cast<int>(duration / run.dt_s);
+      for (int k = 0; k < ticks; ++k) {
+        double p_ms = 0.0;
+        if (seen) {
+          const sim::PlantState& t = plant.truth();
+          const perception::Scan scan = laser.scan(t.t, t.x, t.y, t.theta, things, walls);
+          const auto t0 = std::chrono::steady_clock::now();
+          per.update(scan);
+          auto w = std::make_shared<World>();
+          w->generation = mpc->world_generation() + 1;
+          w->obstacles = per.obstacles(0.0, 1000000);
+          p_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+          seen_max = std::max(seen_max, w->obstacles.size());
+          seen_sum += w->obstacles.size();
+          mpc->set_world(std::move(w));
+          per_ms.push_back(p_ms);
+        }
+        const auto t1 = std::chrono::steady_clock::now();
+        const sim::TickRow& row = loop.step();  // the tick: estimate, solve, check
+        const double step_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+        solve_ms.push_back(1e3 * row.result.solve.time_s);
+        tick_ms.push_back(p_ms + step_ms);
+      }
+      const sim::RunLog log = loop.finish();
+      auto pct = [](std::vector<double> v, double q) {
+        if (v.empty()) return 0.0;
+        std::sort(v.begin(), v.end());
+        return v[std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5))];
+      };
+      const sim::PointScore e = sim::score_point(log, run.task.goal[0], run.task.goal[1], run.task.goal[2]);
+      std::printf("{\"case\": \"%s\", \"linear_solver\": \"%s\", \"rays\": 181, \"ticks\": %d, "
+                  "\"perception_median_ms\": %.4f, \"perception_p99_ms\": %.4f, \"solve_median_ms\": %.3f, "
+                  "\"solve_p99_ms\": %.3f, \"tick_median_ms\": %.3f, \"tick_p99_ms\": %.3f, \"tick_max_ms\": %.3f, "
+                  "\"obstacles_mean\": %.1f, \"obstacles_max\": %zu, \"fallbacks\": %d, \"err_mm\": %.1f, "
+                  "\"min_true_clearance_m\": %.3f}\n",
+                  name.c_str(), ls.c_str(), ticks, pct(per_ms, 0.5), pct(per_ms, 0.99), pct(solve_ms, 0.5),
+                  pct(solve_ms, 0.99), pct(tick_ms, 0.5), pct(tick_ms, 0.99), pct(tick_ms, 1.0),
+                  seen ? static_cast<double>(seen_sum) / ticks : static_cast<double>(run.obstacles.size()),
+                  seen ? seen_max : run.obstacles.size(), sim::score_timing(log).fallbacks,
+                  1e3 * std::hypot(e.err_x, e.err_y), true_clear);
+      std::fflush(stdout);
+    }
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -666,6 +761,7 @@ int main(int argc, char** argv) {
     run_lag_model(base, quick);
     run_standstill(base);
     run_path_cases(dir, quick);
+    run_perception_room(base, quick);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-bench: %s\n", e.what());
     return 1;
