@@ -4,6 +4,8 @@
 //
 //   ARIA robot thread, every SIP (100 ms on a Seekur Jr.):
 //     pose (odometry, or the simulator's true pose), measured v, ω -> StatusSchedule -> Link::publish
+//     with --laser and nmpcd subscribed: the laser's newest readings -> SCAN (Link::publish_scan),
+//       before the STATUS, with the same t and pose
 //     CSV rows: odometry and, in simulation, the true pose (SIMSTAT) beside it
 //   io thread (Asio): Link; CMD -> ArRobot::setVel / setRotVel, STOP / missed reply /
 //     command expired / disconnect -> velocity 0
@@ -59,6 +61,8 @@ const char* kUsage =
     "  --sim-start            simulation: move the robot to sim.start of FILE (SIM_SET_POSE, whole\n"
     "                         mm and degrees) and align the odometry frame to it\n"
     "  --sim-truth            simulation: log the true pose (SIMSTAT) beside the odometry\n"
+    "  --laser                connect the robot's laser (ArLaserConnector; AMRISim's simulated one) and\n"
+    "                         send its scans to an nmpcd that asks (SUBSCRIBE scan; protocol.md)\n"
     "  --duration S           stop the robot and exit 0 after S of robot time (default: run for ever)\n"
     "  --truth-csv FILE       per SIP: t,x,y,theta,v,omega,cmd_v,cmd_omega,answer (true pose with\n"
     "                         --sim-truth, else odometry); --odom-csv FILE: the same with odometry\n"
@@ -73,7 +77,7 @@ const char* kUsage =
 struct Options {
   std::string config, listen, pose_source = "odometry", truth_csv, odom_csv, summary_json;
   double period_s = 0, reply_timeout_s = 0, hold_s = 0, duration_s = 0, sip_s = 0.1;
-  bool sim_start = false, sim_truth = false;
+  bool sim_start = false, sim_truth = false, laser = false;
   std::vector<std::string> aria_args;  // -robotPort etc., for ArArgumentParser
 };
 
@@ -85,7 +89,7 @@ void read_bridge_section(const std::string& file, Options& o, bool (&given)[8]) 
   const json& b = j.at("bridge");
   if (!b.is_object()) throw std::runtime_error(file + ": bridge: must be an object");
   static const std::vector<std::string> keys = {"listen", "period_s", "reply_timeout_s", "hold_s", "pose_source",
-                                                "sim_start", "sim_truth", "robotPort", "remoteHost",
+                                                "sim_start", "sim_truth", "laser", "robotPort", "remoteHost",
                                                 "remoteRobotTcpPort"};
   for (auto it = b.begin(); it != b.end(); ++it) {
     if (std::find(keys.begin(), keys.end(), it.key()) == keys.end()) {
@@ -108,6 +112,7 @@ void read_bridge_section(const std::string& file, Options& o, bool (&given)[8]) 
   if (b.contains("pose_source") && !given[4]) o.pose_source = b["pose_source"].get<std::string>();
   if (b.contains("sim_start") && !given[5]) o.sim_start = b["sim_start"].get<bool>();
   if (b.contains("sim_truth") && !given[6]) o.sim_truth = b["sim_truth"].get<bool>();
+  if (b.contains("laser") && !given[7]) o.laser = b["laser"].get<bool>();
   // ARIA's own options, unless given on the command line.
   for (const char* k : {"robotPort", "remoteHost", "remoteRobotTcpPort"}) {
     if (!b.contains(k)) continue;
@@ -167,6 +172,7 @@ class Bridge {
     s.hold_s = o.hold_s;
     s.v_mps = cfg.v_mps;
     s.omega_radps = cfg.omega_radps;
+    s.scans = o.laser;
     link_ = std::make_unique<bridge::Link>(io, s, drive_, [this](const std::string& what, double, double) {
       std::lock_guard<std::mutex> l(m_);
       last_answer_ = what;
@@ -241,7 +247,7 @@ class Bridge {
               {"stops", n.stops}, {"last_stop_reason", n.last_stop_reason}, {"missed_replies", n.missed_replies},
               {"hold_expired", n.hold_expired}, {"disconnects", n.disconnects}, {"connections", n.connections},
               {"late_or_unknown", n.late_or_unknown}, {"out_of_bounds", n.out_of_bounds},
-              {"bad_lines", n.bad_lines}, {"pose_source", o_.pose_source}, {"truth", o_.sim_truth},
+              {"bad_lines", n.bad_lines}, {"scans", n.scans}, {"pose_source", o_.pose_source}, {"truth", o_.sim_truth},
               {"rot_resolution_radps", kDeg}, {"simstat_packets", truth_.packets}, {"end", why}};
     auto pose = [&](const Track& k) {
       return json{{"x", k.x}, {"y", k.y}, {"theta", k.theta},
@@ -298,6 +304,36 @@ class Bridge {
     return true;
   }
 
+  // The laser's newest readings as a SCAN at robot time t from the pose of the
+  // STATUS that follows it (robot thread, robot locked). ARIA gives each
+  // reading its angle on the robot (the laser's heading plus the beam's);
+  // an ignored reading or one at the laser's maximum range is no return.
+  void send_scan(double t, double x, double y, double th) {
+    ArLaser* laser = robot_.findLaser(1);
+    if (!laser) return;
+    protocol::Scan sc{t, x, y, th, 0, 0, 0, 0, 0, {}};
+    laser->lockDevice();
+    sc.lx = laser->getSensorPositionX() / 1000.0;
+    sc.ly = laser->getSensorPositionY() / 1000.0;
+    sc.ltheta = laser->getSensorPositionTh() * kDeg;
+    const double max_mm = laser->getMaxRange();
+    double first = 0, last = 0;
+    if (const std::list<ArSensorReading*>* raw = laser->getRawReadings()) {
+      for (const ArSensorReading* r : *raw) {
+        if (sc.ranges.empty()) first = r->getSensorTh();
+        last = r->getSensorTh();
+        const bool none = r->getIgnoreThisReading() || r->getRange() <= 0 || r->getRange() >= max_mm;
+        sc.ranges.push_back(none ? std::numeric_limits<double>::quiet_NaN() : r->getRange() / 1000.0);
+      }
+    }
+    laser->unlockDevice();
+    if (sc.ranges.size() < 2 || sc.ranges.size() > protocol::kMaxScanRays) return;
+    sc.a0 = (first * kDeg) - sc.ltheta;
+    sc.da = (last - first) * kDeg / static_cast<double>(sc.ranges.size() - 1);
+    if (sc.da == 0.0) return;
+    link_->publish_scan(sc);
+  }
+
   // Robot thread, every SIP, with the robot locked.
   // Robot time is the SIP count times the SIP cycle: the robot's (simulator's) own clock. The
   // host's receipt times jitter by tens of ms on a loaded machine, which at 0.2 m/s is
@@ -321,6 +357,9 @@ class Bridge {
     if (send && !std::isfinite(epoch_)) epoch_ = now;  // robot time 0 = the first STATUS
     if (!std::isfinite(epoch_)) return;
     const double t = now - epoch_;
+    if (send && o_.laser && link_->scans_wanted()) send_scan(t, o_.pose_source == "simulator" ? tr.x : ox,
+                                                         o_.pose_source == "simulator" ? tr.y : oy,
+                                                         o_.pose_source == "simulator" ? tr.theta : oth);
     if (send) {
       if (o_.pose_source == "simulator")
         link_->publish({t, tr.x, tr.y, tr.theta, v, w});
@@ -393,6 +432,7 @@ int main(int argc, char** argv) {
       else if (a == "--pose-source") o.pose_source = value(), given[4] = true;
       else if (a == "--sim-start") o.sim_start = given[5] = true;
       else if (a == "--sim-truth") o.sim_truth = given[6] = true;
+      else if (a == "--laser") o.laser = given[7] = true;
       else if (a == "--duration") o.duration_s = std::stod(value());
       else if (a == "--sip-cycle") o.sip_s = std::stod(value());
       else if (a == "--truth-csv") o.truth_csv = value();
@@ -431,6 +471,10 @@ int main(int argc, char** argv) {
     return 2;
   }
 
+  // The laser is connected only when asked for (ArLaserConnector's -connectLaser); on AMRISim
+  // ARIA then takes the simulator's laser in-band on the robot connection.
+  if (o.laser && std::find(o.aria_args.begin(), o.aria_args.end(), "-connectLaser") == o.aria_args.end())
+    o.aria_args.push_back("-connectLaser");
   Aria::init(Aria::SIGHANDLE_NONE);
   std::vector<char*> aargv{argv[0]};
   for (auto& s : o.aria_args) aargv.push_back(s.data());
@@ -439,6 +483,7 @@ int main(int argc, char** argv) {
   parser.loadDefaultArguments();
   ArRobot robot;
   ArRobotConnector connector(&parser, &robot);
+  ArLaserConnector laser_connector(&parser, &robot, &connector);
   if (!connector.connectRobot()) {
     std::string args;
     for (const auto& a : o.aria_args) args += " " + a;
@@ -449,6 +494,10 @@ int main(int argc, char** argv) {
   if (!Aria::parseArgs() || !parser.checkHelpAndWarnUnparsed()) {
     Aria::logOptions();
     Aria::exit(2);
+  }
+  if (o.laser && !laser_connector.connectLasers()) {
+    spdlog::error("bridge: --laser: could not connect the laser (ArLaserConnector; ARIA options -laserType, -laserPort)");
+    Aria::exit(1);
   }
   int rc = 0;
   try {

@@ -60,6 +60,7 @@ void Link::accept() {
     socket_.non_blocking(true, ec);  // writes never block the io thread: a peer that does not read is dropped
     lines_.clear();
     open_.clear();
+    scans_wanted_ = false;  // each connection asks anew
     ++session_;
     ++n_.connections;
     connected_ = true;
@@ -94,6 +95,20 @@ void Link::publish(const Sample& s) {
   });
 }
 
+void Link::publish_scan(const protocol::Scan& s) {
+  if (!scans_wanted_) return;
+  asio::post(io_, [this, line = protocol::format_scan(s)] {
+    if (closed_ || !socket_.is_open() || !scans_wanted_) return;
+    boost::system::error_code ec;
+    const std::size_t written = socket_.write_some(asio::buffer(line), ec);
+    if (ec || written != line.size()) {
+      disconnect(ec ? "write failed: " + ec.message() : std::string("nmpcd is not reading"));
+      return;
+    }
+    ++n_.scans;
+  });
+}
+
 void Link::send_status(const Sample& s) {
   if (!socket_.is_open()) return;
   if (open_.size() >= kMaxOpen) open_.pop_front();
@@ -115,6 +130,15 @@ void Link::send_status(const Sample& s) {
 void Link::on_line(const std::string& line) {
   const protocol::NmpcdMessage m = protocol::parse_nmpcd_line(line);
   if (std::holds_alternative<protocol::Empty>(m) || std::holds_alternative<protocol::Hello>(m)) return;
+  if (const auto* sub = std::get_if<protocol::Subscribe>(&m)) {
+    if (sub->what == "scan" && s_.scans) {
+      scans_wanted_ = true;
+      spdlog::info("bridge: nmpcd asked for scans: a SCAN before every STATUS");
+    } else {
+      spdlog::warn("bridge: SUBSCRIBE {} ignored ({})", sub->what, s_.scans ? "unknown stream" : "no laser (--laser)");
+    }
+    return;
+  }
   if (const auto* c = std::get_if<protocol::Cmd>(&m)) {
     const auto it = std::find_if(open_.begin(), open_.end(), [&](const Open& o) { return o.t == c->t; });
     if (it == open_.end()) {  // answered already, timed out, or never sent: not ours to apply

@@ -48,12 +48,13 @@ struct LinkSettings {
   double reply_timeout_s = 0.25; // a STATUS unanswered this long: stop (protocol v1: by dt at the latest)
   double hold_s = 0.75;          // the last CMD acts at most this long without a newer one
   std::array<double, 2> v_mps{-0.3, 0.6}, omega_radps{-0.7, 0.7};  // commands are clipped to these
+  bool scans = false;            // a laser: SUBSCRIBE scan is honoured (protocol.md, "Scans")
 };
 
 // What happened on the link, for logs, scoring and tests.
 struct LinkCounters {
   long connections = 0, disconnects = 0, statuses = 0, cmds = 0, skips = 0, stops = 0, missed_replies = 0,
-       hold_expired = 0, late_or_unknown = 0, out_of_bounds = 0, bad_lines = 0;
+       hold_expired = 0, late_or_unknown = 0, out_of_bounds = 0, bad_lines = 0, scans = 0;
   std::string last_stop_reason;
 };
 
@@ -71,6 +72,10 @@ class Link {
 
   // Thread-safe: sends STATUS for this sample if nmpcd is connected (t must increase).
   void publish(const Sample& s);
+  // Thread-safe: sends this SCAN if nmpcd asked for scans on this connection
+  // (SUBSCRIBE scan); publish it before the STATUS of the same cycle.
+  void publish_scan(const protocol::Scan& s);
+  bool scans_wanted() const { return scans_wanted_; }  // any thread
   // Stops the drive, closes everything (io thread or before io.run()).
   void close(const std::string& why);
 
@@ -97,6 +102,7 @@ class Link {
   int port_ = 0, session_ = 0;
   bool closed_ = false, moving_ = false;
   std::atomic<bool> connected_{false};
+  std::atomic<bool> scans_wanted_{false};  // SUBSCRIBE scan on this connection
   struct Open {
     double t;
     boost::asio::steady_timer::time_point sent;

@@ -57,9 +57,10 @@ struct Rig {
   std::thread thread;
   Conn nmpcd;
 
-  explicit Rig(double reply_timeout_s = 0.2, double hold_s = 0.6) {
+  explicit Rig(double reply_timeout_s = 0.2, double hold_s = 0.6, bool scans = false) {
     bridge::LinkSettings s;
     s.port = 0;
+    s.scans = scans;
     s.reply_timeout_s = reply_timeout_s;
     s.hold_s = hold_s;
     link = std::make_unique<bridge::Link>(io, s, drive);
@@ -285,4 +286,36 @@ TEST_CASE("Bridge link: an unsolicited STOP does not cost the next CMD") {
   CHECK(c.cmds == 2);
   CHECK(c.stops == 1);
   CHECK(c.missed_replies == 0);
+}
+
+TEST_CASE("Bridge link: a SCAN goes out only after SUBSCRIBE scan, before the STATUS; without a laser SUBSCRIBE is ignored") {
+  const protocol::Scan scan{0.5, 1, 2, 0.5, 0.2, 0, 0, -1.5707963, 0.017453293, std::vector<double>(181, 3.0)};
+  Rig r(0.2, 0.6, true);
+  r.link->publish_scan(scan);  // not asked for yet: nothing
+  auto l = r.status(0.5);
+  REQUIRE(l);
+  CHECK(l->rfind("STATUS 0.5 ", 0) == 0);
+  r.nmpcd.send("SUBSCRIBE scan\n");
+  for (int i = 0; i < 500 && !r.link->scans_wanted(); ++i) std::this_thread::sleep_for(2ms);
+  REQUIRE(r.link->scans_wanted());
+  r.link->publish_scan({1.0, 1, 2, 0.5, 0.2, 0, 0, -1.5707963, 0.017453293, std::vector<double>(181, 3.0)});
+  l = r.status(1.0);
+  REQUIRE(l);
+  const auto m = protocol::parse_bridge_line(*l);
+  const auto* sc = std::get_if<protocol::Scan>(&m);
+  REQUIRE(sc);
+  CHECK(sc->t == 1.0);
+  CHECK(sc->ranges.size() == 181);
+  CHECK(r.nmpcd.line(1s)->rfind("STATUS 1 ", 0) == 0);
+  CHECK(r.counters().scans == 1);
+  CHECK(r.counters().bad_lines == 0);
+
+  Rig none;  // no laser: SUBSCRIBE is logged and ignored, no scan ever goes out
+  none.nmpcd.send("SUBSCRIBE scan\n");
+  std::this_thread::sleep_for(50ms);
+  CHECK_FALSE(none.link->scans_wanted());
+  none.link->publish_scan(scan);
+  const auto s2 = none.status(0.7);
+  REQUIRE(s2);
+  CHECK(s2->rfind("STATUS 0.7", 0) == 0);
 }

@@ -218,3 +218,28 @@ TEST_CASE("sim.obstacles: moving obstacles and walkers of the fake robot's world
                     Catch::Contains("sim.obstacles[0].vx") && Catch::Contains("-20"));
   CHECK_THROWS_WITH(text(R"({"sim": {"feed": {"noise": 1}}})"), Catch::Contains("sim.feed.noise") && Catch::Contains("unknown key"));
 }
+
+TEST_CASE("Config: perception is off without its section; on with it, its keys checked and named") {
+  CHECK_FALSE(text("{}").perception.enabled);
+  const config::Config c = text(R"({"perception": {"inflate_m": 0.3, "tracker": {"confirm_sightings": 4}}})");
+  CHECK(c.perception.enabled);
+  CHECK(c.perception.inflate_m == 0.3);
+  CHECK(c.perception.tracker.confirm_sightings == 4);
+  CHECK(c.perception.range_max_m == 8.0);
+  CHECK_FALSE(text(R"({"perception": {"enabled": false}})").perception.enabled);
+  CHECK_THROWS_WITH(text(R"({"perception": {"range_max": 8}})"),
+                    Catch::Contains("perception.range_max") && Catch::Contains("unknown key") && Catch::Contains("range_max_m"));
+  CHECK_THROWS_WITH(text(R"({"perception": {"range_min_m": 9}})"),
+                    Catch::Contains("perception.range_min_m") && Catch::Contains("below perception.range_max_m"));
+  CHECK_THROWS_WITH(text(R"({"perception": {"tracker": {"gate_m": 0}}})"),
+                    Catch::Contains("perception.tracker.gate_m") && Catch::Contains("(0, 10]"));
+  CHECK_THROWS_WITH(text(R"({"perception": {"noise_m": -1}})"), Catch::Contains("perception.noise_m"));
+  CHECK_THROWS_WITH(text(R"({"perception": {"min_points": 0}})"), Catch::Contains("perception.min_points"));
+  const config::Config s = text(R"({"sim": {"laser": {"rays": 361, "fov_deg": 270}, "hidden_obstacles": [{"x": 1, "y": 2, "r": 0.5}], "feed": {"enabled": false}}})");
+  CHECK(s.sim.laser);
+  CHECK(s.sim.laser_rays == 361);
+  CHECK(s.sim.hidden_obstacles.size() == 1);
+  CHECK_FALSE(s.sim.feed_enabled);
+  CHECK_THROWS_WITH(text(R"({"sim": {"hidden_obstacles": [{"x": 1, "y": 2, "r": 0.5, "vx": 1}]}})"),
+                    Catch::Contains("sim.hidden_obstacles[0].vx") && Catch::Contains("unknown key"));
+}

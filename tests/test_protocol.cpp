@@ -1,6 +1,9 @@
 // Protocol v1 codec: what is a valid STATUS, and the bounded line splitter.
 #include <catch2/catch.hpp>
 
+#include <cmath>
+#include <limits>
+
 #include "protocol/robot_link.hpp"
 
 using namespace nmpc::protocol;
@@ -146,4 +149,58 @@ TEST_CASE("A STOP says which STATUS it answers: its t, echoed verbatim (an unsol
   // The version is a whole number: no double cast (1e300 to int is undefined behaviour).
   for (const char* bad : {"HELLO nmpcd 1e300", "HELLO nmpcd 1.5", "HELLO nmpcd -1", "HELLO nmpcd 1234567890"})
     CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line(bad)));
+}
+
+TEST_CASE("A SCAN parses to its header and ranges, '-' as no return; format_scan writes what parses back") {
+  const BridgeMessage m = parse_bridge_line("SCAN 3.5 1 -2 0.5 0.2 0 0 -1.5707963 0.017453293 4 1.25 - 0 7.5");
+  REQUIRE(std::holds_alternative<Scan>(m));
+  const Scan& s = std::get<Scan>(m);
+  CHECK(s.t == 3.5);
+  CHECK(s.x == 1);
+  CHECK(s.y == -2);
+  CHECK(s.theta == 0.5);
+  CHECK(s.lx == 0.2);
+  CHECK(s.a0 == Approx(-M_PI / 2));
+  REQUIRE(s.ranges.size() == 4);
+  CHECK(s.ranges[0] == 1.25);
+  CHECK(std::isnan(s.ranges[1]));
+  CHECK(s.ranges[2] == 0.0);
+  CHECK(s.ranges[3] == 7.5);
+  Scan big{12.25, 1, 2, 3, 0.2, 0, 0, -M_PI / 2, M_PI / 180, std::vector<double>(181, 9.999)};
+  big.ranges[5] = std::numeric_limits<double>::quiet_NaN();
+  big.ranges[6] = std::numeric_limits<double>::infinity();
+  big.ranges[7] = -1.0;
+  const std::string line = format_scan(big);
+  CHECK(line.size() > kMaxLine);  // 181 rays do not fit the STATUS limit
+  CHECK(line.size() < kMaxScanLine);
+  const BridgeMessage back = parse_bridge_line(line.substr(0, line.size() - 1));
+  REQUIRE(std::holds_alternative<Scan>(back));
+  const Scan& b = std::get<Scan>(back);
+  REQUIRE(b.ranges.size() == 181);
+  CHECK(b.ranges[0] == Approx(9.999));
+  CHECK(std::isnan(b.ranges[5]));
+  CHECK(std::isnan(b.ranges[6]));
+  CHECK(std::isnan(b.ranges[7]));
+  CHECK(b.da == Approx(M_PI / 180));
+}
+
+TEST_CASE("A bad SCAN names its fault; a long line that is not a SCAN is too long; SUBSCRIBE parses") {
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 nan") == "scan_range");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 -0.5") == "scan_range");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 1e999") == "scan_range");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 3 1 1") == "scan_fields");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 0") == "scan_fields");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 1.5 1 1") == "scan_fields");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 99999 1") == "scan_fields");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0 2 1 1") == "scan_fields");
+  CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 7 2 1 1") == "scan_fields");  // (n - 1) da beyond 2 pi
+  CHECK(reason_of("SCAN 1 0 0 0") == "scan_fields");
+  CHECK(reason_of("SCAN nan 0 0 0 0 0 0 -1 0.01 2 1 1") == "scan_number");
+  CHECK(reason_of("STATUS 1 2 3 4 5 " + std::string(300, '6')) == "too_long");
+  CHECK(reason_of("FOO " + std::string(300, '6')) == "too_long");
+  const NmpcdMessage sub = parse_nmpcd_line("SUBSCRIBE scan");
+  REQUIRE(std::holds_alternative<Subscribe>(sub));
+  CHECK(std::get<Subscribe>(sub).what == "scan");
+  CHECK(std::string(kSubscribeScan) == "SUBSCRIBE scan\n");
+  CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line("SUBSCRIBE")));
 }
