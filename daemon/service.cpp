@@ -258,6 +258,7 @@ void Service::keep_restart_values(config::Config& c) const {
   keep(c.telemetry_max_bytes, cfg_.telemetry_max_bytes, "telemetry.max_bytes");
   keep(c.state_file, cfg_.state_file, "state_file");
   keep(c.realtime_priority, cfg_.realtime_priority, "process.realtime_priority");
+  keep(c.perception, cfg_.perception, "perception");
 }
 
 // On the I/O thread, once the worker runs the new controller.

@@ -33,4 +33,19 @@ struct Settings {
   TrackerSettings tracker;
 };
 
+inline bool operator==(const TrackerSettings& a, const TrackerSettings& b) {
+  return a.gate_m == b.gate_m && a.accel_noise_mps2 == b.accel_noise_mps2 &&
+         a.measurement_noise_m == b.measurement_noise_m && a.initial_speed_mps == b.initial_speed_mps &&
+         a.confirm_sightings == b.confirm_sightings && a.drop_after_s == b.drop_after_s &&
+         a.keep_out_of_view_s == b.keep_out_of_view_s && a.moving_speed_mps == b.moving_speed_mps &&
+         a.velocity_sigmas == b.velocity_sigmas && a.shrink_mps == b.shrink_mps;
+}
+inline bool operator==(const Settings& a, const Settings& b) {
+  return a.enabled == b.enabled && a.range_min_m == b.range_min_m && a.range_max_m == b.range_max_m &&
+         a.noise_m == b.noise_m && a.lambda_deg == b.lambda_deg && a.min_gap_m == b.min_gap_m &&
+         a.min_points == b.min_points && a.blob_width_m == b.blob_width_m &&
+         a.max_disc_radius_m == b.max_disc_radius_m && a.inflate_m == b.inflate_m &&
+         a.scan_timeout_s == b.scan_timeout_s && a.tracker == b.tracker;
+}
+
 }  // namespace nmpc::perception

@@ -288,7 +288,7 @@ TEST_CASE("Bridge link: an unsolicited STOP does not cost the next CMD") {
   CHECK(c.missed_replies == 0);
 }
 
-TEST_CASE("Bridge link: a SCAN goes out only after SUBSCRIBE scan, before the STATUS; without a laser SUBSCRIBE is ignored") {
+TEST_CASE("Bridge link: a SCAN goes out only after SUBSCRIBE scan, before the STATUS, without a laser SUBSCRIBE is ignored") {
   const protocol::Scan scan{0.5, 1, 2, 0.5, 0.2, 0, 0, -1.5707963, 0.017453293, std::vector<double>(181, 3.0)};
   Rig r(0.2, 0.6, true);
   r.link->publish_scan(scan);  // not asked for yet: nothing

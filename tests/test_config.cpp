@@ -219,7 +219,7 @@ TEST_CASE("sim.obstacles: moving obstacles and walkers of the fake robot's world
   CHECK_THROWS_WITH(text(R"({"sim": {"feed": {"noise": 1}}})"), Catch::Contains("sim.feed.noise") && Catch::Contains("unknown key"));
 }
 
-TEST_CASE("Config: perception is off without its section; on with it, its keys checked and named") {
+TEST_CASE("Config: perception is off without its section, on with it, its keys checked and named") {
   CHECK_FALSE(text("{}").perception.enabled);
   const config::Config c = text(R"({"perception": {"inflate_m": 0.3, "tracker": {"confirm_sightings": 4}}})");
   CHECK(c.perception.enabled);

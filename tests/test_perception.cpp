@@ -99,7 +99,7 @@ TEST_CASE("Perception: two discs closer than a robot width are two clusters, eac
   CHECK(dist(o[0].x, o[0].y, o[1].x, o[1].y) < o[0].r + o[1].r);
 }
 
-TEST_CASE("Perception: a moving disc over 20 scans keeps its id; position within 3 cm, velocity within 0.05 m/s after 5 scans") {
+TEST_CASE("Perception: a moving disc over 20 scans keeps its id, position within 3 cm, velocity within 0.05 m/s after 5 scans") {
   auto l = laser(7);
   Perception per(settings());
   const double vx = -0.3, vy = 0.6, dt = 0.25;
@@ -128,7 +128,7 @@ TEST_CASE("Perception: a moving disc over 20 scans keeps its id; position within
   }
 }
 
-TEST_CASE("Perception: a cluster that splits keeps its id on one part; the other gets a new one, both then tracked") {
+TEST_CASE("Perception: a cluster that splits keeps its id on one part, the other gets a new one, both then tracked") {
   auto l = laser(3);
   Perception per(settings());
   const double dt = 0.25;
@@ -214,7 +214,7 @@ TEST_CASE("Perception: a track not seen is kept for drop_after_s where it was, t
   CHECK(per.obstacles().empty());
 }
 
-TEST_CASE("Perception: NaN, inf, negative, too near and max-range returns are no returns; an old scan is refused") {
+TEST_CASE("Perception: NaN, inf, negative, too near and max-range returns are no returns, an old scan is refused") {
   Settings p = settings();
   Scan s;
   s.t = 1.0;

@@ -151,7 +151,7 @@ TEST_CASE("A STOP says which STATUS it answers: its t, echoed verbatim (an unsol
     CHECK(std::holds_alternative<Invalid>(parse_nmpcd_line(bad)));
 }
 
-TEST_CASE("A SCAN parses to its header and ranges, '-' as no return; format_scan writes what parses back") {
+TEST_CASE("A SCAN parses to its header and ranges, '-' as no return, format_scan writes what parses back") {
   const BridgeMessage m = parse_bridge_line("SCAN 3.5 1 -2 0.5 0.2 0 0 -1.5707963 0.017453293 4 1.25 - 0 7.5");
   REQUIRE(std::holds_alternative<Scan>(m));
   const Scan& s = std::get<Scan>(m);
@@ -184,7 +184,7 @@ TEST_CASE("A SCAN parses to its header and ranges, '-' as no return; format_scan
   CHECK(b.da == Approx(M_PI / 180));
 }
 
-TEST_CASE("A bad SCAN names its fault; a long line that is not a SCAN is too long; SUBSCRIBE parses") {
+TEST_CASE("A bad SCAN names its fault, a long line that is not a SCAN is too long, SUBSCRIBE parses") {
   CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 nan") == "scan_range");
   CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 -0.5") == "scan_range");
   CHECK(reason_of("SCAN 1 0 0 0 0 0 0 -1 0.01 2 1 1e999") == "scan_range");

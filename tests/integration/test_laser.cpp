@@ -58,7 +58,7 @@ double first_within(const std::string& truth_csv, double gx, double gy, double d
 
 // The margin the template keeps (3 cm), in both runs: the laser-only run's
 // score is measured against the told run of the same config.
-TEST_CASE("Laser only, lockstep: tt-obst's obstacle, seen only by the simulated laser, is passed clear; score within 1.5x of the told run") {
+TEST_CASE("Laser only, lockstep: tt-obst's obstacle, seen only by the simulated laser, is passed clear, score within 1.5x of the told run") {
   const json margin = {{"clearance", {{"margin_m", 0.03}}}};
   const Run told = run("tt-obst", margin);
   json p = laser_only("tt-obst", 0.0);
@@ -123,7 +123,7 @@ TEST_CASE("Laser only, lockstep: a walker crossing, seen only by the laser (no t
   CHECK(std::hypot(seen.robot["x"].get<double>() - 6.0, seen.robot["y"].get<double>()) <= 0.05);
 }
 
-TEST_CASE("Scans: nmpcd with perception asks for them; bad SCAN lines get ERR naming the fault, counted, no STOP; a quiet laser: STOP laser") {
+TEST_CASE("Scans: nmpcd with perception asks for them, bad SCAN lines get ERR naming the fault, counted, no STOP, a quiet laser: STOP laser") {
   Scripted s(json{{"perception", {{"scan_timeout_s", 1.0}}}});
   REQUIRE(s.link.line(5s) == std::optional<std::string>("SUBSCRIBE scan"));
   // A scan before any STATUS cannot be placed in time: dropped (said in state).
