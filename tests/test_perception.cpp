@@ -5,7 +5,12 @@
 #include <cmath>
 #include <limits>
 
+#include <array>
+#include <fstream>
+#include <string>
+
 #include "perception/perception.hpp"
+#include "protocol/robot_link.hpp"
 #include "sim/laser.hpp"
 
 using namespace nmpc;
@@ -239,4 +244,31 @@ TEST_CASE("Perception: NaN, inf, negative, too near and max-range returns are no
   empty.t = 3.0;
   CHECK(per.update(empty));
   CHECK(per.obstacles().empty());
+}
+
+TEST_CASE("Perception: a scan recorded on AMRISim (its Seekur Jr.'s simulated laser through nmpc-aria-bridge --laser) gives the two boxes in view") {
+  // ps-obst's route with its three obstacles as 0.5 m boxes in AMRISim's map, the robot at
+  // sim.start (0.978, 1.594, 0.07); the box at (4.27, -0.862) is hidden behind the one at
+  // (2.744, -0.964). 469 rays at 0.5 degrees, the laser 0.527 m ahead of the robot's centre.
+  std::ifstream in(std::string(NMPC_SOURCE_DIR) + "/tests/fixtures/amrisim-scan-ps-obst-boxes.txt");
+  std::string line;
+  REQUIRE(std::getline(in, line));
+  const protocol::BridgeMessage m = protocol::parse_bridge_line(line);
+  const auto* s = std::get_if<protocol::Scan>(&m);
+  REQUIRE(s);
+  REQUIRE(s->ranges.size() == 469);
+  const Scan scan{s->t, s->x, s->y, s->theta, s->lx, s->ly, s->ltheta, s->a0, s->da, s->ranges};
+  const auto c = clusters(scan, settings());
+  REQUIRE(c.size() == 2);
+  const std::array<std::array<double, 2>, 2> boxes = {{{2.744, -0.964}, {2.763, 0.863}}};
+  for (std::size_t i = 0; i < 2; ++i) {
+    INFO("box " << i);
+    REQUIRE(c[i].blob());
+    const Disc& d = c[i].discs[0];
+    // A box's centre from the corner the laser sees (half its width behind the nearest
+    // return): 7 cm off, measured; its disc no smaller than the box's half-diagonal less that.
+    CHECK(dist(d.x, d.y, boxes[i][0], boxes[i][1]) <= 0.08);
+    CHECK(d.r >= 0.354 - 0.08);
+    CHECK(d.r <= 0.45);
+  }
 }
