@@ -381,7 +381,13 @@ double Service::controller_time(const protocol::Status& s) {
 // outage less dt), so that it is predicted where it is now. A new world.
 void Service::restamp_after_outage(double skipped_s) {
   const auto& obs = world_->obstacles;
-  if (!(skipped_s > 0.0) || std::none_of(obs.begin(), obs.end(), [](const Obstacle& o) { return o.moving(); })) return;
+  // Moving ones went on; a bounded one's reach grew all the while (a standing
+  // person may have walked anywhere within it); a set stamped at its arrival
+  // during the outage was stamped on the wall clock, ahead of where the
+  // controller clock now goes on.
+  if (!(skipped_s > 0.0) ||
+      std::none_of(obs.begin(), obs.end(), [](const Obstacle& o) { return o.moving() || o.bounded(); }))
+    return;
   World w{new_generation(), obs};
   for (Obstacle& o : w.obstacles) o.t -= skipped_s;
   world_ = std::make_shared<const World>(std::move(w));

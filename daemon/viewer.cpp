@@ -142,6 +142,14 @@ class Viewer::Session : public std::enable_shared_from_this<Viewer::Session> {
     const std::string path = target.substr(0, target.find('?'));
     if (websocket::is_upgrade(req_)) {
       if (path != "/ws") return respond(http::status::not_found, "text/plain", "not found\n");
+      // A browser says which page opens the socket: only the live view's own may
+      // (any other page open on this host would otherwise reach it: browsers let
+      // a page open a WebSocket to 127.0.0.1). A client that is not a browser sends none.
+      const std::string origin(req_[http::field::origin]);
+      if (!origin.empty() && origin != "http://" + std::string(req_[http::field::host])) {
+        spdlog::warn("viewer: a WebSocket from another page's origin ({}) refused", origin);
+        return respond(http::status::forbidden, "text/plain", "only the live view's own page may open its socket\n");
+      }
       if (!viewer_.token_.empty() && !same_token(query_value(target, "token"), viewer_.token_)) {
         spdlog::warn("viewer: a client with a wrong or missing token refused");
         return respond(http::status::unauthorized, "text/plain", "wrong or missing token (the control API's)\n");
@@ -188,17 +196,27 @@ class Viewer::Session : public std::enable_shared_from_this<Viewer::Session> {
       }
       std::string text = beast::buffers_to_string(self->in_.data());
       self->in_.consume(self->in_.size());
+      // The page's buttons: state, stop and resume; the rest is the control port's.
+      const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+      const std::string cmd = j.is_object() && j.contains("cmd") && j["cmd"].is_string() ? j["cmd"].get<std::string>() : "";
+      if (cmd != "state" && cmd != "stop" && cmd != "resume") {
+        self->reply(R"({"ok": false, "error": "the live view takes {\"cmd\": \"state\"}, \"stop\" and \"resume\" only; )"
+                    R"(the control port takes the rest"})");
+        return self->read();
+      }
+      // One request in flight per client: the next is read once this one's reply is back,
+      // so a client that floods requests never queues work ahead of the robot's replies.
       std::weak_ptr<Session> weak = self;
       asio::post(self->viewer_.control_io_, [weak, text = std::move(text), &v = self->viewer_] {
         const ControlServer::Reply r = v.control_(text);
         asio::post(v.io_, [weak, r] {
           if (auto s = weak.lock()) {
             s->reply(r.text);
-            if (r.refused) s->close();  // it was let in with the right token: a wrong one now ends it
+            if (r.refused) return s->close();  // it was let in with the right token: a wrong one now ends it
+            if (s->open_) s->read();
           }
         });
       });
-      self->read();
     });
   }
 

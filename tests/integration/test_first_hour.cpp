@@ -338,3 +338,33 @@ TEST_CASE("Yield on the wire: a person walking at a robot that holds its goal ge
   CHECK(st["brakes"] == brake_rows);      // ... and not as brakes
   CHECK(contacts_begun_moving == 0);      // passive safety on the wire
 }
+
+TEST_CASE("Outage: a standing person sent while the link is down is stamped where the controller clock goes on, not ahead of it") {
+  // Real time. A set without t is stamped at its arrival on the controller
+  // clock (the newest STATUS + the wall time since). During an outage that is
+  // ahead of where the clock goes on at the reconnect (one dt after the last
+  // STATUS): a standing person's reach (its bounds) would not grow until then,
+  // so the robot could drive at it. The stamps move back by the time skipped.
+  Scripted s(json{{"robot", {{"clock", "realtime"}, {"status_timeout_s", 30.0}}}});
+  Conn api = Conn::connect(s.control_port, 5s);
+  REQUIRE(api.ok());
+  s.link.send("STATUS 10 0 0 0 0 0\n");
+  REQUIRE(s.link.line(5s));
+  s.link.close();  // the bridge goes away
+  std::this_thread::sleep_for(1500ms);
+  REQUIRE(ask(api, R"({"cmd": "set_obstacles", "obstacles": [{"x": 3.4, "y": 0.9, "r": 0.3, "kind": "person"}]})")["ok"] == true);
+  const auto set_at = std::chrono::steady_clock::now();
+  std::this_thread::sleep_for(1000ms);
+  s.link = s.bridge.accept(10s);
+  REQUIRE(s.link.ok());
+  REQUIRE(s.link.line(5s) == std::optional<std::string>("HELLO nmpcd 1"));
+  s.link.send("STATUS 500 0 0 0 0 0\n");  // the robot's clock restarted meanwhile: a new connection
+  REQUIRE(s.link.line(5s));
+  const double since_set = std::chrono::duration<double>(std::chrono::steady_clock::now() - set_at).count();
+  const json st = api_state(api);
+  INFO(st.dump());
+  REQUIRE(st["obstacles"].size() == 1);
+  const double t = st["obstacles"][0]["t"].get<double>(), now = st["controller_t"].get<double>();
+  CHECK(t <= now + 1e-6);                  // not ahead of the clock: its reach grows from now on
+  CHECK(t == Approx(now - since_set).margin(0.1));  // seen when it was sent
+}

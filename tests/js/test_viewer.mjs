@@ -21,11 +21,11 @@ fs.mkdirSync(shots, { recursive: true });
 const slow = sanitized ? 5 : 1;
 
 // A raw WebSocket upgrade on a plain socket: resolves with the socket and the response head.
-function upgrade(port, target) {
+function upgrade(port, target, extraHeaders = "") {
   return new Promise((resolve, reject) => {
     const s = net.connect(port, "127.0.0.1");
     let head = "";
-    s.on("connect", () => s.write(`GET ${target} HTTP/1.1\r\nHost: 127.0.0.1:${port}\r\nUpgrade: websocket\r\n` +
+    s.on("connect", () => s.write(`GET ${target} HTTP/1.1\r\nHost: 127.0.0.1:${port}\r\n${extraHeaders}Upgrade: websocket\r\n` +
       "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"));
     const onData = (d) => {
       head += d.toString("latin1");
@@ -74,6 +74,10 @@ async function psObst(browser) {
     const none = await upgrade(vp, "/ws");
     assert.match(none.head, /^HTTP\/1\.1 401/, "a missing token is refused");
     none.socket.destroy();
+    // Another page open in a browser on this host (its Origin), with the right token: 403.
+    const foreign = await upgrade(vp, "/ws?token=" + encodeURIComponent(TOKEN), "Origin: http://evil.example\r\n");
+    assert.match(foreign.head, /^HTTP\/1\.1 403/, "a socket opened by another page's origin is refused");
+    foreign.socket.destroy();
     // Garbage instead of HTTP: that connection ends.
     const junk = net.connect(vp, "127.0.0.1");
     junk.on("error", () => {});
@@ -122,6 +126,16 @@ async function psObst(browser) {
     assert.ok(seen.outcome.length > 10, `outcome in words: ${seen.outcome}`);
     await page.waitForFunction((t) => Number(document.getElementById("tick").dataset.tick) > t, { timeout: 20000 * slow }, seen.tick);
     await page.screenshot({ path: path.join(shots, "ps-obst.png") });
+    // The live view takes state, stop and resume only: a set_task over its socket is refused, the task stays.
+    const taskBefore = JSON.stringify((await state()).task);
+    const refusedTask = await page.evaluate((token) => new Promise((resolve) => {
+      const w = new WebSocket(`ws://${location.host}/ws?token=${encodeURIComponent(token)}`);
+      w.onmessage = (e) => { const m = JSON.parse(e.data); if (m.reply) { resolve(m.reply); w.close(); } };
+      w.onopen = () => w.send(JSON.stringify({ cmd: "set_task", token, task: { type: "point", goal: [0, 0, 0] } }));
+    }), TOKEN);
+    assert.equal(refusedTask.ok, false, "set_task over the live view's socket is refused");
+    assert.match(refusedTask.error, /state.*stop.*resume/);
+    assert.equal(JSON.stringify((await state()).task), taskBefore, "the task is unchanged");
     // Stop and resume through the page: the control API's state follows.
     await page.click("#stop");
     await waitFor("state.operator_stop after Stop", 10000 * slow, async () => (await state()).operator_stop === true);
