@@ -67,26 +67,10 @@ void InFlight::predict(const DiscreteModel& model, double t_from, double t_to, c
   const int nx = model.nx();
   std::copy(x, x + nx, out);
   double next[kMaxStates];
-  const DriveSlew d = slew();
-  const bool slewing = nx == kPoseSize && d.active();
-  double va[2] = {before.v, before.omega};
-  for_each_acting(t_from, t_to, before, [&](const double* u, double h) {
-    if (!slewing) {
-      model.advance(out, u, h, next);
-      std::copy(next, next + nx, out);
-      va[0] = u[0], va[1] = u[1];
-      return;
-    }
-    // In pieces of at most dt / 8, each driven at its mean velocities.
-    const int n = std::max(1, static_cast<int>(std::ceil(h / (s_.dt_s / 8.0) - 1e-9)));
-    for (int i = 0; i < n; ++i) {
-      double mean[2];
-      d.step(va, u, h / n, mean);
-      model.advance(out, mean, h / n, next);
-      std::copy(next, next + nx, out);
-    }
-  });
-  if (achieved) *achieved = Command{va[0], va[1]};
+  for_each_driven(model, t_from, t_to, before, [&](const double* u, double h) {
+    model.advance(out, u, h, next);
+    std::copy(next, next + nx, out);
+  }, achieved);
 }
 
 }  // namespace nmpc

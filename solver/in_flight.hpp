@@ -19,6 +19,8 @@
 // command still in flight acts, and the next command ramps from them.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <vector>
 
@@ -78,8 +80,11 @@ class InFlight {
 
   // The commands acting over [t_from, t_to), before the first recorded one
   // `before`: f(u, h) per piece, in order (a STOP's ramp in pieces of at most dt / 4).
+  // stop_as_zero: a STOP is given as the command zero, for a caller that
+  // slews toward each command at the braking limit itself (DriveSlew: the
+  // ramp given to it would be lagged twice).
   template <class F>
-  void for_each_acting(double t_from, double t_to, Command before, F&& f) const;
+  void for_each_acting(double t_from, double t_to, Command before, F&& f, bool stop_as_zero = false) const;
   // The state at t_to from x (model size) at t_from, through the commands acting.
   // A model without lag states and a drive with limits: the velocities slew
   // from `before` (the measured) toward each command at its limits
@@ -89,6 +94,16 @@ class InFlight {
                double* out, Command* achieved = nullptr) const;
   // The drive's slew (DriveSlew) for a model without lag states.
   DriveSlew slew() const;
+  // What drives `model` over [t_from, t_to): f(u, h) per piece, in order, with
+  // u the velocities the model is advanced with. A model without lag states
+  // and a drive with limits: the mean velocities of each piece (at most dt / 8)
+  // as the drive slews from `before` (the velocities at t_from, also the
+  // command before the first recorded one) toward the commands acting; else
+  // the commands acting. `achieved`, when given, gets the velocities at t_to.
+  // The one model of the drive: predict() and the controller's estimator use it.
+  template <class F>
+  void for_each_driven(const DiscreteModel& model, double t_from, double t_to, const Command& before, F&& f,
+                       Command* achieved = nullptr) const;
 
   const std::vector<Sent>& sent() const { return sent_; }
   std::size_t capacity() const { return cap_; }
@@ -100,7 +115,7 @@ class InFlight {
 };
 
 template <class F>
-void InFlight::for_each_acting(double t_from, double t_to, Command before, F&& f) const {
+void InFlight::for_each_acting(double t_from, double t_to, Command before, F&& f, bool stop_as_zero) const {
   Command acting = before;
   bool stop = false;
   double stop_t = t_from;  // when the acting STOP started to act (or t_from)
@@ -117,8 +132,8 @@ void InFlight::for_each_acting(double t_from, double t_to, Command before, F&& f
   while (tau < t_to - 1e-12) {
     const double change = i < sent_.size() ? std::min(t_to, sent_[i].acts_s) : t_to;
     if (change > tau) {
-      if (!stop) {
-        const double u[2] = {acting.v, acting.omega};
+      if (!stop || stop_as_zero) {
+        const double u[2] = {stop ? 0.0 : acting.v, stop ? 0.0 : acting.omega};
         f(u, change - tau);
       } else {
         // The drive's own brake: from stop_from toward zero at the braking limits.
@@ -137,6 +152,29 @@ void InFlight::for_each_acting(double t_from, double t_to, Command before, F&& f
     tau = std::max(tau, change);
     while (i < sent_.size() && sent_[i].acts_s <= tau + 1e-12) take(sent_[i++], tau);
   }
+}
+
+template <class F>
+void InFlight::for_each_driven(const DiscreteModel& model, double t_from, double t_to, const Command& before, F&& f,
+                               Command* achieved) const {
+  const DriveSlew d = slew();
+  const bool slewing = model.nx() == kPoseSize && d.active();
+  double va[2] = {before.v, before.omega};
+  // Slewing, a STOP is the slew toward zero at the braking limit: the drive's own brake.
+  for_each_acting(t_from, t_to, before, [&](const double* u, double h) {
+    if (!slewing) {
+      f(u, h);
+      va[0] = u[0], va[1] = u[1];
+      return;
+    }
+    const int n = std::max(1, static_cast<int>(std::ceil(h / (s_.dt_s / 8.0) - 1e-9)));
+    for (int i = 0; i < n; ++i) {
+      double mean[2];
+      d.step(va, u, h / n, mean);
+      f(static_cast<const double*>(mean), h / n);
+    }
+  }, slewing);
+  if (achieved) *achieved = Command{va[0], va[1]};
 }
 
 }  // namespace nmpc

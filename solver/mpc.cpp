@@ -519,16 +519,17 @@ void MpcController::keep_plan(double t_s) { fill_plan(plan_, t_s); }
 // through what is in flight), with the model: a lagging drive does not follow
 // the commands' arcs.
 FallbackDecision MpcController::check_plan(const Plan& plan, double t_s, const double* x0, const Command& last) const {
+  // The slew starts from the velocities reached at x0 (x0_achieved_), as the check's does.
   return checked_fallback(plan, t_s, x0, world_->obstacles, s_.fallback_intervals, s_.ocp, &last, 0.0,
-                          {model_.get(), x0}, t_s + s_.dead_time_s);
+                          {model_.get(), x0, &x0_achieved_}, t_s + s_.dead_time_s);
 }
 
 // From t to t + d the robot runs on commands already sent. x has the model's
 // state followed by the measured (v, omega), taken to continue before the
 // first known command.
-void MpcController::predict(double t_s, const double* x, double* out) const {
+void MpcController::predict(double t_s, const double* x, double* out, Command* achieved) const {
   const int nx = model_->nx();
-  in_flight_.predict(*model_, t_s, t_s + s_.dead_time_s, x, Command{x[nx], x[nx + 1]}, out);
+  in_flight_.predict(*model_, t_s, t_s + s_.dead_time_s, x, Command{x[nx], x[nx + 1]}, out, achieved);
 }
 
 void MpcController::record_sent(double t_s, const Command& u) { in_flight_.record(t_s, u); }
@@ -660,10 +661,13 @@ void MpcController::estimate_state(const TickInput& in, double* measured, TickRe
     if (!ekf_->initialized() || t_s < ekf_->time() - 1e-9 || t_s - ekf_->time() > 10.0) {
       ekf_->reset(t_s, measured);
     } else {
-      in_flight_.for_each_acting(ekf_->time(), t_s, Command{in.v, in.omega},
+      // Driven as the controller and the check predict (InFlight::for_each_driven:
+      // a rate-limited drive slews from the velocities measured at the last update).
+      in_flight_.for_each_driven(*model_, ekf_->time(), t_s, ekf_velocities_,
                                  [&](const double* u, double h) { ekf_->predict(u, h); });
       r.estimator_reset = !ekf_->update(t_s, measured);
     }
+    ekf_velocities_ = Command{in.v, in.omega};
     std::copy(ekf_->state(), ekf_->state() + nx, measured);
   }
   std::copy(measured, measured + std::min(nx, 5), r.estimate);
@@ -774,7 +778,7 @@ TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   double measured[kMaxStates + 2];
   estimate_state(in, measured, r);
   double x0[kMaxStates];
-  predict(in.t_s, measured, x0);
+  predict(in.t_s, measured, x0, &x0_achieved_);
   std::copy(x0, x0 + std::min(model_->nx(), 5), r.initial_state);
   const double t0 = in.t_s + s_.dead_time_s;  // the time of x0: node k at t0 + k dt
   // Obstacles the horizon can reach take slots (this may rebuild the problem:

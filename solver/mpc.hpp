@@ -242,7 +242,7 @@ class MpcController {
   void command_not_sent(double t_s);
   // The state at t + dead time from the measured state x (model size), through
   // the commands sent before t (history).
-  void predict(double t_s, const double* x, double* out) const;
+  void predict(double t_s, const double* x, double* out, Command* achieved = nullptr) const;
   const DiscreteModel& model() const { return *model_; }
 
   const MpcSettings& settings() const { return s_; }
@@ -324,6 +324,8 @@ class MpcController {
   // The commands in flight (the daemon's record when it gives one), for the prediction.
   InFlight in_flight_;
   std::unique_ptr<Ekf> ekf_;  // null: the measurement is the state
+  Command ekf_velocities_;    // the velocities measured at the estimator's last update
+  Command x0_achieved_;       // the velocities the drive has reached at this tick's x0 (predict())
   // The world (every obstacle), and the slot each holds in the problem (-1: pruned).
   WorldPtr world_;
   std::vector<int> slot_of_, next_slot_of_;  // next_slot_of_, kept_: set_world()'s workspaces

@@ -418,6 +418,39 @@ TEST_CASE("Commands in flight: a STOP is the drive's own brake from what it does
   CHECK(out.command.v == Approx(0.6));  // within one ramp (0.075) of 0.585: the plan's own speed
 }
 
+TEST_CASE("Commands in flight: a STOP in flight on a rate-limited drive is braked once, at the braking limit, not lagged twice") {
+  // The template's drive: 0.3 m/s^2 both ways, 0.3 s dead time; cruising at 0.6 m/s when a STOP goes out.
+  InFlightSettings fs;
+  fs.dead_time_s = 0.3;
+  fs.accel[0] = fs.brake[0] = 0.3;
+  fs.accel[1] = fs.brake[1] = 1.745;
+  InFlight f(fs);
+  f.record(-0.25, {0.6, 0.0});                // acting from 0.05
+  f.record(0.0, {0.0, 0.0}, 0.0, true);       // STOP, acting from 0.3
+  UnicycleModel model(0.25, 2);
+  const double x[3] = {0.0, 0.0, 0.0};
+  double out[kMaxStates];
+  Command achieved{1.0, 1.0};
+  f.predict(model, 0.0, 4.0, x, {0.6, 0.0}, out, &achieved);
+  // The project's rate-limited plant, told the same: 0.6 until 0.3, then zero.
+  sim::PlantSettings ps;
+  ps.accel_v_mps2 = 0.3;
+  ps.accel_omega_radps2 = 1.745;
+  sim::Plant drive(ps, 0.0, 0.0, 0.0);
+  drive.command(0.6, 0.0);
+  drive.advance(5.0);
+  const double x_cruise = drive.truth().x;
+  drive.advance(0.3);
+  drive.command(0.0, 0.0);
+  drive.advance(3.7);
+  const double truth = drive.truth().x - x_cruise;
+  CHECK(truth == Approx(0.18 + 0.6).margin(2e-3));  // 0.3 s at 0.6, then 0.6^2 / (2 0.3)
+  // The prediction is the plant's stop (the ramp handed to the slew as commands
+  // lagged it twice: 0.7985 m, 1.9 cm beyond), and at rest.
+  CHECK(out[0] == Approx(truth).margin(2e-3));
+  CHECK(achieved.v == Approx(0.0).margin(1e-12));
+}
+
 TEST_CASE("Commands in flight: a stop nmpcd never sent (the robot reports rest while 0.5 m/s acts) is believed") {
   MpcSettings s = settings(ModelType::Kinematic, 0.2);
   s.ocp.accel = {0.3, 1.745};
