@@ -35,35 +35,54 @@ std::vector<std::string> split(const std::string& line) {
 
 struct Params {
   double tau = 0.0;
-  double inv_a = 0.0;  // 1 / acceleration limit (0: none); bounded, unlike a
+  double inv_a = 0.0;   // 1 / acceleration limit (0: none); bounded, unlike a
+  double ratio = 1.0;   // braking limit / acceleration limit, used while |x| falls (>= 1)
+  double brake_inv() const { return inv_a / ratio; }
 };
 
 constexpr double kMaxTau = 3.0, kMaxInvA = 20.0;  // a >= 0.05
+constexpr double kMaxRatio = 8.0;                 // a drive braking 8 times harder than it accelerates
 
 Params clamp(Params p) {
   p.tau = std::clamp(p.tau, 0.0, kMaxTau);
   p.inv_a = std::clamp(p.inv_a, 0.0, kMaxInvA);
+  p.ratio = std::clamp(p.ratio, 1.0, kMaxRatio);  // b >= a: the config refuses less
   return p;
 }
 
-// dx/dt = clamp((u - x) / tau, -a, a) over h seconds; `limited` sums the time
-// spent at the limit.
-double advance(double x, double u, const Params& p, double h, double& limited) {
-  if (h <= 0.0) return x;
-  const double a = p.inv_a > 0.0 ? 1.0 / p.inv_a : kInf;
-  const double e = u - x;
-  const double band = a * p.tau;  // within it the lag is slower than the limit
-  if (std::fabs(e) > band) {
-    const double ramp = (std::fabs(e) - band) / a;  // time to reach the band
+// The time spent at each limit (s).
+struct Limited {
+  double accel = 0.0, brake = 0.0;
+};
+
+// dx/dt = clamp((u - x) / tau, -lim, lim) over h seconds, lim the braking
+// limit while |x| falls (x and u - x of opposite signs) and the acceleration
+// limit otherwise. Exact with tau = 0 (ramps); with a lag, the exponential
+// once within the band is not cut again where x crosses zero.
+double advance(double x, double u, const Params& p, double h, Limited& limited) {
+  for (int phase = 0; phase < 3 && h > 0.0; ++phase) {
+    const double e = u - x;
     const double s = e > 0.0 ? 1.0 : -1.0;
+    const bool braking = x * e < 0.0;
+    const double inv = braking ? p.brake_inv() : p.inv_a;
+    const double a = inv > 0.0 ? 1.0 / inv : kInf;
+    const double band = a * p.tau;  // within it the lag is slower than the limit
+    if (!(std::fabs(e) > band)) break;
+    double ramp = (std::fabs(e) - band) / a;  // time to reach the band
+    // Braking, the rate changes where x reaches zero (before the band: the target is beyond it).
+    const bool to_zero = braking && std::fabs(x) < std::fabs(e) - band;
+    if (to_zero) ramp = std::fabs(x) / a;
+    double& at = braking ? limited.brake : limited.accel;
     if (h <= ramp) {
-      limited += h;
+      at += h;
       return x + s * a * h;
     }
-    limited += ramp;
-    x = u - s * band;
+    at += ramp;
+    x = to_zero ? 0.0 : u - s * band;
     h -= ramp;
+    if (!to_zero) break;
   }
+  if (h <= 0.0) return x;
   return p.tau > 0.0 ? u + (x - u) * std::exp(-h / p.tau) : u;
 }
 
@@ -74,7 +93,8 @@ double command(const Run::Command& u, Channel c) { return c == kV ? u.v : u.omeg
 
 struct Fit {
   double sse = 0.0;
-  double limited_s = 0.0;
+  double limited_s = 0.0;        // at a limit (accelerating or braking)
+  double brake_limited_s = 0.0;  // of it at the braking limit
   int n = 0;
 };
 
@@ -87,6 +107,7 @@ struct Data {
 
 Fit simulate(const Data& data, Channel c, double d, const Params& p) {
   Fit f;
+  Limited lim;
   for (std::size_t ri = 0; ri < data.log->runs.size(); ++ri) {
     const Run& r = data.log->runs[ri];
     double t = r.t[0], x = measured(r, c, 0);
@@ -95,12 +116,12 @@ Fit simulate(const Data& data, Channel c, double d, const Params& p) {
     for (std::size_t k = 1; k < r.t.size(); ++k) {
       while (e < r.commands.size() && r.commands[e].t + d <= r.t[k]) {
         const double te = std::max(t, r.commands[e].t + d);
-        x = advance(x, u, p, te - t, f.limited_s);
+        x = advance(x, u, p, te - t, lim);
         t = te;
         u = command(r.commands[e], c);
         ++e;
       }
-      x = advance(x, u, p, r.t[k] - t, f.limited_s);
+      x = advance(x, u, p, r.t[k] - t, lim);
       t = r.t[k];
       if (data.block[ri][k] == data.skip) continue;
       const double res = measured(r, c, k) - x;
@@ -108,12 +129,19 @@ Fit simulate(const Data& data, Channel c, double d, const Params& p) {
       ++f.n;
     }
   }
+  f.limited_s = lim.accel + lim.brake;
+  f.brake_limited_s = lim.brake;
   return f;
 }
 
 // Nelder-Mead over (tau, 1/a) inside the bounds, from the best of a coarse grid.
-std::pair<Params, Fit> fit_channel(const Data& data, Channel c, double d) {
-  auto cost = [&](const Params& p) { return simulate(data, c, d, clamp(p)).sse; };
+// ratio: the braking limit over the acceleration limit, held.
+std::pair<Params, Fit> fit_channel(const Data& data, Channel c, double d, double ratio = 1.0) {
+  auto with_ratio = [&](Params p) {
+    p.ratio = ratio;
+    return clamp(p);
+  };
+  auto cost = [&](const Params& p) { return simulate(data, c, d, with_ratio(p)).sse; };
   const double taus[] = {0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2};
   const double accels[] = {0.1, 0.2, 0.35, 0.5, 0.8, 1.2, 2.0, 3.5, 6.0, kInf};
   Params best;
@@ -161,7 +189,46 @@ std::pair<Params, Fit> fit_channel(const Data& data, Channel c, double d) {
     }
   }
   const int b = static_cast<int>(std::min_element(j.begin(), j.end()) - j.begin());
-  const Params p = clamp(s[b]);
+  const Params p = with_ratio(s[b]);
+  return {p, simulate(data, c, d, p)};
+}
+
+// The braking limit: the lag and the acceleration limit fitted with it tied
+// (ratio 1), then a golden section over the ratio b / a in [1, kMaxRatio],
+// the lag and the acceleration limit again with that ratio held, and the
+// ratio, in turn until the ratio settles (a braking limit fitted as tied is
+// absorbed by the lag and the dead time: the fit with the ratio is another optimum).
+std::pair<Params, Fit> fit_brake(const Data& data, Channel c, double d) {
+  auto [p, f] = fit_channel(data, c, d);
+  if (!(p.inv_a > 0.0)) return {p, f};  // no limit: nothing to brake at
+  auto golden_ratio = [&](const Params& base) {
+    auto cost = [&](double r) {
+      Params q = base;
+      q.ratio = r;
+      return simulate(data, c, d, clamp(q)).sse;
+    };
+    const double g = 0.5 * (std::sqrt(5.0) - 1.0);
+    double a = 1.0, b = kMaxRatio, x1 = b - g * (b - a), x2 = a + g * (b - a), j1 = cost(x1), j2 = cost(x2);
+    for (int it = 0; it < 30; ++it) {
+      if (j1 < j2) b = x2, x2 = x1, j2 = j1, x1 = b - g * (b - a), j1 = cost(x1);
+      else a = x1, x1 = x2, j1 = j2, x2 = a + g * (b - a), j2 = cost(x2);
+    }
+    double best = j1 < j2 ? x1 : x2, jb = std::min(j1, j2);
+    if (cost(1.0) <= jb) best = 1.0;  // tied, unless braking harder fits better
+    return best;
+  };
+  double r = golden_ratio(p);
+  if (r == 1.0) return {p, f};
+  // Coordinate descent: (lag, acceleration limit) with the ratio held, then the ratio.
+  for (int round = 0; round < 6; ++round) {
+    std::tie(p, f) = fit_channel(data, c, d, r);
+    const double next = golden_ratio(p);
+    const bool settled = std::fabs(next - r) <= 0.005 * r;
+    r = next;
+    if (settled) break;
+  }
+  p.ratio = r;
+  p = clamp(p);
   return {p, simulate(data, c, d, p)};
 }
 
@@ -176,7 +243,9 @@ struct Full {
 Full fit_all(const Data& data, const Options& o, const double scale[2]) {
   auto eval = [&](double d) {
     Full r{d, {}, {}};
-    for (Channel c : {kV, kOmega}) std::tie(r.p[c], r.f[c]) = fit_channel(data, c, d);
+    for (Channel c : {kV, kOmega}) {
+      std::tie(r.p[c], r.f[c]) = fit_brake(data, c, d);
+    }
     return r;
   };
   auto total = [&](const Full& r) { return r.f[kV].sse / scale[kV] + r.f[kOmega].sse / scale[kOmega]; };
@@ -327,6 +396,14 @@ Log read_log(const std::string& path) {
 // ---- identification ---------------------------------------------------------
 
 bool Result::lag_v() const { return tau_v_s.value >= min_tau_s; }
+// Seen (at the braking limit for half of Options::min_limited_s) and harder than the acceleration
+// limit beyond both intervals; else the config's default (= accel) stands.
+bool Result::brakes_harder_v() const {
+  return brake_limited_v_s >= 0.5 * min_limited_s && brake_v_mps2.lo() > accel_v_mps2.hi();
+}
+bool Result::brakes_harder_omega() const {
+  return brake_limited_omega_s >= 0.5 * min_limited_s && brake_omega_radps2.lo() > accel_omega_radps2.hi();
+}
 bool Result::lag_omega() const { return tau_omega_s.value >= min_tau_s; }
 
 Result identify(const Log& log, const Options& o) {
@@ -355,11 +432,14 @@ Result identify(const Log& log, const Options& o) {
                         "a log whose v, omega do not answer its cmd_v, cmd_omega)");
   Result res;
   res.min_tau_s = o.min_tau_s;
+  res.min_limited_s = o.min_limited_s;
   res.samples = full.f[kV].n;
   res.rms_v = std::sqrt(full.f[kV].sse / std::max(1, full.f[kV].n));
   res.rms_omega = std::sqrt(full.f[kOmega].sse / std::max(1, full.f[kOmega].n));
   res.limited_v_s = full.f[kV].limited_s;
   res.limited_omega_s = full.f[kOmega].limited_s;
+  res.brake_limited_v_s = full.f[kV].brake_limited_s;
+  res.brake_limited_omega_s = full.f[kOmega].brake_limited_s;
   const char* key[2] = {"limits.accel_v_mps2", "limits.accel_omega_radps2"};
   const char* what[2] = {"v", "omega"};
   for (int c : {kV, kOmega})
@@ -371,16 +451,18 @@ Result identify(const Log& log, const Options& o) {
 
   // Jackknife: the whole fit again without each block in turn.
   auto values = [](const Full& f) {
-    return std::array<double, 5>{f.d, f.p[kV].tau, f.p[kOmega].tau, 1.0 / f.p[kV].inv_a, 1.0 / f.p[kOmega].inv_a};
+    return std::array<double, 7>{f.d, f.p[kV].tau, f.p[kOmega].tau, 1.0 / f.p[kV].inv_a, 1.0 / f.p[kOmega].inv_a,
+                                 1.0 / f.p[kV].brake_inv(), 1.0 / f.p[kOmega].brake_inv()};
   };
-  std::vector<std::array<double, 5>> jk;
+  std::vector<std::array<double, 7>> jk;
   for (int b = 0; b < blocks; ++b) {
     data.skip = b;
     jk.push_back(values(fit_all(data, o, scale)));
   }
-  const std::array<double, 5> v = values(full);
-  Estimate* out[5] = {&res.dead_time_s, &res.tau_v_s, &res.tau_omega_s, &res.accel_v_mps2, &res.accel_omega_radps2};
-  for (int i = 0; i < 5; ++i) {
+  const std::array<double, 7> v = values(full);
+  Estimate* out[7] = {&res.dead_time_s,  &res.tau_v_s,        &res.tau_omega_s,       &res.accel_v_mps2,
+                      &res.accel_omega_radps2, &res.brake_v_mps2, &res.brake_omega_radps2};
+  for (int i = 0; i < 7; ++i) {
     double m = 0.0;
     for (const auto& j : jk) m += std::isfinite(j[i]) ? j[i] : 1e3;
     m /= blocks;
@@ -402,7 +484,10 @@ std::string config_section(const Result& r) {
   else
     s += "  \"model\": {\"type\": \"kinematic\"},\n";
   s += "  \"limits\": {\"accel_v_mps2\": " + num(r.accel_v_mps2.value) +
-       ", \"accel_omega_radps2\": " + num(r.accel_omega_radps2.value) + "}\n}\n";
+       ", \"accel_omega_radps2\": " + num(r.accel_omega_radps2.value);
+  if (r.brakes_harder_v()) s += ", \"brake_v_mps2\": " + num(r.brake_v_mps2.value);
+  if (r.brakes_harder_omega()) s += ", \"brake_omega_radps2\": " + num(r.brake_omega_radps2.value);
+  s += "}\n}\n";
   return s;
 }
 
@@ -421,9 +506,14 @@ std::string report(const Log& log, const Result& r) {
   row("tau_omega", r.tau_omega_s, "s");
   row("acceleration limit v", r.accel_v_mps2, "m/s^2");
   row("acceleration limit omega", r.accel_omega_radps2, "rad/s^2");
+  row("braking limit v", r.brake_v_mps2, r.brakes_harder_v() ? "m/s^2" : "m/s^2 (not harder: the config's default, = accel)");
+  row("braking limit omega", r.brake_omega_radps2,
+      r.brakes_harder_omega() ? "rad/s^2" : "rad/s^2 (not harder: the config's default, = accel)");
   std::snprintf(b, sizeof b,
-                "  residual rms: v %.3g m/s, omega %.3g rad/s over %d samples; at the limit: v %.3g s, omega %.3g s\n",
-                r.rms_v, r.rms_omega, r.samples, r.limited_v_s, r.limited_omega_s);
+                "  residual rms: v %.3g m/s, omega %.3g rad/s over %d samples; at a limit: v %.3g s, "
+                "omega %.3g s; of it braking: v %.3g s, omega %.3g s\n",
+                r.rms_v, r.rms_omega, r.samples, r.limited_v_s, r.limited_omega_s, r.brake_limited_v_s,
+                r.brake_limited_omega_s);
   s += b;
   if (log.format == "bridge")
     s += "  (bridge log: the dead time is the drive's alone; nmpcd's robot.dead_time_s also counts the reply "

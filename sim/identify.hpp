@@ -4,7 +4,7 @@
 //
 // Model, per channel (v and omega alike), with one dead time d for both:
 //   the command sent at t acts from t + d; the velocity follows it as
-//   dx/dt = clamp((u - x) / tau, -a, a)
+//   dx/dt = clamp((u - x) / tau, -a, a)   (-b, b while |x| falls: the braking limit b >= a)
 // (the plant of sim/plant.hpp, and what nmpcd's actuated model plus its
 // acceleration limits assume). It is integrated exactly, piecewise: a ramp at
 // the limit a while |u - x| > a tau, an exponential after.
@@ -65,20 +65,28 @@ struct Options {
 
 struct Result {
   Estimate dead_time_s, tau_v_s, tau_omega_s, accel_v_mps2, accel_omega_radps2;
+  // The braking limits: the rate while |v| (|omega|) falls (limits.brake_*).
+  Estimate brake_v_mps2, brake_omega_radps2;
   double rms_v = 0.0, rms_omega = 0.0;    // residual of the fitted model (m/s, rad/s)
-  double limited_v_s = 0.0, limited_omega_s = 0.0;  // time the fitted response was at its limit
+  double limited_v_s = 0.0, limited_omega_s = 0.0;  // time the fitted response was at a limit
+  double brake_limited_v_s = 0.0, brake_limited_omega_s = 0.0;  // ... of it at the braking limit
   int samples = 0;
   bool lag_v() const;  // a time constant worth modelling (>= Options::min_tau_s)
   bool lag_omega() const;
+  // A braking limit seen (half of min_limited_s at it) and harder than the
+  // acceleration limit beyond both 95% intervals: config_section() writes it.
+  bool brakes_harder_v() const;
+  bool brakes_harder_omega() const;
   double min_tau_s = 0.03;
+  double min_limited_s = 1.0;
 };
 
 // Throws IdentifyError when the log does not excite the drive enough (naming
 // what is missing: which channel's steps, which acceleration limit).
 Result identify(const Log& log, const Options& options = {});
 
-// The keys of nmpcd's config (robot.dead_time_s, model, limits.accel_*), as
-// JSON to merge into it.
+// The keys of nmpcd's config (robot.dead_time_s, model, limits.accel_*, and
+// limits.brake_* where the drive brakes harder), as JSON to merge into it.
 std::string config_section(const Result& r);
 // A readable table: each value, its standard error and interval.
 std::string report(const Log& log, const Result& r);

@@ -34,9 +34,10 @@ void Plant::command(double v, double omega) {
 namespace {
 // First-order lag toward target, then the acceleration limit, over h seconds;
 // `limited` is set when the limit cut the lag's step short (by more than rounding).
-double actuate(double current, double target, double tau, double accel, double h, bool& limited) {
+// The braking limit `brake` (NaN: accel) while |current| falls.
+double actuate(double current, double target, double tau, double accel, double brake, double h, bool& limited) {
   double next = tau > 0.0 ? target + (current - target) * std::exp(-h / tau) : target;
-  const double dmax = accel * h;
+  const double dmax = (current * (next - current) < 0.0 && !std::isnan(brake) ? brake : accel) * h;
   const double out = std::clamp(next, current - dmax, current + dmax);
   limited = limited || std::fabs(out - next) > 1e-12 + 1e-9 * dmax;
   return out;
@@ -53,8 +54,8 @@ void Plant::step(double h) {
   }
   const double v0 = st_.v, w0 = st_.omega;
   bool limited = false;
-  st_.v = actuate(v0, target_v_, s_.tau_v_s, s_.accel_v_mps2, h, limited);
-  st_.omega = actuate(w0, target_omega_, s_.tau_omega_s, s_.accel_omega_radps2, h, limited);
+  st_.v = actuate(v0, target_v_, s_.tau_v_s, s_.accel_v_mps2, s_.brake_v_mps2, h, limited);
+  st_.omega = actuate(w0, target_omega_, s_.tau_omega_s, s_.accel_omega_radps2, s_.brake_omega_radps2, h, limited);
   if (limited) accel_limited_s_ += h;
   // Exact arc for the step's mean velocities (exact when they are constant).
   const double v = 0.5 * (v0 + st_.v), w = 0.5 * (w0 + st_.omega);

@@ -20,6 +20,9 @@ struct PlantSettings {
   double tau_omega_s = 0.0;
   double accel_v_mps2 = std::numeric_limits<double>::infinity();  // |dv/dt| limit
   double accel_omega_radps2 = std::numeric_limits<double>::infinity();
+  // |dv/dt| limit while |v| falls (NaN: the acceleration limit): a drive may brake harder.
+  double brake_v_mps2 = std::numeric_limits<double>::quiet_NaN();
+  double brake_omega_radps2 = std::numeric_limits<double>::quiet_NaN();
   double v_max_mps = std::numeric_limits<double>::infinity();     // saturation |v|
   double omega_max_radps = std::numeric_limits<double>::infinity();
   double noise_xy_m = 0.0;          // std dev of reported position noise

@@ -84,22 +84,31 @@ std::string record(const config::Config& c, const Drive& d, const std::string& n
 
 struct Truth {
   double d, tau_v, tau_w, a_v, a_w;
+  double b_v = std::nan(""), b_w = std::nan("");  // the braking limits (NaN: the acceleration limits)
+  double brake_v() const { return std::isnan(b_v) ? a_v : b_v; }
+  double brake_w() const { return std::isnan(b_w) ? a_w : b_w; }
 };
 
 void table_row(const std::string& name, const Truth& t, const identify::Result& r) {
   static bool header = false;
   if (!header)
-    std::printf("| drive | dead time s | tau_v s | tau_omega s | accel v m/s² | accel omega rad/s² | rms v / omega |\n"
-                "|---|---|---|---|---|---|---|\n");
+    std::printf("| drive | dead time s | tau_v s | tau_omega s | accel v m/s² | accel omega rad/s² | brake v m/s² | "
+                "brake omega rad/s² | rms v / omega |\n"
+                "|---|---|---|---|---|---|---|---|---|\n");
   header = true;
   auto cell = [](double truth, const identify::Estimate& e) {
     char b[96];
     std::snprintf(b, sizeof b, "%.3g / %.3g ± %.2g", truth, e.value, 2.0 * e.se);
     return std::string(b);
   };
-  std::printf("| %s | %s | %s | %s | %s | %s | %.3g / %.3g |\n", name.c_str(), cell(t.d, r.dead_time_s).c_str(),
+  auto brake = [&](double truth, const identify::Estimate& e, bool harder) {
+    return cell(truth, e) + (harder ? "" : " (=accel)");
+  };
+  std::printf("| %s | %s | %s | %s | %s | %s | %s | %s | %.3g / %.3g |\n", name.c_str(), cell(t.d, r.dead_time_s).c_str(),
               cell(t.tau_v, r.tau_v_s).c_str(), cell(t.tau_w, r.tau_omega_s).c_str(),
-              cell(t.a_v, r.accel_v_mps2).c_str(), cell(t.a_w, r.accel_omega_radps2).c_str(), r.rms_v, r.rms_omega);
+              cell(t.a_v, r.accel_v_mps2).c_str(), cell(t.a_w, r.accel_omega_radps2).c_str(),
+              brake(t.brake_v(), r.brake_v_mps2, r.brakes_harder_v()).c_str(),
+              brake(t.brake_w(), r.brake_omega_radps2, r.brakes_harder_omega()).c_str(), r.rms_v, r.rms_omega);
   std::fflush(stdout);
 }
 
@@ -113,6 +122,11 @@ void check(const Truth& t, const identify::Result& r) {
   near(t.d, r.dead_time_s.value);
   near(t.a_v, r.accel_v_mps2.value);
   near(t.a_w, r.accel_omega_radps2.value);
+  near(t.brake_v(), r.brake_v_mps2.value);
+  near(t.brake_w(), r.brake_omega_radps2.value);
+  // A braking limit is written into the config only where the drive brakes harder (never a false claim).
+  if (r.brakes_harder_v()) CHECK(t.brake_v() > 1.3 * t.a_v);
+  if (r.brakes_harder_omega()) CHECK(t.brake_w() > 1.3 * t.a_w);
   for (auto [truth, e] : {std::pair{t.tau_v, r.tau_v_s}, std::pair{t.tau_w, r.tau_omega_s}}) {
     if (truth > 0.0) {
       near(truth, e.value);
@@ -122,7 +136,8 @@ void check(const Truth& t, const identify::Result& r) {
     }
   }
   // The confidence is a number, and the estimate lies inside its interval.
-  for (const identify::Estimate* e : {&r.dead_time_s, &r.tau_v_s, &r.tau_omega_s, &r.accel_v_mps2, &r.accel_omega_radps2}) {
+  for (const identify::Estimate* e : {&r.dead_time_s, &r.tau_v_s, &r.tau_omega_s, &r.accel_v_mps2, &r.accel_omega_radps2,
+                                      &r.brake_v_mps2, &r.brake_omega_radps2}) {
     CHECK(std::isfinite(e->se));
     CHECK(e->lo() <= e->value);
     CHECK(e->value <= e->hi());
@@ -141,7 +156,8 @@ identify::Result identify_case(const Drive& d, const std::string& file_name) {
 
 // The plant's own dead time, lags and limits.
 Truth truth_of(const sim::PlantSettings& p) {
-  return {p.dead_time_s, p.tau_v_s, p.tau_omega_s, p.accel_v_mps2, p.accel_omega_radps2};
+  return {p.dead_time_s, p.tau_v_s, p.tau_omega_s, p.accel_v_mps2, p.accel_omega_radps2, p.brake_v_mps2,
+          p.brake_omega_radps2};
 }
 
 // Identifies d from its log (file_name), prints its table row and checks it against t.
@@ -183,6 +199,23 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
     const Truth no_lag{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2};
     const identify::Result r = identify_and_check(d, "mobilesim", "mobilesim + noise", no_lag);
     CHECK(identify::config_section(r).find("\"kinematic\"") != std::string::npos);
+    CHECK(identify::config_section(r).find("brake") == std::string::npos);  // it brakes as it accelerates
+  }
+  SECTION("mobilesim profile braking harder than it accelerates (0.6 m/s^2, 2.6 rad/s^2), pose noise") {
+    Drive d{"mobilesim-brake", sim::mobilesim_profile()};
+    d.plant.brake_v_mps2 = 0.6;
+    d.plant.brake_omega_radps2 = 2.6;
+    d.plant.noise_xy_m = 0.003;
+    d.plant.noise_theta_rad = 0.002;
+    Truth t{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2, 0.6, 2.6};
+    const identify::Result r = identify_and_check(d, "mobilesim_brake", "mobilesim, brakes 2x / 1.5x + noise", t);
+    const std::string section = identify::config_section(r);
+    INFO(section);
+    // v: 2x, separated beyond both intervals, and written. omega's 1.5x comes back
+    // within 15 %, but the excitation's omega steps are too few for the intervals
+    // to separate it from the acceleration limit: not written (the safe side).
+    CHECK(r.brakes_harder_v());
+    CHECK(section.find("\"brake_v_mps2\"") != std::string::npos);
   }
 }
 
