@@ -51,7 +51,7 @@ McapWriter::McapWriter(std::FILE* f, std::uint64_t chunk_span_ns, std::size_t ch
   str(h, "");  // profile: none of the well-known ones (no ROS)
   str(h, "nmpcd");
   write(record(kHeader, h));
-  std::fflush(f_);
+  flush();
 }
 
 std::string McapWriter::record(Op op, const std::string& body) const {
@@ -61,6 +61,11 @@ std::string McapWriter::record(Op op, const std::string& body) const {
   u64(r, body.size());
   r += body;
   return r;
+}
+
+// A buffered write fails only here when the disk is full: counted as a failed write.
+void McapWriter::flush() {
+  if (!failed_ && std::fflush(f_) != 0) failed_ = true;
 }
 
 void McapWriter::write(const std::string& bytes, bool data_section) {
@@ -96,7 +101,7 @@ std::uint16_t McapWriter::add_channel(std::uint16_t schema_id, const std::string
   u32(b, 0);  // metadata: an empty map
   channels_.push_back(record(kChannel, b));
   write(channels_.back());
-  std::fflush(f_);
+  flush();
   return id;
 }
 
@@ -154,7 +159,7 @@ void McapWriter::close_chunk() {
   chunks_.push_back(ci);
   chunk_.clear();
   chunk_index_.clear();
-  std::fflush(f_);  // a kill after this loses nothing of it
+  flush();  // a kill after this loses nothing of it
 }
 
 void McapWriter::finish() {
@@ -235,7 +240,7 @@ void McapWriter::finish() {
   u32(footer_head, summary_crc);
   write(footer_head, false);
   write(std::string(kMagic, sizeof kMagic), false);
-  std::fflush(f_);
+  flush();
 }
 
 }  // namespace nmpc

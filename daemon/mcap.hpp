@@ -57,6 +57,7 @@ class McapWriter {
     std::uint64_t index_length;
   };
   void write(const std::string& bytes, bool data_section = true);
+  void flush();
   std::string record(Op op, const std::string& body) const;
 
   std::FILE* f_;

@@ -137,3 +137,16 @@ TEST_CASE("MCAP: a writer with no messages still writes a valid file") {
   for (const Record& x : walk(f)) ops.push_back(x.op);
   CHECK(ops == std::vector<int>{1, 3, 4, 15, 3, 4, 11, 14, 14, 14, 2});
 }
+
+TEST_CASE("MCAP: a full disk is a failed write, seen at the flush (the buffered fwrite succeeds)") {
+  std::FILE* f = std::fopen("/dev/full", "wb");
+  if (!f) SUCCEED("no /dev/full here");
+  else {
+    McapWriter w(f);  // the magic and the header, flushed
+    CHECK(w.failed());
+    w.message(1, 1, "x");  // nothing more is written, nothing throws
+    w.finish();
+    CHECK(w.failed());
+    std::fclose(f);
+  }
+}
