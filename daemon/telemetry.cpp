@@ -146,6 +146,7 @@ void Telemetry::run() {
     if (queue_.empty() && stop_) return;
     std::deque<Item> rows;
     rows.swap(queue_);
+    long failed_rows = 0;
     lock.unlock();
     for (const Item& item : rows) {
       if (item.frame) record(*item.frame);
@@ -162,11 +163,21 @@ void Telemetry::run() {
           continue;
         }
       }
-      std::fputs(line.c_str(), f_);
+      if (std::fputs(line.c_str(), f_) < 0) failed_rows += 1;
       size_ += static_cast<long>(line.size());
     }
-    if (f_) std::fflush(f_);  // a crash must not lose the rows before it
+    // A crash must not lose the rows before it; a full disk fails here (the fputs only buffered).
+    const bool flushed = !f_ || std::fflush(f_) == 0;
+    if (!flushed && failed_rows == 0) failed_rows = static_cast<long>(rows.size());
+    if (failed_rows > 0 && !write_failing_)
+      spdlog::error("telemetry: writing {} failed ({}): rows are lost until it works again (counted as dropped)", path_,
+                    std::strerror(errno));
+    else if (failed_rows == 0 && write_failing_)
+      spdlog::info("telemetry: writing {} works again", path_);
+    write_failing_ = failed_rows > 0;
     lock.lock();
+    dropped_ += failed_rows;
+    failed_rows = 0;
   }
 }
 

@@ -82,6 +82,7 @@ class Telemetry {
   std::deque<Item> queue_;
   bool stop_ = false;
   long dropped_ = 0;
+  bool write_failing_ = false;  // the writer thread's: the last flush failed (logged once)
   std::thread thread_;  // last: starts once everything above exists
 };
 

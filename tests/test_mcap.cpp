@@ -3,12 +3,20 @@
 // (tests/js/test_mcap.mjs reads a real recording with an independent reader.)
 #include <catch2/catch.hpp>
 
+#include <chrono>
+#include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
+#include <thread>
 #include <vector>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include "daemon/mcap.hpp"
+#include "daemon/telemetry.hpp"
 
 using nmpc::McapWriter;
 
@@ -138,15 +146,56 @@ TEST_CASE("MCAP: a writer with no messages still writes a valid file") {
   CHECK(ops == std::vector<int>{1, 3, 4, 15, 3, 4, 11, 14, 14, 14, 2});
 }
 
-TEST_CASE("MCAP: a full disk is a failed write, seen at the flush (the buffered fwrite succeeds)") {
-  std::FILE* f = std::fopen("/dev/full", "wb");
-  if (!f) SUCCEED("no /dev/full here");
-  else {
-    McapWriter w(f);  // the magic and the header, flushed
+// A file that may not grow beyond `bytes` (RLIMIT_FSIZE; SIGXFSZ ignored): a
+// write beyond it fails (EFBIG) as on a full disk. Restored on destruction.
+struct FileSizeLimit {
+  rlimit old{};
+  void (*old_handler)(int) = SIG_DFL;
+  explicit FileSizeLimit(rlim_t bytes) {
+    getrlimit(RLIMIT_FSIZE, &old);
+    old_handler = std::signal(SIGXFSZ, SIG_IGN);
+    rlimit lim = old;
+    lim.rlim_cur = bytes;
+    setrlimit(RLIMIT_FSIZE, &lim);
+  }
+  ~FileSizeLimit() {
+    setrlimit(RLIMIT_FSIZE, &old);
+    std::signal(SIGXFSZ, old_handler);
+  }
+};
+
+std::string temp_file(const char* name) {
+  const char* dir = std::getenv("TMPDIR");
+  return std::string(dir && *dir ? dir : "/tmp") + "/nmpc_" + name + "_" + std::to_string(::getpid());
+}
+
+TEST_CASE("MCAP: a write the disk refuses is a failed write, also when only the flush sees it") {
+  const std::string path = temp_file("full.mcap");
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  REQUIRE(f);
+  {
+    FileSizeLimit limit(0);  // not one byte more: the buffered magic fails at the constructor's flush
+    McapWriter w(f);
     CHECK(w.failed());
     w.message(1, 1, "x");  // nothing more is written, nothing throws
     w.finish();
     CHECK(w.failed());
-    std::fclose(f);
   }
+  std::fclose(f);
+  std::remove(path.c_str());
+}
+
+TEST_CASE("Telemetry CSV: rows the disk did not take are counted as dropped, and nothing throws") {
+  const std::string path = temp_file("full.csv");
+  std::remove(path.c_str());
+  {
+    nmpc::Telemetry t(path, 0.0);  // the header is written and flushed here
+    FileSizeLimit limit(static_cast<rlim_t>(std::strlen(nmpc::Telemetry::kHeader)));
+    const double m[6] = {1, 2, 3, 0, 0.1, 0};
+    nmpc::TickResult r;
+    for (int i = 0; i < 5; ++i) t.row(m, r, "cmd");
+    for (int i = 0; i < 300 && t.dropped() < 5; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    CHECK(t.dropped() == 5);
+  }
+  std::remove(path.c_str());
 }
