@@ -6,7 +6,7 @@
 // scene/plant on stdout; progress on stderr.
 //
 //   nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]
-//              [--config TEMPLATE.json] [--jobs J] [--unchecked]
+//              [--config TEMPLATE.json] [--jobs J] [--unchecked] [--trace FILE.csv]
 //
 // By default every command goes through the one check of every outgoing
 // command as nmpcd sends it (sim::ClosedLoop::check_commands); --unchecked:
@@ -33,7 +33,7 @@ namespace {
 int usage(int rc) {
   std::fputs(
       "usage: nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]\n"
-      "                  [--config TEMPLATE.json] [--jobs J] [--unchecked]\n"
+      "                  [--config TEMPLATE.json] [--jobs J] [--unchecked] [--trace FILE.csv]\n"
       "scenes: walker circle corridor overtake stepout (default: all); --seeds default 50; --plant default both\n",
       stderr);
   return rc;
@@ -62,6 +62,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> scenes = sim::crowd_scene_names();
   std::vector<std::string> plants{"perfect", "lagged"};
   std::string templ_path = std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json";
+  std::string trace_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") return usage(0);
@@ -78,6 +79,7 @@ int main(int argc, char** argv) {
     else if (a == "--first-seed") first = static_cast<unsigned>(std::atol(v.c_str()));
     else if (a == "--jobs") jobs = std::max(1, std::atoi(v.c_str()));
     else if (a == "--config") templ_path = v;
+    else if (a == "--trace") trace_path = v;
     else if (a == "--plant") {
       if (v == "both") plants = {"perfect", "lagged"};
       else if (v == "perfect" || v == "lagged") plants = {v};
@@ -99,6 +101,18 @@ int main(int argc, char** argv) {
     }
   }
   if (seeds < 1) return usage(2);
+  std::FILE* trace = nullptr;
+  if (!trace_path.empty()) {
+    if (seeds != 1 || scenes.size() != 1 || plants.size() != 1) {
+      std::fprintf(stderr, "nmpc-crowd: --trace needs one run: --seeds 1, one --scene and one --plant\n");
+      return usage(2);
+    }
+    trace = std::fopen(trace_path.c_str(), "w");
+    if (!trace) {
+      std::fprintf(stderr, "nmpc-crowd: --trace %s: cannot open for writing\n", trace_path.c_str());
+      return 1;
+    }
+  }
   config::Config templ;
   try {
     templ = config::load_file(templ_path);
@@ -117,7 +131,7 @@ int main(int argc, char** argv) {
       auto work = [&] {
         for (int k; (k = next++) < seeds;) {
           const unsigned seed = first + static_cast<unsigned>(k);
-          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, checked);
+          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, checked, trace);
           const sim::CrowdResult& r = res[k];
           std::lock_guard<std::mutex> l(io);
           std::fprintf(stderr, "[%s/%s %d/%d] seed %u: contacts %d (moving %d), deepest %.3f m, closing %.2f s, %s %.1f s\n",
@@ -181,5 +195,6 @@ int main(int argc, char** argv) {
       std::fflush(stdout);
     }
   }
+  if (trace) std::fclose(trace);
   return 0;
 }

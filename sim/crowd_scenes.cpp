@@ -199,7 +199,7 @@ config::Config crowd_config(const config::Config& templ, const CrowdScene& scene
 }
 
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant, unsigned seed,
-                      bool with_walkers, bool checked) {
+                      bool with_walkers, bool checked, std::FILE* trace) {
   const config::Config c = crowd_config(templ, scene, plant);
   auto mpc = make_controller(c);
   PlantSettings ps = crowd_plant(plant);
@@ -260,9 +260,24 @@ CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, cons
       }
     }
   };
+  if (trace) {
+    std::fprintf(trace, "t,x,y,theta,v,omega,cmd_v,cmd_omega,sent,status");
+    for (std::size_t i = 0; i < crowd.size(); ++i) std::fprintf(trace, ",gap%zu", i);
+    std::fprintf(trace, "\n");
+  }
   for (int k = 0; k < max_ticks; ++k) {
     const TickRow& row = loop.step();
     ++r.ticks;
+    if (trace) {
+      const PlantState& s = row.truth;
+      std::fprintf(trace, "%.3f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%s,%s", s.t, s.x, s.y, s.theta, s.v, s.omega,
+                   row.result.command.v, row.result.command.omega, row.sent, to_string(row.result.status));
+      for (std::size_t i = 0; i < crowd.size(); ++i) {
+        const WalkerState& w = crowd.state(i);
+        std::fprintf(trace, ",%.3f", std::hypot(w.x - s.x, w.y - s.y) - crowd.spec(i).r - kRobotRadius);
+      }
+      std::fprintf(trace, "\n");
+    }
     if (row.result.status == TickStatus::Fallback || row.result.status == TickStatus::Braking) ++r.failed_ticks;
     const std::string sent = row.sent;
     r.yield_ticks += sent == "yield";

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -63,7 +64,10 @@ struct CrowdResult {
 // empty world's time to goal). checked (default): every command goes through
 // the one check of every outgoing command, as nmpcd sends it
 // (ClosedLoop::check_commands); false: the controller's command as it is.
+// trace, when given: one CSV row per tick (the true pose and speed, what the
+// check sent, the controller's status, and each walker's true distance to the
+// robot's disc: negative inside), for looking into one run.
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant,
-                      unsigned seed, bool with_walkers = true, bool checked = true);
+                      unsigned seed, bool with_walkers = true, bool checked = true, std::FILE* trace = nullptr);
 
 }  // namespace nmpc::sim
