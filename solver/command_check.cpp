@@ -105,13 +105,10 @@ void CommandCheck::seek_way_out(const Measured& m, const World& world, Outgoing&
   if (brake.replay && stay > 0.0) return;  // it stops, and nothing is predicted to come where it stands
   double best = brake.replay ? stay : -std::numeric_limits<double>::infinity();
   const char* chosen = nullptr;
-  // Keeping on in the direction it already moves counts kYieldKeepOn more room.
-  const Command moving = in_flight_.ramp_from({m.v, m.omega});
   auto consider = [&](const Plan& cand, int intervals, const char* sent, Outgoing::What what) {
     const FallbackDecision d = check(cand, intervals, m, world);
     if (!d.replay) return;
-    const bool on = moving.v * cand.u.front().v > 0.0;
-    const double c = predicted_clearance(cand, intervals, m, world) + (on ? kYieldKeepOn : 0.0);
+    const double c = predicted_clearance(cand, intervals, m, world);
     if (c > best + 0.02) {  // 2 cm more room, or any that passes when the brake does not
       best = c;
       chosen = sent;

@@ -147,15 +147,12 @@ class CommandCheck {
   // horizon; +inf without obstacles.
   double predicted_clearance(const Plan& plan, int intervals, const Measured& m, const World& world) const;
   // The arcs a yield chooses from: (v, omega) for 1 + n intervals, n of these
-  // (check()'s count: the intervals after the first), then the brake. n = 0, a
-  // single interval, is the step a drive that stops within it can still take
-  // away from a person already close (the circle crossing's no-contact runs on
-  // the perfect drive: 64 % without it, 80 % with it, 50 seeds).
-  static constexpr int kYieldIntervals[4] = {0, 2, 4, 8};
-  // Room (m) counted in favour of an arc that keeps on in the direction the
-  // robot already moves: re-chosen every tick, a yield does not reverse back
-  // and forth (74 % -> 80 % in the same scene).
-  static constexpr double kYieldKeepOn = 0.1;
+  // (check()'s count: the intervals after the first), then the brake. Not
+  // fewer than the bridge holds a command when nmpcd stops answering (hold_s
+  // 0.75 s = 3 intervals): a one-interval step away, certified as that
+  // interval and the brake, would be held for three if nmpcd died after it
+  // (measured: it made the circle crossing's no-contact runs 37 of 50 instead of 29).
+  static constexpr int kYieldIntervals[3] = {2, 4, 8};
 
   const MpcSettings& settings() const { return s_; }
   const DiscreteModel& model() const { return *model_; }  // the controller's model (its lag)
