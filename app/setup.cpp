@@ -20,6 +20,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.ocp.soft_obstacle_weight = c.soft_obstacle_weight;
   s.ocp.obstacle_margin_m = c.obstacle_margin_m;
   s.ocp.reach_cap_m = c.reach_cap_m;
+  s.ocp.brake_aware = c.brake_aware;
   constexpr double inf = std::numeric_limits<double>::infinity();
   s.ocp.accel = {c.accel_v_mps2 > 0 ? c.accel_v_mps2 : inf, c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : inf};
   const double same = std::numeric_limits<double>::quiet_NaN();  // the accel limits

@@ -422,8 +422,9 @@ void read_cost(const Obj& top, Config& c, const std::string& origin, [[maybe_unu
   }
   if (top.has("clearance")) {
     const Obj o(top.at("clearance"), "clearance", origin);
-    o.only({"between_nodes", "soft_weight", "margin_m", "reach_cap_m", "yield"});
+    o.only({"between_nodes", "soft_weight", "margin_m", "reach_cap_m", "yield", "brake_aware"});
     o.boolean("between_nodes", c.continuous_clearance);
+    o.boolean("brake_aware", c.brake_aware);
     o.boolean("yield", c.yield);
     o.number("soft_weight", c.soft_obstacle_weight, 0.0, 1e12);
     o.number("margin_m", c.obstacle_margin_m, 0.0, 10.0);

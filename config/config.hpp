@@ -175,6 +175,10 @@ struct Config {
   double soft_obstacle_weight = 1e8;  // clearance.soft_weight: L1 penalty of obstacle-row slack (0: hard rows)
   double obstacle_margin_m = 0.0;     // clearance.margin_m: added to every obstacle's r in the plan
   double reach_cap_m = 0.0;           // clearance.reach_cap_m: the most a node keeps for a bounded obstacle's reach
+  // clearance.brake_aware: the plan's first nodes keep a bounded obstacle's
+  // whole reach, and the node where the check's stop begins the robot's
+  // stopping distance too (OcpSettings::brake_aware): plans that pass the check.
+  bool brake_aware = true;
   TaskConfig task;
   std::vector<ObstacleConfig> obstacles;
   double tol = 1e-8;

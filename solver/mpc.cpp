@@ -29,6 +29,9 @@ MpcController::MpcController(const MpcSettings& settings,
     throw std::invalid_argument("MpcController: budgets must be > 0");
   if (!(s_.stall_window_s > 0.0)) throw std::invalid_argument("MpcController: stall_window_s must be > 0");
   if (s_.fallback_intervals < 0) throw std::invalid_argument("MpcController: fallback_intervals must be >= 0");
+  // The check of every outgoing command drives the plan's intervals
+  // 0..fallback_intervals, then stops: the brake-aware rows are at that node.
+  s_.ocp.stop_node = s_.fallback_intervals + 1;
   for (int i = 0; i < 2; ++i)
     if (!(s_.ocp.u_min[i] <= s_.ocp.u_max[i]))
       throw std::invalid_argument("MpcController: control lower bound above upper bound");
@@ -121,7 +124,7 @@ void MpcController::assign_slots(const double* x0, double t0) {
     const Obstacle& o = obstacles[i];
     reachable_[i] = !x0 || !s_.prune_obstacles ||
                     std::hypot(x0[kPoseX] - o.x_at(t0), x0[kPoseY] - o.y_at(t0)) -
-                            (obstacle_node_radius(o.r, s_.ocp, o.speed()) + obstacle_reach(o, t0 + horizon, s_.ocp)) <=
+                            (obstacle_node_radius(o.r, s_.ocp, o.speed()) + obstacle_plan_reach(o, t0, s_.ocp)) <=
                         (vmax + o.speed()) * horizon;
     needed += reachable_[i];
   }

@@ -148,6 +148,40 @@ double obstacle_reach(const Obstacle& o, double tau, const OcpSettings& s) {
   return std::min(s.reach_cap_m, o.accel_reach(s.continuous_clearance ? tau + s.dt_s : tau));
 }
 
+double obstacle_full_reach(const Obstacle& o, double tau) { return o.bounded() ? o.accel_reach(tau) : 0.0; }
+
+double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s, double* d1, double* d2) {
+  const double R = obstacle_node_radius(o.r, s, o.speed());
+  if (d1) *d1 = 0.0;
+  if (d2) *d2 = 0.0;
+  if (!o.bounded()) return R;
+  const MotionBounds mb = o.bounds();
+  const double sigma = std::max(0.0, t_K - o.t);
+  const double b = s.brake_limit(0);
+  if (!std::isfinite(b)) return R + Obstacle::accel_reach(mb, sigma);  // it stops at once
+  const double eps = OcpSettings::kStopSpeedEps;
+  const double q = std::sqrt(v * v + eps * eps);
+  const double T = q / b, T1 = v / (b * q), T2 = eps * eps / (b * q * q * q);  // duration of the stop
+  const double D = v * v / (2.0 * b), D1 = v / b, D2 = 1.0 / b;                  // its distance
+  const double w = o.speed();
+  const double tau = sigma + T;  // the obstacle's time since its stamp when the robot is at rest
+  const double A = 0.5 * mb.accel * tau * tau + mb.velocity_error * tau;
+  const double A1 = mb.accel * tau + mb.velocity_error, A2 = mb.accel;
+  if (d1) *d1 = D1 + w * T1 + A1 * T1;
+  if (d2) *d2 = D2 + w * T2 + A2 * T1 * T1 + A1 * T2;
+  return R + D + w * T + A;
+}
+
+double obstacle_plan_reach(const Obstacle& o, double t0, const OcpSettings& s) {
+  double m = obstacle_reach(o, t0 + (s.steps + 1) * s.dt_s, s);
+  if (s.brake_aware && o.bounded()) {
+    const int K = std::clamp(s.stop_node, 1, std::max(1, s.steps));
+    const double vmax = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0]));
+    m = std::max(m, stop_radius(o, t0 + K * s.dt_s, vmax, s) - obstacle_node_radius(o.r, s, o.speed()));
+  }
+  return m;
+}
+
 Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings,
          std::vector<Obstacle> obstacles, int capacity, const PathTask* path)
     : model_(std::move(model)), s_(settings), obstacles_(std::move(obstacles)) {
@@ -179,6 +213,20 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   L_.slacks = s_.soft_obstacle_weight > 0.0 && L_.n_obstacles > 0;
   if (!(s_.progress_weight >= 0.0) || !std::isfinite(s_.progress_weight))
     throw std::invalid_argument("Ocp: progress_weight must be finite and >= 0");
+  if (s_.brake_aware && s_.stop_node < 1) throw std::invalid_argument("Ocp: stop_node must be >= 1");
+  if (s_.brake_aware && std::isfinite(s_.brake_limit(0)) && L_.n_obstacles > 0) {
+    if (!(s_.brake_limit(0) > 0.0)) throw std::invalid_argument("Ocp: braking limit must be > 0");
+    L_.stop = std::min(s_.stop_node, L_.N);
+    if (model_->lag_tau(0) > 0.0 && L_.nx >= kPoseSize + L_.nu) {  // the lag state x_K's v
+      L_.stop_v = L_.x(L_.stop) + kPoseSize;
+      L_.stop_block = L_.stop;
+      L_.stop_block_i = kPoseSize;
+    } else {  // u_{K-1}'s v, reached at the end of its interval
+      L_.stop_v = L_.u(L_.stop - 1);
+      L_.stop_block = L_.stop - 1;
+      L_.stop_block_i = L_.nx;
+    }
+  }
   if (path) {
     L_.progress = true;
     path_.path = path->path;
@@ -206,6 +254,7 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
   Pn_ = P_;
 
   x0_.assign(L_.nx, 0.0);
+  stop_extra_.assign(L_.n_obstacles, 0.0);
   node_r_.assign(static_cast<std::size_t>(L_.n_obstacles) * (L_.N + 1), 0.0);
   for (int j = 0; j < L_.n_obstacles; ++j) {
     if (!active_[j]) park(j);
@@ -323,6 +372,23 @@ void Ocp::update_radii(int j) {
   double* r = &node_r_[static_cast<std::size_t>(j) * (L_.N + 1)];
   const Obstacle& o = obstacles_[j];
   for (int k = 0; k <= L_.N; ++k) r[k] = node_radius_[j] + (active_[j] ? obstacle_reach(o, t0_ + k * s_.dt_s, s_) : 0.0);
+  stop_extra_[j] = 0.0;
+  if (!s_.brake_aware || !active_[j] || !o.bounded()) return;
+  // Brake-aware: nodes before the stop keep the whole reach (at the next
+  // node's time with between-nodes clearance, as obstacle_reach()), the stop
+  // node stop_radius() (here at v = 0; its row takes z's speed), plus what
+  // the capped reach keeps beyond it (room the later nodes count on).
+  const int K = std::min(s_.stop_node, L_.N);
+  for (int k = 1; k < K; ++k)
+    r[k] = std::max(r[k], node_radius_[j] + obstacle_full_reach(o, t0_ + (k + (s_.continuous_clearance ? 1 : 0)) * s_.dt_s));
+  const double rho0 = stop_radius(o, t0_ + K * s_.dt_s, 0.0, s_);
+  stop_extra_[j] = std::max(0.0, r[K] - rho0);
+  r[K] = rho0 + stop_extra_[j];
+}
+
+double Ocp::row_radius(int j, int k, const double* z) const {
+  if (k != L_.stop || !active_[j] || !obstacles_[j].bounded()) return node_radius(j, k);
+  return stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_) + stop_extra_[j];
 }
 
 // An inactive slot's row keeps its bounds (Ipopt, warm_start_same_structure,
@@ -472,7 +538,7 @@ void Ocp::init_slacks(double* z) const {
         continue;
       }
       const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
-      const double R = node_radius(j, k);
+      const double R = row_radius(j, k, z);
       const double need = R * R - dx * dx - dy * dy;
       z[L_.s(k, j)] = need > 0.0 ? need / slack_unit_ : 0.0;
     }
@@ -485,7 +551,7 @@ double Ocp::max_slack(const double* z) const {
       if (active_[j]) {
         // Entering the reach (node_radius() beyond base_node_radius()) is
         // room not kept, not an obstacle entered: only the slack beyond it counts.
-        const double R = node_radius(j, k), R0 = node_radius_[j];
+        const double R = row_radius(j, k, z), R0 = node_radius_[j];
         m = std::max(m, z[L_.s(k, j)] * slack_unit_ - (R * R - R0 * R0));
       }
   return m;
@@ -526,9 +592,9 @@ void Ocp::constraints(const double* z, double* g) const {
   for (int k = 1; k <= L_.N; ++k)
     for (int j = 0; j < L_.n_obstacles; ++j) {
       const double dx = z[L_.x(k)] - centre_x(j, k), dy = z[L_.x(k) + 1] - centre_y(j, k);
+      const double R = active_[j] ? row_radius(j, k, z) : 0.0;
       g[L_.g_obs(k, j)] = !active_[j] ? kParkedRow
-                          : dx * dx + dy * dy - node_radius(j, k) * node_radius(j, k) +
-                                (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
+                          : dx * dx + dy * dy - R * R + (L_.slacks ? slack_unit_ * z[L_.s(k, j)] : 0.0);
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) g[L_.g_rate(k) + i] = z[L_.u(k) + i] - z[L_.u(k - 1) + i];
@@ -559,6 +625,10 @@ void Ocp::jacobian_structure(int* rows, int* cols) const {
       if (L_.slacks) {  // d/ds_kj
         rows[n] = L_.g_obs(k, j);
         cols[n++] = L_.s(k, j);
+      }
+      if (k == L_.stop) {  // d/dv at the stop node (brake-aware)
+        rows[n] = L_.g_obs(k, j);
+        cols[n++] = L_.stop_v;
       }
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
@@ -607,6 +677,14 @@ void Ocp::jacobian_values(const double* z, double* vals) {
       vals[n++] = a * (z[L_.x(k)] - centre_x(j, k));
       vals[n++] = a * (z[L_.x(k) + 1] - centre_y(j, k));
       if (L_.slacks) vals[n++] = active_[j] ? slack_unit_ : 0.0;  // an inactive slack is decoupled
+      if (k == L_.stop) {
+        double d1 = 0.0;
+        if (active_[j] && obstacles_[j].bounded()) {
+          const double R = stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_, &d1) + stop_extra_[j];
+          d1 = -2.0 * R * d1;
+        }
+        vals[n++] = d1;
+      }
     }
   for (int k = 1; k < L_.N && L_.rate_rows; ++k)
     for (int i = 0; i < L_.nu; ++i) {
@@ -700,6 +778,14 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
         const double lam = lambda[L_.g_obs(k, j)];
         H[0] += 2.0 * lam;
         H[size + 1] += 2.0 * lam;
+      }
+    if (k == L_.stop_block)  // the stop rows' -rho(v)^2: separable, on v's diagonal only
+      for (int j = 0; j < L_.n_obstacles; ++j) {
+        if (!active_[j] || !obstacles_[j].bounded()) continue;
+        double d1 = 0.0, d2 = 0.0;
+        const double R = stop_radius(obstacles_[j], t0_ + L_.stop * s_.dt_s, z[L_.stop_v], s_, &d1, &d2) + stop_extra_[j];
+        const int i = L_.stop_block_i;
+        H[i * size + i] += lambda[L_.g_obs(L_.stop, j)] * (-2.0) * (d1 * d1 + R * d2);
       }
     for (int i = 0; i < size; ++i)
       for (int c = 0; c <= i; ++c) vals[n++] = H[i * size + c];

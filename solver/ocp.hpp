@@ -72,6 +72,19 @@ struct OcpSettings {
   // plan hugs the straight-line prediction; docs/controller.md, "Room for a
   // turn", for why it is off and what 0.8 does in a crowd).
   double reach_cap_m = 0.0;
+  // Plans that know the brake (docs/controller.md, "Plans that know the
+  // brake"): for every bounded obstacle, nodes 1..stop_node-1 keep its whole
+  // reach (uncapped), and node stop_node, where the check of every outgoing
+  // command begins its stop (fallback_intervals + 1: the check drives the
+  // plan's intervals 0..fallback_intervals), keeps the robot's stopping
+  // distance at brake_limit(0) from its speed there, plus what the obstacle
+  // may cover while the robot stops (stop_radius()): a sufficient condition
+  // for the check's passive-safety test, so the plan passes it by
+  // construction instead of being refused. Off: the rows of before.
+  bool brake_aware = false;
+  int stop_node = 3;
+  // Smoothing of |v| in the stop's duration T(v) = sqrt(v^2 + eps^2) / b (m/s).
+  static constexpr double kStopSpeedEps = 0.03;
   // Path following: weight of (v_s - speed)^2, the progress rate against the task's speed.
   double progress_weight = 100.0;
   bool has_accel_limits() const { return std::isfinite(accel[0]) || std::isfinite(accel[1]); }
@@ -106,6 +119,29 @@ double obstacle_node_radius(double r, const OcpSettings& s, double obstacle_spee
 // grows). 0 for a static obstacle (no bounds): its rows are unchanged.
 double obstacle_reach(const Obstacle& o, double tau, const OcpSettings& s);
 
+// The whole reach of a bounded obstacle at controller time tau (uncapped;
+// 0 for a static one): what the check of every outgoing command assumes.
+double obstacle_full_reach(const Obstacle& o, double tau);
+
+// The radius node s.stop_node keeps from o's centre predicted at that node's
+// time t_K, as a function of the robot's speed v there (brake_aware):
+//   rho(v) = R + d(v) + |v_o| T(v) + A(sigma + T(v))
+// R = obstacle_node_radius(), b = s.brake_limit(0), d(v) = v^2 / (2 b) the
+// stopping distance, T(v) = sqrt(v^2 + eps^2) / b its duration (|v| / b,
+// smoothed), A(s) = 1/2 a s^2 + e s the obstacle's reach s after its stamp
+// (Obstacle::accel_reach), sigma = t_K - its stamp. While the robot stops, it
+// is within d(v) of p_K and the centre within |v_o| T of c(t_K), and the reach
+// only grows: |p_K - c(t_K)| >= rho(v) keeps it out of may_cover() until at rest.
+// b infinite (no limits): d = T = 0, rho = R + A(sigma). Static obstacle: R.
+// d1, d2 (optional): d rho / dv, d^2 rho / dv^2.
+double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s, double* d1 = nullptr,
+                   double* d2 = nullptr);
+
+// The most any node's row keeps beyond obstacle_node_radius() for o, with
+// node 0 at t0 (for pruning: obstacle_reach() at the horizon's end, and with
+// brake_aware the stop row at the top speed).
+double obstacle_plan_reach(const Obstacle& o, double t0, const OcpSettings& s);
+
 // Path following: the constants of one node's stage cost for one solve (Ocp::set_curvatures()).
 struct PathNode {
   double kappa = 0.0;            // curvature in omega_r
@@ -123,6 +159,15 @@ struct OcpLayout {
   // after x_N, as (s_0, v_s0, s_1, v_s1, ..., s_N), and N progress rows
   // s_k + dt v_s,k - s_{k+1} = 0 after every other row.
   bool progress = false;
+  // Plans that know the brake with a finite braking limit: node stop's
+  // obstacle rows also depend on the robot's speed there, z[stop_v] (the
+  // kinematic model: u_{stop-1}'s v, which the rate rows make reached by the
+  // end of the interval; a lag model: x_stop's v): one more Jacobian entry per
+  // row, and the Hessian's existing diagonal entry of that variable.
+  int stop = 0;         // the stop node (1..N; 0: no speed-dependent rows)
+  int stop_v = -1;      // index of the speed variable in z
+  int stop_block = -1;  // the Hessian block (interval) holding stop_v, and its place in it
+  int stop_block_i = -1;
   int nz() const { return nx + nu; }                // one interval block (x_k, u_k)
   int x(int k) const { return k * (nx + nu); }      // first index of x_k
   int u(int k) const { return k * (nx + nu) + nx; } // first index of u_k
@@ -143,7 +188,8 @@ struct OcpLayout {
   int g_lag(int k) const { return n_dyn() + N * n_obstacles + n_rate() + (k - 1) * nu; }  // k = 1..N-1
   int g_prog(int k) const { return n_dyn() + N * n_obstacles + n_rate() + n_lag() + k; }  // k = 0..N-1
   int nnz_jac() const {
-    return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate() + 2 * n_lag() + 3 * n_prog_rows();
+    return N * nx * (nz() + 1) + N * n_obstacles * 2 + n_slacks() + 2 * n_rate() + 2 * n_lag() + 3 * n_prog_rows() +
+           (stop > 0 ? n_obstacles : 0);
   }
   // Path following adds, per interval, s_k and v_s,k against the pose and
   // controls of block k and each other (13), and s_N against x_N's pose (4).
@@ -180,6 +226,9 @@ class Ocp {
   double node_radius(int j, int k) const { return node_r_[j * (L_.N + 1) + k]; }
   // Without the reach: the same at every node.
   double base_node_radius(int j) const { return node_radius_[j]; }
+  // What slot j's row at node k keeps at z (the stop node's depends on z's
+  // speed there: stop_radius(); elsewhere node_radius()).
+  double row_radius(int j, int k, const double* z) const;
 
   // Controller time of node 0 (the time of x_0); node k is at t0 + k dt, and
   // its obstacle rows use each obstacle's centre predicted at that time.
@@ -303,6 +352,7 @@ class Ocp {
   std::vector<char> active_;
   std::vector<double> node_radius_;  // per slot, without the reach
   std::vector<double> node_r_;       // per slot and node (N + 1 each): node_radius()
+  std::vector<double> stop_extra_;   // per slot: the stop row's constant beyond stop_radius() (update_radii())
   double t0_ = 0.0;          // controller time of node 0 (set_time())
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;

@@ -112,6 +112,12 @@ TEST_CASE("Goal tolerance and obstacle margin keys reach the controller, bad val
   CHECK(mpc_settings(text(R"({"clearance": {"reach_cap_m": 0.8}})")).ocp.reach_cap_m == 0.8);
   CHECK_THROWS_WITH(text(R"({"clearance": {"reach_cap_m": -0.1}})"), Catch::Contains("clearance.reach_cap_m"));
   CHECK_THROWS_WITH(text(R"({"clearance": {"reach_cap_m": 11}})"), Catch::Contains("clearance.reach_cap_m"));
+  // Plans that know the brake: on by default and in the template (the safe side), off by the key, bad values named.
+  CHECK(mpc_settings(d).ocp.brake_aware);
+  CHECK(mpc_settings(config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json")).ocp.brake_aware);
+  CHECK_FALSE(mpc_settings(text(R"({"clearance": {"brake_aware": false}})")).ocp.brake_aware);
+  CHECK_THROWS_WITH(text(R"({"clearance": {"brake_aware": 1}})"), Catch::Contains("clearance.brake_aware"));
+  CHECK_THROWS_WITH(text(R"({"clearance": {"brake_aware": "yes"}})"), Catch::Contains("clearance.brake_aware"));
 }
 
 TEST_CASE("Relative paths resolve against the config file's folder") {

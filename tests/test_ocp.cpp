@@ -32,9 +32,17 @@ std::vector<double> test_point(const Ocp& ocp, unsigned seed) {
 }
 
 // actuated: the lag model (5 states) with acceleration-limit rows. moving:
-// the obstacles move (node k's rows use the centres at t0 + k dt).
-Ocp make_ocp(OcpSettings s, bool actuated = false, bool moving = false) {
+// the obstacles move (node k's rows use the centres at t0 + k dt). brake:
+// brake-aware rows with finite limits (the kinematic model gets the
+// actuated one's acceleration rows, and a harder brake), stop node 3.
+Ocp make_ocp(OcpSettings s, bool actuated = false, bool moving = false, bool brake = false) {
   std::shared_ptr<const DiscreteModel> model;
+  if (brake) {
+    s.brake_aware = true;
+    s.stop_node = 3;
+    s.accel = {0.3, 1.7};
+    s.brake = {0.5, 2.0};
+  }
   if (actuated) {
     model = std::make_shared<ActuatedUnicycleModel>(s.dt_s, 2, ActuatedUnicycleDynamics{0.3, 0.2});
     s.accel = {0.3, 1.7};
@@ -100,7 +108,8 @@ Eigen::VectorXd lagrangian_gradient(Ocp& ocp, const std::vector<double>& z, doub
 TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
   const bool actuated = GENERATE(false, true);
   const bool moving = GENERATE(false, true);
-  INFO((moving ? "moving obstacles" : "static obstacles"));
+  const bool brake = GENERATE(false, true);
+  INFO((moving ? "moving obstacles" : "static obstacles") << (brake ? ", brake-aware" : ""));
   // Also at the shipped weights (terminal factor 1e4, soft rows 1e8 per m^2),
   // with the slacks at 0 so that f stays ~1e5; the tolerance is then the
   // differences' rounding bound, 10 eps |f| / h.
@@ -112,8 +121,9 @@ TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
     s.terminal_factor = OcpSettings{}.terminal_factor;
     s.soft_obstacle_weight = OcpSettings{}.soft_obstacle_weight;
   }
-  Ocp ocp = make_ocp(s, actuated, moving);
+  Ocp ocp = make_ocp(s, actuated, moving, brake);
   const OcpLayout& L = ocp.layout();
+  CHECK((L.stop > 0) == brake);
   std::vector<double> z = test_point(ocp, 7);
   if (shipped) std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
   std::vector<double> grad(L.n_vars());
@@ -138,9 +148,10 @@ TEST_CASE("OCP gradient and constraint Jacobian match central differences") {
 TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
   const bool actuated = GENERATE(false, true);
   const bool moving = GENERATE(false, true);
+  const bool brake = GENERATE(false, true);
   INFO((actuated ? "actuated model with acceleration rows" : "kinematic model")
-       << (moving ? ", moving obstacles" : ", static obstacles"));
-  Ocp ocp = make_ocp(small_settings(), actuated, moving);
+       << (moving ? ", moving obstacles" : ", static obstacles") << (brake ? ", brake-aware" : ""));
+  Ocp ocp = make_ocp(small_settings(), actuated, moving, brake);
   const OcpLayout& L = ocp.layout();
   const std::vector<double> z = test_point(ocp, 11);
   std::vector<double> lambda(L.n_cons());
@@ -166,10 +177,11 @@ TEST_CASE("OCP Lagrangian Hessian matches differences of the exact gradient") {
 TEST_CASE("Ipopt's second-order derivative checker finds no error") {
   const bool actuated = GENERATE(false, true);
   const bool moving = GENERATE(false, true);
+  const bool brake = GENERATE(false, true);
   INFO((actuated ? "actuated model with acceleration rows" : "kinematic model")
-       << (moving ? ", moving obstacles" : ", static obstacles"));
+       << (moving ? ", moving obstacles" : ", static obstacles") << (brake ? ", brake-aware" : ""));
   OcpSettings s = small_settings();
-  Ocp ocp = make_ocp(s, actuated, moving);
+  Ocp ocp = make_ocp(s, actuated, moving, brake);
   IpoptSolver solver(ocp, SolverSettings{});
   const std::vector<double> z = test_point(ocp, 5);
   std::copy(z.begin(), z.end(), solver.z().begin());
@@ -496,4 +508,94 @@ TEST_CASE("Cold, warm and continued solves in any order each get their own optio
   CHECK(solver.z() == z_w1);
   CHECK(cold().iterations == first.iterations);
   CHECK(solver.z() == z_opt);
+}
+
+TEST_CASE("Brake-aware rows: the stop node keeps the stopping distance and the reach while stopping, exact in v") {
+  const bool actuated = GENERATE(false, true);
+  INFO((actuated ? "actuated model: the lag state x_K's v" : "kinematic model: u_{K-1}'s v"));
+  OcpSettings s = small_settings();
+  Ocp ocp = make_ocp(s, actuated, true, true);  // t0 = 1.7, persons stamped at 1.0 and 1.5
+  const OcpLayout& L = ocp.layout();
+  REQUIRE(L.stop == 3);
+  CHECK(L.stop_v == (actuated ? L.x(3) + kPoseSize : L.u(2)));
+  const OcpSettings& st = ocp.settings();
+  const double b = st.brake_limit(0);
+  REQUIRE(b == 0.5);
+  std::vector<double> z = test_point(ocp, 9);
+  std::fill(z.end() - L.n_slacks(), z.end(), 0.0);
+  for (double v : {-0.3, -0.01, 0.0, 0.02, 0.25, 0.6}) {
+    z[L.stop_v] = v;
+    std::vector<double> g(L.n_cons());
+    ocp.constraints(z.data(), g.data());
+    for (int j = 0; j < 2; ++j) {
+      const Obstacle& o = ocp.slot(j);
+      const MotionBounds mb = o.bounds();
+      // The formula by hand: R + v^2 / 2b + |v_o| T + A(t_K + T - stamp), T = sqrt(v^2 + eps^2) / b.
+      const double T = std::sqrt(v * v + OcpSettings::kStopSpeedEps * OcpSettings::kStopSpeedEps) / b;
+      const double tau = 1.7 + 3 * s.dt_s + T - o.t;
+      const double rho = ocp.base_node_radius(j) + v * v / (2 * b) + o.speed() * T + 0.5 * mb.accel * tau * tau +
+                         mb.velocity_error * tau;
+      INFO("v " << v << " obstacle " << j);
+      CHECK(ocp.row_radius(j, 3, z.data()) == Approx(rho).epsilon(1e-12));
+      CHECK(g[L.g_obs(3, j)] == Approx(std::pow(z[L.x(3)] - ocp.centre_x(j, 3), 2) +
+                                       std::pow(z[L.x(3) + 1] - ocp.centre_y(j, 3), 2) - rho * rho)
+                                    .margin(1e-12));
+      // Nodes before the stop: the whole reach at the next node's time (between-nodes clearance), not capped.
+      for (int k = 1; k < 3; ++k) {
+        const double since = 1.7 + (k + 1) * s.dt_s - o.t;
+        CHECK(ocp.node_radius(j, k) ==
+              Approx(ocp.base_node_radius(j) + 0.5 * mb.accel * since * since + mb.velocity_error * since));
+      }
+      // After it: as before (reach off).
+      for (int k = 4; k <= L.N; ++k) CHECK(ocp.node_radius(j, k) == ocp.base_node_radius(j));
+      // Its own finite differences, first and second, in v.
+      double d1 = 0.0, d2 = 0.0;
+      const double t_K = 1.7 + 3 * s.dt_s;
+      const double r0 = stop_radius(o, t_K, v, st, &d1, &d2);
+      const double h = 1e-5;
+      const double rp = stop_radius(o, t_K, v + h, st), rm = stop_radius(o, t_K, v - h, st);
+      CHECK(d1 == Approx((rp - rm) / (2 * h)).margin(1e-7));
+      CHECK(d2 == Approx((rp - 2 * r0 + rm) / (h * h)).margin(2e-3 * std::max(1.0, std::fabs(d2))));
+    }
+  }
+  // The v entry of the Jacobian and the Hessian's v diagonal against differences of the rows.
+  z[L.stop_v] = 0.37;
+  const Eigen::MatrixXd J = dense_jacobian(ocp, z);
+  std::vector<double> lambda(L.n_cons(), 0.0);
+  lambda[L.g_obs(3, 0)] = 0.8, lambda[L.g_obs(3, 1)] = -1.3;
+  const Eigen::MatrixXd H = dense_hessian(ocp, z, 0.0, lambda);
+  const double h = 1e-6;
+  std::vector<double> zp = z, zm = z, gp(L.n_cons()), gm(L.n_cons()), g0(L.n_cons());
+  zp[L.stop_v] += h, zm[L.stop_v] -= h;
+  ocp.constraints(zp.data(), gp.data());
+  ocp.constraints(zm.data(), gm.data());
+  ocp.constraints(z.data(), g0.data());
+  double second = 0.0;
+  for (int j = 0; j < 2; ++j) {
+    const int r = L.g_obs(3, j);
+    CHECK(J(r, L.stop_v) == Approx((gp[r] - gm[r]) / (2 * h)).margin(1e-6));
+    CHECK(J(r, L.stop_v) < 0.0);  // more speed, more room needed
+    second += lambda[r] * (gp[r] - 2 * g0[r] + gm[r]) / (h * h);
+  }
+  // The dynamics' multipliers are 0 here and the cost is off: the v diagonal is the rows' alone.
+  CHECK(H(L.stop_v, L.stop_v) == Approx(second).epsilon(1e-3));
+  // A static obstacle's rows are untouched: no dependence on v.
+  Ocp still = make_ocp(s, actuated, false, true);
+  std::vector<double> gs0(still.layout().n_cons()), gs1(still.layout().n_cons());
+  std::vector<double> zs = test_point(still, 9);
+  still.constraints(zs.data(), gs0.data());
+  zs[still.layout().stop_v] += 0.2;
+  still.constraints(zs.data(), gs1.data());
+  for (int j = 0; j < 2; ++j) CHECK(gs0[still.layout().g_obs(3, j)] == gs1[still.layout().g_obs(3, j)]);
+  // No braking limit (a perfect drive): no v entries; the stop node keeps the reach at its own time.
+  OcpSettings inf = small_settings();
+  inf.brake_aware = true;
+  inf.stop_node = 3;
+  Ocp perfect = make_ocp(inf, false, true, false);
+  CHECK(perfect.layout().stop == 0);
+  CHECK(perfect.layout().nnz_jac() == make_ocp(small_settings(), false, true, false).layout().nnz_jac());
+  const Obstacle& o = perfect.slot(0);
+  const double since = 1.7 + 3 * s.dt_s - o.t;
+  CHECK(perfect.node_radius(0, 3) ==
+        Approx(perfect.base_node_radius(0) + 0.75 * since * since + o.bounds().velocity_error * since));
 }
