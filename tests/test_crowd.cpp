@@ -50,3 +50,42 @@ TEST_CASE("Crowd: never deeper, and the goal is reached (turning walker, circle 
     CHECK(r.reached);
   });
 }
+
+// Plans that know the brake (clearance.brake_aware, docs/controller.md): the
+// robot passes a person standing beside its route (1.65 m and 3.15 m beyond
+// contact) on the lagged drive (0.2 s dead time, 0.3 m/s^2), with the
+// template's settings. Without the rows the plan keeps 0.6 m/s past the
+// person, the check (which needs the stop at 0.3 m/s^2, 2 s and 0.6 m from
+// that speed, clear of the person's reach) refuses it, and the robot brakes
+// and stands; with them the plan slows down by itself there and passes.
+// Measured, with and without (when written: 0 / 151 refused ticks and
+// 26.5 s / not reached for 2.5 m; 0 / 83 and 20.2 / 30.5 s for 4 m): the rows
+// at least halve the refused ticks, and the robot reaches the goal, no later.
+// (Closer than ~1 m beyond contact the rule itself lets a robot on this drive
+// move only in short stops: docs/crowd.md.)
+TEST_CASE("Crowd: with brake-aware rows the plan passes the check beside a standing person (lagged drive)", "[crowd]") {
+  const config::Config on = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json");
+  REQUIRE(on.brake_aware);
+  config::Config off = on;
+  off.brake_aware = false;
+  for (double y : {2.5, 4.0}) {
+    sim::CrowdScene scene;
+    scene.name = "pass";
+    scene.goal = {8, 0, 0};
+    sim::WalkerSpec w;
+    w.x = 4.0, w.y = y, w.speed_mps = 0.0, w.r = 0.3;  // stands; contact at 0.85 m
+    scene.walkers.push_back(w);
+    scene.time_limit_s = 40;
+    const sim::CrowdResult a = sim::run_crowd(on, scene, "lagged", 1);
+    const sim::CrowdResult b = sim::run_crowd(off, scene, "lagged", 1);
+    INFO("person " << y << " m off the route; brake-aware: " << a.refused_ticks << " refused of " << a.ticks
+                   << " ticks, goal " << (a.reached ? std::to_string(a.time_to_goal_s) + " s" : std::string("not reached"))
+                   << "; without: " << b.refused_ticks << " refused of " << b.ticks << ", goal "
+                   << (b.reached ? std::to_string(b.time_to_goal_s) + " s" : std::string("not reached")));
+    CHECK(b.refused_ticks > 0);  // not vacuous: without the rows the check refuses plans here
+    CHECK(2 * a.refused_ticks <= b.refused_ticks);
+    CHECK(a.contacts == 0);
+    CHECK(a.reached);
+    CHECK((!b.reached || a.time_to_goal_s <= b.time_to_goal_s));
+  }
+}
