@@ -150,7 +150,8 @@ double obstacle_reach(const Obstacle& o, double tau, const OcpSettings& s) {
 
 double obstacle_full_reach(const Obstacle& o, double tau) { return o.bounded() ? o.accel_reach(tau) : 0.0; }
 
-double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s, double* d1, double* d2) {
+double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s, double* d1, double* d2,
+                   bool stamp_disc) {
   const double R = obstacle_node_radius(o.r, s, o.speed());
   if (d1) *d1 = 0.0;
   if (d2) *d2 = 0.0;
@@ -158,11 +159,16 @@ double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s
   const MotionBounds mb = o.bounds();
   const double sigma = std::max(0.0, t_K - o.t);
   const double b = s.brake_limit(0);
-  if (!std::isfinite(b)) return R + Obstacle::accel_reach(mb, sigma);  // it stops at once
+  if (!std::isfinite(b)) return R + (stamp_disc ? mb.speed * sigma : Obstacle::accel_reach(mb, sigma));  // it stops at once
   const double eps = OcpSettings::kStopSpeedEps;
   const double q = std::sqrt(v * v + eps * eps);
   const double T = q / b, T1 = v / (b * q), T2 = eps * eps / (b * q * q * q);  // duration of the stop
   const double D = v * v / (2.0 * b), D1 = v / b, D2 = 1.0 / b;                  // its distance
+  if (stamp_disc) {  // around the stamped position, which does not move
+    if (d1) *d1 = D1 + mb.speed * T1;
+    if (d2) *d2 = D2 + mb.speed * T2;
+    return R + D + mb.speed * (sigma + T);
+  }
   const double w = o.speed();
   const double tau = sigma + T;  // the obstacle's time since its stamp when the robot is at rest
   const double A = 0.5 * mb.accel * tau * tau + mb.velocity_error * tau;
@@ -177,7 +183,14 @@ double obstacle_plan_reach(const Obstacle& o, double t0, const OcpSettings& s) {
   if (s.brake_aware && o.bounded()) {
     const int K = std::clamp(s.stop_node, 1, std::max(1, s.steps));
     const double vmax = std::max(std::fabs(s.u_min[0]), std::fabs(s.u_max[0]));
-    m = std::max(m, stop_radius(o, t0 + K * s.dt_s, vmax, s) - obstacle_node_radius(o.r, s, o.speed()));
+    // The form Ocp::update_radii() takes: around the stamped position (within
+    // |v_o| (t0 - t) of the centre predicted at t0) when that disc is the smaller.
+    const MotionBounds mb = o.bounds();
+    const double s1 = std::max(0.0, t0 + (s.continuous_clearance ? 2 : 1) * s.dt_s - o.t);
+    const bool stamp = mb.speed * s1 < Obstacle::accel_reach(mb, s1);
+    const double drift = stamp ? o.speed() * std::max(0.0, t0 - o.t) : 0.0;
+    m = std::max(m, stop_radius(o, t0 + K * s.dt_s, vmax, s, nullptr, nullptr, stamp) + drift -
+                        obstacle_node_radius(o.r, s, o.speed()));
   }
   return m;
 }
@@ -255,6 +268,8 @@ Ocp::Ocp(std::shared_ptr<const DiscreteModel> model, const OcpSettings& settings
 
   x0_.assign(L_.nx, 0.0);
   stop_extra_.assign(L_.n_obstacles, 0.0);
+  stamp_disc_.assign(L_.n_obstacles, 0);
+  brake_K_ = s_.brake_aware ? std::min(s_.stop_node, L_.N) : 0;
   node_r_.assign(static_cast<std::size_t>(L_.n_obstacles) * (L_.N + 1), 0.0);
   for (int j = 0; j < L_.n_obstacles; ++j) {
     if (!active_[j]) park(j);
@@ -373,14 +388,26 @@ void Ocp::update_radii(int j) {
   const Obstacle& o = obstacles_[j];
   for (int k = 0; k <= L_.N; ++k) r[k] = node_radius_[j] + (active_[j] ? obstacle_reach(o, t0_ + k * s_.dt_s, s_) : 0.0);
   stop_extra_[j] = 0.0;
+  stamp_disc_[j] = 0;
   if (!s_.brake_aware || !active_[j] || !o.bounded()) return;
   // Brake-aware: nodes before the stop keep the whole reach (at the next
   // node's time with between-nodes clearance, as obstacle_reach()), the stop
   // node stop_radius() (here at v = 0; its row takes z's speed), plus what
   // the capped reach keeps beyond it (room the later nodes count on).
-  const int K = std::min(s_.stop_node, L_.N);
+  const int K = brake_K_;
+  const int next = s_.continuous_clearance ? 1 : 0;
+  const MotionBounds mb = o.bounds();
+  const double s1 = std::max(0.0, t0_ + (1 + next) * s_.dt_s - o.t);  // node 1's row's time since the stamp
+  if (mb.speed * s1 < Obstacle::accel_reach(mb, s1)) {
+    // An old stamp: the top-speed disc around the stamped position is the
+    // smaller, at every later time too (its ratio to the reach only falls).
+    stamp_disc_[j] = 1;
+    for (int k = 1; k < K; ++k) r[k] = node_radius_[j] + mb.speed * std::max(0.0, t0_ + (k + next) * s_.dt_s - o.t);
+    r[K] = stop_radius(o, t0_ + K * s_.dt_s, 0.0, s_, nullptr, nullptr, true);
+    return;
+  }
   for (int k = 1; k < K; ++k)
-    r[k] = std::max(r[k], node_radius_[j] + obstacle_full_reach(o, t0_ + (k + (s_.continuous_clearance ? 1 : 0)) * s_.dt_s));
+    r[k] = std::max(r[k], node_radius_[j] + obstacle_full_reach(o, t0_ + (k + next) * s_.dt_s));
   const double rho0 = stop_radius(o, t0_ + K * s_.dt_s, 0.0, s_);
   stop_extra_[j] = std::max(0.0, r[K] - rho0);
   r[K] = rho0 + stop_extra_[j];
@@ -388,7 +415,7 @@ void Ocp::update_radii(int j) {
 
 double Ocp::row_radius(int j, int k, const double* z) const {
   if (k != L_.stop || !active_[j] || !obstacles_[j].bounded()) return node_radius(j, k);
-  return stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_) + stop_extra_[j];
+  return stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_, nullptr, nullptr, stamp_disc(j)) + stop_extra_[j];
 }
 
 // An inactive slot's row keeps its bounds (Ipopt, warm_start_same_structure,
@@ -680,7 +707,8 @@ void Ocp::jacobian_values(const double* z, double* vals) {
       if (k == L_.stop) {
         double d1 = 0.0;
         if (active_[j] && obstacles_[j].bounded()) {
-          const double R = stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_, &d1) + stop_extra_[j];
+          const double R =
+              stop_radius(obstacles_[j], t0_ + k * s_.dt_s, z[L_.stop_v], s_, &d1, nullptr, stamp_disc(j)) + stop_extra_[j];
           d1 = -2.0 * R * d1;
         }
         vals[n++] = d1;
@@ -783,7 +811,8 @@ void Ocp::hessian_values(const double* z, double obj_factor, const double* lambd
       for (int j = 0; j < L_.n_obstacles; ++j) {
         if (!active_[j] || !obstacles_[j].bounded()) continue;
         double d1 = 0.0, d2 = 0.0;
-        const double R = stop_radius(obstacles_[j], t0_ + L_.stop * s_.dt_s, z[L_.stop_v], s_, &d1, &d2) + stop_extra_[j];
+        const double R =
+            stop_radius(obstacles_[j], t0_ + L_.stop * s_.dt_s, z[L_.stop_v], s_, &d1, &d2, stamp_disc(j)) + stop_extra_[j];
         const int i = L_.stop_block_i;
         H[i * size + i] += lambda[L_.g_obs(L_.stop, j)] * (-2.0) * (d1 * d1 + R * d2);
       }

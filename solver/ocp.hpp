@@ -134,8 +134,10 @@ double obstacle_full_reach(const Obstacle& o, double tau);
 // only grows: |p_K - c(t_K)| >= rho(v) keeps it out of may_cover() until at rest.
 // b infinite (no limits): d = T = 0, rho = R + A(sigma). Static obstacle: R.
 // d1, d2 (optional): d rho / dv, d^2 rho / dv^2.
+// stamp_disc: the same against the disc around its stamped position grown by
+// its top speed u: rho(v) = R + d(v) + u (sigma + T(v)) (Ocp::stamp_disc()).
 double stop_radius(const Obstacle& o, double t_K, double v, const OcpSettings& s, double* d1 = nullptr,
-                   double* d2 = nullptr);
+                   double* d2 = nullptr, bool stamp_disc = false);
 
 // The most any node's row keeps beyond obstacle_node_radius() for o, with
 // node 0 at t0 (for pruning: obstacle_reach() at the horizon's end, and with
@@ -234,9 +236,19 @@ class Ocp {
   // its obstacle rows use each obstacle's centre predicted at that time.
   void set_time(double t0);
   double time() const { return t0_; }
-  // Obstacle j's centre at node k (the parked position for an inactive slot).
-  double centre_x(int j, int k) const { return obstacles_[j].x_at(t0_ + k * s_.dt_s); }
-  double centre_y(int j, int k) const { return obstacles_[j].y_at(t0_ + k * s_.dt_s); }
+  // The centre node k's row of slot j is against: the obstacle's centre
+  // predicted at the node's time (the parked position for an inactive slot),
+  // or, for a brake-aware row that uses the top-speed disc (stamp_disc()),
+  // where it was at its stamp.
+  double centre_x(int j, int k) const { return stamp_row(j, k) ? obstacles_[j].x : obstacles_[j].x_at(t0_ + k * s_.dt_s); }
+  double centre_y(int j, int k) const { return stamp_row(j, k) ? obstacles_[j].y : obstacles_[j].y_at(t0_ + k * s_.dt_s); }
+  // Brake-aware rows (nodes 1..stop node) of slot j use the disc around the
+  // obstacle's stamped position grown by its top speed (Obstacle::may_cover's
+  // second disc) instead of the reach around its predicted centre: when its
+  // stamp is old enough that that disc is the smaller one already at node 1's
+  // row (speed s < 1/2 a s^2 + dv s; it then stays smaller).
+  bool stamp_disc(int j) const { return stamp_disc_[j] != 0; }
+  bool stamp_row(int j, int k) const { return stamp_disc_[j] != 0 && k >= 1 && k <= brake_K_; }
 
   // Per-solve inputs: measured state (nx) and reference at nodes 0..N, and the
   // last command sent (u_0 may differ from it by at most accel dt; nullptr: free).
@@ -353,6 +365,8 @@ class Ocp {
   std::vector<double> node_radius_;  // per slot, without the reach
   std::vector<double> node_r_;       // per slot and node (N + 1 each): node_radius()
   std::vector<double> stop_extra_;   // per slot: the stop row's constant beyond stop_radius() (update_radii())
+  std::vector<char> stamp_disc_;     // per slot: stamp_disc()
+  int brake_K_ = 0;                  // brake-aware: the stop node min(stop_node, N); 0: off
   double t0_ = 0.0;          // controller time of node 0 (set_time())
   double slack_unit_ = 0.0;  // m^2 of slack per unit of a slack variable (see the constructor)
   OcpLayout L_;

@@ -579,6 +579,48 @@ TEST_CASE("Brake-aware rows: the stop node keeps the stopping distance and the r
   }
   // The dynamics' multipliers are 0 here and the cost is off: the v diagonal is the rows' alone.
   CHECK(H(L.stop_v, L.stop_v) == Approx(second).epsilon(1e-3));
+  // An old stamp (t0 = 4.0, stamps 1.0 and 1.5): the top-speed disc around the stamped position is
+  // the smaller (1.5 m/s x s against 1/2 a s^2 + dv s), and the rows 1..3 use it, as may_cover does.
+  CHECK_FALSE(ocp.stamp_disc(0));
+  ocp.set_time(4.0);
+  REQUIRE(ocp.stamp_disc(0));
+  REQUIRE(ocp.stamp_disc(1));
+  for (int j = 0; j < 2; ++j) {
+    const Obstacle& o = ocp.slot(j);
+    const double u = o.bounds().speed;
+    CHECK(ocp.centre_x(j, 2) == o.x);
+    CHECK(ocp.centre_y(j, 3) == o.y);
+    CHECK(ocp.centre_x(j, 4) == o.x_at(4.0 + 4 * s.dt_s));  // after the stop node: as before
+    CHECK(ocp.node_radius(j, 1) == Approx(ocp.base_node_radius(j) + u * (4.0 + 2 * s.dt_s - o.t)));
+    const double v = 0.37;
+    const double T = std::sqrt(v * v + OcpSettings::kStopSpeedEps * OcpSettings::kStopSpeedEps) / b;
+    CHECK(ocp.row_radius(j, 3, z.data()) ==
+          Approx(ocp.base_node_radius(j) + v * v / (2 * b) + u * (4.0 + 3 * s.dt_s - o.t + T)).epsilon(1e-12));
+  }
+  {
+    const Eigen::MatrixXd J4 = dense_jacobian(ocp, z);
+    const Eigen::MatrixXd H4 = dense_hessian(ocp, z, 0.0, lambda);
+    std::vector<double> p4(L.n_cons()), m4(L.n_cons()), c4(L.n_cons());
+    ocp.constraints(zp.data(), p4.data());
+    ocp.constraints(zm.data(), m4.data());
+    ocp.constraints(z.data(), c4.data());
+    double sec4 = 0.0;
+    for (int j = 0; j < 2; ++j) {
+      const int r = L.g_obs(3, j);
+      CHECK(J4(r, L.stop_v) == Approx((p4[r] - m4[r]) / (2 * h)).margin(1e-6));
+      CHECK(J4(r, L.x(3)) == Approx(2 * (z[L.x(3)] - ocp.slot(j).x)));
+      sec4 += lambda[r] * (p4[r] - 2 * c4[r] + m4[r]) / (h * h);
+    }
+    CHECK(H4(L.stop_v, L.stop_v) == Approx(sec4).epsilon(1e-3));
+    // And Ipopt's second-order checker at this time.
+    IpoptSolver solver(ocp, SolverSettings{});
+    const std::vector<double> zt = test_point(ocp, 5);
+    std::copy(zt.begin(), zt.end(), solver.z().begin());
+    std::copy(ocp.initial_state(), ocp.initial_state() + L.nx, solver.z().begin());
+    const std::string report = solver.derivative_test(1e-7, 1e-5);
+    INFO(report);
+    CHECK(report.find("No errors detected by derivative checker.") != std::string::npos);
+  }
   // A static obstacle's rows are untouched: no dependence on v.
   Ocp still = make_ocp(s, actuated, false, true);
   std::vector<double> gs0(still.layout().n_cons()), gs1(still.layout().n_cons());
