@@ -4,8 +4,8 @@
 //
 //   ARIA robot thread, every SIP (100 ms on a Seekur Jr.):
 //     pose (odometry, or the simulator's true pose), measured v, ω -> StatusSchedule -> Link::publish
-//     with --laser and nmpcd subscribed: the laser's newest readings -> SCAN (Link::publish_scan),
-//       before the STATUS, with the same t and pose
+//     with --laser and nmpcd subscribed: the laser's newest sweep -> SCAN (Link::publish_scan),
+//       before the STATUS, stamped with the robot time and pose of the SIP the sweep belongs to
 //     CSV rows: odometry and, in simulation, the true pose (SIMSTAT) beside it
 //   io thread (Asio): Link; CMD -> ArRobot::setVel / setRotVel, STOP / missed reply /
 //     command expired / disconnect -> velocity 0
@@ -21,6 +21,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <deque>
 #include <fstream>
 #include <limits>
 #include <mutex>
@@ -247,7 +248,11 @@ class Bridge {
               {"stops", n.stops}, {"last_stop_reason", n.last_stop_reason}, {"missed_replies", n.missed_replies},
               {"hold_expired", n.hold_expired}, {"disconnects", n.disconnects}, {"connections", n.connections},
               {"late_or_unknown", n.late_or_unknown}, {"out_of_bounds", n.out_of_bounds},
-              {"bad_lines", n.bad_lines}, {"scans", n.scans}, {"pose_source", o_.pose_source}, {"truth", o_.sim_truth},
+              {"bad_lines", n.bad_lines}, {"scans", n.scans},
+              {"scan_stamps", {{"sent", scan_stats_.sent}, {"unplaced", scan_stats_.unplaced},
+                               {"rays_moved", scan_stats_.rays_moved}, {"rays_old", scan_stats_.rays_old},
+                               {"age_max_s", scan_stats_.age_max_s},
+                               {"age_mean_s", scan_stats_.sent ? scan_stats_.age_sum_s / scan_stats_.sent : 0.0}}}, {"pose_source", o_.pose_source}, {"truth", o_.sim_truth},
               {"rot_resolution_radps", kDeg}, {"simstat_packets", truth_.packets}, {"end", why}};
     auto pose = [&](const Track& k) {
       return json{{"x", k.x}, {"y", k.y}, {"theta", k.theta},
@@ -282,6 +287,7 @@ class Bridge {
   // SIMSTAT (0x62): two empty strings, flags, three intervals, then the true x, y, z (mm), θ (deg).
   bool on_packet(ArRobotPacket* p) {
     if ((p->getID() & 0xf0) == 0x30) {  // a SIP (ARIA's motor packet test): count it, ARIA processes it
+      sip_received_ = p->getTimeReceived();
       ++sips_;
       return false;
     }
@@ -304,33 +310,106 @@ class Bridge {
     return true;
   }
 
-  // The laser's newest readings as a SCAN at robot time t from the pose of the
-  // STATUS that follows it (robot thread, robot locked). ARIA gives each
-  // reading its angle on the robot (the laser's heading plus the beam's);
-  // an ignored reading or one at the laser's maximum range is no return.
-  void send_scan(double t, double x, double y, double th) {
+  // The laser's newest sweep as a SCAN (robot thread, robot locked), stamped with the SIP the
+  // sweep belongs to, not the SIP that is being answered: every reading carries the time its
+  // packet came (getTimeTaken) and the odometry pose it was taken at (getPoseTaken). The sweep's
+  // SIP is the newest one received no later than its newest reading (AMRISim sends a sweep right
+  // after its SIP, and ARIA reads it in the next cycle, so it is one SIP, 0.1 s, older than the
+  // STATUS that follows). The SCAN carries that SIP's robot time and pose (odometry, or the
+  // simulator's true pose at that SIP); a reading taken at another pose (a real laser's sweep
+  // spans its own motion) is moved from its own pose into the scan's (its point is the same in
+  // the world) and put on the ray nearest its new bearing; a reading more than a SIP older than
+  // the newest is from an earlier sweep and is left out. A sweep already sent is not sent again.
+  // ARIA gives each reading its angle on the robot (the laser's heading plus the beam's); an
+  // ignored reading or one at the laser's maximum range is no return.
+  void send_scan() {
     ArLaser* laser = robot_.findLaser(1);
     if (!laser) return;
-    protocol::Scan sc{t, x, y, th, 0, 0, 0, 0, 0, {}};
+    struct Ray {
+      double th_deg, range_mm, local_x, local_y;
+      bool none;
+      ArPose taken;
+      ArTime time;
+    };
+    std::vector<Ray> rays;
+    protocol::Scan sc{0, 0, 0, 0, 0, 0, 0, 0, 0, {}};
     laser->lockDevice();
     sc.lx = laser->getSensorPositionX() / 1000.0;
     sc.ly = laser->getSensorPositionY() / 1000.0;
     sc.ltheta = laser->getSensorPositionTh() * kDeg;
     const double max_mm = laser->getMaxRange();
-    double first = 0, last = 0;
     if (const std::list<ArSensorReading*>* raw = laser->getRawReadings()) {
       for (const ArSensorReading* r : *raw) {
-        if (sc.ranges.empty()) first = r->getSensorTh();
-        last = r->getSensorTh();
         const bool none = r->getIgnoreThisReading() || r->getRange() <= 0 || r->getRange() >= max_mm;
-        sc.ranges.push_back(none ? std::numeric_limits<double>::quiet_NaN() : r->getRange() / 1000.0);
+        rays.push_back({r->getSensorTh(), static_cast<double>(r->getRange()), r->getLocalX(), r->getLocalY(), none,
+                        r->getPoseTaken(), r->getTimeTaken()});
       }
     }
     laser->unlockDevice();
-    if (sc.ranges.size() < 2 || sc.ranges.size() > protocol::kMaxScanRays) return;
-    sc.a0 = (first * kDeg) - sc.ltheta;
-    sc.da = (last - first) * kDeg / static_cast<double>(sc.ranges.size() - 1);
-    if (sc.da == 0.0) return;
+    const std::size_t n = rays.size();
+    if (n < 2 || n > protocol::kMaxScanRays) return;
+    const double first = rays.front().th_deg, step = (rays.back().th_deg - first) / static_cast<double>(n - 1);
+    if (step == 0.0) return;
+    auto ms = [](const ArTime& from, const ArTime& to) { return from.mSecSinceLL(to); };  // to - from
+    ArTime newest = rays.front().time;
+    for (const Ray& r : rays)
+      if (ms(newest, r.time) > 0) newest = r.time;
+    const Sip* ref = nullptr;
+    for (auto it = recent_.rbegin(); it != recent_.rend() && !ref; ++it)
+      if (ms(it->received, newest) >= 0) ref = &*it;
+    if (!ref) {
+      std::lock_guard<std::mutex> l(m_);
+      ++scan_stats_.unplaced;
+      return;
+    }
+    const double t = ref->now - epoch_;
+    if (t < 0 || t <= last_scan_t_) return;  // before the first STATUS, or this sweep went out already
+    if (o_.pose_source == "simulator") {
+      if (!ref->truth.valid) return;
+      sc.x = ref->truth.x, sc.y = ref->truth.y, sc.theta = ref->truth.theta;
+    } else {
+      sc.x = ref->odom.getX() / 1000.0, sc.y = ref->odom.getY() / 1000.0, sc.theta = ref->odom.getTh() * kDeg;
+    }
+    sc.t = t;
+    sc.a0 = first * kDeg - sc.ltheta;
+    sc.da = step * kDeg;
+    sc.ranges.assign(n, std::numeric_limits<double>::quiet_NaN());
+    const double lx_mm = sc.lx * 1000.0, ly_mm = sc.ly * 1000.0;
+    const double rc = std::cos(ref->odom.getTh() * kDeg), rs = std::sin(ref->odom.getTh() * kDeg);
+    long old = 0, moved = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const Ray& r = rays[i];
+      if (static_cast<double>(ms(r.time, newest)) > o_.sip_s * 1000.0) {
+        ++old;
+        continue;
+      }
+      if (r.none) continue;
+      if (r.taken.getX() == ref->odom.getX() && r.taken.getY() == ref->odom.getY() &&
+          r.taken.getTh() == ref->odom.getTh()) {
+        sc.ranges[i] = r.range_mm / 1000.0;
+        continue;
+      }
+      // Its point in the odometry frame, then in the robot's frame at the scan's pose.
+      ++moved;
+      const double c = std::cos(r.taken.getTh() * kDeg), s = std::sin(r.taken.getTh() * kDeg);
+      const double wx = r.taken.getX() + c * r.local_x - s * r.local_y;
+      const double wy = r.taken.getY() + s * r.local_x + c * r.local_y;
+      const double dx = wx - ref->odom.getX(), dy = wy - ref->odom.getY();
+      const double qx = rc * dx + rs * dy - lx_mm, qy = -rs * dx + rc * dy - ly_mm;
+      const double k = (std::atan2(qy, qx) / kDeg - first) / step;
+      const long j = std::lround(k);
+      if (j < 0 || j >= static_cast<long>(n)) continue;  // moved out of the laser's view
+      const double range = std::hypot(qx, qy) / 1000.0;
+      if (!(sc.ranges[j] <= range)) sc.ranges[j] = range;  // NaN or farther: the nearer return
+    }
+    last_scan_t_ = t;
+    {
+      std::lock_guard<std::mutex> l(m_);
+      scan_stats_.rays_old += old, scan_stats_.rays_moved += moved;
+      scan_stats_.age_max_s = std::max(scan_stats_.age_max_s, recent_.back().now - ref->now);
+      scan_stats_.age_sum_s += recent_.back().now - ref->now;
+      ++scan_stats_.sent;
+    }
     link_->publish_scan(sc);
   }
 
@@ -352,14 +431,14 @@ class Bridge {
       std::lock_guard<std::mutex> l(m_);
       tr = truth_;
     }
+    recent_.push_back({sip_received_, now, p, tr});
+    if (recent_.size() > 50) recent_.pop_front();
     if (o_.pose_source == "simulator" && !tr.valid) return;
     const bool send = link_->connected() && schedule_.due(now);
     if (send && !std::isfinite(epoch_)) epoch_ = now;  // robot time 0 = the first STATUS
     if (!std::isfinite(epoch_)) return;
     const double t = now - epoch_;
-    if (send && o_.laser && link_->scans_wanted()) send_scan(t, o_.pose_source == "simulator" ? tr.x : ox,
-                                                         o_.pose_source == "simulator" ? tr.y : oy,
-                                                         o_.pose_source == "simulator" ? tr.theta : oth);
+    if (send && o_.laser && link_->scans_wanted()) send_scan();
     if (send) {
       if (o_.pose_source == "simulator")
         link_->publish({t, tr.x, tr.y, tr.theta, v, w});
@@ -398,13 +477,26 @@ class Bridge {
   std::unique_ptr<bridge::Link> link_;
   ArRetFunctor1C<bool, Bridge, ArRobotPacket*> simstat_;
   ArFunctorC<Bridge> sip_;
-  std::mutex m_;  // truth_, tracks, CSVs, last_answer_
+  std::mutex m_;  // truth_, tracks, CSVs, last_answer_, scan_stats_
   Truth truth_;
   Track true_, odom_;
   std::string last_answer_ = "none";
   std::ofstream truth_csv_, odom_csv_;
   double epoch_ = std::numeric_limits<double>::quiet_NaN(), t_last_ = 0;
   std::atomic<long> sips_{0};  // SIPs received (robot thread)
+  struct Sip {                 // one SIP as on_sip saw it (robot thread)
+    ArTime received;           // when its packet came
+    double now;                // robot time (SIPs x cycle, before the epoch is taken off)
+    ArPose odom;               // ARIA's odometry after it
+    Truth truth;               // the SIMSTAT before it
+  };
+  std::deque<Sip> recent_;     // the last 50 SIPs: the sweeps' SIPs are looked up here
+  ArTime sip_received_;
+  double last_scan_t_ = -std::numeric_limits<double>::infinity();
+  struct {
+    long sent = 0, unplaced = 0, rays_moved = 0, rays_old = 0;
+    double age_max_s = 0, age_sum_s = 0;  // the SIP answered minus the sweep's SIP
+  } scan_stats_;
   long sips_seen_ = 0;
   std::atomic<bool> finished_{false};
 };

@@ -45,13 +45,13 @@ launch_amrisim() {
   wait_listen "$port" 30 AMRISim
 }
 
-# run_bridge_and_nmpcd OUT ROBOT_PORT BRIDGE_ARGS...: nmpc-aria-bridge on OUT/config.json with
+# run_bridge_and_nmpcd OUT ROBOT_PORT BRIDGE_ARGS...: nmpc-aria-bridge (or $NMPC_BRIDGE) on OUT/config.json with
 # BRIDGE_ARGS, then nmpcd once the bridge listens on ROBOT_PORT; when the bridge exits, nmpcd
 # is stopped and so is everything launched (cleanup). The bridge's exit status: bridge_status.
 run_bridge_and_nmpcd() {
   local out=$1 rport=$2 bridge nmpcd
   shift 2
-  build/bridge/nmpc-aria-bridge --config "$out/config.json" "$@" > "$out/bridge.log" 2>&1 &
+  "${NMPC_BRIDGE:-build/bridge/nmpc-aria-bridge}" --config "$out/config.json" "$@" > "$out/bridge.log" 2>&1 &
   bridge=$!; pids+=("$bridge")
   wait_listen "$rport" 30 nmpc-aria-bridge
   build/nmpcd --config "$out/config.json" > "$out/nmpcd.log" 2>&1 &
