@@ -18,6 +18,7 @@
 #include <spdlog/spdlog.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -65,7 +66,7 @@ const char* kUsage =
     "  --laser                connect the robot's laser (ArLaserConnector; AMRISim's simulated one) and\n"
     "                         send its scans to an nmpcd that asks (SUBSCRIBE scan; protocol.md)\n"
     "  --duration S           stop the robot and exit 0 after S of robot time (default: run for ever)\n"
-    "  --truth-csv FILE       per SIP: t,x,y,theta,v,omega,cmd_v,cmd_omega,answer (true pose with\n"
+    "  --truth-csv FILE       per SIP: t,x,y,theta,v,omega,cmd_v,cmd_omega,answer,wall (true pose with\n"
     "                         --sim-truth, else odometry); --odom-csv FILE: the same with odometry\n"
     "  --summary-json FILE    at exit: counts, final pose, min clearance (true and odometry)\n"
     "  --help\n"
@@ -275,7 +276,7 @@ class Bridge {
     if (path.empty()) return;
     f.open(path);
     if (!f) throw std::runtime_error(path + ": cannot open for writing");
-    f << "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer\n";
+    f << "t,x,y,theta,v,omega,cmd_v,cmd_omega,answer,wall\n";  // wall: Unix time at the SIP (s)
   }
 
   double clearance(double x, double y) const {
@@ -423,6 +424,8 @@ class Bridge {
     if (sips == sips_seen_) return;
     sips_seen_ = sips;
     const double now = sips * o_.sip_s;
+    const double wall =
+        std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
     const ArPose p = robot_.getPose();
     const double v = robot_.getVel() / 1000.0, w = robot_.getRotVel() * kDeg;
     const double ox = p.getX() / 1000.0, oy = p.getY() / 1000.0, oth = p.getTh() * kDeg;
@@ -451,9 +454,9 @@ class Bridge {
       k.x = x, k.y = y, k.theta = th;
       k.min_clearance = std::min(k.min_clearance, clearance(x, y));
       if (!f) return;
-      char b[256];
-      std::snprintf(b, sizeof b, "%.4f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s\n", t, x, y, th, v, w,
-                    drive_.v_.load(), drive_.w_.load(), send ? last_answer_.c_str() : "sip");
+      char b[320];
+      std::snprintf(b, sizeof b, "%.4f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s,%.3f\n", t, x, y, th, v, w,
+                    drive_.v_.load(), drive_.w_.load(), send ? last_answer_.c_str() : "sip", wall);
       f << b;
     };
     row(odom_csv_, odom_, ox, oy, oth);

@@ -1,16 +1,17 @@
 #!/usr/bin/python3
-"""amrisim_config.py SRC DST ROBOT_PORT CONTROL_PORT DRIVE ACCEL MARGIN TEMPLATE DEAD_TIME [UNKNOWN [DURATION]]
+"""amrisim_config.py SRC DST ROBOT_PORT CONTROL_PORT DRIVE ACCEL MARGIN TEMPLATE DEAD_TIME [UNKNOWN [DURATION [PERCEPTION]]]
 
 The config nmpcd runs on AMRISim (scripts/run_amrisim.sh, whose flags these arguments are; an
 empty string: not given): the scenario file SRC, told the drive that DRIVE (config/seekur-jr.json
 unless --no-drive) describes, or TEMPLATE as shipped with SRC's task, obstacles and start; then
 ACCEL ("AV AW"), DEAD_TIME and MARGIN over it; the real-time clock, the ports, the telemetry in
 the run's folder. UNKNOWN non-empty: no obstacles for nmpcd (the simulator's map has them, nobody
-tells nmpcd). Written to DST; prints the run's duration in seconds (docs/scenarios.md), or
+tells nmpcd). PERCEPTION: a JSON file whose `perception` section nmpcd runs (the laser's
+obstacles, docs/configuration.md#perception). Written to DST; prints the run's duration in seconds (docs/scenarios.md), or
 DURATION when given."""
 import csv, json, math, os, sys
 src, dst, rport, cport, drive, accel, margin, template, deadtime = sys.argv[1:10]
-unknown, duration = (sys.argv[10:] + ["", ""])[:2]
+unknown, duration, perception = (sys.argv[10:] + ["", "", ""])[:3]
 c = json.load(open(src))
 if drive and not template:  # the drive the template describes, from its one copy
     d = json.load(open(drive))
@@ -39,6 +40,11 @@ if margin:
     c.setdefault("clearance", {})["margin_m"] = float(margin)
 if unknown:
     c["obstacles"] = []
+if perception:
+    p = json.load(open(perception))
+    if not isinstance(p.get("perception"), dict):
+        sys.exit(f"{perception}: no `perception` section (an object)")
+    c["perception"] = p["perception"]
 t = c["task"]  # docs/scenarios.md: point 120 s, a circle two laps; a trajectory file its length and 10 s; an open path its length and 10 s
 if "file" in t:  # the run's config lives in the run's folder: the task's file stays the scenario's
     t["file"] = os.path.join(os.path.dirname(os.path.abspath(src)), t["file"])

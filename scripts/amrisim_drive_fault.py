@@ -12,56 +12,22 @@ comes within 2 cm of a box (each group of four LINES of MAP). Asserted, from nmp
   - the log says `drive fault:` once.
 Prints the touch, the fault and the largest command after it."""
 import csv
-import math
 import sys
+
+from amrisim_geometry import SEEKURJR, body, map_boxes, rect
+from amrisim_geometry import distance as polygon_distance
 
 run, mapfile = sys.argv[1:3]
 
-# The boxes: axis-aligned rectangles, one per four lines (m).
-lines, section = [], None
-for raw in open(mapfile):
-    w = raw.split()
-    if w in (["LINES"], ["DATA"]):
-        section = w[0]
-    elif section == "LINES" and len(w) == 4:
-        lines.append([float(v) / 1000.0 for v in w])
-boxes = []
-for i in range(0, len(lines) - 3, 4):
-    xs = [v for ln in lines[i:i + 4] for v in (ln[0], ln[2])]
-    ys = [v for ln in lines[i:i + 4] for v in (ln[1], ln[3])]
-    boxes.append((min(xs), min(ys), max(xs), max(ys)))
-
-# The robot's body in its own frame: AMRISim's seekurjr is `size [1.2 0.8]`, and its collisions
+# The boxes, and the robot's body: AMRISim's seekurjr is `size [1.2 0.8]`, and its collisions
 # are those of that rectangle (its octagon's corners do not keep it off a box: a run stopped
 # dead with the rectangle touching and the octagon 3.8 cm away).
-BODY = [(-0.6, 0.4), (0.6, 0.4), (0.6, -0.4), (-0.6, -0.4)]
-
-
-def seg_dist(p, a, b):
-    ax, ay, bx, by = a[0], a[1], b[0], b[1]
-    dx, dy = bx - ax, by - ay
-    t = max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / (dx * dx + dy * dy)))
-    return math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy)
-
-
-def inside(p, poly):
-    c = False
-    for (ax, ay), (bx, by) in zip(poly, poly[1:] + poly[:1]):
-        if (ay > p[1]) != (by > p[1]) and p[0] < ax + (p[1] - ay) * (bx - ax) / (by - ay):
-            c = not c
-    return c
+boxes = [rect(b) for b in map_boxes(mapfile)]
 
 
 def distance(x, y, th, box):
     """Least distance between the body at (x, y, th) and the box (0 when they overlap)."""
-    c, s = math.cos(th), math.sin(th)
-    body = [(x + c * bx - s * by, y + s * bx + c * by) for bx, by in BODY]
-    x0, y0, x1, y1 = box
-    rect = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-    if any(inside(p, rect) for p in body) or any(inside(p, body) for p in rect):
-        return 0.0
-    d = min(seg_dist(p, a, b) for p in body for a, b in zip(rect, rect[1:] + rect[:1]))
-    return min(d, min(seg_dist(p, a, b) for p in rect for a, b in zip(body, body[1:] + body[:1])))
+    return polygon_distance(body(x, y, th, SEEKURJR), box)
 
 
 truth = list(csv.DictReader(open(f"{run}/truth.csv")))

@@ -6,7 +6,8 @@
 #
 #   scripts/run_amrisim.sh ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW]
 #                          [--dead-time S] [--margin M] [--template FILE]
-#                          [--map FILE] [--unknown-obstacles] [--duration S]
+#                          [--map FILE] [--unknown-obstacles] [--duration S] [--perception FILE]
+#                          [--crosser FILE]
 #
 # nmpcd is told the drive config/seekur-jr.json describes (AMRISim's Seekur Jr., identified with
 # nmpc-identify, see the template's description): robot.dead_time_s, limits.accel_v_mps2,
@@ -29,6 +30,11 @@
 #   name without .map).
 # --unknown-obstacles: nmpcd is given no obstacles (only the simulator's map has them).
 # --duration S: the run lasts S s instead of the scenario's duration.
+# --perception FILE: nmpcd runs FILE's `perception` section (e.g. config/amrisim/perception.json)
+#   and the bridge sends it the laser's scans (--laser).
+# --crosser FILE: a second robot in AMRISim (on the next port) driven across the route by
+#   nmpc-aria-crosser as FILE says (e.g. config/amrisim/crosser.json: model, from, to, speed,
+#   go_after_s after nmpcd's control port opens); its true pose in the run's crosser.csv.
 # Output: runs/amrisim/ID/{config.json,truth.csv,odom.csv,telemetry.csv,robot.json,*.log,
 #   run.png,summary.json} and ID/odom/ (the same scored on odometry); for several IDs also
 #   runs/amrisim/summary.md. Builds AriaCoda + AMRISim from the tarballs first (cached, see
@@ -37,9 +43,9 @@
 {  # parsed whole before it runs, so editing this file cannot change a run in progress
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW] [--dead-time S] [--margin M] [--template FILE] [--map FILE] [--unknown-obstacles] [--duration S]" >&2; exit 2; }
+usage() { echo "usage: $0 ID...|all [--pose-source odometry|simulator] [--no-drive] [--accel AV AW] [--dead-time S] [--margin M] [--template FILE] [--map FILE] [--unknown-obstacles] [--duration S] [--perception FILE] [--crosser FILE]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
-ids=(); pose=odometry; drive=config/seekur-jr.json; accel=""; margin=""; template=""; deadtime=""; map=""; unknown=""; dur=""
+ids=(); pose=odometry; drive=config/seekur-jr.json; accel=""; margin=""; template=""; deadtime=""; map=""; unknown=""; dur=""; perception=""; crosser=""
 number() { [[ $2 =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "$1: '$2' is not a number >= 0" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -55,6 +61,8 @@ while [ $# -gt 0 ]; do
     --map) [ $# -ge 2 ] || usage; map=$(realpath "$2"); shift; [ -f "$map" ] || { echo "no map $map" >&2; exit 2; } ;;
     --unknown-obstacles) unknown=1 ;;
     --duration) [ $# -ge 2 ] || usage; number --duration "$2"; dur=$2; shift ;;
+    --perception) [ $# -ge 2 ] || usage; perception=$2; shift; [ -f "$perception" ] || { echo "no perception file $perception" >&2; exit 2; } ;;
+    --crosser) [ $# -ge 2 ] || usage; crosser=$2; shift; [ -f "$crosser" ] || { echo "no crosser file $crosser" >&2; exit 2; } ;;
     all) ids+=(ps-map ps-mocap ps-dgps ps-obst tt-map tt-mocap tt-dgps tt-obst) ;;
     -*) usage ;;
     *) ids+=("$1") ;;
@@ -66,17 +74,18 @@ py=/usr/bin/python3
 rport=${NMPC_ROBOT_PORT:-27272}; cport=${NMPC_CONTROL_PORT:-27373}; sport=${NMPC_SIM_PORT:-28101}
 
 source scripts/amrisim_launch.sh
-build_with_aria nmpcd nmpc-aria-bridge nmpc-score
+build_with_aria nmpcd nmpc-aria-bridge nmpc-score ${crosser:+nmpc-aria-crosser}
 
 outs=()
 for s in "${ids[@]}"; do
   src=config/scenarios/$s.json
   [ -f "$src" ] || { echo "no scenario '$s' (looked for $src)" >&2; exit 2; }
   out=runs/amrisim/$s${map:++$(basename "$map" .map)}; rm -rf "$out"; mkdir -p "$out"
-  duration=$($py scripts/amrisim_config.py "$src" "$out/config.json" "$rport" "$cport" "$drive" "$accel" "$margin" "$template" "$deadtime" "$unknown" "$dur")
-  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose, drive ${template:-${drive:-none}}${accel:+, accel $accel}${deadtime:+, dead time $deadtime s}${map:+, map $map}${unknown:+, obstacles not told})"
-  launch_amrisim "$out" "$sim_dir" "$sport" "$map"
-  run_bridge_and_nmpcd "$out" "$rport" --sim-start --sim-truth --pose-source "$pose" \
+  duration=$($py scripts/amrisim_config.py "$src" "$out/config.json" "$rport" "$cport" "$drive" "$accel" "$margin" "$template" "$deadtime" "$unknown" "$dur" "$perception")
+  echo "== $s on AMRISim (real time, ${duration%.*} s, pose from $pose, drive ${template:-${drive:-none}}${accel:+, accel $accel}${deadtime:+, dead time $deadtime s}${map:+, map $map}${unknown:+, obstacles not told}${perception:+, laser}${crosser:+, a second robot crossing})"
+  launch_amrisim "$out" "$sim_dir" "$sport" "$map" "${crosser:+$($py -c 'import json,sys; print(json.load(open(sys.argv[1]))["model"])' "$crosser")}"
+  if [ -n "$crosser" ]; then launch_crosser "$out" "$crosser" $(( sport + 1 )) "$cport"; fi
+  run_bridge_and_nmpcd "$out" "$rport" ${perception:+--laser} --sim-start --sim-truth --pose-source "$pose" \
       --duration "$duration" --truth-csv "$out/truth.csv" --odom-csv "$out/odom.csv" \
       --summary-json "$out/robot.json" -remoteHost 127.0.0.1 -remoteRobotTcpPort "$sport"
   if [ "$bridge_status" -ne 0 ]; then

@@ -1,0 +1,222 @@
+// nmpc-aria-crosser: a second robot for AMRISim runs, driven across nmpcd's route. No nmpcd, no
+// protocol: an ARIA client of one simulated robot that is placed at --from, waits for SIGUSR1
+// (scripts/amrisim_launch.sh sends it a set time after nmpcd starts), then drives straight to
+// --to at --speed and stops there. It logs the simulator's true pose (SIMSTAT, as the bridge's
+// --sim-truth) on every SIP with the wall clock, so a checker can put it beside the bridge's
+// truth.csv (its `wall` column).
+//
+//   nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--duration S] [ARIA options]
+#include <Aria/Aria.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdint>
+#include <cstdio>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+const char* kUsage =
+    "usage: nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--duration S] [ARIA options]\n"
+    "\n"
+    "A simulated robot (AMRISim) driven across a route: placed at --from (m) facing --to\n"
+    "(SIM_SET_POSE), it waits for SIGUSR1, then drives straight to --to at --speed (m/s, 0 < V <= 1)\n"
+    "and stops. Every SIP: wall,x,y,theta,v,omega,state to FILE (wall: Unix time in s; x, y,\n"
+    "theta: the simulator's true pose, SIMSTAT; state: placed, waiting, driving, arrived). Exits\n"
+    "after --duration S of wall time (default: when killed). ARIA options: -remoteHost HOST\n"
+    "-remoteRobotTcpPort PORT (the simulator's port for this robot).\n";
+
+enum { kPlaced, kWaiting, kDriving, kArrived };
+const char* const kStates[] = {"placed", "waiting", "driving", "arrived"};
+
+std::atomic<bool> go{false};
+void on_usr1(int) { go = true; }
+
+double wall_now() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+std::vector<double> pair(const std::string& flag, const std::string& v) {
+  const auto comma = v.find(',');
+  std::size_t a = 0, b = 0;
+  std::vector<double> out;
+  try {
+    if (comma == std::string::npos) throw std::invalid_argument("");
+    out = {std::stod(v.substr(0, comma), &a), std::stod(v.substr(comma + 1), &b)};
+  } catch (const std::exception&) {
+    throw std::runtime_error(flag + " " + v + ": expected X,Y in metres");
+  }
+  if (a != comma || b != v.size() - comma - 1 || !std::isfinite(out[0]) || !std::isfinite(out[1]))
+    throw std::runtime_error(flag + " " + v + ": expected X,Y in metres");
+  return out;
+}
+
+class Crosser {
+ public:
+  Crosser(ArRobot& r, std::vector<double> from, std::vector<double> to, double speed, FILE* csv)
+      : robot_(r), from_(from), to_(to), speed_(speed), csv_(csv), simstat_(this, &Crosser::on_packet),
+        sip_(this, &Crosser::on_sip) {
+    heading_ = std::atan2(to_[1] - from_[1], to_[0] - from_[0]);
+    length_ = std::hypot(to_[1] - from_[1], to_[0] - from_[0]);
+    robot_.addPacketHandler(&simstat_, ArListPos::FIRST);
+  }
+
+  void place() {
+    robot_.comInt(ArCommands::SIM_STAT, 2);
+    ArRobotPacket pkt;
+    pkt.setID(ArCommands::SIM_SET_POSE);
+    pkt.uByteToBuf(0);
+    pkt.byte4ToBuf(static_cast<std::int32_t>(std::lround(from_[0] * 1000.0)));
+    pkt.byte4ToBuf(static_cast<std::int32_t>(std::lround(from_[1] * 1000.0)));
+    pkt.byte4ToBuf(static_cast<std::int32_t>(std::lround(heading_ / kDeg)));
+    pkt.finalizePacket();
+    robot_.getDeviceConnection()->write(pkt.getBuf(), pkt.getLength());
+    robot_.lock();
+    robot_.addSensorInterpTask("nmpc-crosser", 10, &sip_);
+    robot_.unlock();
+  }
+
+  // Main thread: wait for the start signal, drive, stop at the end of the line.
+  void run(double duration_s, double t0) {
+    while (!go && (duration_s <= 0 || wall_now() - t0 < duration_s)) ArUtil::sleep(20);
+    if (go) {
+      std::printf("nmpc-aria-crosser: go\n");
+      std::fflush(stdout);
+      state_ = kDriving;
+      robot_.lock();
+      robot_.setRotVel(0);
+      robot_.setVel(speed_ * 1000.0);
+      robot_.unlock();
+    }
+    while (duration_s <= 0 || wall_now() - t0 < duration_s) {
+      double along;
+      {
+        std::lock_guard<std::mutex> l(m_);
+        along = (x_ - from_[0]) * std::cos(heading_) + (y_ - from_[1]) * std::sin(heading_);
+      }
+      if (state_ == kDriving && along >= length_) {
+        robot_.lock();
+        robot_.setVel(0);
+        robot_.unlock();
+        state_ = kArrived;
+        std::printf("nmpc-aria-crosser: arrived (%.3f m along)\n", along);
+        std::fflush(stdout);
+      }
+      if (!robot_.isRunning()) return;
+      ArUtil::sleep(20);
+    }
+  }
+
+ private:
+  bool on_packet(ArRobotPacket* p) {
+    if (p->getID() != 0x62) return false;
+    p->bufToByte();
+    p->bufToByte();
+    p->bufToUByte4();
+    p->bufToUByte2();
+    p->bufToUByte2();
+    p->bufToUByte2();
+    const double x = p->bufToByte4(), y = p->bufToByte4();
+    p->bufToByte4();
+    const double th = p->bufToByte4();
+    std::lock_guard<std::mutex> l(m_);
+    x_ = x / 1000.0, y_ = y / 1000.0, th_ = th * kDeg, valid_ = true;
+    return true;
+  }
+
+  void on_sip() {  // robot thread, every SIP
+    std::lock_guard<std::mutex> l(m_);
+    if (!valid_) return;
+    if (state_ == kPlaced && std::hypot(x_ - from_[0], y_ - from_[1]) < 0.01) state_ = kWaiting;
+    std::fprintf(csv_, "%.3f,%.4f,%.4f,%.4f,%.4f,%.4f,%s\n", wall_now(), x_, y_, th_, robot_.getVel() / 1000.0,
+                 robot_.getRotVel() * kDeg, kStates[state_.load()]);
+    std::fflush(csv_);
+  }
+
+  ArRobot& robot_;
+  std::vector<double> from_, to_;
+  double speed_, heading_ = 0, length_ = 0;
+  FILE* csv_;
+  ArRetFunctor1C<bool, Crosser, ArRobotPacket*> simstat_;
+  ArFunctorC<Crosser> sip_;
+  std::mutex m_;
+  double x_ = 0, y_ = 0, th_ = 0;
+  bool valid_ = false;
+  std::atomic<int> state_{kPlaced};
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<double> from, to;
+  double speed = 0, duration = 0;
+  std::string csv_path;
+  std::vector<std::string> aria_args;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) throw std::runtime_error(a + " needs a value");
+        return argv[++i];
+      };
+      if (a == "--help" || a == "-h") {
+        std::fputs(kUsage, stdout);
+        return 0;
+      } else if (a == "--from") from = pair(a, value());
+      else if (a == "--to") to = pair(a, value());
+      else if (a == "--speed") speed = std::stod(value());
+      else if (a == "--duration") duration = std::stod(value());
+      else if (a == "--truth-csv") csv_path = value();
+      else if (a.size() > 1 && a[0] == '-' && a[1] != '-') aria_args.push_back(a);
+      else if (!aria_args.empty() && a[0] != '-') aria_args.push_back(a);
+      else throw std::runtime_error("unknown option " + a);
+    }
+    if (from.empty() || to.empty() || csv_path.empty()) throw std::runtime_error("--from, --to and --truth-csv are needed");
+    if (!(speed > 0 && speed <= 1)) throw std::runtime_error("--speed: expected 0 < V <= 1 m/s");
+    if (std::hypot(to[0] - from[0], to[1] - from[1]) < 0.1) throw std::runtime_error("--to is less than 0.1 m from --from");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "nmpc-aria-crosser: %s\n%s", e.what(), kUsage);
+    return 2;
+  }
+  FILE* csv = std::fopen(csv_path.c_str(), "w");
+  if (!csv) {
+    std::fprintf(stderr, "nmpc-aria-crosser: %s: cannot open for writing\n", csv_path.c_str());
+    return 2;
+  }
+  std::fputs("wall,x,y,theta,v,omega,state\n", csv);
+  std::signal(SIGUSR1, on_usr1);
+  Aria::init(Aria::SIGHANDLE_NONE);
+  std::vector<char*> aargv{argv[0]};
+  for (auto& s : aria_args) aargv.push_back(s.data());
+  int aargc = static_cast<int>(aargv.size());
+  ArArgumentParser parser(&aargc, aargv.data());
+  ArRobot robot;
+  ArRobotConnector connector(&parser, &robot);
+  if (!connector.connectRobot()) {
+    std::fprintf(stderr, "nmpc-aria-crosser: could not connect to the robot\n");
+    Aria::exit(1);
+  }
+  if (!Aria::parseArgs() || !parser.checkHelpAndWarnUnparsed()) Aria::exit(2);
+  const double t0 = wall_now();
+  Crosser c(robot, from, to, speed, csv);
+  robot.enableMotors();
+  c.place();
+  robot.runAsync(true);
+  c.run(duration, t0);
+  robot.lock();
+  robot.setVel(0);
+  robot.unlock();
+  ArUtil::sleep(300);
+  robot.stopRunning();
+  robot.waitForRunExit();
+  std::fclose(csv);
+  Aria::exit(0);
+  return 0;
+}
