@@ -165,7 +165,9 @@ bool Perception::update(const Scan& scan) {
     const double d = std::hypot(k.s(0) - o.x, k.s(1) - o.y);
     if (d - k.r >= s_.range_max_m || d <= k.r) return false;
     const double a = std::remainder(std::atan2(k.s(1) - o.y, k.s(0) - o.x) - heading - scan.a0, 2 * kPi);
-    const double i = (a < 0 && scan.da > 0 ? a + 2 * kPi : a) / scan.da;
+    // a from the first ray in the sweep's own direction: [0, 2 pi) counter-clockwise (da > 0),
+    // (-2 pi, 0] clockwise (da < 0), so a field of view beyond 180 degrees is all in view.
+    const double i = (a < 0 && scan.da > 0 ? a + 2 * kPi : a > 0 && scan.da < 0 ? a - 2 * kPi : a) / scan.da;
     const long ray = std::lround(i);
     // All of it inside the field of view (off its edge a cluster is truncated, not a sighting).
     const double half = std::asin(std::min(1.0, k.r / d)) / std::fabs(scan.da) + 1.0;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 
+#include <algorithm>
 #include <array>
 #include <fstream>
 #include <string>
@@ -271,4 +272,35 @@ TEST_CASE("Perception: a scan recorded on AMRISim (its Seekur Jr.'s simulated la
     CHECK(d.r >= 0.354 - 0.08);
     CHECK(d.r <= 0.45);
   }
+}
+
+TEST_CASE("Perception: a laser that sweeps clockwise (da < 0) over more than 180 degrees drops a track it should see after drop_after_s") {
+  // A 240-degree laser, its rays from +120 to -120 degrees (the same scan as the simulated
+  // laser's counter-clockwise one, reversed); the box 3 m off at -110 degrees, in view.
+  sim::LaserSettings ls;
+  ls.rays = 241;
+  ls.fov_deg = 240.0;
+  ls.noise_m = 0.01;
+  sim::Laser l(ls);
+  const double bx = 3.0 * std::cos(-110.0 * M_PI / 180.0), by = 3.0 * std::sin(-110.0 * M_PI / 180.0);
+  auto clockwise = [](Scan s) {
+    s.a0 += s.da * static_cast<double>(s.ranges.size() - 1);
+    s.da = -s.da;
+    std::reverse(s.ranges.begin(), s.ranges.end());
+    return s;
+  };
+  Settings p = settings();
+  Perception per(p);
+  for (int k = 0; k < 4; ++k) per.update(clockwise(l.scan(0.25 * k, 0, 0, 0, {{bx, by, 0.3}})));
+  REQUIRE(per.obstacles().size() == 1);
+  CHECK(dist(per.obstacles()[0].x, per.obstacles()[0].y, bx, by) <= 0.03);
+  // Gone from the scans while in view: dropped after drop_after_s, not kept as out of view.
+  double t = 0.75;
+  while (t + 0.25 - 0.75 <= p.tracker.drop_after_s + 1e-9) {
+    t += 0.25;
+    per.update(clockwise(l.scan(t, 0, 0, 0, {})));
+    REQUIRE(per.obstacles().size() == 1);
+  }
+  per.update(clockwise(l.scan(t + 0.25, 0, 0, 0, {})));
+  CHECK(per.obstacles().empty());
 }
