@@ -1,13 +1,17 @@
 // nmpc-aria-crosser: a second robot for AMRISim runs, driven across nmpcd's route. No nmpcd, no
 // protocol: an ARIA client of one simulated robot that is placed at --from, waits for SIGUSR1
 // (scripts/amrisim_launch.sh sends it a set time after nmpcd starts), then drives straight to
-// --to at --speed and stops there. It logs the simulator's true pose (SIMSTAT, as the bridge's
+// --to at --speed and stops there. It yields as a person or a robot with its own safety would:
+// while its laser or sonar sees something in its lane within --yield-m ahead of its front, it stands
+// (state yielding) and drives on when the lane is clear; it drives into nothing that stands in its
+// way (its laser, AMRISim's p3dx's SICK, and its sonar), so a contact with it is the other robot's doing. It logs the simulator's true pose (SIMSTAT, as the bridge's
 // --sim-truth) on every SIP with the wall clock, so a checker can put it beside the bridge's
 // truth.csv (its `wall` column).
 //
-//   nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--duration S] [ARIA options]
+//   nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--yield-m M] [--duration S] [ARIA options]
 #include <Aria/Aria.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -24,17 +28,21 @@ namespace {
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 
 const char* kUsage =
-    "usage: nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--duration S] [ARIA options]\n"
+    "usage: nmpc-aria-crosser --from X,Y --to X,Y --speed V --truth-csv FILE [--yield-m M] [--duration S]\n"
+    "                         [ARIA options]\n"
     "\n"
     "A simulated robot (AMRISim) driven across a route: placed at --from (m) facing --to\n"
     "(SIM_SET_POSE), it waits for SIGUSR1, then drives straight to --to at --speed (m/s, 0 < V <= 1)\n"
-    "and stops. Every SIP: wall,x,y,theta,v,omega,state to FILE (wall: Unix time in s; x, y,\n"
-    "theta: the simulator's true pose, SIMSTAT; state: placed, waiting, driving, arrived). Exits\n"
+    "and stops. While its laser or sonar sees something in its lane (its width + 0.16 m) within\n"
+    "--yield-m (default 0.8 m: it brakes in ~0.25 m from 0.35 m/s) of its front, it stands and waits. Every SIP: wall,x,y,theta,v,omega,state to\n"
+    "FILE (wall: Unix time in s; x, y, theta: the simulator's true pose, SIMSTAT; state: placed,\n"
+    "waiting, driving, yielding, arrived). Exits\n"
     "after --duration S of wall time (default: when killed). ARIA options: -remoteHost HOST\n"
     "-remoteRobotTcpPort PORT (the simulator's port for this robot).\n";
 
-enum { kPlaced, kWaiting, kDriving, kArrived };
-const char* const kStates[] = {"placed", "waiting", "driving", "arrived"};
+enum { kPlaced, kWaiting, kDriving, kYielding, kArrived };
+const char* const kStates[] = {"placed", "waiting", "driving", "yielding", "arrived"};
+constexpr double kHalfLength = 0.2555, kHalfWidth = 0.2;  // AMRISim's p3dx: size 0.511 x 0.4 m
 
 std::atomic<bool> go{false};
 void on_usr1(int) { go = true; }
@@ -60,8 +68,8 @@ std::vector<double> pair(const std::string& flag, const std::string& v) {
 
 class Crosser {
  public:
-  Crosser(ArRobot& r, std::vector<double> from, std::vector<double> to, double speed, FILE* csv)
-      : robot_(r), from_(from), to_(to), speed_(speed), csv_(csv), simstat_(this, &Crosser::on_packet),
+  Crosser(ArRobot& r, std::vector<double> from, std::vector<double> to, double speed, double yield_m, FILE* csv)
+      : robot_(r), from_(from), to_(to), speed_(speed), yield_m_(yield_m), csv_(csv), simstat_(this, &Crosser::on_packet),
         sip_(this, &Crosser::on_sip) {
     heading_ = std::atan2(to_[1] - from_[1], to_[0] - from_[0]);
     length_ = std::hypot(to_[1] - from_[1], to_[0] - from_[0]);
@@ -90,10 +98,6 @@ class Crosser {
       std::printf("nmpc-aria-crosser: go\n");
       std::fflush(stdout);
       state_ = kDriving;
-      robot_.lock();
-      robot_.setRotVel(0);
-      robot_.setVel(speed_ * 1000.0);
-      robot_.unlock();
     }
     while (duration_s <= 0 || wall_now() - t0 < duration_s) {
       double along;
@@ -101,13 +105,29 @@ class Crosser {
         std::lock_guard<std::mutex> l(m_);
         along = (x_ - from_[0]) * std::cos(heading_) + (y_ - from_[1]) * std::sin(heading_);
       }
-      if (state_ == kDriving && along >= length_) {
+      const int st = state_;
+      if ((st == kDriving || st == kYielding) && along >= length_) {
         robot_.lock();
         robot_.setVel(0);
         robot_.unlock();
         state_ = kArrived;
         std::printf("nmpc-aria-crosser: arrived (%.3f m along)\n", along);
         std::fflush(stdout);
+      } else if (st == kDriving || st == kYielding) {
+        // Its lane ahead (robot frame, mm): from its front to yield_m beyond, its width + 8 cm a side.
+        robot_.lock();
+        const double near = robot_.checkRangeDevicesCurrentBox(kHalfLength * 1000.0, -(kHalfWidth + 0.08) * 1000.0,
+                                                               (kHalfLength + yield_m_) * 1000.0,
+                                                               (kHalfWidth + 0.08) * 1000.0);
+        const bool blocked = near < (kHalfLength + yield_m_) * 1000.0;
+        robot_.setRotVel(0);
+        robot_.setVel(blocked ? 0.0 : speed_ * 1000.0);
+        robot_.unlock();
+        if (blocked != (st == kYielding)) {
+          state_ = blocked ? kYielding : kDriving;
+          std::printf("nmpc-aria-crosser: %s (%.3f m along)\n", blocked ? "yielding" : "driving on", along);
+          std::fflush(stdout);
+        }
       }
       if (!robot_.isRunning()) return;
       ArUtil::sleep(20);
@@ -142,7 +162,7 @@ class Crosser {
 
   ArRobot& robot_;
   std::vector<double> from_, to_;
-  double speed_, heading_ = 0, length_ = 0;
+  double speed_, yield_m_, heading_ = 0, length_ = 0;
   FILE* csv_;
   ArRetFunctor1C<bool, Crosser, ArRobotPacket*> simstat_;
   ArFunctorC<Crosser> sip_;
@@ -156,7 +176,7 @@ class Crosser {
 
 int main(int argc, char** argv) {
   std::vector<double> from, to;
-  double speed = 0, duration = 0;
+  double speed = 0, duration = 0, yield_m = 0.8;
   std::string csv_path;
   std::vector<std::string> aria_args;
   try {
@@ -173,6 +193,7 @@ int main(int argc, char** argv) {
       else if (a == "--to") to = pair(a, value());
       else if (a == "--speed") speed = std::stod(value());
       else if (a == "--duration") duration = std::stod(value());
+      else if (a == "--yield-m") yield_m = std::stod(value());
       else if (a == "--truth-csv") csv_path = value();
       else if (a.size() > 1 && a[0] == '-' && a[1] != '-') aria_args.push_back(a);
       else if (!aria_args.empty() && a[0] != '-') aria_args.push_back(a);
@@ -180,6 +201,7 @@ int main(int argc, char** argv) {
     }
     if (from.empty() || to.empty() || csv_path.empty()) throw std::runtime_error("--from, --to and --truth-csv are needed");
     if (!(speed > 0 && speed <= 1)) throw std::runtime_error("--speed: expected 0 < V <= 1 m/s");
+    if (!(yield_m > 0 && yield_m <= 5)) throw std::runtime_error("--yield-m: expected 0 < M <= 5 m");
     if (std::hypot(to[0] - from[0], to[1] - from[1]) < 0.1) throw std::runtime_error("--to is less than 0.1 m from --from");
   } catch (const std::exception& e) {
     std::fprintf(stderr, "nmpc-aria-crosser: %s\n%s", e.what(), kUsage);
@@ -193,19 +215,28 @@ int main(int argc, char** argv) {
   std::fputs("wall,x,y,theta,v,omega,state\n", csv);
   std::signal(SIGUSR1, on_usr1);
   Aria::init(Aria::SIGHANDLE_NONE);
+  if (std::find(aria_args.begin(), aria_args.end(), "-connectLaser") == aria_args.end())
+    aria_args.push_back("-connectLaser");
   std::vector<char*> aargv{argv[0]};
   for (auto& s : aria_args) aargv.push_back(s.data());
   int aargc = static_cast<int>(aargv.size());
   ArArgumentParser parser(&aargc, aargv.data());
   ArRobot robot;
+  ArSonarDevice sonar;  // what it yields to: its sonar and its laser (AMRISim's p3dx has a SICK)
+  robot.addRangeDevice(&sonar);
   ArRobotConnector connector(&parser, &robot);
+  ArLaserConnector laser_connector(&parser, &robot, &connector);
   if (!connector.connectRobot()) {
     std::fprintf(stderr, "nmpc-aria-crosser: could not connect to the robot\n");
     Aria::exit(1);
   }
   if (!Aria::parseArgs() || !parser.checkHelpAndWarnUnparsed()) Aria::exit(2);
+  if (!laser_connector.connectLasers()) {
+    std::fprintf(stderr, "nmpc-aria-crosser: could not connect the robot's laser (it yields to what its laser sees)\n");
+    Aria::exit(1);
+  }
   const double t0 = wall_now();
-  Crosser c(robot, from, to, speed, csv);
+  Crosser c(robot, from, to, speed, yield_m, csv);
   robot.enableMotors();
   c.place();
   robot.runAsync(true);

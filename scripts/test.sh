@@ -10,8 +10,8 @@
 #   5. every test on the Release build (build/)
 #   6. nmpcd on AMRISim through nmpc-aria-bridge: builds AriaCoda + AMRISim from the
 #      tarballs in $NMPC_THIRD_PARTY (cached; skipped, said so, when it is unset), runs tt-map and ps-obst in real time
-#      and asserts their scores on the simulator's true pose; then the drive-fault run and the
-#      unknown-obstacle run (laser, a second robot crossing) (scripts/amrisim_test.sh)
+#      and asserts their scores on the simulator's true pose; then the drive-fault run
+#      (scripts/amrisim_test.sh; its unknown-obstacle run only with NMPC_AMRISIM_UNKNOWN=1)
 # The JS tests (tests/js: the MCAP recording read by @mcap/core, the live view in headless
 # Chromium) are integration tests of every build's suite; their npm packages go into each build
 # tree (js/node_modules, from tests/js/package-lock.json); without node they say SKIPPED.
