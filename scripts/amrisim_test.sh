@@ -11,7 +11,7 @@
 # (config/amrisim/ps-obst-boxes.map) and not in nmpcd's config, 15 s: the robot drives into a
 # box; nmpcd must raise a drive fault within 2 s of the touch (true pose) and command no v above
 # 0.05 m/s from 2 s after it (scripts/amrisim_drive_fault.py).
-# With NMPC_AMRISIM_UNKNOWN=1 (not in CI: it passed 3 of 4 runs, docs/perception.md says why),
+# With NMPC_AMRISIM_UNKNOWN=1 (not in CI: it passed 4 of 8 runs, docs/perception.md says why),
 # then issue 33's stage with unknown obstacles, 60 s: ps-obst's route and told obstacles, AMRISim's
 # map (config/amrisim/ps-obst-unknown.map) holding ps-obst's three as boxes and two 0.5 m boxes
 # no config names, seen only by the laser (the bridge's --laser, config/amrisim/perception.json),
