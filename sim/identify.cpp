@@ -36,17 +36,17 @@ std::vector<std::string> split(const std::string& line) {
 struct Params {
   double tau = 0.0;
   double inv_a = 0.0;   // 1 / acceleration limit (0: none); bounded, unlike a
-  double ratio = 1.0;   // braking limit / acceleration limit, used while |x| falls (>= 1)
+  double ratio = 1.0;   // braking limit / acceleration limit, used while |x| falls
   double brake_inv() const { return inv_a / ratio; }
 };
 
 constexpr double kMaxTau = 3.0, kMaxInvA = 20.0;  // a >= 0.05
-constexpr double kMaxRatio = 8.0;                 // a drive braking 8 times harder than it accelerates
+constexpr double kMaxRatio = 8.0;                 // a drive braking 8 times harder (or softer) than it accelerates
 
 Params clamp(Params p) {
   p.tau = std::clamp(p.tau, 0.0, kMaxTau);
   p.inv_a = std::clamp(p.inv_a, 0.0, kMaxInvA);
-  p.ratio = std::clamp(p.ratio, 1.0, kMaxRatio);  // b >= a: the config refuses less
+  p.ratio = std::clamp(p.ratio, 1.0 / kMaxRatio, kMaxRatio);
   return p;
 }
 
@@ -194,7 +194,8 @@ std::pair<Params, Fit> fit_channel(const Data& data, Channel c, double d, double
 }
 
 // The braking limit: the lag and the acceleration limit fitted with it tied
-// (ratio 1), then a golden section over the ratio b / a in [1, kMaxRatio],
+// (ratio 1), then a golden section over the ratio b / a in [1/kMaxRatio,
+// kMaxRatio] (on its logarithm: a drive may brake softer than it accelerates),
 // the lag and the acceleration limit again with that ratio held, and the
 // ratio, in turn until the ratio settles (a braking limit fitted as tied is
 // absorbed by the lag and the dead time: the fit with the ratio is another optimum).
@@ -202,20 +203,20 @@ std::pair<Params, Fit> fit_brake(const Data& data, Channel c, double d) {
   auto [p, f] = fit_channel(data, c, d);
   if (!(p.inv_a > 0.0)) return {p, f};  // no limit: nothing to brake at
   auto golden_ratio = [&](const Params& base) {
-    auto cost = [&](double r) {
+    auto cost = [&](double log_r) {
       Params q = base;
-      q.ratio = r;
+      q.ratio = std::exp(log_r);
       return simulate(data, c, d, clamp(q)).sse;
     };
     const double g = 0.5 * (std::sqrt(5.0) - 1.0);
-    double a = 1.0, b = kMaxRatio, x1 = b - g * (b - a), x2 = a + g * (b - a), j1 = cost(x1), j2 = cost(x2);
-    for (int it = 0; it < 30; ++it) {
+    double a = -std::log(kMaxRatio), b = std::log(kMaxRatio);
+    double x1 = b - g * (b - a), x2 = a + g * (b - a), j1 = cost(x1), j2 = cost(x2);
+    for (int it = 0; it < 36; ++it) {
       if (j1 < j2) b = x2, x2 = x1, j2 = j1, x1 = b - g * (b - a), j1 = cost(x1);
       else a = x1, x1 = x2, j1 = j2, x2 = a + g * (b - a), j2 = cost(x2);
     }
-    double best = j1 < j2 ? x1 : x2, jb = std::min(j1, j2);
-    if (cost(1.0) <= jb) best = 1.0;  // tied, unless braking harder fits better
-    return best;
+    const double best = j1 < j2 ? x1 : x2, jb = std::min(j1, j2);
+    return cost(0.0) <= jb ? 1.0 : std::exp(best);  // tied, unless another ratio fits better
   };
   double r = golden_ratio(p);
   if (r == 1.0) return {p, f};
@@ -396,14 +397,32 @@ Log read_log(const std::string& path) {
 // ---- identification ---------------------------------------------------------
 
 bool Result::lag_v() const { return tau_v_s.value >= min_tau_s; }
-// Seen (at the braking limit for half of Options::min_limited_s) and harder than the acceleration
-// limit beyond both intervals; else the config's default (= accel) stands.
+// Seen (at the braking limit for half of Options::min_limited_s) and harder (softer) than the
+// acceleration limit beyond both intervals; else the config's default (= accel) stands.
 bool Result::brakes_harder_v() const {
   return brake_limited_v_s >= 0.5 * min_limited_s && brake_v_mps2.lo() > accel_v_mps2.hi();
 }
 bool Result::brakes_harder_omega() const {
   return brake_limited_omega_s >= 0.5 * min_limited_s && brake_omega_radps2.lo() > accel_omega_radps2.hi();
 }
+bool Result::brakes_softer_v() const {
+  return brake_limited_v_s >= 0.5 * min_limited_s && brake_v_mps2.hi() < accel_v_mps2.lo();
+}
+bool Result::brakes_softer_omega() const {
+  return brake_limited_omega_s >= 0.5 * min_limited_s && brake_omega_radps2.hi() < accel_omega_radps2.lo();
+}
+// What config_section() writes, each the low end of its interval (a limit told
+// a little low costs a little speed; told high, the check passes stops the
+// drive cannot make): limits.accel_* (the braking limit's, for a drive that
+// brakes softer: the config's brake cannot be below its accel, and the check
+// must not brake harder than the drive) and limits.brake_* (harder only).
+double Result::written_accel(int c) const {
+  const Estimate& a = c == 0 ? accel_v_mps2 : accel_omega_radps2;
+  const Estimate& b = c == 0 ? brake_v_mps2 : brake_omega_radps2;
+  const bool softer = c == 0 ? brakes_softer_v() : brakes_softer_omega();
+  return softer ? b.lo() : a.lo();
+}
+double Result::written_brake(int c) const { return (c == 0 ? brake_v_mps2 : brake_omega_radps2).lo(); }
 bool Result::lag_omega() const { return tau_omega_s.value >= min_tau_s; }
 
 Result identify(const Log& log, const Options& o) {
@@ -483,10 +502,10 @@ std::string config_section(const Result& r) {
          ", \"tau_omega_s\": " + num(std::max(r.tau_omega_s.value, r.min_tau_s)) + "},\n";
   else
     s += "  \"model\": {\"type\": \"kinematic\"},\n";
-  s += "  \"limits\": {\"accel_v_mps2\": " + num(r.accel_v_mps2.value) +
-       ", \"accel_omega_radps2\": " + num(r.accel_omega_radps2.value);
-  if (r.brakes_harder_v()) s += ", \"brake_v_mps2\": " + num(r.brake_v_mps2.value);
-  if (r.brakes_harder_omega()) s += ", \"brake_omega_radps2\": " + num(r.brake_omega_radps2.value);
+  s += "  \"limits\": {\"accel_v_mps2\": " + num(r.written_accel(0)) +
+       ", \"accel_omega_radps2\": " + num(r.written_accel(1));
+  if (r.brakes_harder_v()) s += ", \"brake_v_mps2\": " + num(r.written_brake(0));
+  if (r.brakes_harder_omega()) s += ", \"brake_omega_radps2\": " + num(r.written_brake(1));
   s += "}\n}\n";
   return s;
 }
@@ -506,9 +525,15 @@ std::string report(const Log& log, const Result& r) {
   row("tau_omega", r.tau_omega_s, "s");
   row("acceleration limit v", r.accel_v_mps2, "m/s^2");
   row("acceleration limit omega", r.accel_omega_radps2, "rad/s^2");
-  row("braking limit v", r.brake_v_mps2, r.brakes_harder_v() ? "m/s^2" : "m/s^2 (not harder: the config's default, = accel)");
+  auto brake_note = [](bool harder, bool softer, const char* unit) {
+    return std::string(unit) + (harder    ? ""
+                                : softer ? " (SOFTER than it accelerates: accel_* is written as this, low end)"
+                                         : " (not harder: the config's default, = accel)");
+  };
+  row("braking limit v", r.brake_v_mps2, brake_note(r.brakes_harder_v(), r.brakes_softer_v(), "m/s^2").c_str());
   row("braking limit omega", r.brake_omega_radps2,
-      r.brakes_harder_omega() ? "rad/s^2" : "rad/s^2 (not harder: the config's default, = accel)");
+      brake_note(r.brakes_harder_omega(), r.brakes_softer_omega(), "rad/s^2").c_str());
+  s += "  written: the low end of each 95% interval (a limit told high lets the check pass stops the drive cannot make)\n";
   std::snprintf(b, sizeof b,
                 "  residual rms: v %.3g m/s, omega %.3g rad/s over %d samples; at a limit: v %.3g s, "
                 "omega %.3g s; of it braking: v %.3g s, omega %.3g s\n",

@@ -77,6 +77,14 @@ struct Result {
   // acceleration limit beyond both 95% intervals: config_section() writes it.
   bool brakes_harder_v() const;
   bool brakes_harder_omega() const;
+  // ... softer than the acceleration limit beyond both intervals: the
+  // acceleration key is written as the braking limit (the config's brake
+  // cannot be below its accel; the check must not brake harder than the drive).
+  bool brakes_softer_v() const;
+  bool brakes_softer_omega() const;
+  // The values config_section() writes (channel 0: v, 1: omega): the low end of each interval.
+  double written_accel(int channel) const;
+  double written_brake(int channel) const;
   double min_tau_s = 0.03;
   double min_limited_s = 1.0;
 };

@@ -148,10 +148,11 @@ class CommandCheck {
   double predicted_clearance(const Plan& plan, int intervals, const Measured& m, const World& world) const;
   // The arcs a yield chooses from: (v, omega) for 1 + n intervals, n of these
   // (check()'s count: the intervals after the first), then the brake. Not
-  // fewer than the bridge holds a command when nmpcd stops answering (hold_s
-  // 0.75 s = 3 intervals): a one-interval step away, certified as that
-  // interval and the brake, would be held for three if nmpcd died after it
-  // (measured: it made the circle crossing's no-contact runs 37 of 50 instead of 29).
+  // fewer than a fresh plan's fallback_intervals: a one-interval step away,
+  // certified as that interval and the brake, is held for two intervals if
+  // nmpcd hangs after it (the bridge's reply timeout), three if it answers SKIP
+  // (hold_s); measured: it made the circle crossing's no-contact runs 37 of 50
+  // instead of 29, and with nmpcd silenced after it moving contacts came back.
   static constexpr int kYieldIntervals[3] = {2, 4, 8};
 
   const MpcSettings& settings() const { return s_; }

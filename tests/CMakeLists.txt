@@ -93,7 +93,7 @@ endif()
 
 # Under a sanitizer (~10x slower) these run fewer seeds, ticks or scenarios: NMPC_SANITIZED.
 if(NMPC_SANITIZE OR NMPC_SANITIZE_THREAD)
-  foreach(t nmpc_kkt_tests nmpc_scenario_tests nmpc_lag_tests nmpc_integration_tests)
+  foreach(t nmpc_kkt_tests nmpc_scenario_tests nmpc_lag_tests nmpc_integration_tests nmpc_identify_tests)
     target_compile_definitions(${t} PRIVATE NMPC_SANITIZED)
   endforeach()
 endif()

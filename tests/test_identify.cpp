@@ -101,14 +101,15 @@ void table_row(const std::string& name, const Truth& t, const identify::Result& 
     std::snprintf(b, sizeof b, "%.3g / %.3g ± %.2g", truth, e.value, 2.0 * e.se);
     return std::string(b);
   };
-  auto brake = [&](double truth, const identify::Estimate& e, bool harder) {
-    return cell(truth, e) + (harder ? "" : " (=accel)");
+  auto brake = [&](double truth, const identify::Estimate& e, bool harder, bool softer) {
+    return cell(truth, e) + (harder ? "" : softer ? " (softer: written as accel)" : " (=accel)");
   };
   std::printf("| %s | %s | %s | %s | %s | %s | %s | %s | %.3g / %.3g |\n", name.c_str(), cell(t.d, r.dead_time_s).c_str(),
               cell(t.tau_v, r.tau_v_s).c_str(), cell(t.tau_w, r.tau_omega_s).c_str(),
               cell(t.a_v, r.accel_v_mps2).c_str(), cell(t.a_w, r.accel_omega_radps2).c_str(),
-              brake(t.brake_v(), r.brake_v_mps2, r.brakes_harder_v()).c_str(),
-              brake(t.brake_w(), r.brake_omega_radps2, r.brakes_harder_omega()).c_str(), r.rms_v, r.rms_omega);
+              brake(t.brake_v(), r.brake_v_mps2, r.brakes_harder_v(), r.brakes_softer_v()).c_str(),
+              brake(t.brake_w(), r.brake_omega_radps2, r.brakes_harder_omega(), r.brakes_softer_omega()).c_str(),
+              r.rms_v, r.rms_omega);
   std::fflush(stdout);
 }
 
@@ -201,6 +202,7 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
     CHECK(identify::config_section(r).find("\"kinematic\"") != std::string::npos);
     CHECK(identify::config_section(r).find("brake") == std::string::npos);  // it brakes as it accelerates
   }
+#ifndef NMPC_SANITIZED  // numerics only, ~10x slower there (30 s of fits in Release)
   SECTION("mobilesim profile braking harder than it accelerates (0.6 m/s^2, 2.6 rad/s^2), pose noise") {
     Drive d{"mobilesim-brake", sim::mobilesim_profile()};
     d.plant.brake_v_mps2 = 0.6;
@@ -216,7 +218,26 @@ TEST_CASE("nmpc-identify recovers the lagged plant's dead time, lags and limits"
     // to separate it from the acceleration limit: not written (the safe side).
     CHECK(r.brakes_harder_v());
     CHECK(section.find("\"brake_v_mps2\"") != std::string::npos);
+    // Written: the low end of the interval, never above the truth by more than the fit's spread.
+    CHECK(r.written_brake(0) <= r.brake_v_mps2.value);
   }
+  SECTION("mobilesim profile braking SOFTER than it accelerates (0.2 m/s^2 against 0.3), pose noise") {
+    Drive d{"mobilesim-soft", sim::mobilesim_profile()};
+    d.plant.brake_v_mps2 = 0.2;
+    d.plant.noise_xy_m = 0.003;
+    d.plant.noise_theta_rad = 0.002;
+    Truth t{d.plant.dead_time_s, 0.0, 0.0, d.plant.accel_v_mps2, d.plant.accel_omega_radps2, 0.2, std::nan("")};
+    const identify::Result r = identify_and_check(d, "mobilesim_soft", "mobilesim, brakes 0.67x + noise", t);
+    const std::string section = identify::config_section(r);
+    INFO(section << identify::report(identify::Log{}, r));
+    // The config cannot hold a brake below its accel: the acceleration key is
+    // written as the braking limit, so that the check never brakes harder than the drive.
+    CHECK(r.brakes_softer_v());
+    CHECK(section.find("brake_v_mps2") == std::string::npos);
+    CHECK(r.written_accel(0) <= 0.2 * 1.02);
+    CHECK(identify::report(identify::Log{}, r).find("SOFTER") != std::string::npos);
+  }
+#endif
 }
 
 TEST_CASE("nmpc-identify skips the commands of telemetry rows that never went out (sent not_sent)", "[identify]") {
