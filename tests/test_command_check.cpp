@@ -616,3 +616,80 @@ TEST_CASE("Command check: a rate-limited drive reaches each command at the end o
   // 1 cm beyond it: the brake passes.
   CHECK(c.check_brake(m, world_at(stop_x + 0.01)).replay);
 }
+
+// review1: the one model of the drive against sim::Plant with the same lines,
+// on a rate-limited drive (0.3 m/s^2, 100 deg/s^2, dead time 0.3 s), braking
+// at the acceleration limit and at twice it: a STOP while driving, late,
+// while reversing, while turning, a STOP and a CMD for the same STATUS (either
+// order), a STOP that acted before the STATUS, one acting within the
+// prediction, a reversal. The prediction is the plant's within 1 mm.
+TEST_CASE("InFlight::predict of STOPs and CMDs in flight is sim::Plant's on a rate-limited drive", "[in_flight]") {
+  struct Line {
+    double t, v, w;
+    bool stop;
+    double late;
+  };
+  struct Case {
+    const char* name;
+    double v0, w0;
+    std::vector<Line> lines;
+    double t0;
+  };
+  const std::vector<Case> cases = {
+      {"STOP, forward", 0.6, 0.0, {{0, 0, 0, true, 0}}, 0.0},
+      {"STOP, forward, late", 0.6, 0.0, {{0, 0, 0, true, 0.15}}, 0.15},
+      {"STOP, reversing", -0.3, 0.0, {{0, 0, 0, true, 0}}, 0.0},
+      {"STOP, turning", 0.4, 0.7, {{0, 0, 0, true, 0}}, 0.0},
+      {"STOP then CMD, same STATUS", 0.6, 0.0, {{0, 0, 0, true, 0}, {0, 0.6, 0, false, 0.1}}, 0.1},
+      {"CMD then STOP, same STATUS", 0.4, 0.0, {{0, 0.475, 0, false, 0}, {0, 0, 0, true, 0.1}}, 0.1},
+      {"STOP acted before the STATUS", 0.6, 0.0, {{-0.5, 0, 0, true, 0}}, 0.0},
+      {"STOP acting within, turning", 0.6, 0.5, {{-0.25, 0, 0, true, 0}}, 0.0},
+      {"reversal", 0.6, 0.0, {{0, -0.3, 0, false, 0}}, 0.0},
+  };
+  for (double brake : {0.3, 0.6})
+    for (const Case& c : cases) {
+      INFO(c.name << ", brake " << brake);
+      const double dead = 0.3, dt = 0.25;
+      sim::PlantSettings ps;
+      ps.dead_time_s = dead;
+      ps.accel_v_mps2 = 0.3;
+      ps.accel_omega_radps2 = 1.745;
+      ps.brake_v_mps2 = brake;
+      ps.brake_omega_radps2 = 1.745;
+      sim::Plant pl(ps, 0, 0, 0);
+      pl.command(c.v0, c.w0);
+      pl.advance(10.0);  // steady at (v0, w0)
+      const double off = pl.truth().t + 1.0;  // t = 0 here; lines from t = -1
+      InFlightSettings f;
+      f.dead_time_s = dead;
+      f.dt_s = dt;
+      f.accel[0] = 0.3;
+      f.accel[1] = 1.745;
+      f.brake[0] = brake;
+      f.brake[1] = 1.745;
+      f.follow_tolerance[0] = 0.24;
+      f.follow_tolerance[1] = 1.0;
+      InFlight in(f);
+      in.record(-1.5, {c.v0, c.w0});
+      for (const Line& l : c.lines) {
+        const double sent = l.t + l.late + off;
+        if (sent > pl.truth().t) pl.advance(sent - pl.truth().t);
+        pl.command(l.stop ? 0.0 : l.v, l.stop ? 0.0 : l.w);
+        in.record(l.t, {l.v, l.w}, l.late, l.stop);
+      }
+      if (c.t0 + off > pl.truth().t) pl.advance(c.t0 + off - pl.truth().t);
+      const sim::PlantState m = pl.truth();
+      in.reconcile(c.t0, {m.v, m.omega});
+      UnicycleModel model(dt, 4);
+      const double x[3] = {m.x, m.y, m.theta};
+      double out[3];
+      Command achieved;
+      in.predict(model, c.t0, 3.0, x, {m.v, m.omega}, out, &achieved);
+      pl.advance(3.0 + off - pl.truth().t);
+      const sim::PlantState e = pl.truth();
+      CHECK(std::hypot(out[0] - e.x, out[1] - e.y) < 1e-3);
+      CHECK(std::fabs(out[2] - e.theta) < 1e-3);
+      CHECK(std::fabs(achieved.v - e.v) < 1e-6);
+      CHECK(std::fabs(achieved.omega - e.omega) < 1e-6);
+    }
+}
