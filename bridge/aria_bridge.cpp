@@ -31,6 +31,7 @@
 
 #include "bridge/link.hpp"
 #include "bridge/period.hpp"
+#include "bridge/simstat.hpp"
 #include "config/config.hpp"
 
 namespace asio = boost::asio;
@@ -285,27 +286,19 @@ class Bridge {
     return c;
   }
 
-  // SIMSTAT (0x62): two empty strings, flags, three intervals, then the true x, y, z (mm), θ (deg).
+  // SIMSTAT: the simulator's true pose (read_simstat, bridge/simstat.hpp).
   bool on_packet(ArRobotPacket* p) {
     if ((p->getID() & 0xf0) == 0x30) {  // a SIP (ARIA's motor packet test): count it, ARIA processes it
       sip_received_ = p->getTimeReceived();
       ++sips_;
       return false;
     }
-    if (p->getID() != 0x62) return false;
-    p->bufToByte();
-    p->bufToByte();
-    p->bufToUByte4();
-    p->bufToUByte2();
-    p->bufToUByte2();
-    p->bufToUByte2();
-    const double x = p->bufToByte4(), y = p->bufToByte4();
-    p->bufToByte4();
-    const double th = p->bufToByte4();
+    bridge::SimPose sp;
+    if (!bridge::read_simstat(p, sp)) return false;
     std::lock_guard<std::mutex> l(m_);
-    truth_.x = x / 1000.0;
-    truth_.y = y / 1000.0;
-    truth_.theta = th * kDeg;
+    truth_.x = sp.x_m;
+    truth_.y = sp.y_m;
+    truth_.theta = sp.theta_deg * kDeg;
     truth_.valid = true;
     ++truth_.packets;
     return true;

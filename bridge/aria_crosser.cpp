@@ -23,6 +23,8 @@
 #include <string>
 #include <vector>
 
+#include "simstat.hpp"
+
 namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
@@ -136,18 +138,10 @@ class Crosser {
 
  private:
   bool on_packet(ArRobotPacket* p) {
-    if (p->getID() != 0x62) return false;
-    p->bufToByte();
-    p->bufToByte();
-    p->bufToUByte4();
-    p->bufToUByte2();
-    p->bufToUByte2();
-    p->bufToUByte2();
-    const double x = p->bufToByte4(), y = p->bufToByte4();
-    p->bufToByte4();
-    const double th = p->bufToByte4();
+    nmpc::bridge::SimPose sp;
+    if (!nmpc::bridge::read_simstat(p, sp)) return false;
     std::lock_guard<std::mutex> l(m_);
-    x_ = x / 1000.0, y_ = y / 1000.0, th_ = th * kDeg, valid_ = true;
+    x_ = sp.x_m, y_ = sp.y_m, th_ = sp.theta_deg * kDeg, valid_ = true;
     return true;
   }
 
