@@ -29,6 +29,7 @@ MpcSettings mpc_settings(const config::Config& c) {
   s.tau_v_s = c.model.tau_v_s;
   s.tau_omega_s = c.model.tau_omega_s;
   s.dead_time_s = c.robot.dead_time_s;
+  s.bridge_hold_s = c.robot.bridge_hold_s;
   s.estimate = c.estimator.type == "ekf";
   const config::EstimatorConfig& e = c.estimator;
   s.estimator.pose_sigma_m = e.pose_sigma_m;

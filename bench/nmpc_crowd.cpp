@@ -7,7 +7,13 @@
 //
 //   nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]
 //              [--config TEMPLATE.json] [--jobs J] [--unchecked] [--trace FILE.csv]
+//              [--silence HOLD_S [--silence-within M] [--silence-braking]] [--bridge-hold S]
 //
+// --silence: nmpcd falls silent at the first tick the robot moves with a
+// walker within M (1.5) of contact; the bridge holds the last command HOLD_S
+// and then sends zero (sim::CrowdSilence); --silence-braking: at the first
+// such tick that sends the brake. --bridge-hold: the template's
+// robot.bridge_hold_s (the check certifies every command held that long).
 // By default every command goes through the one check of every outgoing
 // command as nmpcd sends it (sim::ClosedLoop::check_commands); --unchecked:
 // the controller's own command (what the controller alone does).
@@ -34,6 +40,7 @@ int usage(int rc) {
   std::fputs(
       "usage: nmpc-crowd [--seeds N] [--first-seed S] [--scene NAME[,NAME...]] [--plant perfect|lagged|both]\n"
       "                  [--config TEMPLATE.json] [--jobs J] [--unchecked] [--trace FILE.csv]\n"
+      "                  [--silence HOLD_S [--silence-within M] [--silence-braking]] [--bridge-hold S]\n"
       "scenes: walker circle corridor overtake stepout (default: all); --seeds default 50; --plant default both\n",
       stderr);
   return rc;
@@ -63,9 +70,16 @@ int main(int argc, char** argv) {
   std::vector<std::string> plants{"perfect", "lagged"};
   std::string templ_path = std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json";
   std::string trace_path;
+  sim::CrowdSilence silence;
+  bool silenced = false;
+  double bridge_hold_s = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") return usage(0);
+    if (a == "--silence-braking") {
+      silence.braking = true;
+      continue;
+    }
     if (a == "--unchecked") {
       checked = false;
       continue;
@@ -80,6 +94,9 @@ int main(int argc, char** argv) {
     else if (a == "--jobs") jobs = std::max(1, std::atoi(v.c_str()));
     else if (a == "--config") templ_path = v;
     else if (a == "--trace") trace_path = v;
+    else if (a == "--silence") silence.hold_s = std::atof(v.c_str()), silenced = true;
+    else if (a == "--silence-within") silence.within_m = std::atof(v.c_str());
+    else if (a == "--bridge-hold") bridge_hold_s = std::atof(v.c_str());
     else if (a == "--plant") {
       if (v == "both") plants = {"perfect", "lagged"};
       else if (v == "perfect" || v == "lagged") plants = {v};
@@ -120,6 +137,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "nmpc-crowd: %s\n", e.what());
     return 1;
   }
+  if (bridge_hold_s >= 0.0) templ.robot.bridge_hold_s = bridge_hold_s;
   std::mutex io;
   for (const std::string& scene : scenes) {
     for (const std::string& plant : plants) {
@@ -131,7 +149,8 @@ int main(int argc, char** argv) {
       auto work = [&] {
         for (int k; (k = next++) < seeds;) {
           const unsigned seed = first + static_cast<unsigned>(k);
-          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, checked, trace);
+          res[k] = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, checked, trace,
+                                 silenced ? &silence : nullptr);
           const sim::CrowdResult& r = res[k];
           std::lock_guard<std::mutex> l(io);
           std::fprintf(stderr, "[%s/%s %d/%d] seed %u: contacts %d (moving %d), deepest %.3f m, closing %.2f s, %s %.1f s\n",

@@ -329,12 +329,13 @@ void read_connection(const Obj& top, Config& c, const std::string& origin, [[may
   c.robot.reply_deadline_s = 0.8 * c.dt_s;
   if (top.has("robot")) {
     const Obj o(top.at("robot"), "robot", origin);
-    o.only({"host", "port", "status_timeout_s", "clock", "reply_deadline_s", "dead_time_s"});
+    o.only({"host", "port", "status_timeout_s", "clock", "reply_deadline_s", "dead_time_s", "bridge_hold_s"});
     read_endpoint(o, c.robot);
     o.number("status_timeout_s", c.robot.status_timeout_s, 0.0, 3600.0, true);
     o.string("clock", c.robot.clock, {"realtime", "lockstep"});
     o.number("reply_deadline_s", c.robot.reply_deadline_s, 0.0, 3600.0, true);
     o.number("dead_time_s", c.robot.dead_time_s, 0.0, 10.0);
+    o.number("bridge_hold_s", c.robot.bridge_hold_s, 0.0, 10.0);
   }
   if (top.has("control")) {
     const Obj o(top.at("control"), "control", origin);

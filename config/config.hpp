@@ -37,6 +37,12 @@ struct RobotConfig : Endpoint {
   std::string clock = "realtime";
   double reply_deadline_s = 0.0;  // default 0.8 * dt_s; must be < dt_s
   double dead_time_s = 0.0;       // from a STATUS's time until its command acts (reply latency included)
+  // How long the bridge goes on with the last CMD when nmpcd stops answering
+  // (nmpc-aria-bridge: the longer of its hold_s, 0.75 s, and one period plus
+  // its reply_timeout_s). > 0: every command that goes out is also checked
+  // held this long and then braked by the drive. 0 (the default): not; near
+  // people it refuses most plans on a rate-limited drive (docs/safety.md).
+  double bridge_hold_s = 0.0;
 };
 
 struct EstimatorConfig {

@@ -478,16 +478,16 @@ void Service::on_status(const protocol::Status& s) {
 }
 
 // Sends the answer to the outstanding STATUS, on the connection it came on.
-// After a STOP the robot brakes: the next command ramps from zero.
+// After a STOP or the brake the drive brakes by itself: the next command ramps from the measured velocities.
 bool Service::can_answer() const {
   return link_state_.outstanding && link_state_.outstanding->connection == link_.connections() && link_.connected();
 }
 
-bool Service::answer(const std::string& line, const Command* acting, bool own_plan) {
+bool Service::answer(const std::string& line, const Command* acting, bool own_plan, bool brakes) {
   const bool sent = can_answer();
   if (sent) {
     link_.reply(line);
-    record_sent(line, link_state_.outstanding->t_s, acting);
+    record_sent(line, link_state_.outstanding->t_s, acting, brakes);
   }
   // Anything but the controller's own plan for this STATUS (a SKIP, a STOP, a
   // refusal, a deadline replay): its solve's command did not go out.
@@ -497,10 +497,11 @@ bool Service::answer(const std::string& line, const Command* acting, bool own_pl
   return sent;
 }
 
-void Service::record_sent(const std::string& line, double t_s, const Command* acting) {
+void Service::record_sent(const std::string& line, double t_s, const Command* acting, bool brakes) {
   if (!line.empty()) link_state_.sent_line = line.substr(0, line.size() - 1);
-  // It acts as much later as it went out after its STATUS arrived; a STOP is the drive's own brake.
-  if (acting) check_.record_sent(t_s, *acting, since_arrival(), line.rfind("STOP", 0) == 0);
+  // It acts as much later as it went out after its STATUS arrived; a STOP and
+  // the brake are the drive's own brake.
+  if (acting) check_.record_sent(t_s, *acting, since_arrival(), brakes || line.rfind("STOP", 0) == 0);
 }
 
 // Wall time since the newest STATUS arrived (0 in lockstep): how much later
@@ -541,7 +542,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
     accepted_ = std::move(accepted);
   }
   answer(protocol::format_cmd(o.status.t_text, r.command.v, r.command.omega), &r.command,
-         p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan);
+         p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan, out.drive_brakes);
   log_transitions(o.status.t_text, r, p.late);
   const double measured[6] = {o.status.t, o.status.x, o.status.y, o.status.theta, o.status.v, o.status.omega};
   const char* what = sent ? out.sent : kNotSent;

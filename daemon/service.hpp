@@ -63,7 +63,8 @@ class Service {
   // own_plan: the line is the first control of the controller's own plan for
   // it (otherwise the controller is told that its command was not sent).
   // Returns whether it went out (false: the STATUS's connection is gone).
-  bool answer(const std::string& line, const Command* acting, bool own_plan = false);
+  // brakes: the CMD is the brake (zero), recorded like a STOP (CommandCheck's Outgoing::drive_brakes).
+  bool answer(const std::string& line, const Command* acting, bool own_plan = false, bool brakes = false);
   bool can_answer() const;  // the outstanding STATUS's connection is the live one
   // THE place a CMD is written: the proposal goes through the one check
   // (CommandCheck::decide) against the newest world; what went out is logged
@@ -77,7 +78,7 @@ class Service {
   // `line` as state's last_sent, and `acting`, which the robot acts on from
   // the STATUS at t_s, into the check's record of commands in flight (the one
   // that the next tick's previous command and every rate limit read).
-  void record_sent(const std::string& line, double t_s, const Command* acting);
+  void record_sent(const std::string& line, double t_s, const Command* acting, bool brakes = false);
   double since_arrival() const;
   // The world: validation of a set at run time, and publishing a new one.
   std::string refuse_stamps(const std::vector<config::ObstacleConfig>& obs) const;

@@ -112,13 +112,14 @@ const TickRow& ClosedLoop::step() {
     if (out.what == Outgoing::What::Brake && r.status != TickStatus::Holding) r.status = TickStatus::Braking;
     if (*out.reason) r.brake_reason = out.reason;
     row.sent = out.sent;
+    row.brakes = out.drive_brakes;
     if (out.what == Outgoing::What::Plan && plan) {  // replayed, if need be, as far as it was checked
       auto accepted = std::make_shared<Plan>(*plan);
       accepted->certified_intervals = out.certified;
       accepted_ = std::move(accepted);
     }
     if (!(p.kind == Proposal::Kind::Plan && out.what == Outgoing::What::Plan)) unsent_t_ = in.t_s;
-    check_->record_sent(in.t_s, r.command);
+    check_->record_sent(in.t_s, r.command, 0.0, out.drive_brakes);  // the brake: like a STOP
   }
   const Command& c = row.result.command;
   if (!(c.v >= lo[0] && c.v <= hi[0] && c.omega >= lo[1] && c.omega <= hi[1])) log_.commands_in_bounds = false;
@@ -130,6 +131,15 @@ const TickRow& ClosedLoop::step() {
   });
   log_.ticks.push_back(row);
   return log_.ticks.back();
+}
+
+void ClosedLoop::coast(const Command& u) {
+  plant_.command(u.v, u.omega);
+  plant_.advance(mpc_.settings().ocp.dt_s, [&](const PlantState& s) {
+    if (crowd_) crowd_->advance_to(s.t, s.x, s.y);
+    track(s);
+    if (on_step) on_step(s);
+  });
 }
 
 RunLog ClosedLoop::finish() {

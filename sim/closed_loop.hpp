@@ -20,6 +20,7 @@ struct TickRow {
   PlantState measured;  // what the controller saw
   TickResult result;
   const char* sent = "";  // with the check (the default): what it sent (kSentCmd, kSentYield, ...)
+  bool brakes = false;    // the command is the brake: zero, the drive's own brake (Outgoing::drive_brakes)
 };
 
 struct RunLog {
@@ -73,6 +74,10 @@ class ClosedLoop {
   // controller alone does, for comparison).
   void check_commands(bool on);
   const TickRow& step();
+  // One period without the controller: the plant runs u (what a bridge does
+  // when nmpcd stops answering: the last command held, then zero); the
+  // obstacles and the clearance go on as in step().
+  void coast(const Command& u);
   const RunLog& log() const { return log_; }
   // The drive fault as nmpcd keeps it (a new task set on the controller clears it: clear()).
   DriveFault& drive_fault() { return drive_fault_; }

@@ -199,7 +199,7 @@ config::Config crowd_config(const config::Config& templ, const CrowdScene& scene
 }
 
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant, unsigned seed,
-                      bool with_walkers, bool checked, std::FILE* trace) {
+                      bool with_walkers, bool checked, std::FILE* trace, const CrowdSilence* silence) {
   const config::Config c = crowd_config(templ, scene, plant);
   auto mpc = make_controller(c);
   PlantSettings ps = crowd_plant(plant);
@@ -284,6 +284,25 @@ CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, cons
     r.evade_ticks += sent == "evade";
     r.refused_ticks += sent == "refused" || sent == "stale_world" || sent == "replay_refused";
     if (r.reached && pl.truth().t >= r.time_to_goal_s + kAfterGoalS) break;
+    if (silence && std::fabs(pl.truth().v) > kMovingSpeed &&
+        (!silence->braking || row.result.status == TickStatus::Braking)) {
+      double gap = std::numeric_limits<double>::infinity();
+      for (std::size_t i = 0; i < crowd.size(); ++i)
+        gap = std::min(gap, std::hypot(crowd.state(i).x - pl.truth().x, crowd.state(i).y - pl.truth().y) -
+                                crowd.spec(i).r - kRobotRadius);
+      if (gap < silence->within_m) {  // nmpcd falls silent: the bridge holds, then zero
+        r.silenced_at_s = pl.truth().t;
+        const Command held = row.result.command;
+        const int n = static_cast<int>(std::ceil(silence->hold_s / c.dt_s - 1e-9));
+        for (int j = 0; j < n; ++j) loop.coast(held);
+        double rest_s = 0.0;
+        for (int j = k + n; j < max_ticks && rest_s < 2.0; ++j) {
+          loop.coast({0.0, 0.0});
+          rest_s = std::fabs(pl.truth().v) < 1e-3 && std::fabs(pl.truth().omega) < 1e-3 ? rest_s + c.dt_s : 0.0;
+        }
+        break;
+      }
+    }
   }
   r.duration_s = pl.truth().t;
   return r;

@@ -58,6 +58,19 @@ struct CrowdResult {
   double stepout_speed = -1.0;     // stepout: the robot's speed when the walker set off
   int ticks = 0, failed_ticks = 0;
   int yield_ticks = 0, evade_ticks = 0, refused_ticks = 0;  // what the check sent (checked runs)
+  double silenced_at_s = -1.0;     // CrowdSilence: when nmpcd fell silent (-1: it did not)
+};
+
+// nmpcd falling silent in the middle of a run: after the first tick at which
+// the robot moves (> kMovingSpeed) with a walker within within_m of contact,
+// no more replies; the bridge holds the last command for hold_s (its hold or
+// reply timeout, in whole periods) and then sends zero, and the run goes on
+// until the robot has been at rest for 2 s (or the time limit).
+// braking: only at a tick whose command is the brake (the controller's or the check's).
+struct CrowdSilence {
+  double hold_s = 0.0;
+  double within_m = 1.5;
+  bool braking = false;
 };
 
 // One run; with_walkers false: the same scene without its walkers (the
@@ -68,6 +81,7 @@ struct CrowdResult {
 // check sent, the controller's status, and each walker's true distance to the
 // robot's disc: negative inside), for looking into one run.
 CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, const std::string& plant,
-                      unsigned seed, bool with_walkers = true, bool checked = true, std::FILE* trace = nullptr);
+                      unsigned seed, bool with_walkers = true, bool checked = true, std::FILE* trace = nullptr,
+                      const CrowdSilence* silence = nullptr);
 
 }  // namespace nmpc::sim

@@ -51,10 +51,25 @@ Plan CommandCheck::stop_plan(const Measured& m) const {
 
 FallbackDecision CommandCheck::check_brake(const Measured& m, const World& world) const {
   FallbackDecision d = check(stop_plan(m), 1, m, world);
-  const Command last = in_flight_.ramp_from({m.v, m.omega});
-  d.command = brake_command(s_.ocp, &last);  // as fast as the drive brakes, not as it accelerates
+  d.command = clip_command(s_.ocp, {0.0, 0.0});  // the drive brakes from it at its braking limit
   return d;
 }
+
+bool CommandCheck::held(const Command& u, const Measured& m, const World& world) const {
+  if (!(s_.bridge_hold_s > 0.0) || (u.v == 0.0 && u.omega == 0.0)) return true;
+  // Whole intervals (a little longer is the side a held command errs on);
+  // then checked_fallback's brake, which on a drive that slews by itself is
+  // the drive's own stop from zero (DriveSlew at the braking limit).
+  const int n = std::max(1, static_cast<int>(std::ceil(s_.bridge_hold_s / s_.ocp.dt_s - 1e-9)));
+  Plan hold;
+  hold.t_s = m.t_s;
+  hold.dt_s = s_.ocp.dt_s;
+  hold.u.assign(n, u);
+  return check(hold, n - 1, m, world).replay;
+}
+
+// Why a motion that passes the check is refused all the same.
+static constexpr const char* kHeldReason = "held by the bridge (nmpcd failing after it) it may meet an obstacle";
 
 double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const Measured& m,
                                          const World& world) const {
@@ -107,13 +122,14 @@ void CommandCheck::seek_way_out(const Measured& m, const World& world, Outgoing&
   const char* chosen = nullptr;
   auto consider = [&](const Plan& cand, int intervals, const char* sent, Outgoing::What what) {
     const FallbackDecision d = check(cand, intervals, m, world);
-    if (!d.replay) return;
+    if (!d.replay || (brake.replay && !held(d.command, m, world))) return;
     const double c = predicted_clearance(cand, intervals, m, world);
     if (c > best + 0.02) {  // 2 cm more room, or any that passes when the brake does not
       best = c;
       chosen = sent;
       out.command = d.command;
       out.what = what;
+      out.drive_brakes = false;
     }
   };
   Plan arc;
@@ -134,7 +150,16 @@ void CommandCheck::seek_way_out(const Measured& m, const World& world, Outgoing&
 
 Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Measured& m, const World& world) const {
   Outgoing out;
-  const Command last = in_flight_.ramp_from({m.v, m.omega});
+  const Command zero = clip_command(s_.ocp, {0.0, 0.0});  // the brake: the drive brakes from it by itself
+  // Does the brake pass? (Asked at most once.) When it does not, nothing is
+  // certified against nmpcd failing, and a motion that passes the check is
+  // not refused for how it would be held.
+  int brake_passes = -1;
+  auto brake_ok = [&] {
+    if (brake_passes < 0) brake_passes = check_brake(m, world).replay ? 1 : 0;
+    return brake_passes == 1;
+  };
+  auto holds = [&](const Command& u) { return held(u, m, world) || !brake_ok(); };
   auto replay_or_brake = [&](const char* sent_replay, const char* sent_brake) {
     // For fallback_intervals, or else as far as it was passed for (a plan that
     // went out over its whole horizon), as a fresh plan is checked.
@@ -143,7 +168,8 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       const FallbackDecision whole = check(accepted, accepted.certified_intervals, m, world);
       if (whole.replay) d = whole;
     }
-    out.command = d.replay ? d.command : brake_command(s_.ocp, &last);  // the replayed control, or the brake
+    if (d.replay && !holds(d.command)) d = FallbackDecision{false, zero, kHeldReason};
+    out.command = d.replay ? d.command : zero;  // the replayed control, or the brake
     out.what = d.replay ? Outgoing::What::Replay : Outgoing::What::Brake;
     if (!d.replay && !*out.reason) out.reason = d.reason;
     if (sent_replay) out.sent = d.replay ? sent_replay : sent_brake;
@@ -162,15 +188,16 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
           p.plan ? check(*p.plan, s_.fallback_intervals, m, world) : FallbackDecision{false, {}, "no plan"};
       const int whole = p.plan ? static_cast<int>(p.plan->u.size()) : 0;
       const FallbackDecision w = d.replay || !p.plan ? d : check(*p.plan, whole, m, world);
-      if (d.replay || w.replay) {
+      const bool passes = (d.replay || w.replay) && holds(d.replay ? d.command : w.command);
+      if (passes) {
         out.command = d.replay ? d.command : w.command;
         out.what = Outgoing::What::Plan;
         out.certified = d.replay ? s_.fallback_intervals : whole;
-        out.sent = p.late ? kSentLateReplay : d.replay || check_brake(m, world).replay ? kSentCmd : kSentEvade;
+        out.sent = p.late ? kSentLateReplay : d.replay || brake_ok() ? kSentCmd : kSentEvade;
         return out;
       }
       out.refused = true;
-      out.reason = d.reason;
+      out.reason = d.replay || w.replay ? kHeldReason : d.reason;
       out.sent = p.world_generation < world.generation ? kSentStaleWorld : kSentRefused;
       // The last accepted plan (never the one just refused: the daemon holds
       // a fresh plan apart until it passes).
@@ -188,11 +215,12 @@ Outgoing CommandCheck::decide(const Proposal& p, const Plan& accepted, const Mea
       break;
     }
     case Proposal::Kind::Brake:
-      out.command = brake_command(s_.ocp, &last);
+      out.command = zero;
       out.what = Outgoing::What::Brake;
       out.sent = p.late ? kSentLateBrake : kSentBrake;
       break;
   }
+  out.drive_brakes = out.what == Outgoing::What::Brake;
   if (out.what == Outgoing::What::Brake) seek_way_out(m, world, out);
   return out;
 }

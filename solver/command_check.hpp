@@ -21,10 +21,15 @@
 //      horizon; a replay of the last accepted plan for as many intervals as
 //      it was passed for (the robot can always be brought to rest after what
 //      it was sent, whether or not a later solve succeeds);
-//   3. passed: its first control goes out. Refused: the checked replay of the
-//      last accepted plan, else the brake (zero as fast as the drive brakes:
-//      the one that stops soonest).
-//   4. Whenever the brake is what would go out and it does not pass either,
+//   3. nmpcd may fail right after it: the bridge then holds the command for
+//      robot.bridge_hold_s (its hold or reply timeout) and the drive brakes.
+//      A command also passes only if that holds clear too (held()); unless
+//      the brake itself does not pass (then nothing is certified against a
+//      failure, and the motion that passes the check is the best left);
+//   4. passed: its first control goes out. Refused: the checked replay of the
+//      last accepted plan, else the brake (zero, which the drive brakes from
+//      at its braking limit: the one that stops soonest, held or not).
+//   5. Whenever the brake is what would go out and it does not pass either,
 //      or the robot will stand where an obstacle is predicted to come (a
 //      person walking at a robot that holds its goal, brakes or whose solves
 //      fail), a motion away is sought: the fresh plan over its whole horizon
@@ -80,6 +85,11 @@ struct Outgoing {
   // A fresh plan that went out: the intervals it was checked for (the
   // caller keeps it as the accepted plan with Plan::certified_intervals = this).
   int certified = 0;
+  // The brake: zero, which the drive brakes from by itself at its braking
+  // limit (a ramp step would be held at its speed if nmpcd failed after it).
+  // The caller records it like a STOP (record_sent's stop): the next command
+  // ramps from the measured velocities, not from zero.
+  bool drive_brakes = false;
 };
 
 // Values of Outgoing::sent.
@@ -135,6 +145,10 @@ class CommandCheck {
   FallbackDecision check(const Plan& plan, int intervals, const Measured& m, const World& world) const;
   // The same for braking now (zero, as fast as the drive brakes).
   FallbackDecision check_brake(const Measured& m, const World& world) const;
+  // u held from when it acts for robot.bridge_hold_s, then the drive's stop:
+  // what the robot does if nmpcd fails right after sending u. True when that
+  // passes the check too (always with bridge_hold_s 0, and for zero).
+  bool held(const Command& u, const Measured& m, const World& world) const;
 
   // THE decision: the proposal if it passes, else the checked replay of
   // `accepted` (the last plan that went out; may be empty), else the brake,

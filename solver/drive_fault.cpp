@@ -114,10 +114,12 @@ bool DriveFault::react(const CommandCheck& check, const Measured& m, Outgoing& o
     clear();
     return true;
   }
-  // The brake, from what the drive does (not from the last command sent: it is not doing that).
-  const Command from{m.v, m.omega};
-  out.command = brake_command(check.settings().ocp, &from);
+  // The brake: zero, which the drive brakes from by itself, from what it does
+  // (recorded like a STOP: the next command ramps from the measured velocities).
+  (void)m;
+  out.command = clip_command(check.settings().ocp, {0.0, 0.0});
   out.what = Outgoing::What::Brake;
+  out.drive_brakes = true;
   out.sent = kSentDriveFault;
   out.reason = "drive fault";
   return false;

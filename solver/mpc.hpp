@@ -84,6 +84,9 @@ struct MpcSettings {
   // solver.cold_guess; the rollout converges in fewer iterations (docs/convergence.md).
   ColdGuess cold_guess = ColdGuess::Rollout;
   int fallback_intervals = 2;     // a plan is replayed for at most this many intervals
+  // robot.bridge_hold_s: the bridge holds the last command this long when
+  // nmpcd stops answering; the check certifies every command held (0: not).
+  double bridge_hold_s = 0.0;
   bool yield = true;              // clearance.yield: the check seeks a way out instead of the brake (command_check.hpp)
   // Obstacle slots the problem starts with (it grows, by rebuilding, only when
   // more obstacles are reachable at once); prune: only reachable ones take one.

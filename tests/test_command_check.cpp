@@ -203,7 +203,10 @@ TEST_CASE("Command check: when not even braking stops clear, a fresh plan clear 
   const Outgoing braked = CommandCheck(straight_only).decide(p, Plan{}, m, w);
   CHECK(braked.what == Outgoing::What::Brake);
   CHECK(std::string(braked.sent) == kSentRefused);
-  CHECK(braked.command.v == Approx(0.6 - 0.3 * 0.25));
+  // Zero, which the drive brakes from at its limit: not a ramp step (0.525),
+  // which the bridge would hold at that speed if nmpcd failed after it.
+  CHECK(braked.command.v == 0.0);
+  CHECK(braked.drive_brakes);
 }
 
 namespace {
@@ -547,7 +550,8 @@ TEST_CASE("Never deeper: inside a person's disc only commands that take the robo
   limited.ocp.accel = {0.3, 1.745};
   const Outgoing braked = CommandCheck(limited).decide({Proposal::Kind::Plan, &on, 1, false}, Plan{}, m, w);
   CHECK(braked.what == Outgoing::What::Brake);
-  CHECK(braked.command.v == Approx(0.3 - 0.3 * 0.25));
+  CHECK(braked.command.v == 0.0);  // the drive brakes from it at 0.3 m/s^2
+  CHECK(braked.drive_brakes);
 }
 
 TEST_CASE("Commands in flight: a STOP sent after a CMD for the same STATUS keeps the CMD acting until the STOP acts") {
@@ -692,4 +696,87 @@ TEST_CASE("InFlight::predict of STOPs and CMDs in flight is sim::Plant's on a ra
       CHECK(std::fabs(achieved.v - e.v) < 1e-6);
       CHECK(std::fabs(achieved.omega - e.omega) < 1e-6);
     }
+}
+
+// When nmpcd falls silent the bridge holds the last CMD (for hold_s, 0.75 s, or
+// one period plus its reply timeout) and then sends zero. The brake goes out as
+// zero, which a rate-limited drive brakes from at its limit by itself: held or
+// not, the robot stops where the check's stop said. The ramp step it once was
+// (0.525 m/s after 0.6) was held at that speed: about 0.85 m where 0.60 m was
+// certified after the dead time.
+TEST_CASE("Brake: the brake is zero, recorded like a STOP, and held by a silent bridge it stops where the check said",
+          "[in_flight]") {
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.accel = {0.3, 1.745};
+  CommandCheck c(s);
+  c.record_sent(9.75, {0.6, 0.0});  // acting since 9.95
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.6, 0.0};
+  const Outgoing out = c.decide(Proposal{}, Plan{}, m, world(1, {}));  // the controller brakes
+  REQUIRE(out.what == Outgoing::What::Brake);
+  CHECK(out.drive_brakes);
+  CHECK(out.command.v == 0.0);
+  CHECK(out.command.omega == 0.0);
+  // Recorded like a STOP: the next command ramps from what the robot does, not from zero.
+  c.record_sent(10.0, out.command, 0.0, out.drive_brakes);
+  CHECK(c.in_flight().ramp_from({0.45, 0.0}).v == Approx(0.45));
+  // The drive at 0.6 m/s: u held 0.75 s by the bridge, then zero (each after the 0.2 s dead time).
+  auto stop_distance = [](const Command& u) {
+    sim::PlantSettings ps;
+    ps.step_s = 0.002;
+    ps.dead_time_s = 0.2;
+    ps.accel_v_mps2 = 0.3;
+    ps.accel_omega_radps2 = 1.745;
+    sim::Plant drive(ps, 0.0, 0.0, 0.0);
+    drive.command(0.6, 0.0);
+    drive.advance(5.0);
+    const double x0 = drive.truth().x;
+    drive.command(u.v, u.omega);
+    drive.advance(0.75);
+    drive.command(0.0, 0.0);
+    drive.advance(5.0);
+    REQUIRE(drive.truth().v == 0.0);
+    return drive.truth().x - x0;
+  };
+  const double certified = 0.6 * 0.2 + 0.6 * 0.6 / (2 * 0.3);  // the dead time at 0.6, then 0.3 m/s^2 to rest
+  const Command from{0.6, 0.0};
+  const double sent = stop_distance(out.command), ramp_step = stop_distance(brake_command(s.ocp, &from));
+  INFO("certified " << certified << " m; the brake held: " << sent << " m; a ramp step held: " << ramp_step << " m");
+  CHECK(sent <= certified + 0.005);
+  CHECK(ramp_step > certified + 0.15);  // what the ramp step did
+}
+
+// robot.bridge_hold_s > 0: a command passes only if, held that long and then
+// braked by the drive, it keeps clear too. A plan that turns away from a
+// standing obstacle ahead passes its own check (it turns, then brakes); held
+// straight it runs into the obstacle's disc, and is refused for it.
+TEST_CASE("Command check: with bridge_hold_s a plan that passes only by turning later is refused, held straight") {
+  MpcSettings s = settings();
+  s.ocp.accel = {0.3, 1.745};
+  Obstacle o;
+  o.x = 1.2, o.y = 0.0, o.r = 0.5;  // static, ahead: held straight, the stop ends at 0.79 m
+  const World w = world(1, {o});
+  // From 0.5 m/s: 0.5 straight for the first interval, then hard left.
+  Plan turn;
+  turn.t_s = 10.0;
+  turn.dt_s = 0.25;
+  turn.u = {{0.5, 0.0}, {0.5, 1.2}, {0.5, 1.7}, {0.4, 1.7}, {0.3, 1.7}, {0.2, 1.7}, {0.1, 1.7}, {0.0, 0.0}};
+  for (std::size_t k = 0; k <= turn.u.size(); ++k) turn.x.push_back({0.0, 0.0, 0.0});
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.5, 0.0};
+  const Proposal p{Proposal::Kind::Plan, &turn, 1, false};
+  CommandCheck loose(s);
+  loose.record_sent(9.75, {0.5, 0.0});
+  const Outgoing a = loose.decide(p, Plan{}, m, w);
+  INFO("without: sent " << a.sent << " " << a.reason);
+  REQUIRE(a.what == Outgoing::What::Plan);
+  s.bridge_hold_s = 0.75;
+  CommandCheck held(s);
+  held.record_sent(9.75, {0.5, 0.0});
+  const FallbackDecision br = held.check_brake(m, w);
+  INFO("brake: " << br.replay << " " << br.reason << "; margin " << s.ocp.obstacle_margin_m);
+  CHECK(!held.held(a.command, m, w));
+  const Outgoing b = held.decide(p, Plan{}, m, w);
+  INFO("with: sent " << b.sent << " " << b.reason);
+  CHECK(b.refused);
+  CHECK(b.what == Outgoing::What::Brake);
+  CHECK(std::string(b.reason).find("held by the bridge") != std::string::npos);
 }

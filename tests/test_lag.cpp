@@ -91,12 +91,17 @@ Outcome run(const config::Config& c) {
     o.track = sim::score_tracking(o.log, *make_reference(c.task), 2.0 * kPi / std::fabs(c.task.w0_radps));
   }
   // Every command within accel dt of the one before (1e-9 of rounding); the
-  // plant's limits when the controller was not told them.
+  // plant's limits when the controller was not told them. The brake is zero,
+  // which the drive brakes from by itself (as from a STOP), and the command
+  // after it ramps from the measured velocities instead.
   const sim::PlantSettings ps = sim::plant_settings(c.sim);
   const double av = c.accel_v_mps2 > 0 ? c.accel_v_mps2 : ps.accel_v_mps2;
   const double aw = c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : ps.accel_omega_radps2;
   for (std::size_t i = 1; i < o.log.ticks.size(); ++i) {
-    const Command& a = o.log.ticks[i - 1].result.command;
+    const sim::TickRow& before = o.log.ticks[i - 1];
+    if (o.log.ticks[i].brakes) continue;
+    const Command a = before.brakes ? Command{o.log.ticks[i].measured.v, o.log.ticks[i].measured.omega}
+                                    : before.result.command;
     const Command& b = o.log.ticks[i].result.command;
     if (std::fabs(b.v - a.v) > av * c.dt_s + 1e-9 || std::fabs(b.omega - a.omega) > aw * c.dt_s + 1e-9)
       o.accel_ok = false;
