@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <vector>
@@ -740,7 +741,8 @@ TEST_CASE("Brake: the brake is zero, recorded like a STOP, and held by a silent 
   const double certified = 0.6 * 0.2 + 0.6 * 0.6 / (2 * 0.3);  // the dead time at 0.6, then 0.3 m/s^2 to rest
   const Command from{0.6, 0.0};
   const double sent = stop_distance(out.command), ramp_step = stop_distance(brake_command(s.ocp, &from));
-  INFO("certified " << certified << " m; the brake held: " << sent << " m; a ramp step held: " << ramp_step << " m");
+  std::printf("brake held by a silent bridge: certified %.3f m, the brake (zero) %.3f m, a ramp step %.3f m\n", certified,
+              sent, ramp_step);
   CHECK(sent <= certified + 0.005);
   CHECK(ramp_step > certified + 0.15);  // what the ramp step did
 }
