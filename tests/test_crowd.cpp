@@ -20,12 +20,13 @@ using namespace nmpc;
 
 namespace {
 template <class F>
-void for_each_run(F&& f) {
+void for_each_run(F&& f, const sim::CrowdSilence* silence = nullptr) {
   const config::Config templ = config::load_file(std::string(NMPC_SOURCE_DIR) + "/config/seekur-jr.json");
   for (const char* scene : {"walker", "circle"})
     for (const char* plant : {"perfect", "lagged"})
       for (unsigned seed = 1; seed <= 3; ++seed) {
-        const sim::CrowdResult r = sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed);
+        const sim::CrowdResult r =
+            sim::run_crowd(templ, sim::make_crowd_scene(scene, seed), plant, seed, true, true, nullptr, silence);
         INFO(scene << ", " << plant << " plant, seed " << seed << ": " << r.contacts << " contacts, deepest "
                    << r.deepest_m << " m, max speed in contact " << r.max_contact_speed << " m/s, goal "
                    << (r.reached ? "at " + std::to_string(r.time_to_goal_s) + " s" : std::string("not reached")));
@@ -40,6 +41,23 @@ TEST_CASE("Crowd: passive safety, no contact begun while the robot moves (turnin
   for_each_run([](const sim::CrowdResult& r) {
     CHECK(r.moving_entries == 0);  // a contact begins only with the robot at rest
   });
+}
+
+// nmpcd falls silent at the first tick the robot moves with a walker within
+// 1.5 m of contact; the bridge holds the last command 0.75 s (its hold_s) and
+// then sends zero. The last command was checked as the plan's first three
+// intervals and the stop; the brake goes out as zero (docs/safety.md, "nmpcd
+// falling silent"). 50 seeds of every scene: docs/crowd.md.
+TEST_CASE("Crowd: nmpcd falling silent near a walker, the bridge holding its last command: no contact begun while moving",
+          "[crowd]") {
+  sim::CrowdSilence silence;
+  silence.hold_s = 0.75;
+  int silenced = 0;
+  for_each_run([&](const sim::CrowdResult& r) {
+    silenced += r.silenced_at_s >= 0.0;
+    CHECK(r.moving_entries == 0);
+  }, &silence);
+  CHECK(silenced >= 6);  // not vacuous: most runs come near a walker while moving
 }
 
 // Not yet (issue 30): the robot on the lagged drive stands or crawls among people, and walkers
