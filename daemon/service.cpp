@@ -515,7 +515,7 @@ void Service::answer_cmd(const Outstanding& o, const Proposal& p, TickResult r) 
   Measured m{o.t_s, {o.pose[0], o.pose[1], o.pose[2]}, o.status.v, o.status.omega};
   m.late_s = since_arrival();  // a deadline reply acts that much later than a prompt one
   Outgoing out = check_.decide(p, accepted_ ? *accepted_ : Plan{}, m, *world_);
-  if (drive_fault_.react(check_, m, out))
+  if (drive_fault_.react(check_, out))
     spdlog::info("t={}: drive fault cleared: a checked motion away from it (v={:.3f} omega={:.3f})", o.status.t_text,
                  out.command.v, out.command.omega);
   r.drive_fault = drive_fault_.active();

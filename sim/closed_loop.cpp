@@ -105,7 +105,7 @@ const TickRow& ClosedLoop::step() {
       p.kind = Proposal::Kind::Replay;
     }
     Outgoing out = check_->decide(p, accepted_ ? *accepted_ : Plan{}, m, *mpc_.world());
-    drive_fault_.react(*check_, m, out);
+    drive_fault_.react(*check_, out);
     r.drive_fault = drive_fault_.active();
     r.command = out.command;
     if (out.what == Outgoing::What::Replay) r.status = TickStatus::Fallback;

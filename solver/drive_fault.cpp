@@ -108,7 +108,7 @@ bool DriveFault::away(const Command& u) const {
   return any;
 }
 
-bool DriveFault::react(const CommandCheck& check, const Measured& m, Outgoing& out) {
+bool DriveFault::react(const CommandCheck& check, Outgoing& out) {
   if (!active_) return false;
   if (out.what != Outgoing::What::Brake && away(out.command)) {
     clear();
@@ -116,7 +116,6 @@ bool DriveFault::react(const CommandCheck& check, const Measured& m, Outgoing& o
   }
   // The brake: zero, which the drive brakes from by itself, from what it does
   // (recorded like a STOP: the next command ramps from the measured velocities).
-  (void)m;
   out.command = clip_command(check.settings().ocp, {0.0, 0.0});
   out.what = Outgoing::What::Brake;
   out.drive_brakes = true;

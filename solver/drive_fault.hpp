@@ -89,10 +89,11 @@ class DriveFault {
   bool away(const Command& u) const;
 
   // THE reaction, between the check and the wire: `out` is what the one check
-  // decided for the STATUS m. While a fault stands it becomes the brake from
-  // the measured velocities (sent kSentDriveFault), unless it is a checked
-  // motion away, which goes out and clears the fault. True when it cleared.
-  bool react(const CommandCheck& check, const Measured& m, Outgoing& out);
+  // decided. While a fault stands it becomes the brake (zero, which the drive
+  // brakes from by itself, from what it does: Outgoing::drive_brakes; sent
+  // kSentDriveFault), unless it is a checked motion away, which goes out and
+  // clears the fault. True when it cleared.
+  bool react(const CommandCheck& check, Outgoing& out);
 
  private:
   static constexpr double kNone = std::numeric_limits<double>::quiet_NaN();

@@ -125,19 +125,19 @@ TEST_CASE("Drive fault: an e-stop at 0.6 m/s is raised within the window and a p
   CHECK(!r.fault.away({0.0, 0.7}));
   CHECK(!r.fault.away({0.05, 0.0}));
   CHECK(!r.fault.away({-0.01, 0.0}));  // a tenth of the threshold at least
-  // The reaction: a plan forward becomes the brake from the measured velocities (0 at once) ...
-  Measured m{10.0, {0, 0, 0}, 0.0, 0.0};
+  // The reaction: a plan forward becomes the brake (zero, which the drive brakes from) ...
   Outgoing out;
   out.what = Outgoing::What::Plan;
   out.command = {0.6, 0.0};
-  CHECK(!r.fault.react(r.check, m, out));
+  CHECK(!r.fault.react(r.check, out));
+  CHECK(out.drive_brakes);  // zero, recorded like a STOP
   CHECK(out.what == Outgoing::What::Brake);
   CHECK(out.command.v == 0.0);
   CHECK(std::string(out.sent) == kSentDriveFault);
   // ... a checked plan reversing goes out and clears it.
   out.what = Outgoing::What::Plan;
   out.command = {-0.075, 0.0};
-  CHECK(r.fault.react(r.check, m, out));
+  CHECK(r.fault.react(r.check, out));
   CHECK(out.command.v == -0.075);
   CHECK(!r.fault.active());
   // A new connection keeps a standing fault; off, nothing is raised.
