@@ -34,7 +34,7 @@ FallbackDecision CommandCheck::check(const Plan& plan, int intervals, const Meas
   double x0[kMaxStates];
   Command achieved;
   predict(m, x0, &achieved);
-  const Command last = in_flight_.ramp_from({m.v, m.omega});
+  const Command last = in_flight_.ramp_from_at_act(*model_, x0, achieved);
   // x0 is the state when the command acts: the obstacles are taken from there on.
   return checked_fallback(plan, m.t_s, x0, world.obstacles, intervals, s_.ocp, &last, 0.0,
                           {model_.get(), x0, &achieved}, acts_at(m));
@@ -74,9 +74,10 @@ static constexpr const char* kHeldReason = "held by the bridge (nmpcd failing af
 double CommandCheck::predicted_clearance(const Plan& plan, int intervals, const Measured& m,
                                          const World& world) const {
   double x[kMaxStates], next[kMaxStates];
-  predict(m, x);
+  Command achieved;
+  predict(m, x, &achieved);
   const int nx = model_->nx();
-  Command prev = in_flight_.ramp_from({m.v, m.omega});
+  Command prev = in_flight_.ramp_from_at_act(*model_, x, achieved);
   // Twice the horizon: a person walking at the robot must be seen coming while it
   // is still far enough away for the robot to get off its line (its reach grows
   // faster than the robot can move).

@@ -118,8 +118,17 @@ FallbackDecision checked_fallback(const Plan& plan, double t_s, const double pos
           const double r = o.r + limits.obstacle_margin_m;  // the plan's margin for model error
           if (const double d0 = inside_by[i]; d0 >= 0.0) {
             // Inside (a late detection, a person stepped in): never deeper.
-            if (std::hypot(q[0] - o.x_at(tq), q[1] - o.y_at(tq)) < d0 - 1e-9) {
+            const double cx = o.x_at(tq) - q[0], cy = o.y_at(tq) - q[1], dq = std::hypot(cx, cy);
+            if (dq < d0 - 1e-9) {
               d.reason = "plan goes deeper into an obstacle";
+              return false;
+            }
+            // A mover (a person walking away faster than the robot follows:
+            // the distance grows) is not driven at either while the robot is
+            // still inside it: the robot's own motion never points at its centre.
+            if (o.bounded() && dq < o.r && dq > 1e-9 &&
+                ((q[0] - p[0]) * cx + (q[1] - p[1]) * cy) / dq > kRestSpeed * (h / kSamples)) {
+              d.reason = "plan drives at an obstacle it is inside of";
               return false;
             }
           } else if (o.may_cover(q[0], q[1], tq, limits.obstacle_margin_m)) {

@@ -56,6 +56,12 @@ Command InFlight::ramp_from(const Command& measured) const {
   return sent_.empty() || sent_.back().stop ? measured : sent_.back().u;
 }
 
+Command InFlight::ramp_from_at_act(const DiscreteModel& model, const double* x, const Command& achieved) const {
+  if (!sent_.empty() && !sent_.back().stop) return sent_.back().u;
+  if (model.nx() >= kPoseSize + 2) return {x[kPoseSize], x[kPoseSize + 1]};
+  return achieved;
+}
+
 DriveSlew InFlight::slew() const {
   DriveSlew d;
   for (int k = 0; k < 2; ++k) d.accel[k] = s_.accel[k], d.brake[k] = s_.brake[k];

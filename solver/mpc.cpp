@@ -620,8 +620,7 @@ void MpcController::update_stall(const TickInput& in, TickResult& r) {
 }
 // (1) What was sent: on a new connection forget it; record the command sent
 // for the previous STATUS (if told) and forget what can no longer be acting.
-// Returns the last command sent (the measured velocities when none is known).
-Command MpcController::record_previous(const TickInput& in) {
+void MpcController::record_previous(const TickInput& in) {
   if (in.reset) {
     in_flight_.reset();
     holding_ = false;
@@ -632,9 +631,7 @@ Command MpcController::record_previous(const TickInput& in) {
   } else if (in.has_previous) {
     record_sent(in.previous_t_s, in.previous);
   }
-  const Command measured{in.v, in.omega};
-  in_flight_.reconcile(in.t_s, measured);
-  return in_flight_.ramp_from(measured);
+  in_flight_.reconcile(in.t_s, Command{in.v, in.omega});
 }
 
 // The first tick of a task: task time starts, no plan, no guess (a cold solve).
@@ -775,13 +772,16 @@ void MpcController::apply_or_fall_back(const double* x0, const Command& last, Ti
 TickResult MpcController::step(const TickInput& in, double max_budget_s) {
   TickResult r;
   r.t_s = in.t_s;
-  const Command last = record_previous(in);
+  record_previous(in);
   const bool first_of_task = start_task(in.t_s);
   r.task_time_s = in.t_s - task_t0_;
   double measured[kMaxStates + 2];
   estimate_state(in, measured, r);
   double x0[kMaxStates];
   predict(in.t_s, measured, x0, &x0_achieved_);
+  // The command u_0 is rate-limited after: the last CMD, or after a STOP or the
+  // brake the velocities the drive has reached when u_0 acts (as the check's).
+  const Command last = in_flight_.ramp_from_at_act(*model_, x0, x0_achieved_);
   std::copy(x0, x0 + std::min(model_->nx(), 5), r.initial_state);
   const double t0 = in.t_s + s_.dead_time_s;  // the time of x0: node k at t0 + k dt
   // Obstacles the horizon can reach take slots (this may rebuild the problem:

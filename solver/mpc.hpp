@@ -265,7 +265,7 @@ class MpcController {
  private:
   TickResult step(const TickInput& in, double max_budget_s);  // tick() without describe_tick()
   // step()'s steps, in order (see step()).
-  Command record_previous(const TickInput& in);
+  void record_previous(const TickInput& in);
   bool start_task(double t_s);
   void estimate_state(const TickInput& in, double* measured, TickResult& r);
   void hold(const Command& last, TickResult& r);

@@ -782,3 +782,43 @@ TEST_CASE("Command check: with bridge_hold_s a plan that passes only by turning 
   CHECK(b.what == Outgoing::What::Brake);
   CHECK(std::string(b.reason).find("held by the bridge") != std::string::npos);
 }
+
+// Reviewed: after a STOP or the brake the drive brakes by itself through the
+// dead time, so the next command ramps from where the drive is when it acts,
+// not from the velocity measured at the STATUS (which would let it step two
+// acceleration steps above what the drive does then).
+TEST_CASE("Command check: after the brake the next command ramps from the velocity the drive has when it acts") {
+  MpcSettings s = settings(ModelType::Kinematic, 0.2);
+  s.ocp.accel = {0.3, 1.745};
+  s.ocp.u_min = {-1.0, -1.0};
+  s.ocp.u_max = {1.0, 1.0};
+  CommandCheck c(s);
+  c.record_sent(9.75, {0.0, 0.0}, 0.0, true);  // the brake, acting from 9.95
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.585, 0.0};  // braking since 9.95 at 0.3 m/s^2
+  const Plan fast = straight(10.0, 0.0, 0.8);
+  const Outgoing out = c.decide({Proposal::Kind::Plan, &fast, 1, false}, Plan{}, m, world(1, {}));
+  REQUIRE(out.what == Outgoing::What::Plan);
+  // At 10.2, when it acts, the drive is at 0.585 - 0.3 * 0.2 = 0.525: one step above, 0.6.
+  CHECK(out.command.v == Approx(0.525 + 0.3 * 0.25).margin(1e-9));
+}
+
+// Never deeper, for a person walking away faster than the robot follows: the
+// distance grows, but a robot inside the person's disc does not drive at the
+// person's centre (the crowd bench's "closing on the centre from inside").
+TEST_CASE("Never deeper: inside a person walking away, a plan that follows is refused, one that backs off passes") {
+  MpcSettings s = settings();
+  Obstacle person;
+  person.x = 0.3, person.y = 0.0, person.r = 0.85, person.vx = 0.5, person.t = 10.0;
+  person.kind = ObstacleKind::Person;
+  const World w = world(1, {person});
+  const Measured m{10.0, {0.0, 0.0, 0.0}, 0.3, 0.0};
+  CommandCheck c(s);
+  c.record_sent(9.75, {0.3, 0.0});
+  const Plan follow = straight(10.0, 0.0, 0.3);
+  const FallbackDecision d = c.check(follow, s.fallback_intervals, m, w);
+  INFO("follow: " << d.reason);
+  CHECK(!d.replay);
+  CHECK(std::string(d.reason) == "plan drives at an obstacle it is inside of");
+  const Plan back = straight(10.0, 0.0, -0.3);
+  CHECK(c.check(back, s.fallback_intervals, m, w).replay);
+}

@@ -93,17 +93,20 @@ Outcome run(const config::Config& c) {
   // Every command within accel dt of the one before (1e-9 of rounding); the
   // plant's limits when the controller was not told them. The brake is zero,
   // which the drive brakes from by itself (as from a STOP), and the command
-  // after it ramps from the measured velocities instead.
+  // after it ramps from the velocities the drive has reached when it acts:
+  // the measured ones less what the drive brakes over the dead time at most.
   const sim::PlantSettings ps = sim::plant_settings(c.sim);
   const double av = c.accel_v_mps2 > 0 ? c.accel_v_mps2 : ps.accel_v_mps2;
   const double aw = c.accel_omega_radps2 > 0 ? c.accel_omega_radps2 : ps.accel_omega_radps2;
+  const double bv = c.brake_v_mps2 > 0 ? c.brake_v_mps2 : av, bw = c.brake_omega_radps2 > 0 ? c.brake_omega_radps2 : aw;
   for (std::size_t i = 1; i < o.log.ticks.size(); ++i) {
     const sim::TickRow& before = o.log.ticks[i - 1];
     if (o.log.ticks[i].brakes) continue;
     const Command a = before.brakes ? Command{o.log.ticks[i].measured.v, o.log.ticks[i].measured.omega}
                                     : before.result.command;
+    const double slack[2] = {before.brakes ? bv * c.robot.dead_time_s : 0.0, before.brakes ? bw * c.robot.dead_time_s : 0.0};
     const Command& b = o.log.ticks[i].result.command;
-    if (std::fabs(b.v - a.v) > av * c.dt_s + 1e-9 || std::fabs(b.omega - a.omega) > aw * c.dt_s + 1e-9)
+    if (std::fabs(b.v - a.v) > av * c.dt_s + slack[0] + 1e-9 || std::fabs(b.omega - a.omega) > aw * c.dt_s + slack[1] + 1e-9)
       o.accel_ok = false;
   }
   return o;
