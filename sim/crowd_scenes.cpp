@@ -293,8 +293,9 @@ CrowdResult run_crowd(const config::Config& templ, const CrowdScene& scene, cons
       if (gap < silence->within_m) {  // nmpcd falls silent: the bridge holds, then zero
         r.silenced_at_s = pl.truth().t;
         const Command held = row.result.command;
+        // Held hold_s from this tick: this tick's period (loop.step() ran it), then n - 1 more.
         const int n = static_cast<int>(std::ceil(silence->hold_s / c.dt_s - 1e-9));
-        for (int j = 0; j < n; ++j) loop.coast(held);
+        for (int j = 1; j < n; ++j) loop.coast(held);
         double rest_s = 0.0;
         for (int j = k + n; j < max_ticks && rest_s < 2.0; ++j) {
           loop.coast({0.0, 0.0});
