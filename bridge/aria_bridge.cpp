@@ -450,7 +450,7 @@ class Bridge {
       char b[320];
       std::snprintf(b, sizeof b, "%.4f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s,%.3f\n", t, x, y, th, v, w,
                     drive_.v_.load(), drive_.w_.load(), send ? last_answer_.c_str() : "sip", wall);
-      f << b;
+      f << b << std::flush;  // whole rows as they happen: a test prop (nmpc-aria-crosser) reads truth.csv live
     };
     row(odom_csv_, odom_, ox, oy, oth);
     if (o_.sim_truth && tr.valid)

@@ -51,7 +51,8 @@ launch_amrisim() {
 # launch_crosser OUT FILE PORT CONTROL_PORT: nmpc-aria-crosser on AMRISim's PORT as FILE says
 # (JSON: from [x, y], to [x, y], speed m/s, go_after_s), logging OUT/crosser.csv; it is placed at
 # once and set going go_after_s after nmpcd's CONTROL_PORT listens (SIGUSR1, from a waiter that
-# is recorded in pids like the crosser).
+# is recorded in pids like the crosser). It yields to the Seekur Jr.'s true pose in OUT/truth.csv
+# (the bridge's --truth-csv, read as it is written: a test prop's shortcut, see aria_crosser.cpp).
 launch_crosser() {
   local out=$1 file=$2 port=$3 cport=$4 from="" to speed go_after crosser
   read -r from to speed go_after < <(/usr/bin/python3 -c 'import json, sys
@@ -59,6 +60,7 @@ c = json.load(open(sys.argv[1]))
 print("%g,%g %g,%g %g %g" % (*c["from"], *c["to"], c["speed"], c["go_after_s"]))' "$file") || true
   [ -n "$from" ] || { echo "launch_crosser: $file: expected JSON with from [x, y], to [x, y], speed, go_after_s" >&2; exit 2; }
   build/bridge/nmpc-aria-crosser --from "$from" --to "$to" --speed "$speed" --truth-csv "$out/crosser.csv" \
+      --yield-to-truth "$out/truth.csv" \
       -remoteHost 127.0.0.1 -remoteRobotTcpPort "$port" > "$out/crosser.log" 2>&1 &
   crosser=$!; pids+=("$crosser")
   ( for _ in $(seq 1 600); do listening "$cport" && break; sleep 0.1; done
