@@ -98,18 +98,26 @@ std::vector<Disc> cover(const std::vector<Point>& pts, double blob_width, double
   // each covered by a disc centred h behind its chord's middle (away from the
   // laser), of radius <= max_radius = h sqrt 2: it stands out in front of the
   // chord by 0.41 h, where one centred on the chord would by h.
+  // A piece grows while its disc stays within max_radius: on a straight wall that is a chord
+  // of 2 h; where the returns between its ends are not on the chord (two boxes, or a box and a
+  // robot, seen as one cluster, a corner) it ends sooner. Bounded by the chord's length alone,
+  // such a disc grew to 0.63 m (+ inflate) on AMRISim and covered the robot standing beside the
+  // pair, which braked for the rest of the run.
   const double h = max_radius / std::sqrt(2.0);
-  std::size_t a = 0;
-  while (a + 1 < n) {
-    std::size_t b = a + 1;
-    while (b + 1 < n && std::hypot(pts[b + 1].x - pts[a].x, pts[b + 1].y - pts[a].y) <= 2.0 * h) ++b;
+  auto disc = [&](std::size_t a, std::size_t b) {
     const Point mid{0.5 * (pts[a].x + pts[b].x), 0.5 * (pts[a].y + pts[b].y)};
     const double cx = pts[b].x - pts[a].x, cy = pts[b].y - pts[a].y, cl = std::max(1e-9, std::hypot(cx, cy));
     double nx = -cy / cl, ny = cx / cl;  // the chord's normal, turned away from the laser
     if (nx * (mid.x - origin.x) + ny * (mid.y - origin.y) < 0.0) nx = -nx, ny = -ny;
     const double e = std::min(h, 0.5 * cl);
     const Point c{mid.x + e * nx, mid.y + e * ny};
-    out.push_back({c.x, c.y, farthest(pts, a, b, c)});
+    return Disc{c.x, c.y, farthest(pts, a, b, c)};
+  };
+  std::size_t a = 0;
+  while (a + 1 < n) {
+    std::size_t b = a + 1;
+    while (b + 1 < n && disc(a, b + 1).r <= max_radius * (1.0 + 1e-9)) ++b;
+    out.push_back(disc(a, b));
     a = b;
   }
   return out;
@@ -163,7 +171,10 @@ bool Perception::update(const Scan& scan) {
   auto in_view = [&](const Track& k) {
     if (scan.ranges.empty() || scan.da == 0.0) return false;
     const double d = std::hypot(k.s(0) - o.x, k.s(1) - o.y);
-    if (d - k.r >= s_.range_max_m || d <= k.r) return false;
+    if (d - k.r >= s_.range_max_m) return false;
+    // A disc over the laser itself: whatever it is would be seen on the rays round it; not seen,
+    // it is not there (kept as out of view, it would hold the robot where it stands).
+    if (d <= k.r) return true;
     const double a = std::remainder(std::atan2(k.s(1) - o.y, k.s(0) - o.x) - heading - scan.a0, 2 * kPi);
     // a from the first ray in the sweep's own direction: [0, 2 pi) counter-clockwise (da > 0),
     // (-2 pi, 0] clockwise (da < 0), so a field of view beyond 180 degrees is all in view.

@@ -30,7 +30,12 @@ void Tracker::update(double t, const std::vector<Blob>& blobs, const std::functi
   for (Track& k : tracks_) {
     const double dt = std::max(0.0, t - k.t);
     Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
-    F(0, 2) = F(1, 3) = dt;
+    // A standing track not seen in the last scan stands where it was seen: its small velocity
+    // (below moving_speed_mps, the filter's noise) does not carry it on. Out of view it is kept
+    // for keep_out_of_view_s, and 1-2 cm/s over a minute would move a box a metre (on AMRISim
+    // such a disc drifted over the robot standing beside it, which braked for 48 s).
+    const bool hold = !k.seen && k.confirmed(s_) && k.speed() < s_.moving_speed_mps;
+    F(0, 2) = F(1, 3) = hold ? 0.0 : dt;
     Eigen::Matrix4d Q = Eigen::Matrix4d::Zero();
     const double d4 = 0.25 * dt * dt * dt * dt, d3 = 0.5 * dt * dt * dt, d2 = dt * dt;
     Q(0, 0) = Q(1, 1) = d4 * q;

@@ -85,6 +85,27 @@ TEST_CASE("Perception: a wall is a row of discs no larger than max_disc_radius t
   }
 }
 
+TEST_CASE("Perception: a row's discs stay within max_disc_radius where its returns leave the chord (one return nearer the laser), and cover every return") {
+  // A wall 2 m ahead, x from 2 to 0 in ray order, and one return 0.3 m nearer the laser
+  // (a thing standing in front of it, seen as one cluster with it). Bounded by the chord's
+  // length alone, the piece over it was a disc of 0.58 m.
+  std::vector<Point> pts;
+  for (int i = 100; i >= 0; --i) {
+    pts.push_back({0.02 * i, 2.0});
+    if (i == 14) pts.push_back({0.28, 1.7});
+  }
+  const double max_r = 0.4;
+  const auto d = cover(pts, 1.2, max_r, {1.0, 0.0}, true);
+  REQUIRE(d.size() >= 4);
+  for (const Disc& k : d) CHECK(k.r <= max_r + 1e-9);
+  for (const Point& q : pts) {
+    bool inside = false;
+    for (const Disc& k : d) inside = inside || dist(q.x, q.y, k.x, k.y) <= k.r + 1e-9;
+    INFO("return (" << q.x << ", " << q.y << ")");
+    CHECK(inside);
+  }
+}
+
 TEST_CASE("Perception: two discs closer than a robot width are two clusters, each its own disc") {
   auto l = laser();
   // Surfaces 0.5 m apart (a Seekur Jr. is 1.1 m wide).
@@ -302,5 +323,41 @@ TEST_CASE("Perception: a laser that sweeps clockwise (da < 0) over more than 180
     REQUIRE(per.obstacles().size() == 1);
   }
   per.update(clockwise(l.scan(t + 0.25, 0, 0, 0, {})));
+  CHECK(per.obstacles().empty());
+}
+
+TEST_CASE("Perception: a standing track out of view stays where it was last seen, not carried on by its filter's small velocity") {
+  // A box creeping at 0.05 m/s (below moving_speed_mps: reported standing) for 3 s, then behind
+  // the robot (it turned round) for 40 s: without the hold, its filtered velocity would carry
+  // it 2 m (on AMRISim such a disc drifted over the robot standing beside it).
+  auto l = laser(5);
+  Settings p = settings();
+  p.tracker.keep_out_of_view_s = 60.0;
+  Perception per(p);
+  double t = 0.0;
+  for (int k = 0; k <= 12; ++k, t += 0.25) per.update(l.scan(t, 0, 0, 0, {{3.0, 0.05 * t, 0.3}}));
+  REQUIRE(per.obstacles().size() == 1);
+  const Obstacle seen = per.obstacles()[0];
+  REQUIRE_FALSE(seen.moving());
+  REQUIRE(per.tracker().tracks()[0].speed() > 0.02);  // the filter has the creep
+  for (; t < 43.0; t += 0.25) {
+    per.update(l.scan(t, 0, 0, M_PI, {{3.0, 0.6, 0.3}}));  // behind the laser: not in the scan
+    const auto o = per.obstacles();
+    REQUIRE(o.size() == 1);
+    CHECK(o[0].id == seen.id);
+    CHECK(dist(o[0].x, o[0].y, seen.x, seen.y) <= 0.03);
+    CHECK_FALSE(o[0].moving());
+  }
+}
+
+TEST_CASE("Perception: a track whose disc covers the laser, not seen, is dropped after drop_after_s (not kept as out of view)") {
+  auto l = laser(6);
+  Settings p = settings();
+  Perception per(p);
+  for (int k = 0; k < 4; ++k) per.update(l.scan(0.25 * k, 0, 0, 0, {{3.0, 0.0, 0.3}}));
+  REQUIRE(per.obstacles().size() == 1);
+  // The laser now at the track's centre, nothing there: whatever it was would be seen all round.
+  double t = 0.75;
+  for (; t <= 0.75 + p.tracker.drop_after_s + 0.3; t += 0.25) per.update(l.scan(t, 3.0, 0.0, 0, {}));
   CHECK(per.obstacles().empty());
 }
