@@ -662,7 +662,7 @@ void read_perception(const Obj& top, Config& c, const std::string& origin) {
   if (!top.has("perception")) return;
   const Obj o(top.at("perception"), "perception", origin);
   o.only({"enabled", "range_min_m", "range_max_m", "noise_m", "lambda_deg", "min_gap_m", "min_points",
-          "blob_width_m", "max_disc_radius_m", "inflate_m", "scan_timeout_s", "tracker"});
+          "blob_width_m", "max_disc_radius_m", "inflate_m", "scan_timeout_s", "reverse_mps", "tracker"});
   perception::Settings& p = c.perception;
   p.enabled = true;
   o.boolean("enabled", p.enabled);
@@ -679,6 +679,12 @@ void read_perception(const Obj& top, Config& c, const std::string& origin) {
   o.number("max_disc_radius_m", p.max_disc_radius_m, 0.01, 10.0);
   o.number("inflate_m", p.inflate_m, 0.0, 10.0);
   o.number("scan_timeout_s", p.scan_timeout_s, 0.0, 3600.0);
+  o.number("reverse_mps", p.reverse_mps, 0.0, 100.0);
+  // Backing up into what no sensor sees: a laser in front (a Seekur Jr.'s LMS, 180-270 degrees)
+  // sees nothing behind the robot, and a thing that walked there out of its view is not in the
+  // world. While perception is on the robot backs up no faster than reverse_mps (default 0:
+  // not at all); a robot whose rear is covered (a rear laser, a bumper) can allow it.
+  if (p.enabled) c.v_mps[0] = std::max(c.v_mps[0], -p.reverse_mps);
   if (o.has("tracker")) {
     const Obj t(o.at("tracker"), "perception.tracker", origin);
     t.only({"gate_m", "accel_noise_mps2", "measurement_noise_m", "initial_speed_mps", "confirm_sightings",

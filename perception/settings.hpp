@@ -30,6 +30,7 @@ struct Settings {
   double max_disc_radius_m = 0.4;   // a wider one (a wall) is a row of discs of at most this radius
   double inflate_m = 0.55;          // added to every disc: the robot's radius plus a margin
   double scan_timeout_s = 1.0;      // no valid scan for this long (robot time): STOP laser (0: never)
+  double reverse_mps = 0.0;         // backing up no faster than this (limits.v_mps[0] raised to -it): a front laser does not see behind
   TrackerSettings tracker;
 };
 
@@ -45,7 +46,7 @@ inline bool operator==(const Settings& a, const Settings& b) {
          a.noise_m == b.noise_m && a.lambda_deg == b.lambda_deg && a.min_gap_m == b.min_gap_m &&
          a.min_points == b.min_points && a.blob_width_m == b.blob_width_m &&
          a.max_disc_radius_m == b.max_disc_radius_m && a.inflate_m == b.inflate_m &&
-         a.scan_timeout_s == b.scan_timeout_s && a.tracker == b.tracker;
+         a.scan_timeout_s == b.scan_timeout_s && a.reverse_mps == b.reverse_mps && a.tracker == b.tracker;
 }
 
 }  // namespace nmpc::perception

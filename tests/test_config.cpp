@@ -279,6 +279,20 @@ TEST_CASE("viewer: off by default, loopback, and a bad key or value names it") {
                     Catch::Contains("viewer.port") && Catch::Contains("other than control.port"));
 }
 
+TEST_CASE("Config: with perception on the robot backs up no faster than perception.reverse_mps (default 0: not at all)") {
+  // A front laser does not see behind the robot: without a rule it backed into a robot passing
+  // behind it on AMRISim (docs/perception.md).
+  CHECK(text("{}").v_mps[0] == -0.3);
+  CHECK(text(R"({"perception": {}})").v_mps[0] == 0.0);
+  CHECK(text(R"({"perception": {"enabled": false}})").v_mps[0] == -0.3);
+  CHECK(text(R"({"perception": {"reverse_mps": 0.1}})").v_mps[0] == -0.1);
+  CHECK(text(R"({"limits": {"v_mps": [-0.05, 0.6]}, "perception": {"reverse_mps": 0.1}})").v_mps[0] == -0.05);
+  CHECK_THROWS_WITH(text(R"({"perception": {"reverse_mps": -0.1}})"), Catch::Contains("perception.reverse_mps"));
+  // A path driven backwards needs reverse: refused, naming the limit.
+  CHECK_THROWS_WITH(text(R"({"perception": {}, "task": {"type": "path", "points": [[0, 0], [-1, 0]], "reverse": true}})"),
+                    Catch::Contains("task.reverse"));
+}
+
 TEST_CASE("Config: perception is off without its section, on with it, its keys checked and named") {
   CHECK_FALSE(text("{}").perception.enabled);
   const config::Config c = text(R"({"perception": {"inflate_m": 0.3, "tracker": {"confirm_sightings": 4}}})");

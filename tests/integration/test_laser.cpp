@@ -22,7 +22,9 @@ json laser_only(const std::string& scenario, double inflate_m) {
   json hidden = json::array();
   for (const json& o : j.value("obstacles", json::array())) hidden.push_back({{"x", o["x"]}, {"y", o["y"]}, {"r", o["r"]}});
   return {{"obstacles", json::array()},
-          {"perception", {{"inflate_m", inflate_m}}},
+          // reverse_mps 0.3: the scenario's own reverse limit, so that laser and told runs drive
+          // under the same limits (perception's default, 0, would forbid backing up).
+          {"perception", {{"inflate_m", inflate_m}, {"reverse_mps", 0.3}}},
           {"sim", {{"hidden_obstacles", hidden}, {"laser", json::object()}}}};
 }
 
