@@ -689,7 +689,7 @@ void read_perception(const Obj& top, Config& c, const std::string& origin) {
     const Obj t(o.at("tracker"), "perception.tracker", origin);
     t.only({"gate_m", "accel_noise_mps2", "measurement_noise_m", "initial_speed_mps", "confirm_sightings",
             "drop_after_s", "moving_speed_mps", "velocity_sigmas", "shrink_mps",
-            "keep_out_of_view_s"});
+            "keep_out_of_view_s", "keep_moving_out_of_view_s"});
     perception::TrackerSettings& k = p.tracker;
     t.number("gate_m", k.gate_m, 0.0, 10.0, true);
     t.number("accel_noise_mps2", k.accel_noise_mps2, 0.0, kMaxObstacleAccel, true);
@@ -701,6 +701,7 @@ void read_perception(const Obj& top, Config& c, const std::string& origin) {
     t.number("velocity_sigmas", k.velocity_sigmas, 0.0, 10.0);
     t.number("shrink_mps", k.shrink_mps, 0.0, 100.0);
     t.number("keep_out_of_view_s", k.keep_out_of_view_s, 0.0, 3600.0);
+    t.number("keep_moving_out_of_view_s", k.keep_moving_out_of_view_s, 0.0, 60.0);
   }
 }
 

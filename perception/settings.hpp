@@ -12,6 +12,7 @@ struct TrackerSettings {
   int confirm_sightings = 3;        // sightings before a track has a velocity
   double drop_after_s = 0.6;        // unseen this long where the laser looks: dropped
   double keep_out_of_view_s = 10.0; // a standing track out of the laser's view: kept this long
+  double keep_moving_out_of_view_s = 0.0;  // a moving one: kept this long on its line (0: dropped after drop_after_s)
   double moving_speed_mps = 0.15;   // slower (confirmed) tracks are reported standing
   double velocity_sigmas = 3.0;     // velocity_error = this x the velocity's sigma
   double shrink_mps = 0.1;          // a track's disc shrinks to its blob's at most this fast (m/s)
@@ -38,7 +39,8 @@ inline bool operator==(const TrackerSettings& a, const TrackerSettings& b) {
   return a.gate_m == b.gate_m && a.accel_noise_mps2 == b.accel_noise_mps2 &&
          a.measurement_noise_m == b.measurement_noise_m && a.initial_speed_mps == b.initial_speed_mps &&
          a.confirm_sightings == b.confirm_sightings && a.drop_after_s == b.drop_after_s &&
-         a.keep_out_of_view_s == b.keep_out_of_view_s && a.moving_speed_mps == b.moving_speed_mps &&
+         a.keep_out_of_view_s == b.keep_out_of_view_s &&
+         a.keep_moving_out_of_view_s == b.keep_moving_out_of_view_s && a.moving_speed_mps == b.moving_speed_mps &&
          a.velocity_sigmas == b.velocity_sigmas && a.shrink_mps == b.shrink_mps;
 }
 inline bool operator==(const Settings& a, const Settings& b) {

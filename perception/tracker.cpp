@@ -15,13 +15,16 @@ double Track::velocity_sigma() const {
 // Unseen for drop_after_s where the laser should have seen it: gone. Out of
 // its view (behind the robot, beyond its range, hidden behind something
 // nearer), a standing confirmed track is kept for keep_out_of_view_s: the box
-// the robot turned away from is still there. A moving one is not (its reach
-// would grow over the whole room).
+// the robot turned away from is still there. A moving confirmed one is kept
+// for keep_moving_out_of_view_s, predicted on its line with the filter's
+// growing velocity error (its reach from a stale sighting would soon cover the
+// whole room, so not for long): a robot that may back up does not back into
+// the thing that just walked behind it.
 bool Tracker::keep(const Track& k, double t, const std::function<bool(const Track&)>& in_view) const {
   const double unseen = t - k.seen_t;
   if (unseen <= s_.drop_after_s) return true;
-  const bool standing = k.confirmed(s_) && k.speed() < s_.moving_speed_mps;
-  return standing && unseen <= s_.keep_out_of_view_s && in_view && !in_view(k);
+  if (!k.confirmed(s_) || !in_view || in_view(k)) return false;
+  return unseen <= (k.speed() < s_.moving_speed_mps ? s_.keep_out_of_view_s : s_.keep_moving_out_of_view_s);
 }
 
 void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view) {

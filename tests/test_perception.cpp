@@ -361,3 +361,38 @@ TEST_CASE("Perception: a track whose disc covers the laser, not seen, is dropped
   for (; t <= 0.75 + p.tracker.drop_after_s + 0.3; t += 0.25) per.update(l.scan(t, 3.0, 0.0, 0, {}));
   CHECK(per.obstacles().empty());
 }
+
+TEST_CASE("Perception: a moving track that leaves the laser's view is kept keep_moving_out_of_view_s on its line, then dropped (0: after drop_after_s)") {
+  // A thing walking at 0.5 m/s across behind a 180-degree laser's edge: from (1, 2) along -x
+  // (the laser at the origin facing +x), out of view once x < 0 (after ~2 s).
+  auto l = laser(8);
+  for (const double keep : {0.0, 3.0}) {
+    Settings p = settings();
+    p.tracker.keep_moving_out_of_view_s = keep;
+    Perception per(p);
+    double t = 0.0, last_seen = 0.0;
+    long id = -1;
+    for (; t < 8.0; t += 0.25) {
+      const double x = 2.0 - 0.5 * t;
+      per.update(l.scan(t, 0, 0, 0, {{x, 2.0, 0.2}}));
+      const auto o = per.obstacles();
+      if (x > 0.3) {  // wholly in view
+        REQUIRE(o.size() == 1);
+        id = o[0].id;
+        last_seen = t;
+        continue;
+      }
+      if (x > -0.3) continue;  // at the edge: truncated clusters, tentative tracks
+      INFO("keep " << keep << " t " << t << " (last wholly seen " << last_seen << ")");
+      const auto it = std::find_if(o.begin(), o.end(), [&](const Obstacle& k) { return k.id == id; });
+      if (t - last_seen < keep) {
+        REQUIRE(it != o.end());
+        CHECK(it->moving());
+        CHECK(dist(it->x, it->y, x, 2.0) <= 0.25);  // on its line, where it is
+      } else if (t - last_seen > keep + 1.0) {
+        CHECK(o.empty());
+      }
+      if (keep == 0.0) CHECK(it == o.end());  // out of view and moving: dropped as before
+    }
+  }
+}
