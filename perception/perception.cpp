@@ -186,7 +186,18 @@ bool Perception::update(const Scan& scan) {
     const double r = scan.ranges[ray];
     return !(std::isfinite(r) && r >= s_.range_min_m && r < d - k.r - 3 * s_.noise_m);  // nothing nearer on its ray
   };
-  tracker_.update(scan.t, blobs, in_view);
+  // A standing track whose centre a row's disc of this scan covers: the box is still there, seen
+  // as part of a wider cluster (on AMRISim box C merged with B behind it; its track was dropped as
+  // unseen, and once the row left the view the robot backed into C).
+  auto covered = [&](const Track& k) {
+    for (const Cluster& c : clusters_) {
+      if (c.blob()) continue;
+      for (const Disc& d : c.discs)
+        if (std::hypot(k.s(0) - d.x, k.s(1) - d.y) <= d.r) return true;
+    }
+    return false;
+  };
+  tracker_.update(scan.t, blobs, in_view, covered);
   last_t_ = scan.t;
   have_ = true;
   return true;

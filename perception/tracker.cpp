@@ -27,7 +27,8 @@ bool Tracker::keep(const Track& k, double t, const std::function<bool(const Trac
   return unseen <= (k.speed() < s_.moving_speed_mps ? s_.keep_out_of_view_s : s_.keep_moving_out_of_view_s);
 }
 
-void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view) {
+void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view,
+                     const std::function<bool(const Track&)>& covered) {
   // Predict every track to t.
   const double q = s_.accel_noise_mps2 * s_.accel_noise_mps2;
   for (Track& k : tracks_) {
@@ -87,6 +88,12 @@ void Tracker::update(double t, const std::vector<Blob>& blobs, const std::functi
     k.seen = true;
     ++k.sightings;
   }
+  // A standing track inside a row of this scan: still there, merged with something else.
+  if (covered)
+    for (std::size_t i = 0; i < tracks_.size(); ++i) {
+      Track& k = tracks_[i];
+      if (!track_used[i] && k.confirmed(s_) && k.speed() < s_.moving_speed_mps && covered(k)) k.seen_t = t;
+    }
   // Tracks unseen too long are dropped (the assignment's indices are remapped).
   std::vector<int> index(tracks_.size(), -1);
   std::vector<Track> kept;

@@ -47,7 +47,11 @@ class Tracker {
   explicit Tracker(const TrackerSettings& s) : s_(s) {}
   // The blobs of one scan at robot time t (after every earlier scan).
   // in_view: whether the scan should have seen a track (empty: always).
-  void update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view = {});
+  // covered: whether a standing confirmed track no blob went to is still seen, as part of a wider
+  // cluster (a row: the box and another thing behind or beside it, seen as one): it counts as
+  // seen at t (not updated), so it is neither dropped as missing nor forgotten out of view.
+  void update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view = {},
+              const std::function<bool(const Track&)>& covered = {});
   const std::vector<Track>& tracks() const { return tracks_; }
   // The track each blob of the last update went to (index into tracks()).
   const std::vector<int>& assignment() const { return assignment_; }

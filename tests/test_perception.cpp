@@ -396,3 +396,24 @@ TEST_CASE("Perception: a moving track that leaves the laser's view is kept keep_
     }
   }
 }
+
+TEST_CASE("Perception: a standing box's track is kept while the box is seen as part of a row (merged with a wall beside it)") {
+  // A box 3 m ahead, tracked; then a wall from its upper edge on, seen as one cluster with it,
+  // wider than blob_width: no blob goes to the track. It is still there: kept (on AMRISim box C,
+  // merged with box B behind it, was dropped, and the robot later backed into it).
+  auto l = laser(9);
+  Settings p = settings();
+  Perception per(p);
+  double t = 0.0;
+  for (; t < 1.0; t += 0.25) per.update(l.scan(t, 0, 0, 0, {{3.0, 0.0, 0.3}}));
+  REQUIRE(per.obstacles().size() == 1);
+  const long id = per.obstacles()[0].id;
+  for (; t < 4.0; t += 0.25) {
+    per.update(l.scan(t, 0, 0, 0, {{3.0, 0.0, 0.3}}, {{2.75, 0.15, 2.75, 2.5}}));
+    REQUIRE(per.last_clusters().size() == 1);
+    REQUIRE_FALSE(per.last_clusters()[0].blob());
+    const auto o = per.obstacles();
+    INFO("t " << t);
+    CHECK(std::any_of(o.begin(), o.end(), [&](const Obstacle& k) { return k.id == id; }));
+  }
+}
