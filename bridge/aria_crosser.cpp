@@ -9,7 +9,7 @@
 // --truth-csv as it is written (a test prop's shortcut, not perception: on AMRISim the p3dx's laser
 // and sonar missed the Seekur Jr.'s rear standing in its lane, and it drove into it): while that
 // robot's body (--yield-size, grown by 0.1 m) reaches into its lane within --yield-m of its front,
-// it stands. It logs the simulator's true pose (SIMSTAT, as the bridge's
+// or comes within 0.25 m of its own body, it stands. It logs the simulator's true pose (SIMSTAT, as the bridge's
 // --sim-truth) on every SIP with the wall clock, so a checker can put it beside the bridge's
 // truth.csv (its `wall` column).
 //
@@ -48,7 +48,7 @@ const char* kUsage =
     "waiting, driving, yielding, arrived). --yield-to-truth FILE: also stand while the other robot,\n"
     "at the true pose in the last row of FILE (nmpc-aria-bridge's --truth-csv: t,x,y,theta,...), its\n"
     "body --yield-size L,W (default 1.2,0.8, a Seekur Jr.) grown by 0.1 m, reaches into that lane\n"
-    "(a test prop reading the simulator's truth, not a sensor). Exits\n"
+    "or within 0.25 m of its own body (a test prop reading the simulator's truth, not a sensor). Exits\n"
     "after --duration S of wall time (default: when killed). ARIA options: -remoteHost HOST\n"
     "-remoteRobotTcpPort PORT (the simulator's port for this robot).\n";
 
@@ -183,13 +183,15 @@ class Crosser {
         mx = x_, my = y_, mth = th_;
       }
       // The other robot's true body (grown by 0.1 m) in its lane, from its centre to yield_m
-      // beyond its front, its width + 8 cm a side: it stands.
+      // beyond its front, its width + 8 cm a side, or within 0.25 m of its own body: it stands
+      // (it does not drive on past a robot that close, which may move into its side).
       double ox, oy, oth;
       bool in_lane = false;
       if (other_ && other_->poll(ox, oy, oth)) {
         const double c = std::cos(mth), s = std::sin(mth), hw = kHalfWidth + 0.08, l = 0.5 * (kHalfLength + yield_m_);
-        in_lane = overlap(rectangle(mx + c * l, my + s * l, mth, l, hw),
-                          rectangle(ox, oy, oth, 0.5 * other_size_[0] + 0.1, 0.5 * other_size_[1] + 0.1));
+        const auto them = rectangle(ox, oy, oth, 0.5 * other_size_[0] + 0.1, 0.5 * other_size_[1] + 0.1);
+        in_lane = overlap(rectangle(mx + c * l, my + s * l, mth, l, hw), them) ||
+                  overlap(rectangle(mx, my, mth, kHalfLength + 0.15, kHalfWidth + 0.15), them);
       }
       const int st = state_;
       if ((st == kDriving || st == kYielding) && along >= length_) {
