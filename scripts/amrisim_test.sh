@@ -11,12 +11,14 @@
 # (config/amrisim/ps-obst-boxes.map) and not in nmpcd's config, 15 s: the robot drives into a
 # box; nmpcd must raise a drive fault within 2 s of the touch (true pose) and command no v above
 # 0.05 m/s from 2 s after it (scripts/amrisim_drive_fault.py).
-# With NMPC_AMRISIM_UNKNOWN=1 (not in CI: it passed 4 of 8 runs, docs/perception.md says why),
-# then issue 33's stage with unknown obstacles, 60 s: ps-obst's route and told obstacles, AMRISim's
-# map (config/amrisim/ps-obst-unknown.map) holding ps-obst's three as boxes and two 0.5 m boxes
-# no config names, seen only by the laser (the bridge's --laser, config/amrisim/perception.json),
+# With NMPC_AMRISIM_UNKNOWN=1 (not in CI: its final form passed 12 of 16 runs, docs/perception.md
+# has every run and why), then issue 33's stage with unknown obstacles, 60 s (70-90 s of wall
+# time): ps-obst's route and told obstacles, AMRISim's map
+# (config/amrisim/ps-obst-unknown.map) holding ps-obst's three as boxes and two 0.5 m boxes no
+# config names, seen only by the laser (the bridge's --laser, config/amrisim/perception.json),
 # and a second AMRISim robot (a Pioneer 3-DX, config/amrisim/crosser.json) driven across the
-# route by nmpc-aria-crosser: the robot reaches the goal, its body's true-pose clearance to
+# route by nmpc-aria-crosser (which yields to the Seekur Jr.'s true pose, a test prop's
+# shortcut): the robot reaches the goal (5 cm, 0.05 rad), its body's true-pose clearance to
 # every box and to the other robot >= 0, every command in bounds (scripts/amrisim_unknown.py).
 #   scripts/amrisim_test.sh [extra run_amrisim.sh flags]
 set -euo pipefail
