@@ -15,22 +15,31 @@ double Track::velocity_sigma() const {
 // Unseen for drop_after_s where the laser should have seen it: gone. Out of
 // its view (behind the robot, beyond its range, hidden behind something
 // nearer), a standing confirmed track is kept for keep_out_of_view_s: the box
-// the robot turned away from is still there. A moving one is not (its reach
-// would grow over the whole room).
+// the robot turned away from is still there. A moving confirmed one is kept
+// for keep_moving_out_of_view_s, predicted on its line with the filter's
+// growing velocity error (its reach from a stale sighting would soon cover the
+// whole room, so not for long): a robot that may back up does not back into
+// the thing that just walked behind it.
 bool Tracker::keep(const Track& k, double t, const std::function<bool(const Track&)>& in_view) const {
   const double unseen = t - k.seen_t;
   if (unseen <= s_.drop_after_s) return true;
-  const bool standing = k.confirmed(s_) && k.speed() < s_.moving_speed_mps;
-  return standing && unseen <= s_.keep_out_of_view_s && in_view && !in_view(k);
+  if (!k.confirmed(s_) || !in_view || in_view(k)) return false;
+  return unseen <= (k.speed() < s_.moving_speed_mps ? s_.keep_out_of_view_s : s_.keep_moving_out_of_view_s);
 }
 
-void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view) {
+void Tracker::update(double t, const std::vector<Blob>& blobs, const std::function<bool(const Track&)>& in_view,
+                     const std::function<bool(const Track&)>& covered) {
   // Predict every track to t.
   const double q = s_.accel_noise_mps2 * s_.accel_noise_mps2;
   for (Track& k : tracks_) {
     const double dt = std::max(0.0, t - k.t);
     Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
-    F(0, 2) = F(1, 3) = dt;
+    // A standing track not seen in the last scan stands where it was seen: its small velocity
+    // (below moving_speed_mps, the filter's noise) does not carry it on. Out of view it is kept
+    // for keep_out_of_view_s, and 1-2 cm/s over a minute would move a box a metre (on AMRISim
+    // such a disc drifted over the robot standing beside it, which braked for 48 s).
+    const bool hold = !k.seen && k.confirmed(s_) && k.speed() < s_.moving_speed_mps;
+    F(0, 2) = F(1, 3) = hold ? 0.0 : dt;
     Eigen::Matrix4d Q = Eigen::Matrix4d::Zero();
     const double d4 = 0.25 * dt * dt * dt * dt, d3 = 0.5 * dt * dt * dt, d2 = dt * dt;
     Q(0, 0) = Q(1, 1) = d4 * q;
@@ -79,6 +88,12 @@ void Tracker::update(double t, const std::vector<Blob>& blobs, const std::functi
     k.seen = true;
     ++k.sightings;
   }
+  // A standing track inside a row of this scan: still there, merged with something else.
+  if (covered)
+    for (std::size_t i = 0; i < tracks_.size(); ++i) {
+      Track& k = tracks_[i];
+      if (!track_used[i] && k.confirmed(s_) && k.speed() < s_.moving_speed_mps && covered(k)) k.seen_t = t;
+    }
   // Tracks unseen too long are dropped (the assignment's indices are remapped).
   std::vector<int> index(tracks_.size(), -1);
   std::vector<Track> kept;
