@@ -52,10 +52,6 @@ bool InFlight::reconcile(double t_s, const Command& measured) {
   return true;
 }
 
-Command InFlight::ramp_from(const Command& measured) const {
-  return sent_.empty() || sent_.back().stop ? measured : sent_.back().u;
-}
-
 Command InFlight::ramp_from_at_act(const DiscreteModel& model, const double* x, const Command& achieved) const {
   if (!sent_.empty() && !sent_.back().stop) return sent_.back().u;
   if (model.nx() >= kPoseSize + 2) return {x[kPoseSize], x[kPoseSize + 1]};

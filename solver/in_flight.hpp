@@ -74,13 +74,11 @@ class InFlight {
 
   // The newest line recorded (null: none).
   const Sent* last() const { return sent_.empty() ? nullptr : &sent_.back(); }
-  // The command the next one is rate-limited after: the last CMD sent, or the
-  // measured velocities after a STOP or with nothing recorded.
-  Command ramp_from(const Command& measured) const;
-  // The same as the drive will be when the next command acts: after a STOP
-  // (the drive braking by itself through the dead time) or with nothing
-  // recorded, the velocities it has reached then: a lag model's states in x
-  // (model size, at that time), else `achieved` (predict()'s).
+  // The command the next one is rate-limited after: the last CMD sent, or,
+  // after a STOP (the drive braking by itself through the dead time) or with
+  // nothing recorded, the velocities the drive has when the next command acts:
+  // a lag model's states in x (model size, at that time), else `achieved`
+  // (predict()'s).
   Command ramp_from_at_act(const DiscreteModel& model, const double* x, const Command& achieved) const;
 
   // The commands acting over [t_from, t_to), before the first recorded one

@@ -41,6 +41,20 @@ Plan straight(double t_s, double x0, double v, int n = 8) {
 
 World world(long generation, std::vector<Obstacle> obs) { return World{generation, std::move(obs)}; }
 
+// The project's rate-limited plant with the template's drive (0.3 m/s^2,
+// 100 deg/s^2), up to 0.6 m/s along +x and cruising there (5 s).
+sim::Plant cruising_drive(double dead_time_s = 0.0, double step_s = sim::PlantSettings{}.step_s) {
+  sim::PlantSettings ps;
+  ps.step_s = step_s;
+  ps.dead_time_s = dead_time_s;
+  ps.accel_v_mps2 = 0.3;
+  ps.accel_omega_radps2 = 1.745;
+  sim::Plant drive(ps, 0.0, 0.0, 0.0);
+  drive.command(0.6, 0.0);
+  drive.advance(5.0);
+  return drive;
+}
+
 }  // namespace
 
 TEST_CASE("Command check: the state when the command acts, through the commands in flight") {
@@ -437,12 +451,7 @@ TEST_CASE("Commands in flight: a STOP in flight on a rate-limited drive is brake
   Command achieved{1.0, 1.0};
   f.predict(model, 0.0, 4.0, x, {0.6, 0.0}, out, &achieved);
   // The project's rate-limited plant, told the same: 0.6 until 0.3, then zero.
-  sim::PlantSettings ps;
-  ps.accel_v_mps2 = 0.3;
-  ps.accel_omega_radps2 = 1.745;
-  sim::Plant drive(ps, 0.0, 0.0, 0.0);
-  drive.command(0.6, 0.0);
-  drive.advance(5.0);
+  sim::Plant drive = cruising_drive();
   const double x_cruise = drive.truth().x;
   drive.advance(0.3);
   drive.command(0.0, 0.0);
@@ -593,12 +602,7 @@ TEST_CASE("Command check: a rate-limited drive reaches each command at the end o
   // The brake from here, as the check sends it (one command per interval), run on
   // the project's rate-limited plant (no dead time: the timeline below is the one
   // the commands act on): where the robot really comes to rest.
-  sim::PlantSettings ps;
-  ps.accel_v_mps2 = 0.3;
-  ps.accel_omega_radps2 = 1.745;
-  sim::Plant drive(ps, 0.0, 0.0, 0.0);
-  drive.command(0.6, 0.0);
-  drive.advance(5.0);  // up to speed
+  sim::Plant drive = cruising_drive();  // up to speed
   const double x_cruise = drive.truth().x;
   drive.advance(0.3);  // the dead time: the command in flight (0.6) acts until the first brake does
   Command last{0.6, 0.0};
@@ -719,17 +723,11 @@ TEST_CASE("Brake: the brake is zero, recorded like a STOP, and held by a silent 
   CHECK(out.command.omega == 0.0);
   // Recorded like a STOP: the next command ramps from what the robot does, not from zero.
   c.record_sent(10.0, out.command, 0.0, out.drive_brakes);
-  CHECK(c.in_flight().ramp_from({0.45, 0.0}).v == Approx(0.45));
+  const double x[kMaxStates] = {0.0, 0.0, 0.0};
+  CHECK(c.in_flight().ramp_from_at_act(c.model(), x, {0.45, 0.0}).v == Approx(0.45));
   // The drive at 0.6 m/s: u held 0.75 s by the bridge, then zero (each after the 0.2 s dead time).
   auto stop_distance = [](const Command& u) {
-    sim::PlantSettings ps;
-    ps.step_s = 0.002;
-    ps.dead_time_s = 0.2;
-    ps.accel_v_mps2 = 0.3;
-    ps.accel_omega_radps2 = 1.745;
-    sim::Plant drive(ps, 0.0, 0.0, 0.0);
-    drive.command(0.6, 0.0);
-    drive.advance(5.0);
+    sim::Plant drive = cruising_drive(0.2, 0.002);
     const double x0 = drive.truth().x;
     drive.command(u.v, u.omega);
     drive.advance(0.75);
